@@ -1,0 +1,3 @@
+fn main() {
+    s2s_native_build::link_libtorch();
+}
