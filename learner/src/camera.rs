@@ -1,0 +1,342 @@
+//! Pinhole cameras with OpenCV distortion, read from `calibration.json`.
+//!
+//! The file is an ordered JSON list of cameras (see `robot-contract.md`):
+//! `{name, width, height, fx, fy, cx, cy, dist: [k1,k2,p1,p2,k3],
+//! T_base_from_cam: 4×4 row-major}`, OpenCV camera frame (x right, y down,
+//! z forward), metres, robot base frame. Views 0 and 1 are the sketch views.
+//! A top-level object `{"cameras": [...]}` is accepted as well.
+use crate::error::{LearnerError, Result, read_json, write_json};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// One calibrated camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    /// Camera name (e.g. `front`, `side`, `wrist`).
+    pub name: String,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels (OpenCV: pixel centres at integers).
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// OpenCV distortion `[k1, k2, p1, p2, k3]`.
+    pub dist: [f64; 5],
+    /// Pose of the camera in the base frame, row-major 4×4.
+    #[serde(rename = "T_base_from_cam")]
+    pub t_base_from_cam: [[f64; 4]; 4],
+}
+
+impl Camera {
+    /// A camera at `eye` looking at `target` (base frame), with the image
+    /// "up" towards base +z. Square image of `size` pixels, focal `f` pixels.
+    pub fn look_at(name: &str, eye: [f64; 3], target: [f64; 3], size: u32, f: f64) -> Self {
+        let z = normalize(sub(target, eye));
+        let x = normalize(cross(z, [0.0, 0.0, 1.0]));
+        let y = cross(z, x);
+        let mut t = [[0.0; 4]; 4];
+        for r in 0..3 {
+            t[r][0] = x[r];
+            t[r][1] = y[r];
+            t[r][2] = z[r];
+            t[r][3] = eye[r];
+        }
+        t[3][3] = 1.0;
+        let c = (size as f64 - 1.0) / 2.0;
+        Camera {
+            name: name.to_string(),
+            width: size,
+            height: size,
+            fx: f,
+            fy: f,
+            cx: c,
+            cy: c,
+            dist: [0.0; 5],
+            t_base_from_cam: t,
+        }
+    }
+
+    /// A base-frame point in the camera frame.
+    pub fn to_camera(&self, p: [f64; 3]) -> [f64; 3] {
+        let t = &self.t_base_from_cam;
+        let d = [p[0] - t[0][3], p[1] - t[1][3], p[2] - t[2][3]];
+        // R^T d
+        [
+            t[0][0] * d[0] + t[1][0] * d[1] + t[2][0] * d[2],
+            t[0][1] * d[0] + t[1][1] * d[1] + t[2][1] * d[2],
+            t[0][2] * d[0] + t[1][2] * d[1] + t[2][2] * d[2],
+        ]
+    }
+
+    /// Projects a base-frame point to pixel coordinates (OpenCV model with
+    /// radial k1,k2,k3 and tangential p1,p2 distortion). `None` when the
+    /// point is not in front of the camera.
+    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
+        let c = self.to_camera(p);
+        if c[2] <= 1e-6 {
+            return None;
+        }
+        let x = c[0] / c[2];
+        let y = c[1] / c[2];
+        let [k1, k2, p1, p2, k3] = self.dist;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        Some([self.fx * xd + self.cx, self.fy * yd + self.cy])
+    }
+
+    /// Projects into the 64×64 (or `size`×`size`) sketch raster: both axes
+    /// scaled, pixel centres kept at integers: `u_s = (u + 0.5)·S/W − 0.5`.
+    pub fn project_sketch(&self, p: [f64; 3], size: usize) -> Option<[f32; 2]> {
+        let [u, v] = self.project(p)?;
+        Some(image_to_sketch([u, v], self.width, self.height, size))
+    }
+
+    fn validate(&self, i: usize) -> Result<()> {
+        let bad = |m: String| {
+            Err(LearnerError::Calibration(format!(
+                "camera {i} ({}): {m}",
+                self.name
+            )))
+        };
+        if self.name.is_empty() {
+            return bad("empty name".into());
+        }
+        if self.width == 0 || self.height == 0 {
+            return bad(format!("image size {}x{}", self.width, self.height));
+        }
+        if !(self.fx > 0.0 && self.fy > 0.0 && self.fx.is_finite() && self.fy.is_finite()) {
+            return bad(format!("focal lengths fx={} fy={}", self.fx, self.fy));
+        }
+        let t = &self.t_base_from_cam;
+        if t[3] != [0.0, 0.0, 0.0, 1.0] {
+            return bad(format!(
+                "last row of T_base_from_cam is {:?}, not [0,0,0,1]",
+                t[3]
+            ));
+        }
+        // rotation must be orthonormal
+        for a in 0..3 {
+            for b in 0..3 {
+                let dot: f64 = (0..3).map(|r| t[r][a] * t[r][b]).sum();
+                let want = if a == b { 1.0 } else { 0.0 };
+                if (dot - want).abs() > 1e-4 {
+                    return bad("rotation part of T_base_from_cam is not orthonormal".into());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Full-image pixel → sketch-raster pixel (both axes scaled).
+pub fn image_to_sketch(uv: [f64; 2], width: u32, height: u32, size: usize) -> [f32; 2] {
+    let s = size as f64;
+    [
+        ((uv[0] + 0.5) * s / width as f64 - 0.5) as f32,
+        ((uv[1] + 0.5) * s / height as f64 - 0.5) as f32,
+    ]
+}
+
+/// The calibration: an ordered list of cameras; 0 and 1 are the sketch views.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Calibration {
+    /// The cameras, in file order.
+    pub cameras: Vec<Camera>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum CalibrationFile {
+    List(Vec<Camera>),
+    Object { cameras: Vec<Camera> },
+}
+
+impl Calibration {
+    /// Reads and validates `calibration.json`.
+    pub fn load(path: &Path) -> Result<Self> {
+        let file: CalibrationFile = read_json(path)?;
+        let cameras = match file {
+            CalibrationFile::List(c) => c,
+            CalibrationFile::Object { cameras } => cameras,
+        };
+        let cal = Calibration { cameras };
+        cal.validate()?;
+        Ok(cal)
+    }
+
+    /// Writes the calibration as a JSON list.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        write_json(path, self)
+    }
+
+    /// Checks that there are at least two cameras with distinct names and
+    /// sane intrinsics/extrinsics.
+    pub fn validate(&self) -> Result<()> {
+        if self.cameras.len() < 2 {
+            return Err(LearnerError::Calibration(format!(
+                "{} camera(s); views 0 and 1 are required",
+                self.cameras.len()
+            )));
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            c.validate(i)?;
+            if self.cameras[..i].iter().any(|o| o.name == c.name) {
+                return Err(LearnerError::Calibration(format!(
+                    "camera name {:?} repeated",
+                    c.name
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The two sketch views (cameras 0 and 1).
+    pub fn sketch_views(&self) -> [&Camera; 2] {
+        [&self.cameras[0], &self.cameras[1]]
+    }
+
+    /// Index of the camera with this name.
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.cameras.iter().position(|c| c.name == name)
+    }
+
+    /// A stand-in calibration until the simulator writes one: two roughly
+    /// orthogonal 512×512 views of the default workspace box, `front`
+    /// (in front of the robot, looking along +x) and `side` (from +y,
+    /// looking along −y), both 30° above the horizontal, with mild
+    /// barrel distortion so that the distortion path is exercised.
+    pub fn default_ur3e() -> Self {
+        let target = crate::traj::Workspace::default().centre();
+        let d = 1.0;
+        let el = 30f64.to_radians();
+        let f = 1050.0;
+        let mut front = Camera::look_at(
+            "front",
+            [
+                target[0] - d * el.cos(),
+                target[1],
+                target[2] + d * el.sin(),
+            ],
+            target,
+            512,
+            f,
+        );
+        let mut side = Camera::look_at(
+            "side",
+            [
+                target[0],
+                target[1] + d * el.cos(),
+                target[2] + d * el.sin(),
+            ],
+            target,
+            512,
+            f,
+        );
+        front.dist = [-0.05, 0.01, 0.0, 0.0, 0.0];
+        side.dist = [-0.04, 0.0, 0.0005, -0.0005, 0.0];
+        Calibration {
+            cameras: vec![front, side],
+        }
+    }
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+fn normalize(a: [f64; 3]) -> [f64; 3] {
+    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    [a[0] / n, a[1] / n, a[2] / n]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn target_projects_to_principal_point() {
+        let cal = Calibration::default_ur3e();
+        let c = crate::traj::Workspace::default().centre();
+        for cam in &cal.cameras {
+            let [u, v] = cam.project(c).unwrap();
+            assert!((u - cam.cx).abs() < 1e-9 && (v - cam.cy).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn image_axes_follow_opencv_convention() {
+        // front camera looks along +x from -x: base -y is image right, +z is image up.
+        let cal = Calibration::default_ur3e();
+        let cam = &cal.cameras[0];
+        let c = crate::traj::Workspace::default().centre();
+        let [u0, v0] = cam.project(c).unwrap();
+        let [u1, _] = cam.project([c[0], c[1] - 0.05, c[2]]).unwrap();
+        let [_, v2] = cam.project([c[0], c[1], c[2] + 0.05]).unwrap();
+        assert!(u1 > u0, "base -y should be to the right");
+        assert!(v2 < v0, "base +z should be up (smaller v)");
+        assert!(
+            cam.project([c[0] - 2.0, c[1], c[2]]).is_none(),
+            "behind the camera"
+        );
+    }
+
+    #[test]
+    fn distortion_matches_hand_computed_value() {
+        let mut cam = Camera::look_at("c", [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 100, 100.0);
+        cam.dist = [0.1, 0.01, 0.001, 0.002, 0.001];
+        // camera frame: z = base x, x = base -y, y = base -z
+        let p = [1.0, -0.2, -0.1];
+        let (x, y) = (0.2f64, 0.1f64);
+        let r2 = x * x + y * y;
+        let rad = 1.0 + 0.1 * r2 + 0.01 * r2 * r2 + 0.001 * r2 * r2 * r2;
+        let xd = x * rad + 2.0 * 0.001 * x * y + 0.002 * (r2 + 2.0 * x * x);
+        let yd = y * rad + 0.001 * (r2 + 2.0 * y * y) + 2.0 * 0.002 * x * y;
+        let [u, v] = cam.project(p).unwrap();
+        assert!((u - (100.0 * xd + 49.5)).abs() < 1e-9);
+        assert!((v - (100.0 * yd + 49.5)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn calibration_roundtrips_and_validates() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("calibration.json");
+        let cal = Calibration::default_ur3e();
+        cal.save(&p).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(text.contains("T_base_from_cam"));
+        assert_eq!(Calibration::load(&p).unwrap(), cal);
+        let mut one = cal.clone();
+        one.cameras.truncate(1);
+        one.save(&p).unwrap();
+        assert!(
+            Calibration::load(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("views 0 and 1")
+        );
+        let mut bad = cal.clone();
+        bad.cameras[1].t_base_from_cam[0][0] = 3.0;
+        bad.save(&p).unwrap();
+        assert!(
+            Calibration::load(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("orthonormal")
+        );
+    }
+}
