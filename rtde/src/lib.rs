@@ -1,5 +1,18 @@
 //! `s2s-rtde`: the Universal Robots Real-Time Data Exchange protocol (v2).
 //!
-//! (Being built under issue 3: codec, client, server building blocks and the
-//! servo contract shared by the controller and the simulator.)
+//! WIP (issue 3): codec, variable table, client, servo contract; the server
+//! building blocks follow.
 #![warn(missing_docs)]
+
+pub mod client;
+pub mod codec;
+pub mod recipe;
+pub mod seqlock;
+pub mod servo_contract;
+pub mod types;
+pub mod vars;
+
+pub use codec::{ControllerVersion, PackageType};
+pub use recipe::{InputRecipe, OutputRecipe};
+pub use types::{DataType, Value};
+pub use vars::{InputState, InputVar, OutputVar, RobotState};

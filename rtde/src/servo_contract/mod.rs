@@ -1,0 +1,475 @@
+//! The servo contract of `robot-contract.md`: the register map between the
+//! PC and the robot program, and the URScript program itself.
+//!
+//! The controller uploads [`SCRIPT`] (or [`ScriptParams::render`]) to port
+//! 30002 and writes the input registers; the simulator recognises the
+//! [`HEADER`] line and emulates the program on the same registers. Neither
+//! depends on the other: both depend on this module.
+//!
+//! | register | direction | constant |
+//! |---|---|---|
+//! | input_double 24–29 | PC → robot | [`TARGET_POSE`] (x y z rx ry rz) |
+//! | input_double 30 | PC → robot | [`GRIPPER_TARGET`] (m, 0 … 0.05) |
+//! | input_double 31–36 | PC → robot | [`HOME_Q`] (rad) |
+//! | input_double 37 | PC → robot | [`TRACK_MAX`] (m) |
+//! | input_int 24 | PC → robot | [`PC_HEARTBEAT`] (watchdog, ≥ 50 Hz robot time) |
+//! | input_int 25 | PC → robot | [`MODE`] ([`Mode`]) |
+//! | input_int 26 | PC → robot | [`COMMAND_SEQ`] |
+//! | input_int 27 | PC → robot | [`CONTROLLER_TICK`] (lockstep) |
+//! | output_int 24 | robot → PC | [`PROGRAM_HEARTBEAT`] |
+//! | output_int 25 | robot → PC | [`PROGRAM_STATE`] ([`ProgramState`]) |
+//! | output_int 26 | robot → PC | [`ACCEPTED_SEQ`] |
+//! | output_double 24 | robot → PC | [`GRIPPER_MEASURED`] (m) |
+//!
+//! ```
+//! use s2s_rtde::servo_contract::{self as sc, Mode};
+//! use s2s_rtde::InputState;
+//! let mut inputs = InputState::default();
+//! sc::TARGET_POSE[2].set(&mut inputs, 0.25);
+//! sc::MODE.set(&mut inputs, Mode::Servo as i32);
+//! assert_eq!(inputs.input_double_registers[26], 0.25);
+//! assert_eq!(sc::script_version(sc::SCRIPT), Some(sc::VERSION));
+//! ```
+
+use crate::vars::{InputState, InputVar, OutputVar, RegisterIndex, RobotState};
+
+/// The contract version (`# s2s-servo v1`).
+pub const VERSION: u32 = 1;
+/// The first line of the program.
+pub const HEADER: &str = "# s2s-servo v1";
+/// The URScript robot program, as uploaded to port 30002.
+pub const SCRIPT: &str = include_str!("s2s-servo.script");
+
+/// The contract version named by a program's first line (`# s2s-servo v<N>`),
+/// or `None` if the text is no s2s-servo program.
+pub fn script_version(text: &str) -> Option<u32> {
+    let first = text.lines().next()?.trim();
+    first.strip_prefix("# s2s-servo v")?.trim().parse().ok()
+}
+
+/// An `input_double_register_N` of the contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputDoubleReg {
+    /// Register number.
+    pub index: u8,
+    /// Wire name, for recipes.
+    pub name: &'static str,
+}
+
+/// An `input_int_register_N` of the contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputIntReg {
+    /// Register number.
+    pub index: u8,
+    /// Wire name, for recipes.
+    pub name: &'static str,
+}
+
+/// An `output_int_register_N` of the contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OutputIntReg {
+    /// Register number.
+    pub index: u8,
+    /// Wire name, for recipes.
+    pub name: &'static str,
+}
+
+/// An `output_double_register_N` of the contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OutputDoubleReg {
+    /// Register number.
+    pub index: u8,
+    /// Wire name, for recipes.
+    pub name: &'static str,
+}
+
+fn ri(index: u8) -> RegisterIndex {
+    // Every contract register is in 24..47 (checked by a unit test).
+    RegisterIndex::saturating(index)
+}
+
+impl InputDoubleReg {
+    /// The variable, for recipes.
+    pub fn var(self) -> InputVar {
+        InputVar::DoubleRegister(ri(self.index))
+    }
+    /// Reads it from an input state (PC side / simulator side).
+    pub fn get(self, s: &InputState) -> f64 {
+        s.input_double_registers[self.index as usize % 48]
+    }
+    /// Writes it into an input state.
+    pub fn set(self, s: &mut InputState, v: f64) {
+        s.input_double_registers[self.index as usize % 48] = v;
+    }
+}
+
+impl InputIntReg {
+    /// The variable, for recipes.
+    pub fn var(self) -> InputVar {
+        InputVar::IntRegister(ri(self.index))
+    }
+    /// Reads it from an input state.
+    pub fn get(self, s: &InputState) -> i32 {
+        s.input_int_registers[self.index as usize % 48]
+    }
+    /// Writes it into an input state.
+    pub fn set(self, s: &mut InputState, v: i32) {
+        s.input_int_registers[self.index as usize % 48] = v;
+    }
+}
+
+impl OutputIntReg {
+    /// The variable, for recipes.
+    pub fn var(self) -> OutputVar {
+        OutputVar::OutputIntRegister(ri(self.index))
+    }
+    /// Reads it from a robot state (PC side).
+    pub fn get(self, s: &RobotState) -> i32 {
+        s.output_int_registers[self.index as usize % 48]
+    }
+    /// Writes it into a robot state (simulator side).
+    pub fn set(self, s: &mut RobotState, v: i32) {
+        s.output_int_registers[self.index as usize % 48] = v;
+    }
+}
+
+impl OutputDoubleReg {
+    /// The variable, for recipes.
+    pub fn var(self) -> OutputVar {
+        OutputVar::OutputDoubleRegister(ri(self.index))
+    }
+    /// Reads it from a robot state.
+    pub fn get(self, s: &RobotState) -> f64 {
+        s.output_double_registers[self.index as usize % 48]
+    }
+    /// Writes it into a robot state.
+    pub fn set(self, s: &mut RobotState, v: f64) {
+        s.output_double_registers[self.index as usize % 48] = v;
+    }
+}
+
+macro_rules! idr {
+    ($n:literal) => {
+        InputDoubleReg {
+            index: $n,
+            name: concat!("input_double_register_", $n),
+        }
+    };
+}
+macro_rules! iir {
+    ($n:literal) => {
+        InputIntReg {
+            index: $n,
+            name: concat!("input_int_register_", $n),
+        }
+    };
+}
+
+/// input_double 24–29: target TCP pose x, y, z (m), rx, ry, rz (rotation vector).
+pub const TARGET_POSE: [InputDoubleReg; 6] =
+    [idr!(24), idr!(25), idr!(26), idr!(27), idr!(28), idr!(29)];
+/// input_double 30: gripper target opening, m (0 … 0.05).
+pub const GRIPPER_TARGET: InputDoubleReg = idr!(30);
+/// input_double 31–36: home joint configuration, rad.
+pub const HOME_Q: [InputDoubleReg; 6] =
+    [idr!(31), idr!(32), idr!(33), idr!(34), idr!(35), idr!(36)];
+/// input_double 37: `track_max`, the bound on |target − measured TCP| (m)
+/// applied by the program at servo rate.
+pub const TRACK_MAX: InputDoubleReg = idr!(37);
+/// input_int 24: PC heartbeat counter; the program's watchdog stops the arm
+/// when it goes stale.
+pub const PC_HEARTBEAT: InputIntReg = iir!(24);
+/// input_int 25: mode ([`Mode`]).
+pub const MODE: InputIntReg = iir!(25);
+/// input_int 26: command sequence number; a mode change counts once echoed
+/// in [`ACCEPTED_SEQ`].
+pub const COMMAND_SEQ: InputIntReg = iir!(26);
+/// input_int 27: the controller's tick counter (lockstep simulation).
+pub const CONTROLLER_TICK: InputIntReg = iir!(27);
+/// output_int 24: program heartbeat, +1 every program cycle.
+pub const PROGRAM_HEARTBEAT: OutputIntReg = OutputIntReg {
+    index: 24,
+    name: "output_int_register_24",
+};
+/// output_int 25: program state ([`ProgramState`]).
+pub const PROGRAM_STATE: OutputIntReg = OutputIntReg {
+    index: 25,
+    name: "output_int_register_25",
+};
+/// output_int 26: last accepted command sequence number.
+pub const ACCEPTED_SEQ: OutputIntReg = OutputIntReg {
+    index: 26,
+    name: "output_int_register_26",
+};
+/// output_double 24: gripper measured opening, m.
+pub const GRIPPER_MEASURED: OutputDoubleReg = OutputDoubleReg {
+    index: 24,
+    name: "output_double_register_24",
+};
+
+/// The watchdog frequency the program arms on [`PC_HEARTBEAT`] (Hz).
+pub const WATCHDOG_HZ: f64 = 10.0;
+/// The rate at which the PC must send its heartbeat, in robot time (Hz).
+pub const PC_HEARTBEAT_MIN_HZ: f64 = 50.0;
+/// Gripper opening range, m.
+pub const GRIPPER_RANGE: (f64, f64) = (0.0, 0.05);
+/// servoj period of the program (s).
+pub const SERVO_T: f64 = 0.002;
+
+/// Every input register the PC writes, in one recipe (18 fields).
+pub const COMMAND_INPUTS: [&str; 18] = [
+    TARGET_POSE[0].name,
+    TARGET_POSE[1].name,
+    TARGET_POSE[2].name,
+    TARGET_POSE[3].name,
+    TARGET_POSE[4].name,
+    TARGET_POSE[5].name,
+    GRIPPER_TARGET.name,
+    HOME_Q[0].name,
+    HOME_Q[1].name,
+    HOME_Q[2].name,
+    HOME_Q[3].name,
+    HOME_Q[4].name,
+    HOME_Q[5].name,
+    TRACK_MAX.name,
+    PC_HEARTBEAT.name,
+    MODE.name,
+    COMMAND_SEQ.name,
+    CONTROLLER_TICK.name,
+];
+
+/// The program's output registers, for an output recipe.
+pub const STATUS_OUTPUTS: [&str; 4] = [
+    PROGRAM_HEARTBEAT.name,
+    PROGRAM_STATE.name,
+    ACCEPTED_SEQ.name,
+    GRIPPER_MEASURED.name,
+];
+
+/// input_int 25: what the program should do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(i32)]
+pub enum Mode {
+    /// 0: stay where you are.
+    Hold = 0,
+    /// 1: servo to the target pose (step bounded by `track_max`).
+    Servo = 1,
+    /// 2: joint move to the home configuration.
+    MoveHome = 2,
+    /// 3: stop the program.
+    StopProgram = 3,
+}
+
+impl TryFrom<i32> for Mode {
+    type Error = i32;
+    fn try_from(v: i32) -> Result<Self, i32> {
+        Ok(match v {
+            0 => Mode::Hold,
+            1 => Mode::Servo,
+            2 => Mode::MoveHome,
+            3 => Mode::StopProgram,
+            other => return Err(other),
+        })
+    }
+}
+
+/// output_int 25: what the program is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(i32)]
+pub enum ProgramState {
+    /// 0: started, no command yet (or stopped).
+    Idle = 0,
+    /// 1: holding position.
+    Holding = 1,
+    /// 2: servoing to the target.
+    Servoing = 2,
+    /// 3: moving home.
+    MovingHome = 3,
+    /// 4: at home.
+    AtHome = 4,
+    /// 5: fault (e.g. no IK solution); holds until a new command.
+    Fault = 5,
+}
+
+impl TryFrom<i32> for ProgramState {
+    type Error = i32;
+    fn try_from(v: i32) -> Result<Self, i32> {
+        Ok(match v {
+            0 => ProgramState::Idle,
+            1 => ProgramState::Holding,
+            2 => ProgramState::Servoing,
+            3 => ProgramState::MovingHome,
+            4 => ProgramState::AtHome,
+            5 => ProgramState::Fault,
+            other => return Err(other),
+        })
+    }
+}
+
+/// The program's tunable parameters (the `global S2S_*` lines of [`SCRIPT`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScriptParams {
+    /// TCP offset along the flange z axis, m (Hand-E ≈ 0.15).
+    pub tcp_length: f64,
+    /// servoj lookahead time, s (0.03 … 0.2).
+    pub lookahead: f64,
+    /// servoj gain (100 … 2000).
+    pub gain: f64,
+    /// Joint speed of the home move, rad/s.
+    pub home_speed: f64,
+    /// Deceleration of hold/stop, rad/s².
+    pub hold_decel: f64,
+}
+
+impl Default for ScriptParams {
+    fn default() -> Self {
+        ScriptParams {
+            tcp_length: 0.15,
+            lookahead: 0.1,
+            gain: 300.0,
+            home_speed: 0.5,
+            hold_decel: 3.0,
+        }
+    }
+}
+
+/// A parameter out of the range the robot accepts.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("script parameter {name} = {value} is outside {min} … {max}")]
+pub struct ScriptRenderError {
+    /// The parameter.
+    pub name: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// Lowest allowed.
+    pub min: f64,
+    /// Highest allowed.
+    pub max: f64,
+}
+
+impl ScriptParams {
+    /// The program text with these parameters.
+    pub fn render(&self) -> Result<String, ScriptRenderError> {
+        let checks: [(&'static str, f64, f64, f64); 5] = [
+            ("tcp_length", self.tcp_length, 0.0, 0.5),
+            ("lookahead", self.lookahead, 0.03, 0.2),
+            ("gain", self.gain, 100.0, 2000.0),
+            ("home_speed", self.home_speed, 0.01, 3.0),
+            ("hold_decel", self.hold_decel, 0.1, 20.0),
+        ];
+        for (name, value, min, max) in checks {
+            if !(value >= min && value <= max) {
+                return Err(ScriptRenderError {
+                    name,
+                    value,
+                    min,
+                    max,
+                });
+            }
+        }
+        let mut out = String::with_capacity(SCRIPT.len() + 64);
+        for line in SCRIPT.lines() {
+            let replaced = match line.trim_start().split(" = ").next() {
+                Some("global S2S_TCP_LENGTH") => Some(("S2S_TCP_LENGTH", self.tcp_length)),
+                Some("global S2S_LOOKAHEAD") => Some(("S2S_LOOKAHEAD", self.lookahead)),
+                Some("global S2S_GAIN") => Some(("S2S_GAIN", self.gain)),
+                Some("global S2S_HOME_SPEED") => Some(("S2S_HOME_SPEED", self.home_speed)),
+                Some("global S2S_HOLD_DECEL") => Some(("S2S_HOLD_DECEL", self.hold_decel)),
+                _ => None,
+            };
+            match replaced {
+                Some((name, v)) => out.push_str(&format!("  global {name} = {v:?}")),
+                None => out.push_str(line),
+            }
+            out.push('\n');
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn script_has_header_and_contract() {
+        assert!(SCRIPT.starts_with(HEADER));
+        assert_eq!(script_version(SCRIPT), Some(1));
+        assert_eq!(script_version("def x():\nend"), None);
+        for needle in [
+            "rtde_set_watchdog(\"input_int_register_24\"",
+            "get_inverse_kin(",
+            "servoj(",
+            "set_tcp(",
+            "get_actual_tcp_pose()",
+            "write_output_integer_register(24",
+            "write_output_integer_register(25",
+            "write_output_integer_register(26",
+            "write_output_float_register(24",
+            "read_input_float_reg(30)",
+            "read_input_float_reg(37)",
+            "read_input_integer_reg(25)",
+            "read_input_integer_reg(26)",
+        ] {
+            assert!(SCRIPT.contains(needle), "{needle}");
+        }
+        // every def/thread/if/while is closed (a cheap structural check)
+        let opens = SCRIPT
+            .lines()
+            .map(|l| l.split('#').next().unwrap_or("").trim())
+            .filter(|l| {
+                l.starts_with("def ")
+                    || l.starts_with("thread ")
+                    || l.starts_with("if ")
+                    || l.starts_with("while ")
+            })
+            .count();
+        let ends = SCRIPT.lines().filter(|l| l.trim() == "end").count();
+        assert_eq!(opens, ends);
+    }
+
+    #[test]
+    fn registers_match_their_names() {
+        for r in TARGET_POSE
+            .iter()
+            .chain(&HOME_Q)
+            .chain([&GRIPPER_TARGET, &TRACK_MAX])
+        {
+            assert_eq!(r.var().to_string(), r.name);
+            assert!((24..48).contains(&r.index));
+        }
+        for r in [PC_HEARTBEAT, MODE, COMMAND_SEQ, CONTROLLER_TICK] {
+            assert_eq!(r.var().to_string(), r.name);
+        }
+        for r in [PROGRAM_HEARTBEAT, PROGRAM_STATE, ACCEPTED_SEQ] {
+            assert_eq!(r.var().to_string(), r.name);
+        }
+        assert_eq!(GRIPPER_MEASURED.var().to_string(), GRIPPER_MEASURED.name);
+        for n in COMMAND_INPUTS.iter() {
+            assert!(InputVar::from_name(n).is_some());
+        }
+        for n in STATUS_OUTPUTS.iter() {
+            assert!(OutputVar::from_name(n).is_some());
+        }
+    }
+
+    #[test]
+    fn render_rewrites_parameters_only() {
+        let p = ScriptParams {
+            gain: 500.0,
+            ..Default::default()
+        };
+        let s = p.render().unwrap();
+        assert!(s.starts_with(HEADER));
+        assert!(s.contains("  global S2S_GAIN = 500.0\n"));
+        assert_eq!(s.lines().count(), SCRIPT.lines().count());
+        assert!(
+            ScriptParams {
+                lookahead: 1.0,
+                ..Default::default()
+            }
+            .render()
+            .is_err()
+        );
+    }
+}
