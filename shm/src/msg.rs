@@ -1,0 +1,329 @@
+//! The message types. Every struct is `#[repr(C)]` with explicit padding so
+//! that there is no implicit padding anywhere (the layout test checks that the
+//! size equals the sum of the field sizes); all numbers are native-endian
+//! (little-endian on x86_64/aarch64). Enums travel as `u32`/`u8` with the
+//! values documented here and in `shm/LAYOUT.md`.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::flags::{FaultFlags, LimitFlags, StatusFlags};
+
+/// One observation per controller tick, published before the controller waits
+/// for the answering [`Action`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("s2s::Observation/v1")]
+#[repr(C)]
+pub struct Observation {
+    /// Observation sequence number, strictly increasing over the controller's
+    /// life (never reused across episodes). An [`Action`] answers one `seq`.
+    pub seq: u64,
+    /// Controller tick number that produced this observation.
+    pub tick: u64,
+    /// Robot controller time (RTDE `timestamp`), s.
+    pub robot_time_s: f64,
+    /// Controller CLOCK_MONOTONIC when published, ns.
+    pub mono_ns: u64,
+    /// Episode id (starts at 1, +1 on every reset).
+    pub episode_id: u64,
+    /// Step within the episode (0 on the first observation after a reset).
+    pub episode_step: u32,
+    /// [`StatusFlags`] bits.
+    pub status_flags: u32,
+    /// Measured TCP pose in the base frame: x, y, z (m), rx, ry, rz (rotation vector).
+    pub tcp_pose: [f64; 6],
+    /// Measured TCP velocity (m/s, rad/s).
+    pub tcp_speed: [f64; 6],
+    /// Measured TCP force/torque (N, Nm).
+    pub tcp_force: [f64; 6],
+    /// Joint positions (rad).
+    pub q: [f64; 6],
+    /// Joint velocities (rad/s).
+    pub qd: [f64; 6],
+    /// The target the controller last commanded (x, y, z, m).
+    pub target_xyz: [f64; 3],
+    /// Measured gripper opening (m).
+    pub gripper_opening: f64,
+    /// Reward of the transition into this observation (1.0 on success).
+    pub reward: f64,
+    /// The action executed on the previous tick after the safety filter:
+    /// Δx, Δy, Δz (m), gripper opening target (m). Zeros on hold.
+    pub last_action: [f64; 4],
+    /// 1 when the task succeeded (DI 0): the episode is over.
+    pub terminal: u8,
+    /// 1 when the step limit was reached: the episode is over.
+    pub truncated: u8,
+    /// [`ControllerState`] as u8.
+    pub state: u8,
+    /// Padding, always zero.
+    pub _pad: [u8; 5],
+}
+
+impl Observation {
+    /// The status bits.
+    pub fn status(&self) -> StatusFlags {
+        StatusFlags(self.status_flags)
+    }
+}
+
+/// The learner's answer to one [`Observation`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("s2s::Action/v1")]
+#[repr(C)]
+pub struct Action {
+    /// The [`Observation::seq`] this action answers. Only an action answering
+    /// the current observation is executed; anything else counts as stale.
+    pub obs_seq: u64,
+    /// Policy version that produced it (opaque to the controller, recorded).
+    pub policy_version: u64,
+    /// Step of the TCP target, m, base frame.
+    pub delta_xyz: [f64; 3],
+    /// Absolute gripper opening target, m (0 … 0.05).
+    pub gripper: f64,
+}
+
+/// One record per tick: what was proposed, what was executed and why.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("s2s::StepRecord/v1")]
+#[repr(C)]
+pub struct StepRecord {
+    /// Controller tick number.
+    pub tick: u64,
+    /// The observation published this tick.
+    pub obs_seq: u64,
+    /// `obs_seq` of the action received this tick (0: none).
+    pub action_obs_seq: u64,
+    /// `policy_version` of that action (0: none).
+    pub policy_version: u64,
+    /// Episode id.
+    pub episode_id: u64,
+    /// Step within the episode of the observation.
+    pub episode_step: u32,
+    /// [`LimitFlags`] bits: every limit that fired this tick.
+    pub limit_flags: u32,
+    /// Proposed action Δx, Δy, Δz, gripper (as received; zeros if none).
+    pub proposed: [f64; 4],
+    /// Executed action after the safety filter (Δ actually applied, gripper target).
+    pub executed: [f64; 4],
+    /// Commanded target after this tick (x, y, z, m).
+    pub target_xyz: [f64; 3],
+    /// Measured TCP position at the start of the tick.
+    pub measured_xyz: [f64; 3],
+    /// Tick deadline on the controller clock (ns; robot time in ns in robot-clock modes).
+    pub deadline_ns: u64,
+    /// Wake-up lateness after the deadline, ns (wall clock).
+    pub wake_late_ns: u64,
+    /// Observation publish → action receipt, ns (0 if none arrived).
+    pub action_wait_ns: u64,
+    /// Compute time of the tick excluding the wait for the action, ns.
+    pub cycle_ns: u64,
+    /// Whole periods skipped before this tick (overrun).
+    pub skipped_periods: u32,
+    /// [`ControllerState`] after the tick, as u8.
+    pub state: u8,
+    /// Padding, always zero.
+    pub _pad: [u8; 3],
+}
+
+impl StepRecord {
+    /// The limit bits.
+    pub fn limits(&self) -> LimitFlags {
+        LimitFlags(self.limit_flags)
+    }
+}
+
+/// Published every tick (history 1, so late subscribers get the latest):
+/// state, the limits and rate in force, counters.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("s2s::ControllerStatus/v1")]
+#[repr(C)]
+pub struct ControllerStatus {
+    /// CLOCK_MONOTONIC at publish, ns.
+    pub mono_ns: u64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Whole periods skipped on overruns.
+    pub missed_periods: u64,
+    /// Ticks held for lack of a fresh action.
+    pub holds: u64,
+    /// Fault entries.
+    pub faults: u64,
+    /// Stale actions seen (answering an old observation).
+    pub stale_actions: u64,
+    /// Episode id.
+    pub episode_id: u64,
+    /// Step within the episode.
+    pub episode_step: u32,
+    /// Step limit per episode (0: none).
+    pub max_episode_steps: u32,
+    /// [`ControllerState`] as u32.
+    pub state: u32,
+    /// [`FaultFlags`] bits: why it is (or last was) in fault.
+    pub fault_flags: u32,
+    /// [`StepMode`] as u32.
+    pub step_mode: u32,
+    /// 1 when the learner may clear faults.
+    pub allow_learner_clear: u32,
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// Deadline for the action after the observation, s (robot time in robot-clock modes).
+    pub action_deadline_s: f64,
+    /// Step limit per axis x, y, z, m per tick.
+    pub step_max_axis: [f64; 3],
+    /// Step limit on the Euclidean norm, m per tick.
+    pub step_max_norm: f64,
+    /// Workspace box minimum corner (x, y, z), m, base frame.
+    pub box_min: [f64; 3],
+    /// Workspace box maximum corner (x, y, z), m.
+    pub box_max: [f64; 3],
+    /// Floor for the target z, m.
+    pub z_min: f64,
+    /// Gripper range, m.
+    pub gripper_min: f64,
+    /// Gripper range, m.
+    pub gripper_max: f64,
+    /// Gripper target change limit, m per tick.
+    pub gripper_step_max: f64,
+    /// TCP offset along flange z, m.
+    pub tcp_length: f64,
+    /// Home joint configuration, rad.
+    pub home_q: [f64; 6],
+    /// Wake-up lateness p99 so far, ns.
+    pub late_p99_ns: u64,
+    /// Wake-up lateness max so far, ns.
+    pub late_max_ns: u64,
+    /// Commands accepted.
+    pub commands_accepted: u64,
+    /// Commands refused (e.g. a learner clear without `allow_learner_clear`).
+    pub commands_refused: u64,
+}
+
+impl ControllerStatus {
+    /// The fault bits.
+    pub fn faults(&self) -> FaultFlags {
+        FaultFlags(self.fault_flags)
+    }
+}
+
+/// A command to the controller, from the operator (`s2s-controller ctl`) or a learner.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("s2s::Command/v1")]
+#[repr(C)]
+pub struct Command {
+    /// Sender's sequence number (for its own matching in the status).
+    pub seq: u64,
+    /// [`CommandKind`] as u32.
+    pub kind: u32,
+    /// [`CommandSource`] as u32.
+    pub source: u32,
+}
+
+impl Command {
+    /// A command of `kind` from `source`.
+    pub fn new(seq: u64, kind: CommandKind, source: CommandSource) -> Self {
+        Self {
+            seq,
+            kind: kind as u32,
+            source: source as u32,
+        }
+    }
+}
+
+/// What a [`Command`] asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum CommandKind {
+    /// Move home, reset the scene, start a new episode.
+    ResetEpisode = 1,
+    /// Clear a fault (operator always; learner only with `allow_learner_clear`).
+    ClearFault = 2,
+    /// Stop motion and the robot program; latched until clear-fault.
+    Stop = 3,
+    /// Move home (mode 2) without starting a new episode.
+    Home = 4,
+}
+
+impl CommandKind {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            1 => Self::ResetEpisode,
+            2 => Self::ClearFault,
+            3 => Self::Stop,
+            4 => Self::Home,
+            _ => return None,
+        })
+    }
+}
+
+/// Who sent a [`Command`]. Self-declared: the shared-memory segment is not a
+/// security boundary; it only lets the controller apply `allow_learner_clear`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum CommandSource {
+    /// `s2s-controller ctl` (a person).
+    Operator = 1,
+    /// A learner process.
+    Learner = 2,
+}
+
+impl CommandSource {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            1 => Self::Operator,
+            2 => Self::Learner,
+            _ => return None,
+        })
+    }
+}
+
+/// The controller's state machine state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum ControllerState {
+    /// Connecting, uploading the program, waiting for its heartbeat.
+    #[default]
+    Starting = 0,
+    /// Healthy, holding (no fresh action).
+    Hold = 1,
+    /// Streaming targets (mode servo).
+    Servo = 2,
+    /// Episode reset: moving home (mode 2).
+    Homing = 3,
+    /// Episode reset: waiting for the scene reset.
+    SceneReset = 4,
+    /// Robot fault: no motion until an explicit clear.
+    Fault = 5,
+    /// Stopped by a Stop command: no motion until an explicit clear.
+    Stopped = 6,
+    /// Clearing a fault (unlock / replay, waiting for health).
+    Recovering = 7,
+}
+
+impl ControllerState {
+    /// Decodes the wire value.
+    pub fn from_u8(v: u8) -> Option<Self> {
+        Some(match v {
+            0 => Self::Starting,
+            1 => Self::Hold,
+            2 => Self::Servo,
+            3 => Self::Homing,
+            4 => Self::SceneReset,
+            5 => Self::Fault,
+            6 => Self::Stopped,
+            7 => Self::Recovering,
+            _ => return None,
+        })
+    }
+}
+
+/// How an over-limit step is handled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u32)]
+pub enum StepMode {
+    /// Scale the step down to the limit (keeps direction). Default.
+    #[default]
+    Clamp = 0,
+    /// Do not move the arm on an over-limit step.
+    Reject = 1,
+}
