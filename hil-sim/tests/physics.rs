@@ -1,0 +1,343 @@
+//! Model and behaviour tests of the simulated UR3e (no network).
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use s2s_hil_sim::kin;
+use s2s_hil_sim::model::Task;
+use s2s_hil_sim::program::{ProgramState, ServoProgram, reg};
+use s2s_hil_sim::sim::{Sim, SimConfig, StopCause};
+use s2s_hil_sim::state::{Registers, SafetyMode, runtime_state};
+
+fn sim(task: Task) -> Sim {
+    Sim::new(SimConfig {
+        task,
+        ..SimConfig::default()
+    })
+    .expect("model loads")
+}
+
+const PROGRAM: &str = "# s2s-servo v1\ndef s2s_servo():\n  set_tcp(p[0, 0, 0.15, 0, 0, 0])\n  rtde_set_watchdog(\"input_int_register_24\", 10, \"stop\")\n  servoj(q, t=0.002, lookahead_time=0.05, gain=300)\nend\n";
+
+/// A PC stand-in: heartbeat, mode, sequence, target.
+struct Pc {
+    regs: Registers,
+}
+
+impl Pc {
+    fn new(sim: &Sim) -> Self {
+        let mut regs = Registers::default();
+        let tcp = kin::to_ur_pose(&sim.tcp_pose());
+        regs.double[reg::IN_TARGET..reg::IN_TARGET + 6].copy_from_slice(&tcp);
+        regs.double[reg::IN_TRACK_MAX] = 0.02;
+        regs.double[reg::IN_GRIPPER] = 0.05;
+        regs.double[reg::IN_HOME..reg::IN_HOME + 6].copy_from_slice(&sim.home());
+        Self { regs }
+    }
+
+    fn set_mode(&mut self, mode: i32) {
+        self.regs.int[reg::IN_MODE] = mode;
+        self.regs.int[reg::IN_SEQ] += 1;
+    }
+
+    fn set_target(&mut self, xyz: [f64; 3]) {
+        self.regs.double[reg::IN_TARGET..reg::IN_TARGET + 3].copy_from_slice(&xyz);
+    }
+
+    fn run(&mut self, sim: &mut Sim, seconds: f64) {
+        let n = (seconds / 0.002).round() as usize;
+        for _ in 0..n {
+            self.regs.int[reg::IN_HEARTBEAT] = self.regs.int[reg::IN_HEARTBEAT].wrapping_add(1);
+            sim.set_inputs(&self.regs);
+            sim.step();
+        }
+    }
+}
+
+fn start(sim: &mut Sim) -> Pc {
+    let pc = Pc::new(sim);
+    sim.set_inputs(&pc.regs);
+    sim.start_program(ServoProgram::parse(PROGRAM).unwrap())
+        .expect("starts");
+    pc
+}
+
+#[test]
+fn flange_at_zero_matches_published_position() {
+    let mut s = sim(Task::Empty);
+    let mut q0 = [0.0; 6];
+    // Bypass the servo: set qpos directly and run forward kinematics.
+    s_set_q(&mut s, &q0);
+    let p = s.flange_pose().translation.vector;
+    assert!(
+        (p - Vector3::new(-0.45675, -0.22315, 0.0665)).norm() < 1e-12,
+        "{p}"
+    );
+    q0[0] = 0.0;
+    let _ = q0;
+}
+
+fn s_set_q(s: &mut Sim, q: &[f64; 6]) {
+    // Test hook: teleport the arm.
+    s.teleport(q);
+}
+
+#[test]
+fn mujoco_kinematics_equal_dh_over_random_configurations() {
+    let mut s = sim(Task::Empty);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut worst_p: f64 = 0.0;
+    let mut worst_r: f64 = 0.0;
+    for _ in 0..500 {
+        let mut q = [0.0; 6];
+        for (i, v) in q.iter_mut().enumerate() {
+            let lim = kin::Q_LIMIT[i];
+            *v = rng.random_range(-lim..lim);
+        }
+        s_set_q(&mut s, &q);
+        let mj = s.flange_pose();
+        let dh = kin::fk_flange(&q);
+        worst_p = worst_p.max((mj.translation.vector - dh.translation.vector).norm());
+        worst_r = worst_r.max(mj.rotation.angle_to(&dh.rotation));
+    }
+    assert!(worst_p < 1e-9, "position error {worst_p:e}");
+    assert!(worst_r < 1e-9, "rotation error {worst_r:e}");
+}
+
+#[test]
+fn home_points_the_tool_down() {
+    let s = sim(Task::Empty);
+    let tcp = s.tcp_pose();
+    let z = tcp.rotation * Vector3::z();
+    assert!((z - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-6, "{z}");
+    assert!((tcp.translation.vector - Vector3::new(-0.30, -0.10, 0.25)).norm() < 1e-6);
+}
+
+#[test]
+fn trapezoid_is_reachable_with_the_tool_down() {
+    let s = sim(Task::Empty);
+    let down = UnitQuaternion::from_scaled_axis(Vector3::new(std::f64::consts::PI, 0.0, 0.0));
+    for (x, y) in [
+        (-0.20, -0.20),
+        (-0.20, 0.0),
+        (-0.40, -0.225),
+        (-0.40, 0.025),
+    ] {
+        let t = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(x, y, 0.03), down);
+        kin::ik(&t, &s.home(), 0.15).unwrap_or_else(|e| panic!("({x}, {y}): {e}"));
+    }
+}
+
+#[test]
+fn arm_holds_home_against_gravity() {
+    let mut s = sim(Task::Empty);
+    let p0 = s.tcp_pose().translation.vector;
+    for _ in 0..1000 {
+        s.step();
+    }
+    let p1 = s.tcp_pose().translation.vector;
+    assert!((p1 - p0).norm() < 1e-3, "drifted {}", (p1 - p0).norm());
+    assert_eq!(s.safety_mode(), SafetyMode::Normal);
+}
+
+#[test]
+fn servo_tracks_targets_in_free_space() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.set_mode(1);
+    pc.set_target([-0.25, -0.05, 0.20]);
+    pc.run(&mut s, 3.0);
+    let p = s.tcp_pose().translation.vector;
+    let err = (p - Vector3::new(-0.25, -0.05, 0.20)).norm();
+    assert!(err < 0.003, "tracking error {err}");
+    assert_eq!(
+        s.outputs().int[reg::OUT_STATE],
+        ProgramState::Servoing as i32
+    );
+    assert_eq!(s.outputs().int[reg::OUT_SEQ], pc.regs.int[reg::IN_SEQ]);
+    assert!(s.outputs().int[reg::OUT_HEARTBEAT] > 1000);
+    assert_eq!(s.safety_mode(), SafetyMode::Normal);
+}
+
+#[test]
+fn track_max_bounds_the_step() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_TRACK_MAX] = 0.005;
+    pc.set_mode(1);
+    pc.set_target([-0.30, -0.10, 0.10]);
+    let mut worst: f64 = 0.0;
+    for _ in 0..200 {
+        pc.run(&mut s, 0.002);
+        let st = s.state(0.0);
+        let d = (st.target_tcp_pose[2] - st.actual_tcp_pose[2]).abs();
+        worst = worst.max(d);
+    }
+    assert!(worst < 0.0055, "target ran {worst} m ahead");
+}
+
+#[test]
+fn pressing_the_button_latches_di0_until_reset() {
+    let mut s = sim(Task::ButtonPress);
+    let [bx, by] = s.scene().main_xy;
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_GRIPPER] = 0.0;
+    pc.set_mode(1);
+    pc.set_target([bx, by, 0.10]);
+    pc.run(&mut s, 2.5);
+    assert!(!s.success());
+    // Cap top at 0.03 m; TCP is 1 cm above the finger tips.
+    pc.set_target([bx, by, 0.025]);
+    pc.run(&mut s, 2.0);
+    assert!(s.success(), "depth {}", s.scene().press_depth(s.data()));
+    assert_eq!(s.state(0.0).digital_inputs & 1, 1);
+    assert_eq!(s.safety_mode(), SafetyMode::Normal, "{:?}", s.stop_cause());
+    pc.set_target([bx, by, 0.10]);
+    pc.run(&mut s, 1.0);
+    assert!(s.success(), "latched after release");
+    s.reset_scene(Some(3));
+    assert!(!s.success());
+}
+
+#[test]
+fn pushing_into_the_table_raises_a_protective_stop() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_TRACK_MAX] = 0.2;
+    pc.set_mode(1);
+    pc.set_target([-0.30, -0.10, -0.10]);
+    pc.run(&mut s, 4.0);
+    assert_eq!(s.safety_mode(), SafetyMode::ProtectiveStop);
+    assert!(
+        matches!(s.stop_cause(), Some(StopCause::Force(_))),
+        "{:?}",
+        s.stop_cause()
+    );
+    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::Fault as i32);
+}
+
+#[test]
+fn injected_protective_stop_halts_and_unlock_waits_5_s() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.set_mode(1);
+    pc.set_target([-0.20, 0.0, 0.25]);
+    pc.run(&mut s, 0.3);
+    s.protective_stop(StopCause::Injected);
+    pc.run(&mut s, 0.3);
+    let p0 = s.tcp_pose().translation.vector;
+    pc.run(&mut s, 1.0);
+    let p1 = s.tcp_pose().translation.vector;
+    assert!(
+        (p1 - p0).norm() < 1e-3,
+        "moved {} after the stop",
+        (p1 - p0).norm()
+    );
+    assert_eq!(s.state(0.0).safety_mode as i32, 3);
+    assert!(s.unlock_protective_stop().is_err());
+    pc.run(&mut s, 4.0);
+    s.unlock_protective_stop().expect("after 5 s");
+    s.play().expect("replays");
+    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+}
+
+#[test]
+fn watchdog_stops_the_arm_when_the_pc_goes_silent() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.set_mode(1);
+    pc.set_target([-0.20, 0.0, 0.25]);
+    pc.run(&mut s, 0.2);
+    // Silence: inputs stay as they are.
+    for _ in 0..100 {
+        s.step();
+    }
+    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    let p0 = s.tcp_pose().translation.vector;
+    for _ in 0..500 {
+        s.step();
+    }
+    assert!((s.tcp_pose().translation.vector - p0).norm() < 2e-3);
+}
+
+#[test]
+fn nan_target_is_ignored_and_raises_a_protective_stop() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.set_mode(1);
+    pc.set_target([f64::NAN, 0.0, 0.2]);
+    pc.run(&mut s, 0.1);
+    assert_eq!(s.safety_mode(), SafetyMode::ProtectiveStop);
+    assert_eq!(s.stop_cause(), Some(StopCause::BadTarget));
+}
+
+#[test]
+fn home_move_reaches_home() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.set_mode(1);
+    pc.set_target([-0.22, -0.02, 0.22]);
+    pc.run(&mut s, 2.0);
+    pc.set_mode(2);
+    pc.run(&mut s, 4.0);
+    assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::AtHome as i32);
+    for (q, h) in s.q().iter().zip(s.home()) {
+        assert!((q - h).abs() < 2e-3);
+    }
+}
+
+#[test]
+fn gripper_moves_at_finite_speed() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_GRIPPER] = 0.0;
+    pc.set_mode(1);
+    pc.run(&mut s, 0.1);
+    let o = s.gripper_opening();
+    assert!(o > 0.05 - 0.15 * 0.1 - 0.002, "closed too fast: {o}");
+    pc.run(&mut s, 1.0);
+    assert!(s.gripper_opening() < 0.002, "{}", s.gripper_opening());
+    assert!((s.outputs().double[reg::OUT_GRIPPER] - s.gripper_opening()).abs() < 1e-3);
+}
+
+#[test]
+fn same_seed_and_commands_give_the_same_trajectory() {
+    let run = || {
+        let mut s = sim(Task::ButtonPress);
+        let mut pc = start(&mut s);
+        pc.set_mode(1);
+        pc.set_target([-0.25, -0.05, 0.15]);
+        pc.run(&mut s, 1.0);
+        (s.q(), s.scene().main_xy)
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn scene_randomisation_is_seeded_and_inside_the_trapezoid() {
+    let mut s = sim(Task::ButtonPress);
+    let mut seen = Vec::new();
+    for seed in 0..200 {
+        s.reset_scene(Some(seed));
+        let [x, y] = s.scene().main_xy;
+        let u = (-0.20 - x) / 0.20;
+        assert!((0.0..=1.0).contains(&u), "x {x}");
+        assert!((y + 0.10).abs() <= (0.20 + 0.05 * u) / 2.0 + 1e-12, "y {y}");
+        seen.push((x, y));
+    }
+    s.reset_scene(Some(17));
+    assert_eq!(s.scene().main_xy, [seen[17].0, seen[17].1]);
+}
+
+#[test]
+fn every_task_scene_loads_and_settles() {
+    for task in [Task::ToastPress, Task::PickPlace] {
+        let mut s = sim(task);
+        for _ in 0..500 {
+            s.step();
+        }
+        assert_eq!(s.safety_mode(), SafetyMode::Normal, "{task:?}");
+        assert!(!s.success(), "{task:?}");
+    }
+}
