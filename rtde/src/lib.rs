@@ -8,6 +8,7 @@ pub mod client;
 pub mod codec;
 pub mod recipe;
 pub mod seqlock;
+pub mod server;
 pub mod servo_contract;
 pub mod types;
 pub mod vars;
