@@ -1,61 +1,47 @@
-//! Emulation of the servo robot program (`# s2s-servo v1`) and its register
-//! semantics (robot-contract.md).
+//! Emulation of the servo robot program (`# s2s-servo v1`,
+//! `s2s_rtde::servo_contract::SCRIPT`) and its register semantics.
 //!
 //! The script port hands the program text to [`ServoProgram::parse`]; the
 //! simulator then runs [`ServoProgram::cycle`] once per 2 ms, as the real
-//! program's loop does on the controller.
+//! program's `while True:` loop does on the controller. The logic mirrors
+//! the script line by line: a command is accepted when its sequence number
+//! changes (mode 0–3), echoed in output_int 26; hold = `stopj`, servo = bound
+//! to `track_max` + IK + `servoj`, home = per-joint rate-limited `servoj`
+//! from the target joints, mode 3 ends the program. The watchdog
+//! (`rtde_set_watchdog("input_int_register_24", S2S_WATCHDOG_HZ, "stop")`)
+//! stops the program when input_int 24 stops changing.
 
 use crate::state::Registers;
+use s2s_rtde::servo_contract as sc;
+pub use s2s_rtde::servo_contract::{Mode, ProgramState};
 
-/// The header line a program must start with.
-pub const HEADER_PREFIX: &str = "# s2s-servo v";
-/// The program version this simulator emulates.
-pub const SUPPORTED_VERSION: u32 = 1;
-
-/// Register numbers of the servo contract.
+/// Register numbers of the servo contract (from `s2s_rtde::servo_contract`).
 pub mod reg {
+    use s2s_rtde::servo_contract as sc;
     /// input_double 24–26 target position, 27–29 rotation vector.
-    pub const IN_TARGET: usize = 24;
+    pub const IN_TARGET: usize = sc::TARGET_POSE[0].index as usize;
     /// input_double 30: gripper opening (m).
-    pub const IN_GRIPPER: usize = 30;
+    pub const IN_GRIPPER: usize = sc::GRIPPER_TARGET.index as usize;
     /// input_double 31–36: home joints.
-    pub const IN_HOME: usize = 31;
+    pub const IN_HOME: usize = sc::HOME_Q[0].index as usize;
     /// input_double 37: track_max.
-    pub const IN_TRACK_MAX: usize = 37;
+    pub const IN_TRACK_MAX: usize = sc::TRACK_MAX.index as usize;
     /// input_int 24: PC heartbeat.
-    pub const IN_HEARTBEAT: usize = 24;
+    pub const IN_HEARTBEAT: usize = sc::PC_HEARTBEAT.index as usize;
     /// input_int 25: mode.
-    pub const IN_MODE: usize = 25;
+    pub const IN_MODE: usize = sc::MODE.index as usize;
     /// input_int 26: command sequence number.
-    pub const IN_SEQ: usize = 26;
+    pub const IN_SEQ: usize = sc::COMMAND_SEQ.index as usize;
     /// input_int 27: controller tick (lockstep).
-    pub const IN_TICK: usize = 27;
+    pub const IN_TICK: usize = sc::CONTROLLER_TICK.index as usize;
     /// output_int 24: program heartbeat.
-    pub const OUT_HEARTBEAT: usize = 24;
+    pub const OUT_HEARTBEAT: usize = sc::PROGRAM_HEARTBEAT.index as usize;
     /// output_int 25: program state.
-    pub const OUT_STATE: usize = 25;
+    pub const OUT_STATE: usize = sc::PROGRAM_STATE.index as usize;
     /// output_int 26: accepted sequence number.
-    pub const OUT_SEQ: usize = 26;
+    pub const OUT_SEQ: usize = sc::ACCEPTED_SEQ.index as usize;
     /// output_double 24: gripper opening.
-    pub const OUT_GRIPPER: usize = 24;
-}
-
-/// `output_int_register_25` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(i32)]
-pub enum ProgramState {
-    /// Idle (not started / stopped normally).
-    Idle = 0,
-    /// Holding.
-    Holding = 1,
-    /// Servoing.
-    Servoing = 2,
-    /// Moving home.
-    MovingHome = 3,
-    /// At home.
-    AtHome = 4,
-    /// Fault (safety stop or watchdog).
-    Fault = 5,
+    pub const OUT_GRIPPER: usize = sc::GRIPPER_MEASURED.index as usize;
 }
 
 /// Why a program text was refused.
@@ -68,27 +54,25 @@ pub enum ProgramParseError {
     NotServoProgram(String),
     /// A servo program of another version.
     #[error("refused: servo program version {0} is not emulated (this simulator emulates v1)")]
-    Version(String),
+    Version(u32),
 }
 
 /// What the program asks the motion layer for this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
-    /// Nothing new.
+    /// Nothing new (keep the current motion).
     None,
-    /// Hold here (entering mode 0).
-    Hold,
-    /// Servo towards a target.
+    /// `stopj(decel)`: decelerate and hold.
+    Stop,
+    /// Servo towards a target (bound, IK, servoj).
     Servo {
         /// Target TCP pose.
         pose: [f64; 6],
         /// Bound on target − measured distance.
         track_max: f64,
-        /// Gripper opening, if valid.
-        gripper: Option<f64>,
     },
-    /// Joint move home (entering mode 2).
-    Home([f64; 6]),
+    /// servoj to a joint configuration (home move step).
+    ServoJoints([f64; 6]),
     /// The program ended (mode 3).
     Exit,
     /// The watchdog fired: the program stopped.
@@ -98,82 +82,75 @@ pub enum Command {
 /// The emulated servo program.
 #[derive(Debug, Clone)]
 pub struct ServoProgram {
-    /// `set_tcp` length found in the text (m).
-    pub tcp_length: Option<f64>,
-    /// servoj lookahead_time (s).
+    /// `S2S_TCP_LENGTH` (m).
+    pub tcp_length: f64,
+    /// `S2S_LOOKAHEAD` (s).
     pub lookahead: f64,
-    /// servoj gain.
+    /// `S2S_GAIN`.
     pub gain: f64,
-    /// Watchdog minimum frequency (Hz).
+    /// `S2S_HOME_SPEED` (rad/s).
+    pub home_speed: f64,
+    /// `S2S_HOLD_DECEL` (rad/s²).
+    pub hold_decel: f64,
+    /// `S2S_WATCHDOG_HZ`.
     pub watchdog_hz: f64,
+    /// When false the watchdog is judged by [`ServoProgram::feed_tick`]
+    /// (lockstep) instead of robot time.
+    pub watchdog_in_robot_time: bool,
     running: bool,
     mode: i32,
+    accepted_seq: i32,
+    faulted: bool,
+    state: ProgramState,
     heartbeat: i32,
     last_pc_heartbeat: i32,
     last_pc_heartbeat_t: f64,
-    home_reached: bool,
-    /// Why it last stopped.
-    pub end_state: ProgramState,
+    tick_heartbeat: i32,
 }
 
-fn number_after(text: &str, key: &str) -> Option<f64> {
-    let i = text.find(key)? + key.len();
-    let rest = text[i..].trim_start().strip_prefix('=')?.trim_start();
-    let end = rest
-        .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == 'e' || c == '+'))
-        .unwrap_or(rest.len());
-    rest[..end].parse().ok()
+/// Value of a `  global NAME = value` parameter line.
+fn global_param(text: &str, name: &str) -> Option<f64> {
+    text.lines().find_map(|l| {
+        let rest = l
+            .trim()
+            .strip_prefix("global ")?
+            .trim_start()
+            .strip_prefix(name)?;
+        rest.trim_start().strip_prefix('=')?.trim().parse().ok()
+    })
 }
 
 impl ServoProgram {
     /// Recognises the servo program; refuses anything else.
     pub fn parse(text: &str) -> Result<Self, ProgramParseError> {
-        let first = text
-            .lines()
-            .map(str::trim)
-            .find(|l| !l.is_empty())
-            .unwrap_or("");
-        let Some(ver) = first.strip_prefix(HEADER_PREFIX) else {
+        let text = text.trim_start();
+        let Some(version) = sc::script_version(text) else {
+            let first = text.lines().next().unwrap_or("");
             return Err(ProgramParseError::NotServoProgram(
                 first.chars().take(80).collect(),
             ));
         };
-        let ver = ver.trim();
-        if ver.parse::<u32>().ok() != Some(SUPPORTED_VERSION) {
-            return Err(ProgramParseError::Version(ver.to_string()));
+        if version != sc::VERSION {
+            return Err(ProgramParseError::Version(version));
         }
-        // set_tcp(p[0, 0, 0.15, 0, 0, 0]): the z entry, when literal.
-        let tcp_length = text.find("set_tcp(p[").and_then(|i| {
-            let rest = &text[i + "set_tcp(p[".len()..];
-            let end = rest.find(']')?;
-            let v: Vec<f64> = rest[..end]
-                .split(',')
-                .filter_map(|s| s.trim().parse().ok())
-                .collect();
-            (v.len() == 6).then(|| v[2])
-        });
-        let watchdog_hz = text
-            .find("rtde_set_watchdog(")
-            .and_then(|i| {
-                let rest = &text[i..];
-                let a = rest.find(',')? + 1;
-                let rest = &rest[a..];
-                let b = rest.find(',')?;
-                rest[..b].trim().parse().ok()
-            })
-            .unwrap_or(10.0);
+        let d = sc::ScriptParams::default();
         Ok(Self {
-            tcp_length,
-            lookahead: number_after(text, "lookahead_time").unwrap_or(0.1),
-            gain: number_after(text, "gain").unwrap_or(300.0),
-            watchdog_hz,
+            tcp_length: global_param(text, "S2S_TCP_LENGTH").unwrap_or(d.tcp_length),
+            lookahead: global_param(text, "S2S_LOOKAHEAD").unwrap_or(d.lookahead),
+            gain: global_param(text, "S2S_GAIN").unwrap_or(d.gain),
+            home_speed: global_param(text, "S2S_HOME_SPEED").unwrap_or(d.home_speed),
+            hold_decel: global_param(text, "S2S_HOLD_DECEL").unwrap_or(d.hold_decel),
+            watchdog_hz: global_param(text, "S2S_WATCHDOG_HZ").unwrap_or(sc::WATCHDOG_HZ),
+            watchdog_in_robot_time: true,
             running: false,
-            mode: -1,
+            mode: 0,
+            accepted_seq: 0,
+            faulted: false,
+            state: ProgramState::Idle,
             heartbeat: 0,
             last_pc_heartbeat: 0,
             last_pc_heartbeat_t: 0.0,
-            home_reached: false,
-            end_state: ProgramState::Idle,
+            tick_heartbeat: 0,
         })
     }
 
@@ -182,28 +159,58 @@ impl ServoProgram {
         self.running
     }
 
-    /// Starts (or restarts) the program at robot time `t`.
-    pub fn start(&mut self, t: f64, inputs: &Registers) {
+    /// The program state it last wrote (output_int 25).
+    pub fn state(&self) -> ProgramState {
+        self.state
+    }
+
+    /// Starts (or restarts) the program at robot time `t`: the script's
+    /// globals start from scratch.
+    pub fn start(&mut self, t: f64, inputs: &Registers, outputs: &mut Registers) {
         self.running = true;
-        self.mode = -1;
+        self.mode = 0;
+        self.accepted_seq = 0;
+        self.faulted = false;
+        self.state = ProgramState::Idle;
+        self.heartbeat = 0;
         self.last_pc_heartbeat = inputs.int[reg::IN_HEARTBEAT];
         self.last_pc_heartbeat_t = t;
-        self.home_reached = false;
+        self.tick_heartbeat = self.last_pc_heartbeat;
+        outputs.int[reg::OUT_HEARTBEAT] = 0;
+        outputs.int[reg::OUT_STATE] = ProgramState::Idle as i32;
+        outputs.int[reg::OUT_SEQ] = 0;
     }
 
-    /// Stops the program, recording why.
-    pub fn stop(&mut self, why: ProgramState) {
+    /// Stops the program; `state` is what output_int 25 is left at.
+    pub fn stop(&mut self, state: ProgramState, outputs: &mut Registers) {
         self.running = false;
-        self.end_state = why;
+        self.state = state;
+        outputs.int[reg::OUT_STATE] = state as i32;
     }
 
-    /// The motion layer reports that the home move ended at home.
-    pub fn reached_home(&mut self) {
-        self.home_reached = true;
+    /// Lockstep watchdog: called when the controller's tick moved on; the
+    /// PC heartbeat must have changed since the previous tick.
+    pub fn feed_tick(&mut self, inputs: &Registers, outputs: &mut Registers) -> bool {
+        if !self.running {
+            return true;
+        }
+        let hb = inputs.int[reg::IN_HEARTBEAT];
+        let alive = hb != self.tick_heartbeat;
+        self.tick_heartbeat = hb;
+        if !alive {
+            self.stop(ProgramState::Fault, outputs);
+        }
+        alive
     }
 
-    /// One program cycle: watchdog, mode, registers.
-    pub fn cycle(&mut self, t: f64, inputs: &Registers, outputs: &mut Registers) -> Command {
+    /// One program cycle. `q_target` is `get_target_joint_positions()`.
+    pub fn cycle(
+        &mut self,
+        t: f64,
+        inputs: &Registers,
+        outputs: &mut Registers,
+        q_target: &[f64; 6],
+    ) -> Command {
         if !self.running {
             return Command::None;
         }
@@ -211,62 +218,81 @@ impl ServoProgram {
         if hb != self.last_pc_heartbeat {
             self.last_pc_heartbeat = hb;
             self.last_pc_heartbeat_t = t;
-        } else if t - self.last_pc_heartbeat_t > 1.0 / self.watchdog_hz.max(1e-3) {
-            self.stop(ProgramState::Fault);
-            outputs.int[reg::OUT_STATE] = ProgramState::Fault as i32;
+        } else if self.watchdog_in_robot_time
+            && t - self.last_pc_heartbeat_t > 1.0 / self.watchdog_hz.max(1e-3) + 1e-9
+        {
+            self.stop(ProgramState::Fault, outputs);
             return Command::WatchdogStop;
         }
-        self.heartbeat = self.heartbeat.wrapping_add(1);
+        self.heartbeat += 1;
+        if self.heartbeat > 2_000_000_000 {
+            self.heartbeat = 1;
+        }
         outputs.int[reg::OUT_HEARTBEAT] = self.heartbeat;
-        let mode = inputs.int[reg::IN_MODE];
-        let entering = mode != self.mode;
-        self.mode = mode;
-        outputs.int[reg::OUT_SEQ] = inputs.int[reg::IN_SEQ];
-        let d = &inputs.double;
-        match mode {
-            1 => {
-                outputs.int[reg::OUT_STATE] = ProgramState::Servoing as i32;
-                let mut pose = [0.0; 6];
-                pose.copy_from_slice(&d[reg::IN_TARGET..reg::IN_TARGET + 6]);
-                let g = d[reg::IN_GRIPPER];
-                Command::Servo {
-                    pose,
-                    track_max: d[reg::IN_TRACK_MAX],
-                    gripper: g
-                        .is_finite()
-                        .then(|| g.clamp(0.0, crate::model::GRIPPER_STROKE)),
-                }
-            }
-            2 => {
-                if entering {
-                    self.home_reached = false;
-                    let mut q = [0.0; 6];
-                    q.copy_from_slice(&d[reg::IN_HOME..reg::IN_HOME + 6]);
-                    outputs.int[reg::OUT_STATE] = ProgramState::MovingHome as i32;
-                    Command::Home(q)
-                } else {
-                    outputs.int[reg::OUT_STATE] = if self.home_reached {
-                        ProgramState::AtHome
-                    } else {
-                        ProgramState::MovingHome
-                    } as i32;
-                    Command::None
-                }
-            }
-            3 => {
-                self.stop(ProgramState::Idle);
-                outputs.int[reg::OUT_STATE] = ProgramState::Idle as i32;
-                Command::Exit
-            }
-            _ => {
-                outputs.int[reg::OUT_STATE] = ProgramState::Holding as i32;
-                if entering {
-                    Command::Hold
-                } else {
-                    Command::None
-                }
+
+        let seq = inputs.int[reg::IN_SEQ];
+        if seq != self.accepted_seq {
+            let m = inputs.int[reg::IN_MODE];
+            if (0..=3).contains(&m) {
+                self.mode = m;
+                self.accepted_seq = seq;
+                self.faulted = false;
+                outputs.int[reg::OUT_SEQ] = seq;
             }
         }
+        let d = &inputs.double;
+        let prev = self.state;
+        let (state, cmd) = if self.mode == Mode::StopProgram as i32 {
+            self.stop(ProgramState::Idle, outputs);
+            return Command::Exit;
+        } else if self.faulted {
+            (ProgramState::Fault, Command::None)
+        } else if self.mode == Mode::Servo as i32 {
+            let mut pose = [0.0; 6];
+            pose.copy_from_slice(&d[reg::IN_TARGET..reg::IN_TARGET + 6]);
+            let track_max = d[reg::IN_TRACK_MAX];
+            (
+                ProgramState::Servoing,
+                Command::Servo {
+                    pose,
+                    track_max: if track_max < 0.0 { 0.0 } else { track_max },
+                },
+            )
+        } else if self.mode == Mode::MoveHome as i32 {
+            let step = self.home_speed * sc::SERVO_T;
+            let mut err: f64 = 0.0;
+            let mut qn = [0.0; 6];
+            for i in 0..6 {
+                let e = d[reg::IN_HOME + i] - q_target[i];
+                err = err.max(e.abs());
+                qn[i] = q_target[i] + e.clamp(-step, step);
+            }
+            let state = if err < 0.001 {
+                ProgramState::AtHome
+            } else {
+                ProgramState::MovingHome
+            };
+            (state, Command::ServoJoints(qn))
+        } else if self.mode == Mode::Hold as i32 && self.accepted_seq != 0 {
+            let cmd = if prev != ProgramState::Holding {
+                Command::Stop
+            } else {
+                Command::None
+            };
+            (ProgramState::Holding, cmd)
+        } else {
+            (ProgramState::Idle, Command::None)
+        };
+        self.state = state;
+        outputs.int[reg::OUT_STATE] = state as i32;
+        cmd
+    }
+
+    /// The IK had no solution: the program faults until a new command.
+    pub fn fault(&mut self, outputs: &mut Registers) {
+        self.faulted = true;
+        self.state = ProgramState::Fault;
+        outputs.int[reg::OUT_STATE] = ProgramState::Fault as i32;
     }
 }
 
@@ -276,14 +302,20 @@ mod tests {
 
     #[test]
     fn parses_header_tcp_and_watchdog() {
-        let p = ServoProgram::parse(
-            "# s2s-servo v1\ndef s2s():\n set_tcp(p[0, 0, 0.16, 0, 0, 0])\n rtde_set_watchdog(\"input_int_register_24\", 20, \"stop\")\n servoj(q, t=0.002, lookahead_time=0.05, gain=500)\nend\n",
-        )
-        .expect("parses");
-        assert_eq!(p.tcp_length, Some(0.16));
-        assert_eq!(p.watchdog_hz, 20.0);
+        let text = sc::ScriptParams {
+            tcp_length: 0.16,
+            lookahead: 0.05,
+            gain: 500.0,
+            ..Default::default()
+        }
+        .render()
+        .unwrap();
+        let p = ServoProgram::parse(&text).expect("parses");
+        assert_eq!(p.tcp_length, 0.16);
+        assert_eq!(p.watchdog_hz, 10.0);
         assert_eq!(p.lookahead, 0.05);
         assert_eq!(p.gain, 500.0);
+        assert_eq!(p.home_speed, 0.5);
     }
 
     #[test]
@@ -293,21 +325,25 @@ mod tests {
             Err(ProgramParseError::NotServoProgram(_))
         ));
         assert!(matches!(
-            ServoProgram::parse("# s2s-servo v2\n"),
+            ServoProgram::parse("# s2s-servo v2\nend\n"),
             Err(ProgramParseError::Version(_))
         ));
     }
 
     #[test]
     fn watchdog_stops_when_heartbeat_is_stale() {
-        let mut p = ServoProgram::parse("# s2s-servo v1\n").unwrap();
+        let mut p = ServoProgram::parse(sc::SCRIPT).unwrap();
         let mut i = Registers::default();
         let mut o = Registers::default();
-        p.start(0.0, &i);
+        let q = [0.0; 6];
+        p.start(0.0, &i, &mut o);
         i.int[reg::IN_HEARTBEAT] = 1;
-        assert_eq!(p.cycle(0.05, &i, &mut o), Command::Hold);
-        assert_eq!(p.cycle(0.14, &i, &mut o), Command::None);
-        assert_eq!(p.cycle(0.16, &i, &mut o), Command::WatchdogStop);
+        i.int[reg::IN_SEQ] = 1;
+        assert_eq!(p.cycle(0.05, &i, &mut o, &q), Command::Stop);
+        assert_eq!(o.int[reg::OUT_SEQ], 1);
+        assert_eq!(p.cycle(0.14, &i, &mut o, &q), Command::None);
+        assert_eq!(o.int[reg::OUT_STATE], ProgramState::Holding as i32);
+        assert_eq!(p.cycle(0.16, &i, &mut o, &q), Command::WatchdogStop);
         assert!(!p.running());
         assert_eq!(o.int[reg::OUT_STATE], ProgramState::Fault as i32);
     }

@@ -9,7 +9,7 @@
 
 use crate::kin::{self, Q_LIMIT, QD_LIMIT};
 use crate::model::{self, GRIPPER_STROKE, Task};
-use crate::program::{ProgramState, ServoProgram};
+use crate::program::{Command, ProgramState, ServoProgram, reg};
 use crate::scene::Scene;
 use crate::state::{Registers, RobotMode, RobotState, SafetyMode, runtime_state};
 use mujoco_rs::mujoco_c;
@@ -25,10 +25,6 @@ pub const DEFAULT_FORCE_LIMIT: f64 = 150.0;
 pub const UNLOCK_DELAY: f64 = 5.0;
 /// Joint acceleration limit of the servo reference (rad/s²).
 pub const QDD_LIMIT: f64 = 15.0;
-/// Speed and acceleration of the home move (rad/s, rad/s²).
-pub const HOME_SPEED: f64 = 1.05;
-/// Acceleration of the home move.
-pub const HOME_ACCEL: f64 = 1.4;
 
 /// The default home configuration used at start: TCP about
 /// (−0.30, −0.10, 0.25) m, tool pointing down (rotation vector (π, 0, 0)).
@@ -107,13 +103,8 @@ enum Motion {
     Hold,
     /// servoj-like tracking of a joint command.
     Servo { q_cmd: [f64; 6] },
-    /// Quintic joint move to `to`.
-    Move {
-        from: [f64; 6],
-        to: [f64; 6],
-        t0: f64,
-        duration: f64,
-    },
+    /// `stopj(decel)`: decelerate to rest, then hold.
+    Stopping { decel: f64 },
 }
 
 /// Gripper (Hand-E-like) state.
@@ -187,6 +178,9 @@ pub struct Sim {
     q_ref: [f64; 6],
     qd_ref: [f64; 6],
     qdd_ref: [f64; 6],
+    /// Last servoj command (get_target_joint_positions).
+    q_cmd_last: [f64; 6],
+    cmd_valid: bool,
     gripper: Gripper,
     program: Option<ServoProgram>,
     inputs: Registers,
@@ -260,6 +254,8 @@ impl Sim {
             q_ref: home,
             qd_ref: [0.0; 6],
             qdd_ref: [0.0; 6],
+            q_cmd_last: home,
+            cmd_valid: false,
             gripper: Gripper::new(),
             program: None,
             inputs: Registers::default(),
@@ -443,6 +439,8 @@ impl Sim {
             *v = 0.0;
         }
         self.q_ref = home;
+        self.q_cmd_last = home;
+        self.cmd_valid = false;
         self.qd_ref = [0.0; 6];
         self.qdd_ref = [0.0; 6];
         self.motion = Motion::Hold;
@@ -519,14 +517,15 @@ impl Sim {
         if let Some(p) = &mut self.program
             && p.running()
         {
-            p.stop(ProgramState::Fault);
-            self.outputs.int[25] = ProgramState::Fault as i32;
+            p.stop(ProgramState::Fault, &mut self.outputs);
         }
         self.hold_here();
     }
 
     fn hold_here(&mut self) {
         self.q_ref = self.q();
+        self.q_cmd_last = self.q_ref;
+        self.cmd_valid = false;
         self.qd_ref = [0.0; 6];
         self.qdd_ref = [0.0; 6];
         self.motion = Motion::Hold;
@@ -547,7 +546,7 @@ impl Sim {
     /// Dashboard `power off`.
     pub fn power_off(&mut self) {
         if let Some(p) = &mut self.program {
-            p.stop(ProgramState::Idle);
+            p.stop(ProgramState::Idle, &mut self.outputs);
         }
         self.robot_mode = RobotMode::PowerOff;
         self.hold_here();
@@ -575,12 +574,14 @@ impl Sim {
             self.program = Some(program);
             return Err("robot is in a safety stop");
         }
-        program.start(self.time(), &self.inputs);
-        if let Some(tcp) = program.tcp_length {
-            self.tcp_length = tcp;
-        }
+        program.start(self.time(), &self.inputs, &mut self.outputs);
+        self.tcp_length = program.tcp_length;
+        // The program's gripper thread: SET ACT 1, GTO 1, SPE 255, FOR 50.
+        self.gripper.activated = true;
+        self.gripper.go = true;
+        self.gripper.speed = 255;
+        self.gripper.force = 50;
         self.program = Some(program);
-        self.outputs.int[25] = ProgramState::Idle as i32;
         self.hold_here();
         Ok(())
     }
@@ -601,9 +602,8 @@ impl Sim {
     pub fn stop_program(&mut self) -> bool {
         match &mut self.program {
             Some(p) if p.running() => {
-                p.stop(ProgramState::Idle);
-                self.outputs.int[25] = ProgramState::Idle as i32;
-                self.hold_here();
+                p.stop(ProgramState::Idle, &mut self.outputs);
+                self.motion = Motion::Stopping { decel: 3.0 };
                 true
             }
             _ => false,
@@ -614,7 +614,7 @@ impl Sim {
     pub fn step(&mut self) {
         let t = self.time();
         self.program_cycle(t);
-        self.update_reference(t);
+        self.update_reference();
         self.update_gripper();
 
         // SAFETY: the model and data belong together; step1/step2 only read
@@ -678,51 +678,34 @@ impl Sim {
         if !p.running() {
             return;
         }
-        let cmd = p.cycle(t, &self.inputs, &mut self.outputs);
-        let gripper_opening = self.gripper_opening();
-        self.outputs.double[24] = gripper_opening;
-        use crate::program::Command;
+        let decel = p.hold_decel;
+        // get_target_joint_positions(): the last servoj command.
+        let cmd = p.cycle(t, &self.inputs, &mut self.outputs, &self.q_cmd_last);
+        // The program's gripper thread: input_double 30 → SET POS, GET POS →
+        // output_double 24 (quantised like the URCap's 0…255).
+        let g = self.inputs.double[reg::IN_GRIPPER];
+        if g.is_finite() {
+            self.gripper.pos_request = Gripper::pos_of_opening(g.clamp(0.0, GRIPPER_STROKE));
+        }
+        let measured = Gripper::pos_of_opening(self.gripper_opening()) as f64;
+        self.outputs.double[reg::OUT_GRIPPER] = GRIPPER_STROKE * (255.0 - measured) / 255.0;
         match cmd {
             Command::None => {}
             Command::WatchdogStop => {
-                let t = self.time();
                 self.push_event(format!(
                     "watchdog: input_int_register_24 stale at t={t:.3} s, program stopped"
                 ));
-                self.hold_here();
+                self.motion = Motion::Stopping { decel: 10.0 };
             }
-            Command::Exit => self.hold_here(),
-            Command::Hold => self.hold_here(),
-            Command::Home(q) => {
+            Command::Exit | Command::Stop => self.motion = Motion::Stopping { decel },
+            Command::ServoJoints(q) => {
                 if q.iter().any(|v| !v.is_finite()) {
                     self.protective_stop(StopCause::BadTarget);
                     return;
                 }
-                let from = self.q();
-                let mut duration: f64 = 0.05;
-                for i in 0..6 {
-                    let d = (q[i] - from[i]).abs();
-                    duration = duration
-                        .max(1.875 * d / HOME_SPEED)
-                        .max((5.7735 * d / HOME_ACCEL).sqrt());
-                }
-                self.motion = Motion::Move {
-                    from,
-                    to: q,
-                    t0: t,
-                    duration,
-                };
+                self.motion = Motion::Servo { q_cmd: q };
             }
-            Command::Servo {
-                pose,
-                track_max,
-                gripper,
-            } => {
-                if let Some(g) = gripper {
-                    self.gripper.pos_request = Gripper::pos_of_opening(g);
-                }
-                self.servo_target(&pose, track_max);
-            }
+            Command::Servo { pose, track_max } => self.servo_target(&pose, track_max),
         }
     }
 
@@ -747,7 +730,7 @@ impl Sim {
         }
     }
 
-    fn update_reference(&mut self, t: f64) {
+    fn update_reference(&mut self) {
         if self.robot_mode != RobotMode::Running || self.safety != SafetyMode::Normal {
             // Brakes / stopped: hold where the stop happened.
             self.qd_ref = [0.0; 6];
@@ -758,8 +741,14 @@ impl Sim {
             Motion::Hold => {
                 self.qd_ref = [0.0; 6];
                 self.qdd_ref = [0.0; 6];
+                self.q_cmd_last = self.q_ref;
             }
             Motion::Servo { q_cmd } => {
+                // servoj emulation: the reference follows the command as a
+                // first-order lag with time constant lookahead_time (the
+                // "bounded spring" with track_max: steady speed ≈
+                // track_max / lookahead), within the joint speed and
+                // acceleration limits. The gain is not modelled beyond that.
                 let lookahead = self
                     .program
                     .as_ref()
@@ -774,28 +763,28 @@ impl Sim {
                     self.qd_ref[i] += a * DT;
                     self.q_ref[i] += self.qd_ref[i] * DT;
                 }
+                self.q_cmd_last = q_cmd;
+                self.cmd_valid = true;
             }
-            Motion::Move {
-                from,
-                to,
-                t0,
-                duration,
-            } => {
-                let s = ((t + DT - t0) / duration).clamp(0.0, 1.0);
-                let (p, v, a) = quintic(s);
+            Motion::Stopping { decel } => {
+                let mut moving = false;
                 for i in 0..6 {
-                    let d = to[i] - from[i];
-                    self.q_ref[i] = from[i] + d * p;
-                    self.qd_ref[i] = d * v / duration;
-                    self.qdd_ref[i] = d * a / (duration * duration);
+                    let dv = decel * DT;
+                    let v = self.qd_ref[i];
+                    let nv = if v.abs() <= dv {
+                        0.0
+                    } else {
+                        v - dv * v.signum()
+                    };
+                    self.qdd_ref[i] = (nv - v) / DT;
+                    self.qd_ref[i] = nv;
+                    self.q_ref[i] += nv * DT;
+                    moving |= nv != 0.0;
                 }
-                if s >= 1.0 {
-                    let q = self.q();
-                    let close = (0..6).all(|i| (q[i] - to[i]).abs() < 2e-3);
-                    if close && let Some(p) = &mut self.program {
-                        p.reached_home();
-                    }
+                if !moving {
+                    self.motion = Motion::Hold;
                 }
+                self.q_cmd_last = self.q_ref;
             }
         }
     }
@@ -909,15 +898,4 @@ impl Sim {
             execution_time,
         }
     }
-}
-
-/// Quintic blend 10s³ − 15s⁴ + 6s⁵ and its first two derivatives in s.
-fn quintic(s: f64) -> (f64, f64, f64) {
-    let s2 = s * s;
-    let s3 = s2 * s;
-    (
-        s3 * (10.0 - 15.0 * s + 6.0 * s2),
-        30.0 * s2 * (1.0 - s) * (1.0 - s),
-        60.0 * s * (1.0 - s) * (1.0 - 2.0 * s),
-    )
 }

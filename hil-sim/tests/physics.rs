@@ -17,7 +17,7 @@ fn sim(task: Task) -> Sim {
     .expect("model loads")
 }
 
-const PROGRAM: &str = "# s2s-servo v1\ndef s2s_servo():\n  set_tcp(p[0, 0, 0.15, 0, 0, 0])\n  rtde_set_watchdog(\"input_int_register_24\", 10, \"stop\")\n  servoj(q, t=0.002, lookahead_time=0.05, gain=300)\nend\n";
+const PROGRAM: &str = s2s_rtde::servo_contract::SCRIPT;
 
 /// A PC stand-in: heartbeat, mode, sequence, target.
 struct Pc {
