@@ -218,7 +218,7 @@ impl Calibration {
         let target = crate::traj::Workspace::default().centre();
         let d = 1.0;
         let el = 30f64.to_radians();
-        let f = 1050.0;
+        let f = 1000.0;
         let mut front = Camera::look_at(
             "front",
             [
@@ -340,3 +340,4 @@ mod tests {
         );
     }
 }
+

@@ -69,6 +69,14 @@ pub enum LearnerError {
         /// Why.
         msg: String,
     },
+    /// A plot could not be drawn.
+    #[error("plot {path}: {msg}")]
+    Plot {
+        /// The PNG file.
+        path: PathBuf,
+        /// What went wrong.
+        msg: String,
+    },
     /// An error from libtorch.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),

@@ -7,9 +7,11 @@ pub mod bspline;
 pub mod camera;
 pub mod dataset;
 pub mod error;
+pub mod eval;
 pub mod model;
 pub mod raster;
 pub mod sketch;
+pub mod train;
 pub mod traj;
 
 pub use error::{LearnerError, Result};

@@ -1,9 +1,20 @@
-//! `s2s-learner` binary.
+//! `s2s-learner` binary: dataset building, training, evaluation, generation.
+use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
+use s2s_learner::camera::Calibration;
+use s2s_learner::dataset::Dataset;
+use s2s_learner::raster::Style;
+use s2s_learner::traj::{self, RandomTrajConfig, Workspace};
+use s2s_learner::train::{RunOptions, TrainConfig};
+use s2s_learner::{eval, model::Generator, sketch};
+use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "s2s-learner", about = "Sketch-to-Skill learner")]
+#[command(name = "s2s-learner", about = "Sketch-to-Skill learner: sketch-to-3D trajectory generator")]
 struct Cli {
+    /// libtorch intra-op threads.
+    #[arg(long, global = true, default_value_t = 1)]
+    threads: i32,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -12,10 +23,179 @@ struct Cli {
 enum Cmd {
     /// Print what libtorch this binary runs on.
     Info,
+    /// Write the stand-in two-view calibration (until the simulator writes one).
+    WriteCalibration {
+        /// Output file.
+        #[arg(long, default_value = "calibration.json")]
+        out: PathBuf,
+    },
+    /// Build a dataset: random smooth trajectories, or windows of recorded play data.
+    BuildDataset {
+        /// Output dataset folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// calibration.json (default: the stand-in calibration).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Number of random trajectories (ignored with --play).
+        #[arg(long, default_value_t = 1000)]
+        n: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Colour-gradient sketches.
+        #[arg(long)]
+        gradient: bool,
+        /// Keep only paths that cross themselves in a sketch view.
+        #[arg(long)]
+        self_crossing: bool,
+        /// Workspace box min x,y,z (m).
+        #[arg(long, value_delimiter = ',', num_args = 3)]
+        box_min: Option<Vec<f64>>,
+        /// Workspace box max x,y,z (m).
+        #[arg(long, value_delimiter = ',', num_args = 3)]
+        box_max: Option<Vec<f64>>,
+        /// Play-data CSV files (t,x,y,z) instead of random trajectories.
+        #[arg(long, num_args = 1..)]
+        play: Vec<PathBuf>,
+        /// Play-data window, s.
+        #[arg(long, default_value_t = 4.0)]
+        window_s: f64,
+        /// Play-data window stride, s.
+        #[arg(long, default_value_t = 2.0)]
+        stride_s: f64,
+        /// Shortest play window path kept, m.
+        #[arg(long, default_value_t = 0.05)]
+        min_length: f64,
+    },
+    /// Train (or resume) a generator into a run folder.
+    Train {
+        /// Run folder (checkpoints, metrics.csv, model/).
+        #[arg(long)]
+        out: PathBuf,
+        /// Dataset folder (required unless --resume).
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Resume from the run folder's latest checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Epochs (paper: 200).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Batch size.
+        #[arg(long, default_value_t = 128)]
+        batch: usize,
+        /// Adam learning rate.
+        #[arg(long, default_value_t = 1e-3)]
+        lr: f64,
+        /// KL weight.
+        #[arg(long, default_value_t = 1e-4)]
+        kl_weight: f64,
+        /// Train the "without VAE" ablation (same encoder, no decoder/KL).
+        #[arg(long)]
+        no_vae: bool,
+        /// Validation fraction (the dataset's last samples).
+        #[arg(long, default_value_t = 0.2)]
+        val_frac: f64,
+        /// Probability of the paired augmentation per sample.
+        #[arg(long, default_value_t = 0.5)]
+        paired_aug_p: f64,
+        /// Image-only augmentation images per step, fraction of the batch.
+        #[arg(long, default_value_t = 0.5)]
+        image_aug_frac: f64,
+        /// Checkpoint every N steps.
+        #[arg(long, default_value_t = 50)]
+        ckpt_every: usize,
+        /// Validate every N steps.
+        #[arg(long, default_value_t = 100)]
+        eval_every: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Evaluate a model: synthetic and hand-drawn-like errors, timing; JSON report.
+    Evaluate {
+        /// Model folder (model.json + model.safetensors).
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset folder.
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Which samples: the validation split (last --val-frac) or all.
+        #[arg(long, default_value = "val")]
+        split: String,
+        /// Validation fraction used for --split val.
+        #[arg(long, default_value_t = 0.2)]
+        val_frac: f64,
+        /// Seed of the hand-drawn-like deformations.
+        #[arg(long, default_value_t = 123)]
+        seed: u64,
+        /// Write the report here (JSON).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write PNG plots into this folder.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
+    /// Generate m trajectories for one sketch pair (JSON polylines or two PNGs).
+    Generate {
+        /// Model folder.
+        #[arg(long)]
+        model: PathBuf,
+        /// calibration.json (default: the stand-in calibration).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// Sketch JSON file (per-view polylines).
+        #[arg(long, conflicts_with = "png")]
+        sketch: Option<PathBuf>,
+        /// Two PNG sketches, views 0 and 1.
+        #[arg(long, num_args = 2)]
+        png: Vec<PathBuf>,
+        /// Trajectories per sketch pair.
+        #[arg(long, default_value_t = 3)]
+        m: i64,
+        /// Latent noise scale (in units of the posterior σ).
+        #[arg(long, default_value_t = 1.0)]
+        noise: f64,
+        /// Make trajectory 0 the noise-free mean.
+        #[arg(long)]
+        include_mean: bool,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: i64,
+        /// Output JSON.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Export the generator as TorchScript (inputs a, b [1,3,64,64], eps [m,64]).
+    Export {
+        /// Model folder.
+        #[arg(long)]
+        model: PathBuf,
+        /// Output .pt file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn load_cal(p: &Option<PathBuf>) -> anyhow::Result<Calibration> {
+    Ok(match p {
+        Some(p) => Calibration::load(p)?,
+        None => Calibration::default_ur3e(),
+    })
 }
 
 fn main() -> anyhow::Result<()> {
-    match Cli::parse().cmd {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    tch::set_num_threads(cli.threads);
+    match cli.cmd {
         Cmd::Info => {
             let t = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]);
             println!(
@@ -24,6 +204,178 @@ fn main() -> anyhow::Result<()> {
                 tch::Cuda::is_available(),
                 t.sum(tch::Kind::Float).double_value(&[])
             );
+        }
+        Cmd::WriteCalibration { out } => {
+            Calibration::default_ur3e().save(&out)?;
+            println!("wrote {}", out.display());
+        }
+        Cmd::BuildDataset {
+            out,
+            calibration,
+            n,
+            seed,
+            gradient,
+            self_crossing,
+            box_min,
+            box_max,
+            play,
+            window_s,
+            stride_s,
+            min_length,
+        } => {
+            let cal = load_cal(&calibration)?;
+            let mut ws = Workspace::default();
+            if let Some(v) = box_min {
+                ws.min = [v[0], v[1], v[2]];
+            }
+            if let Some(v) = box_max {
+                ws.max = [v[0], v[1], v[2]];
+            }
+            ws.validate()?;
+            let style = Style::with_gradient(gradient);
+            let ds = if play.is_empty() {
+                let cfg = RandomTrajConfig {
+                    workspace: ws,
+                    self_crossing,
+                    min_cp: if self_crossing { 6 } else { 4 },
+                    max_cp: if self_crossing { 8 } else { 7 },
+                    ..Default::default()
+                };
+                Dataset::random(n, &cfg, &cal, style, seed)?
+            } else {
+                let recs = play
+                    .iter()
+                    .map(|p| traj::read_play_csv(p))
+                    .collect::<Result<Vec<_>, _>>()?;
+                Dataset::from_play(&recs, window_s, stride_s, min_length, ws, &cal, style)?
+            };
+            if ds.is_empty() {
+                bail!("no trajectories: nothing to write");
+            }
+            ds.save(&out)?;
+            println!("wrote {} samples to {}", ds.len(), out.display());
+        }
+        Cmd::Train {
+            out,
+            dataset,
+            resume,
+            epochs,
+            batch,
+            lr,
+            kl_weight,
+            no_vae,
+            val_frac,
+            paired_aug_p,
+            image_aug_frac,
+            ckpt_every,
+            eval_every,
+            seed,
+            quiet,
+        } => {
+            let cfg = if resume {
+                None
+            } else {
+                Some(TrainConfig {
+                    dataset: dataset.context("--dataset is required for a new run")?,
+                    val_frac,
+                    epochs: epochs.unwrap_or(200),
+                    batch,
+                    lr,
+                    kl_weight,
+                    paired_aug_p,
+                    image_aug_frac,
+                    ckpt_every,
+                    eval_every,
+                    seed,
+                    vae: !no_vae,
+                })
+            };
+            let opts = RunOptions {
+                resume,
+                stop_at_step: None,
+                progress: !quiet,
+                epochs: if resume { epochs } else { None },
+            };
+            let o = s2s_learner::train::train(&out, cfg, &opts)?;
+            println!(
+                "{} steps of {} done; {:.1} training samples/s this session; {}",
+                o.state.step,
+                o.total_steps,
+                o.samples_per_s,
+                match o.val {
+                    Some(v) => format!("val mean {:.2} mm, max {:.1} mm", v.mean_mm, v.max_mm),
+                    None => "no validation".into(),
+                }
+            );
+        }
+        Cmd::Evaluate {
+            model,
+            dataset,
+            split,
+            val_frac,
+            seed,
+            out,
+            plots,
+        } => {
+            let (_vs, g) = Generator::load(&model)?;
+            let ds = Dataset::load(&dataset)?;
+            let idx: Vec<usize> = match split.as_str() {
+                "val" => s2s_learner::train::split(ds.len(), val_frac).1,
+                "all" => (0..ds.len()).collect(),
+                other => bail!("--split {other}: use val or all"),
+            };
+            if idx.is_empty() {
+                bail!("no samples to evaluate");
+            }
+            let rep = eval::evaluate(&g, &ds, &idx, seed);
+            let text = serde_json::to_string_pretty(&rep)?;
+            println!("{text}");
+            if let Some(o) = out {
+                std::fs::write(&o, &text).with_context(|| o.display().to_string())?;
+            }
+            if let Some(dir) = plots {
+                eval::plots(&g, &ds, &idx, &dir, seed)?;
+                println!("plots in {}", dir.display());
+            }
+        }
+        Cmd::Generate {
+            model,
+            calibration,
+            sketch,
+            png,
+            m,
+            noise,
+            include_mean,
+            seed,
+            out,
+        } => {
+            let cal = load_cal(&calibration)?;
+            let (_vs, g) = Generator::load(&model)?;
+            let imgs = match (sketch, png.as_slice()) {
+                (Some(s), _) => {
+                    let f = sketch::SketchFile::load(&s)?;
+                    let pair = f.validate(&cal)?;
+                    if pair.gradient != g.cfg.gradient {
+                        bail!(
+                            "the sketch asks for gradient={} but the model was trained on gradient={}",
+                            pair.gradient,
+                            g.cfg.gradient
+                        );
+                    }
+                    pair.rasterize(&Style::with_gradient(g.cfg.gradient))
+                }
+                (None, [a, b]) => sketch::load_png_pair([a, b], &cal)?,
+                _ => bail!("give --sketch FILE or --png VIEW0 VIEW1"),
+            };
+            tch::manual_seed(seed);
+            let file = eval::generate_file(&g, &imgs, m, noise, include_mean);
+            file.save(&out)?;
+            println!("wrote {} trajectories to {}", m, out.display());
+        }
+        Cmd::Export { model, out } => {
+            let (mut vs, g) = Generator::load(&model)?;
+            g.export_torchscript(&mut vs, &out)?;
+            println!("wrote {}", out.display());
         }
     }
     Ok(())

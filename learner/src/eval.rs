@@ -1,0 +1,338 @@
+//! Evaluation (synthetic and hand-drawn-like errors, timing), generated
+//! trajectory files, and PNG plots.
+//!
+//! Generated-trajectory file (`generate`): JSON
+//! `{"frame": "base", "units": "m", "n_points": 100, "m": 3, "noise": 1.0,
+//! "gradient": false, "trajectories": [[[x, y, z], ...], ...]}` — `m`
+//! trajectories of `n_points` TCP positions, base frame, metres, evenly spaced
+//! in the spline parameter, start first.
+use crate::augment;
+use crate::dataset::{Dataset, IMG_BYTES};
+use crate::error::{LearnerError, Result, io_err, write_json};
+use crate::model::{Generator, images_f32_to_tensor, images_to_tensor};
+use crate::raster::{self, SKETCH_SIZE};
+use crate::train::{self, Errors};
+use crate::traj::N_TP;
+use plotters::prelude::*;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+use tch::{Kind, Tensor};
+
+/// A generated-trajectory file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GeneratedFile {
+    /// Always `"base"` (robot base frame).
+    pub frame: String,
+    /// Always `"m"`.
+    pub units: String,
+    /// Points per trajectory.
+    pub n_points: usize,
+    /// Number of trajectories.
+    pub m: usize,
+    /// Latent noise scale used.
+    pub noise: f64,
+    /// Sketch style of the model.
+    pub gradient: bool,
+    /// The trajectories.
+    pub trajectories: Vec<Vec<[f64; 3]>>,
+}
+
+impl GeneratedFile {
+    /// Writes the JSON file.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        write_json(path, self)
+    }
+}
+
+fn tensor_to_trajs(t: &Tensor) -> Vec<Vec<[f64; 3]>> {
+    let v: Vec<Vec<Vec<f32>>> = Vec::try_from(&t.to_kind(Kind::Float)).unwrap_or_default();
+    v.into_iter()
+        .map(|tr| tr.into_iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect())
+        .collect()
+}
+
+/// Generates `m` trajectories for a rasterised sketch pair (HWC u8).
+pub fn generate_file(g: &Generator, imgs: &[Vec<u8>; 2], m: i64, noise: f64, include_mean: bool) -> GeneratedFile {
+    let a = images_to_tensor(&imgs[0], 1);
+    let b = images_to_tensor(&imgs[1], 1);
+    let t = g.generate(&a, &b, m, noise, include_mean);
+    GeneratedFile {
+        frame: "base".into(),
+        units: "m".into(),
+        n_points: g.cfg.n_tp as usize,
+        m: m.max(0) as usize,
+        noise,
+        gradient: g.cfg.gradient,
+        trajectories: tensor_to_trajs(&t),
+    }
+}
+
+/// Timing of pair → m = 3 trajectories.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct Timing {
+    /// libtorch threads.
+    pub threads: i32,
+    /// Repetitions.
+    pub reps: usize,
+    /// Median ms (u8 images → 3 trajectories, incl. tensor conversion).
+    pub median_ms: f64,
+    /// 90th percentile ms.
+    pub p90_ms: f64,
+}
+
+/// The evaluation report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Model trained with the VAE.
+    pub vae: bool,
+    /// Model trained on gradient sketches.
+    pub gradient: bool,
+    /// Errors on the stored (synthetic) sketches.
+    pub synthetic: Errors,
+    /// Errors on hand-drawn-like deformations of the same sketches.
+    pub hand_drawn: Errors,
+    /// Generation timing.
+    pub timing: Timing,
+}
+
+/// The hand-drawn-like versions of samples `idx` (views 0, 1 as `[N,3,64,64]`).
+pub fn hand_drawn_tensors(ds: &Dataset, idx: &[usize], seed: u64) -> (Tensor, Tensor) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut v = [Vec::with_capacity(idx.len() * IMG_BYTES), Vec::with_capacity(idx.len() * IMG_BYTES)];
+    for &i in idx {
+        for (k, out) in v.iter_mut().enumerate() {
+            let (pts, style) = augment::hand_drawn(&ds.polyline(i, k), ds.meta.style.gradient, &mut rng);
+            out.extend(raster::rasterize_f32(&pts, &style, SKETCH_SIZE));
+        }
+    }
+    (images_f32_to_tensor(&v[0], idx.len()), images_f32_to_tensor(&v[1], idx.len()))
+}
+
+/// Measures pair → m = 3 generation on the first sample of `idx`.
+pub fn time_generation(g: &Generator, ds: &Dataset, i: usize, reps: usize) -> Timing {
+    let (ia, ib) = (ds.image(i, 0).to_vec(), ds.image(i, 1).to_vec());
+    let mut ms = Vec::with_capacity(reps);
+    for r in 0..reps + 5 {
+        let t0 = Instant::now();
+        let a = images_to_tensor(&ia, 1);
+        let b = images_to_tensor(&ib, 1);
+        let t = g.generate(&a, &b, 3, 1.0, false);
+        let _ = t.double_value(&[0, 0, 0]);
+        if r >= 5 {
+            ms.push(t0.elapsed().as_secs_f64() * 1000.0);
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    Timing {
+        threads: tch::get_num_threads(),
+        reps,
+        median_ms: ms[ms.len() / 2],
+        p90_ms: ms[(ms.len() * 9) / 10],
+    }
+}
+
+/// Full evaluation on samples `idx`.
+pub fn evaluate(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64) -> EvalReport {
+    let kl = 1e-4;
+    let synthetic = train::evaluate_dataset(g, ds, idx, kl);
+    let (a, b) = hand_drawn_tensors(ds, idx, seed);
+    let (_, _, gt) = train::batch_tensors(ds, idx);
+    let hand_drawn = train::evaluate_tensors(g, &a, &b, &gt, kl);
+    EvalReport {
+        vae: g.cfg.vae,
+        gradient: g.cfg.gradient,
+        synthetic,
+        hand_drawn,
+        timing: time_generation(g, ds, idx[0], 200),
+    }
+}
+
+fn plot_err(path: &Path) -> impl Fn(String) -> LearnerError + '_ {
+    move |msg| LearnerError::Plot {
+        path: path.to_path_buf(),
+        msg,
+    }
+}
+
+type Traj = Vec<[f64; 3]>;
+
+/// One 3D panel: ground truth (black, optional) and predictions (colours).
+struct Panel {
+    title: String,
+    gt: Option<Traj>,
+    preds: Vec<(Traj, RGBColor)>,
+}
+
+fn plot_panels(path: &Path, ds: &Dataset, panels: &[Panel], grid: (usize, usize), size: (u32, u32)) -> Result<()> {
+    let e = plot_err(path);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let ws = ds.meta.workspace;
+    let areas = root.split_evenly(grid);
+    for (area, p) in areas.iter().zip(panels) {
+        // plotters' y is up: plot (x, z, y) of the base frame
+        let mut chart = ChartBuilder::on(area)
+            .caption(&p.title, ("sans-serif", 16))
+            .margin(4)
+            .build_cartesian_3d(ws.min[0]..ws.max[0], ws.min[2]..ws.max[2], ws.min[1]..ws.max[1])
+            .map_err(|x| e(x.to_string()))?;
+        chart.with_projection(|mut pb| {
+            pb.yaw = 0.7;
+            pb.pitch = 0.35;
+            pb.scale = 0.8;
+            pb.into_matrix()
+        });
+        chart
+            .configure_axes()
+            .light_grid_style(BLACK.mix(0.08))
+            .max_light_lines(2)
+            .label_style(("sans-serif", 10))
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        let xyz = |q: &[f64; 3]| (q[0], q[2], q[1]);
+        if let Some(gt) = &p.gt {
+            chart
+                .draw_series(gt.iter().step_by(3).map(|q| Circle::new(xyz(q), 2, BLACK.filled())))
+                .map_err(|x| e(x.to_string()))?;
+        }
+        for (t, c) in &p.preds {
+            chart
+                .draw_series(LineSeries::new(t.iter().map(xyz), c.stroke_width(2)))
+                .map_err(|x| e(x.to_string()))?;
+            if let Some(s) = t.first() {
+                chart
+                    .draw_series(std::iter::once(Circle::new(xyz(s), 4, GREEN.filled())))
+                    .map_err(|x| e(x.to_string()))?;
+            }
+        }
+    }
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
+/// Tiles HWC u8 images (64×64) in a grid, upscaled ×`scale`, 2-px grey gaps.
+fn tile_png(path: &Path, rows: &[Vec<Vec<u8>>], scale: usize) -> Result<()> {
+    let s = SKETCH_SIZE;
+    let cols = rows.iter().map(|r| r.len()).max().unwrap_or(0);
+    let gap = 1;
+    let (w, h) = (cols * (s + gap), rows.len() * (s + gap));
+    let mut img = vec![96u8; w * h * 3];
+    for (r, row) in rows.iter().enumerate() {
+        for (c, tile) in row.iter().enumerate() {
+            for y in 0..s {
+                let o = ((r * (s + gap) + y) * w + c * (s + gap)) * 3;
+                img[o..o + s * 3].copy_from_slice(&tile[y * s * 3..(y + 1) * s * 3]);
+            }
+        }
+    }
+    raster::write_png(path, &img, w, h, scale)
+}
+
+fn tensor_images_u8(t: &Tensor) -> Vec<Vec<u8>> {
+    // [N,3,64,64] float → N × HWC u8
+    let hwc = (t.permute([0, 2, 3, 1]).contiguous() * 255.0).clamp(0.0, 255.0).to_kind(Kind::Uint8);
+    let n = hwc.size()[0];
+    (0..n).map(|i| Vec::<u8>::try_from(&hwc.get(i).flatten(0, -1)).unwrap_or_default()).collect()
+}
+
+/// Writes the PNG plots into `dir`:
+/// `traj_vs_gt.png` (6 samples: ground truth dots, generated line),
+/// `hand_drawn_vs_gt.png` (the same from hand-drawn-like sketches),
+/// `sketches.png` (rows = samples; columns: view 0, view 1, hand-drawn view
+/// 0, view 1, VAE reconstruction view 0, view 1),
+/// `latent_interp.png` + `latent_interp_sketches.png` (linear interpolation
+/// of the latents between two samples: trajectories and decoded sketches),
+/// `spread.png` (m = 10 samples by latent noise, σ-scaled 1.0 and 3.0).
+pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let pick: Vec<usize> = idx.iter().copied().take(6).collect();
+    let (a, b, gt) = train::batch_tensors(ds, &pick);
+    let (ha, hb) = hand_drawn_tensors(ds, &pick, seed);
+    let colours = [RED, BLUE, MAGENTA, CYAN, RGBColor(255, 140, 0), RGBColor(0, 150, 0)];
+    let (pred, hpred, rec) = tch::no_grad(|| {
+        let f = g.forward_t(&a, &b, None, false);
+        let h = g.forward_t(&ha, &hb, None, false);
+        (g.denormalise(&f.traj), g.denormalise(&h.traj), f.recon)
+    });
+    let gts = tensor_to_trajs(&gt);
+    for (name, p, what) in [("traj_vs_gt.png", &pred, "synthetic"), ("hand_drawn_vs_gt.png", &hpred, "hand-drawn-like")] {
+        let ps = tensor_to_trajs(p);
+        let errs = train::point_errors_mm(p, &gt);
+        let panels: Vec<Panel> = (0..pick.len())
+            .map(|k| Panel {
+                title: format!("{what} #{}: mean {:.1} mm", pick[k], errs[k].0),
+                gt: Some(gts[k].clone()),
+                preds: vec![(ps[k].clone(), RED)],
+            })
+            .collect();
+        plot_panels(&dir.join(name), ds, &panels, (2, 3), (1200, 800))?;
+    }
+    // sketches
+    let ha_u8 = tensor_images_u8(&ha);
+    let hb_u8 = tensor_images_u8(&hb);
+    let (ra, rb) = match &rec {
+        Some(r) => {
+            let n = pick.len() as i64;
+            (tensor_images_u8(&r.narrow(0, 0, n)), tensor_images_u8(&r.narrow(0, n, n)))
+        }
+        None => (vec![], vec![]),
+    };
+    let rows: Vec<Vec<Vec<u8>>> = (0..pick.len().min(4))
+        .map(|k| {
+            let mut row = vec![ds.image(pick[k], 0).to_vec(), ds.image(pick[k], 1).to_vec(), ha_u8[k].clone(), hb_u8[k].clone()];
+            if !ra.is_empty() {
+                row.push(ra[k].clone());
+                row.push(rb[k].clone());
+            }
+            row
+        })
+        .collect();
+    tile_png(&dir.join("sketches.png"), &rows, 4)?;
+    // latent interpolation between pick[0] and pick[1]
+    let (mu0, _) = g.encode_pair(&a.narrow(0, 0, 1), &b.narrow(0, 0, 1));
+    let (mu1, _) = g.encode_pair(&a.narrow(0, 1, 1), &b.narrow(0, 1, 1));
+    let alphas = [0.0, 0.25, 0.5, 0.75, 1.0];
+    let z = Tensor::cat(&alphas.map(|al| &mu0 * (1.0 - al) + &mu1 * al), 0);
+    let (trajs, dec) = tch::no_grad(|| {
+        let (_, t) = g.decode_traj(&z);
+        let l = g.cfg.latent;
+        let dec = g.decoder.as_ref().map(|d| (d.forward_t(&z.narrow(1, 0, l), false), d.forward_t(&z.narrow(1, l, l), false)));
+        (tensor_to_trajs(&g.denormalise(&t)), dec)
+    });
+    let panels = vec![Panel {
+        title: format!("latent interpolation #{} -> #{} (red -> blue)", pick[0], pick[1.min(pick.len() - 1)]),
+        gt: None,
+        preds: trajs
+            .iter()
+            .enumerate()
+            .map(|(k, t)| {
+                let al = alphas[k];
+                (t.clone(), RGBColor((255.0 * (1.0 - al)) as u8, 0, (255.0 * al) as u8))
+            })
+            .collect(),
+    }];
+    plot_panels(&dir.join("latent_interp.png"), ds, &panels, (1, 1), (800, 700))?;
+    if let Some((d0, d1)) = dec {
+        let rows = vec![tensor_images_u8(&d0), tensor_images_u8(&d1)];
+        tile_png(&dir.join("latent_interp_sketches.png"), &rows, 4)?;
+    }
+    // spread of m samples
+    let mut panels = Vec::new();
+    for k in 0..pick.len().min(2) {
+        for noise in [1.0, 3.0] {
+            tch::manual_seed(seed as i64 + k as i64);
+            let t = g.generate(&a.narrow(0, k as i64, 1), &b.narrow(0, k as i64, 1), 10, noise, false);
+            let ts = tensor_to_trajs(&t);
+            panels.push(Panel {
+                title: format!("#{}: m = 10, noise {noise} sigma", pick[k]),
+                gt: Some(gts[k].clone()),
+                preds: ts.into_iter().enumerate().map(|(j, t)| (t, colours[j % colours.len()])).collect(),
+            });
+        }
+    }
+    plot_panels(&dir.join("spread.png"), ds, &panels, (2, 2), (1000, 900))?;
+    let _ = N_TP;
+    Ok(())
+}

@@ -1,0 +1,752 @@
+//! Training: batches with both augmentation kinds, the loss, Adam (own
+//! implementation so that its moments can be checkpointed), periodic
+//! checkpoints and resumption after a kill.
+//!
+//! Run folder layout:
+//! * `train.json` — the [`TrainConfig`] (written at the start; a resumed run
+//!   reads it back);
+//! * `ckpt-<step>/` — `model.safetensors`, `adam.safetensors` (moments
+//!   `m.<var>`, `v.<var>`), `state.json` ([`TrainState`]); written to a
+//!   temporary folder and renamed, then `latest` (the folder's name) is
+//!   replaced atomically, so a kill at any moment leaves a usable checkpoint;
+//! * `metrics.csv` — one row per validation: step, epoch, losses, errors (mm);
+//! * `model/` — the final `model.json` + `model.safetensors`.
+//!
+//! Determinism: the batch order depends only on (seed, epoch) and the
+//! augmentation randomness only on (seed, step), so a resumed run continues
+//! exactly as the uninterrupted one would.
+use crate::augment;
+use crate::dataset::{Dataset, IMG_BYTES};
+use crate::error::{LearnerError, Result, io_err, read_json, write_json};
+use crate::model::{Generator, ModelConfig, images_f32_to_tensor, images_to_tensor};
+use crate::traj::N_TP;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tch::{Device, Kind, Tensor, nn};
+
+/// Training settings (`train.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// The dataset folder.
+    pub dataset: PathBuf,
+    /// Fraction of the dataset (its last samples) held out for validation.
+    pub val_frac: f64,
+    /// Epochs.
+    pub epochs: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// KL weight.
+    pub kl_weight: f64,
+    /// Probability that a sample of the main batch gets the paired augmentation (b).
+    pub paired_aug_p: f64,
+    /// Images of augmentation (a) per step, as a fraction of the batch.
+    pub image_aug_frac: f64,
+    /// Checkpoint every this many steps.
+    pub ckpt_every: usize,
+    /// Validate (metrics.csv) every this many steps (and at the end).
+    pub eval_every: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Use the VAE (false: the Table I "without VAE" ablation).
+    pub vae: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            dataset: PathBuf::new(),
+            val_frac: 0.2,
+            epochs: 200,
+            batch: 128,
+            lr: 1e-3,
+            kl_weight: 1e-4,
+            paired_aug_p: 0.5,
+            image_aug_frac: 0.5,
+            ckpt_every: 50,
+            eval_every: 100,
+            seed: 0,
+            vae: true,
+        }
+    }
+}
+
+/// Progress saved in each checkpoint.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Optimiser steps done.
+    pub step: usize,
+    /// Adam's step counter (equals `step`).
+    pub adam_t: i64,
+    /// Training samples processed (main batch, not counting augmentation (a)).
+    pub samples: u64,
+    /// Seconds spent in training steps, summed over sessions.
+    pub train_seconds: f64,
+}
+
+/// Adam with bias correction; moments kept per named variable.
+pub struct Adam {
+    lr: f64,
+    b1: f64,
+    b2: f64,
+    eps: f64,
+    /// Step counter.
+    pub t: i64,
+    params: Vec<(String, Tensor, Tensor, Tensor)>,
+}
+
+impl Adam {
+    /// Adam over every trainable variable of `vs` (β = 0.9, 0.999; ε = 1e-8).
+    pub fn new(vs: &nn::VarStore, lr: f64) -> Self {
+        let vars: BTreeMap<String, Tensor> = vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
+        let params = vars
+            .into_iter()
+            .map(|(k, p)| {
+                let m = p.zeros_like().detach();
+                let v = p.zeros_like().detach();
+                (k, p, m, v)
+            })
+            .collect();
+        Adam {
+            lr,
+            b1: 0.9,
+            b2: 0.999,
+            eps: 1e-8,
+            t: 0,
+            params,
+        }
+    }
+
+    /// Clears the gradients.
+    pub fn zero_grad(&mut self) {
+        for (_, p, _, _) in &self.params {
+            let mut g = p.grad();
+            if g.defined() {
+                let _ = g.detach_().zero_();
+            }
+        }
+    }
+
+    /// One update from the current gradients.
+    pub fn step(&mut self) {
+        self.t += 1;
+        let bc1 = 1.0 - self.b1.powi(self.t as i32);
+        let bc2 = 1.0 - self.b2.powi(self.t as i32);
+        tch::no_grad(|| {
+            for (_, p, m, v) in self.params.iter_mut() {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let nm = &*m * self.b1 + &g * (1.0 - self.b1);
+                m.copy_(&nm);
+                let nv = &*v * self.b2 + (&g * &g) * (1.0 - self.b2);
+                v.copy_(&nv);
+                let upd = (&*m / bc1) / ((&*v / bc2).sqrt() + self.eps) * self.lr;
+                let _ = p.shallow_clone().g_sub_(&upd);
+            }
+        });
+    }
+
+    /// Saves the moments.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let mut named: Vec<(String, &Tensor)> = Vec::new();
+        for (k, _, m, v) in &self.params {
+            named.push((format!("m.{k}"), m));
+            named.push((format!("v.{k}"), v));
+        }
+        Tensor::write_safetensors(&named, path)?;
+        Ok(())
+    }
+
+    /// Loads moments saved by [`Adam::save`]; every variable must be present.
+    pub fn load(&mut self, path: &Path, t: i64) -> Result<()> {
+        let map: BTreeMap<String, Tensor> = Tensor::read_safetensors(path)?.into_iter().collect();
+        for (k, _, m, v) in self.params.iter_mut() {
+            for (prefix, dst) in [("m", &mut *m), ("v", &mut *v)] {
+                let src = map.get(&format!("{prefix}.{k}")).ok_or_else(|| LearnerError::Checkpoint {
+                    path: path.to_path_buf(),
+                    msg: format!("no Adam moment {prefix}.{k}"),
+                })?;
+                tch::no_grad(|| dst.copy_(src));
+            }
+        }
+        self.t = t;
+        Ok(())
+    }
+}
+
+/// Loss terms of one batch.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Losses {
+    /// Total (what is optimised).
+    pub total: f64,
+    /// Sketch reconstruction MSE, summed over the two views.
+    pub recon: f64,
+    /// KL divergence, summed over latent dims and views, mean over samples.
+    pub kl: f64,
+    /// Trajectory MSE in normalised coordinates.
+    pub traj: f64,
+}
+
+/// The loss: recon + kl_weight·KL + trajectory MSE (each term as in [`Losses`]).
+pub fn loss(g: &Generator, f: &crate::model::Forward, targets: Option<&Tensor>, gt_traj_n: &Tensor, kl_weight: f64) -> (Tensor, Losses) {
+    let traj = f.traj.mse_loss(gt_traj_n, tch::Reduction::Mean);
+    let mut total = traj.shallow_clone();
+    let mut l = Losses {
+        traj: traj.double_value(&[]),
+        ..Default::default()
+    };
+    if let (Some(recon), Some(lv), Some(tg)) = (&f.recon, &f.logvar, targets) {
+        let rec = recon.mse_loss(tg, tch::Reduction::Mean) * 2.0;
+        let n_img = f.mu.size()[0] as f64;
+        let kl = ((lv + 1.0 - f.mu.pow_tensor_scalar(2) - lv.exp()).sum(Kind::Float) * (-0.5)) * (2.0 / n_img);
+        l.recon = rec.double_value(&[]);
+        l.kl = kl.double_value(&[]);
+        total = total + rec + kl * kl_weight;
+    }
+    let _ = g;
+    l.total = total.double_value(&[]);
+    (total, l)
+}
+
+/// Validation/evaluation errors.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Errors {
+    /// Samples evaluated.
+    pub n: usize,
+    /// Mean over samples of the mean point distance, mm.
+    pub mean_mm: f64,
+    /// Median over samples of the mean point distance, mm.
+    pub median_mm: f64,
+    /// Largest point distance over all samples, mm.
+    pub max_mm: f64,
+    /// Mean over samples of the per-sample largest point distance, mm.
+    pub mean_max_mm: f64,
+    /// Loss terms (eval mode, no augmentation).
+    pub losses: Losses,
+}
+
+/// Point errors of predicted vs ground-truth trajectories `[B, N, 3]` (metres):
+/// per-sample mean and max distance, mm.
+pub fn point_errors_mm(pred: &Tensor, gt: &Tensor) -> Vec<(f64, f64)> {
+    let d = (pred - gt).square().sum_dim_intlist([2i64].as_slice(), false, Kind::Float).sqrt() * 1000.0;
+    let rows: Vec<Vec<f32>> = Vec::<Vec<f32>>::try_from(&d).unwrap_or_default();
+    rows.iter()
+        .map(|r| {
+            let mean = r.iter().map(|&v| v as f64).sum::<f64>() / r.len().max(1) as f64;
+            let max = r.iter().cloned().fold(0.0f32, f32::max) as f64;
+            (mean, max)
+        })
+        .collect()
+}
+
+/// Summarises per-sample (mean, max) errors.
+pub fn summarise(per: &[(f64, f64)], losses: Losses) -> Errors {
+    let n = per.len();
+    let mut means: Vec<f64> = per.iter().map(|p| p.0).collect();
+    means.sort_by(f64::total_cmp);
+    Errors {
+        n,
+        mean_mm: means.iter().sum::<f64>() / n.max(1) as f64,
+        median_mm: if n > 0 { means[n / 2] } else { 0.0 },
+        max_mm: per.iter().map(|p| p.1).fold(0.0, f64::max),
+        mean_max_mm: per.iter().map(|p| p.1).sum::<f64>() / n.max(1) as f64,
+        losses,
+    }
+}
+
+/// Evaluates on given images `[N,3,64,64]` ×2 against trajectories `[N,100,3]`
+/// (metres), eval mode, in chunks.
+pub fn evaluate_tensors(g: &Generator, a: &Tensor, b: &Tensor, gt: &Tensor, kl_weight: f64) -> Errors {
+    let n = a.size()[0];
+    let mut per = Vec::new();
+    let mut acc = Losses::default();
+    let chunk = 256;
+    tch::no_grad(|| {
+        let mut s = 0;
+        while s < n {
+            let k = chunk.min(n - s);
+            let (aa, bb, gg) = (a.narrow(0, s, k), b.narrow(0, s, k), gt.narrow(0, s, k));
+            let f = g.forward_t(&aa, &bb, None, false);
+            let tg = Tensor::cat(&[&aa, &bb], 0);
+            let (_, l) = loss(g, &f, Some(&tg), &g.normalise(&gg), kl_weight);
+            let w = k as f64 / n as f64;
+            acc.total += l.total * w;
+            acc.recon += l.recon * w;
+            acc.kl += l.kl * w;
+            acc.traj += l.traj * w;
+            per.extend(point_errors_mm(&g.denormalise(&f.traj), &gg));
+            s += k;
+        }
+    });
+    summarise(&per, acc)
+}
+
+/// Evaluates on samples `idx` of a dataset (stored sketches, no augmentation).
+pub fn evaluate_dataset(g: &Generator, ds: &Dataset, idx: &[usize], kl_weight: f64) -> Errors {
+    let (a, b, gt) = batch_tensors(ds, idx);
+    evaluate_tensors(g, &a, &b, &gt, kl_weight)
+}
+
+/// Stored images (views 0, 1) and trajectories of samples `idx`.
+pub fn batch_tensors(ds: &Dataset, idx: &[usize]) -> (Tensor, Tensor, Tensor) {
+    let mut ia = Vec::with_capacity(idx.len() * IMG_BYTES);
+    let mut ib = Vec::with_capacity(idx.len() * IMG_BYTES);
+    let mut tr = Vec::with_capacity(idx.len() * N_TP * 3);
+    for &i in idx {
+        ia.extend_from_slice(ds.image(i, 0));
+        ib.extend_from_slice(ds.image(i, 1));
+        tr.extend_from_slice(&ds.traj[i * N_TP * 3..(i + 1) * N_TP * 3]);
+    }
+    let n = idx.len();
+    (
+        images_to_tensor(&ia, n),
+        images_to_tensor(&ib, n),
+        Tensor::from_slice(&tr).view([n as i64, N_TP as i64, 3]),
+    )
+}
+
+/// Train/validation split: the last `val_frac` of the samples are validation.
+pub fn split(n: usize, val_frac: f64) -> (Vec<usize>, Vec<usize>) {
+    let n_val = ((n as f64) * val_frac).round() as usize;
+    let n_train = n - n_val.min(n);
+    ((0..n_train).collect(), (n_train..n).collect())
+}
+
+/// A training batch built with augmentation.
+struct Batch {
+    a: Tensor,
+    b: Tensor,
+    extra: Option<Tensor>,
+    targets: Tensor,
+    gt: Tensor,
+}
+
+fn make_batch(ds: &Dataset, idx: &[usize], train_idx: &[usize], cfg: &TrainConfig, rng: &mut impl Rng) -> Batch {
+    let n = idx.len();
+    let style = ds.meta.style;
+    let mut ia = vec![0f32; n * IMG_BYTES];
+    let mut ib = vec![0f32; n * IMG_BYTES];
+    let mut ca = vec![0f32; n * IMG_BYTES];
+    let mut cb = vec![0f32; n * IMG_BYTES];
+    let mut tr = Vec::with_capacity(n * N_TP * 3);
+    for (j, &i) in idx.iter().enumerate() {
+        let o = j * IMG_BYTES..(j + 1) * IMG_BYTES;
+        let mut done = false;
+        if cfg.paired_aug_p > 0.0 && rng.random_bool(cfg.paired_aug_p.min(1.0)) {
+            let t = ds.trajectory(i);
+            if let Some((new, imgs)) = augment::paired_aug(&t, &ds.calibration, &style, rng) {
+                ia[o.clone()].copy_from_slice(&imgs[0]);
+                ib[o.clone()].copy_from_slice(&imgs[1]);
+                tr.extend(new.iter().flat_map(|p| p.map(|v| v as f32)));
+                done = true;
+            }
+        }
+        if !done {
+            for (k, &v) in ds.image(i, 0).iter().enumerate() {
+                ia[o.start + k] = v as f32 / 255.0;
+            }
+            for (k, &v) in ds.image(i, 1).iter().enumerate() {
+                ib[o.start + k] = v as f32 / 255.0;
+            }
+            tr.extend_from_slice(&ds.traj[i * N_TP * 3..(i + 1) * N_TP * 3]);
+        }
+        // reconstruction targets: the (possibly noisy) inputs; the clean
+        // rendering would need a second rasterisation — the noise is small
+        ca[o.clone()].copy_from_slice(&ia[o.clone()]);
+        cb[o.clone()].copy_from_slice(&ib[o]);
+    }
+    let a = images_f32_to_tensor(&ia, n);
+    let b = images_f32_to_tensor(&ib, n);
+    let mut targets = vec![images_f32_to_tensor(&ca, n), images_f32_to_tensor(&cb, n)];
+    let n_extra = if cfg.vae { (cfg.batch as f64 * cfg.image_aug_frac).round() as usize } else { 0 };
+    let extra = (n_extra > 0).then(|| {
+        let mut inp = Vec::with_capacity(n_extra * IMG_BYTES);
+        let mut tgt = Vec::with_capacity(n_extra * IMG_BYTES);
+        for _ in 0..n_extra {
+            let i = train_idx[rng.random_range(0..train_idx.len())];
+            let v = rng.random_range(0..2);
+            let (x, y) = augment::image_aug(&ds.polyline(i, v), &style, rng);
+            inp.extend(x);
+            tgt.extend(y);
+        }
+        targets.push(images_f32_to_tensor(&tgt, n_extra));
+        images_f32_to_tensor(&inp, n_extra)
+    });
+    Batch {
+        a,
+        b,
+        extra,
+        targets: Tensor::cat(&targets, 0),
+        gt: Tensor::from_slice(&tr).view([n as i64, N_TP as i64, 3]),
+    }
+}
+
+fn permutation(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut p: Vec<usize> = (0..n).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ (0xA5A5_0000 + epoch as u64));
+    p.shuffle(&mut rng);
+    p
+}
+
+fn step_rng(seed: u64, step: usize) -> rand_chacha::ChaCha8Rng {
+    rand_chacha::ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ step as u64)
+}
+
+/// Options of one training session (not saved).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Resume from the run folder's latest checkpoint.
+    pub resume: bool,
+    /// Stop (after checkpointing) once this many steps are done — used by
+    /// tests to simulate an interrupted run.
+    pub stop_at_step: Option<usize>,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Override the epoch count of a resumed run.
+    pub epochs: Option<usize>,
+}
+
+/// What a training session ended with.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    /// Progress at the end.
+    pub state: TrainState,
+    /// Total steps of the schedule.
+    pub total_steps: usize,
+    /// Last validation errors.
+    pub val: Option<Errors>,
+    /// Training samples per second over this session.
+    pub samples_per_s: f64,
+}
+
+fn ckpt_dir(out: &Path, step: usize) -> PathBuf {
+    out.join(format!("ckpt-{step:07}"))
+}
+
+/// Writes a checkpoint atomically (temp folder + rename, then `latest`).
+fn save_checkpoint(out: &Path, vs: &nn::VarStore, adam: &Adam, state: &TrainState) -> Result<()> {
+    let tmp = out.join(format!(".tmp-ckpt-{:07}", state.step));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    vs.save(tmp.join("model.safetensors"))?;
+    adam.save(&tmp.join("adam.safetensors"))?;
+    write_json(&tmp.join("state.json"), state)?;
+    let dst = ckpt_dir(out, state.step);
+    let _ = std::fs::remove_dir_all(&dst);
+    std::fs::rename(&tmp, &dst).map_err(io_err(&dst))?;
+    let latest_tmp = out.join(".latest.tmp");
+    std::fs::write(&latest_tmp, dst.file_name().unwrap_or_default().to_string_lossy().as_bytes())
+        .map_err(io_err(&latest_tmp))?;
+    std::fs::rename(&latest_tmp, out.join("latest")).map_err(io_err(out.join("latest")))?;
+    // keep the two newest checkpoints
+    if let Ok(rd) = std::fs::read_dir(out) {
+        let mut old: Vec<PathBuf> = rd
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("ckpt-")))
+            .collect();
+        old.sort();
+        let keep = old.len().saturating_sub(2);
+        for p in &old[..keep] {
+            if *p != dst {
+                let _ = std::fs::remove_dir_all(p);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The latest checkpoint folder of a run, if any.
+pub fn latest_checkpoint(out: &Path) -> Option<PathBuf> {
+    let name = std::fs::read_to_string(out.join("latest")).ok()?;
+    let p = out.join(name.trim());
+    p.join("state.json").exists().then_some(p)
+}
+
+fn append_metrics(path: &Path, epoch: usize, state: &TrainState, train: &Losses, val: &Errors) -> Result<()> {
+    let new = !path.exists();
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(io_err(path))?;
+    if new {
+        writeln!(f, "step,epoch,samples,train_total,train_recon,train_kl,train_traj,val_total,val_recon,val_kl,val_traj,val_mean_mm,val_max_mm")
+            .map_err(io_err(path))?;
+    }
+    let l = &val.losses;
+    writeln!(
+        f,
+        "{},{},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.6},{:.4},{:.6},{:.3},{:.3}",
+        state.step, epoch, state.samples, train.total, train.recon, train.kl, train.traj, l.total, l.recon, l.kl, l.traj, val.mean_mm, val.max_mm
+    )
+    .map_err(io_err(path))
+}
+
+/// Drops metrics rows past `step` (written after the checkpoint a resumed
+/// run restarts from).
+fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| *i == 0 || l.split(',').next().and_then(|s| s.parse::<usize>().ok()).is_some_and(|s| s <= step))
+        .map(|(_, l)| l)
+        .collect();
+    std::fs::write(path, kept.join("\n") + "\n").map_err(io_err(path))
+}
+
+/// Trains (or resumes) a generator into the run folder `out`.
+pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<TrainOutcome> {
+    std::fs::create_dir_all(out).map_err(io_err(out))?;
+    let cfg_path = out.join("train.json");
+    let mut cfg = if opts.resume {
+        read_json::<TrainConfig>(&cfg_path)?
+    } else {
+        let c = cfg.ok_or(LearnerError::Invalid {
+            field: "config",
+            msg: "a new run needs a TrainConfig".into(),
+        })?;
+        write_json(&cfg_path, &c)?;
+        c
+    };
+    if let Some(e) = opts.epochs {
+        cfg.epochs = e;
+        write_json(&cfg_path, &cfg)?;
+    }
+    if cfg.batch == 0 || cfg.ckpt_every == 0 || cfg.eval_every == 0 {
+        return Err(LearnerError::Invalid {
+            field: "batch/ckpt_every/eval_every",
+            msg: "must be positive".into(),
+        });
+    }
+    let ds = Dataset::load(&cfg.dataset)?;
+    let (train_idx, val_idx) = split(ds.len(), cfg.val_frac);
+    if train_idx.is_empty() {
+        return Err(LearnerError::Invalid {
+            field: "dataset",
+            msg: "no training samples".into(),
+        });
+    }
+    let mcfg = ModelConfig {
+        vae: cfg.vae,
+        gradient: ds.meta.style.gradient,
+        workspace: ds.meta.workspace,
+        ..Default::default()
+    };
+    let mut vs = nn::VarStore::new(Device::Cpu);
+    tch::manual_seed(cfg.seed as i64);
+    let g = Generator::new(&vs, mcfg);
+    let mut adam = Adam::new(&vs, cfg.lr);
+    let mut state = TrainState::default();
+    if opts.resume {
+        let ck = latest_checkpoint(out).ok_or_else(|| LearnerError::Checkpoint {
+            path: out.to_path_buf(),
+            msg: "no checkpoint to resume from".into(),
+        })?;
+        state = read_json(&ck.join("state.json"))?;
+        vs.load(ck.join("model.safetensors"))?;
+        adam.load(&ck.join("adam.safetensors"), state.adam_t)?;
+        truncate_metrics(&out.join("metrics.csv"), state.step)?;
+        tracing::info!("resumed from {} at step {}", ck.display(), state.step);
+    }
+    let spe = train_idx.len().div_ceil(cfg.batch);
+    let total = cfg.epochs * spe;
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(total as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_position(state.step as u64);
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut perm_epoch = usize::MAX;
+    let mut perm = Vec::new();
+    let mut last_val = None;
+    let mut run_loss = Losses::default();
+    let mut run_n = 0usize;
+    let t_session = Instant::now();
+    let mut session_samples = 0u64;
+    let mut session_secs = 0.0;
+    while state.step < total {
+        if opts.stop_at_step.is_some_and(|s| state.step >= s) {
+            break;
+        }
+        let epoch = state.step / spe;
+        if epoch != perm_epoch {
+            perm = permutation(train_idx.len(), cfg.seed, epoch);
+            perm_epoch = epoch;
+        }
+        let k = state.step % spe;
+        let idx: Vec<usize> = perm[k * cfg.batch..((k + 1) * cfg.batch).min(perm.len())]
+            .iter()
+            .map(|&j| train_idx[j])
+            .collect();
+        let t0 = Instant::now();
+        let mut rng = step_rng(cfg.seed, state.step);
+        tch::manual_seed((cfg.seed as i64).wrapping_mul(1_000_003).wrapping_add(state.step as i64));
+        let batch = make_batch(&ds, &idx, &train_idx, &cfg, &mut rng);
+        let f = g.forward_t(&batch.a, &batch.b, batch.extra.as_ref(), true);
+        let (total_loss, l) = loss(&g, &f, Some(&batch.targets), &g.normalise(&batch.gt), cfg.kl_weight);
+        adam.zero_grad();
+        total_loss.backward();
+        adam.step();
+        let dt = t0.elapsed().as_secs_f64();
+        state.step += 1;
+        state.adam_t = adam.t;
+        state.samples += idx.len() as u64;
+        state.train_seconds += dt;
+        session_samples += idx.len() as u64;
+        session_secs += dt;
+        run_loss.total += l.total;
+        run_loss.recon += l.recon;
+        run_loss.kl += l.kl;
+        run_loss.traj += l.traj;
+        run_n += 1;
+        bar.set_position(state.step as u64);
+        bar.set_message(format!("loss {:.4} traj {:.5}", l.total, l.traj));
+        let end = state.step == total || opts.stop_at_step.is_some_and(|s| state.step >= s);
+        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total) && !val_idx.is_empty() {
+            let v = evaluate_dataset(&g, &ds, &val_idx, cfg.kl_weight);
+            let m = run_n.max(1) as f64;
+            let avg = Losses {
+                total: run_loss.total / m,
+                recon: run_loss.recon / m,
+                kl: run_loss.kl / m,
+                traj: run_loss.traj / m,
+            };
+            append_metrics(&out.join("metrics.csv"), epoch, &state, &avg, &v)?;
+            bar.println(format!(
+                "step {} epoch {} train {:.4} (traj {:.5}) val {:.4} (traj {:.5}) val mean {:.2} mm max {:.1} mm",
+                state.step, epoch, avg.total, avg.traj, v.losses.total, v.losses.traj, v.mean_mm, v.max_mm
+            ));
+            run_loss = Losses::default();
+            run_n = 0;
+            last_val = Some(v);
+        }
+        if state.step.is_multiple_of(cfg.ckpt_every) || end {
+            save_checkpoint(out, &vs, &adam, &state)?;
+        }
+    }
+    bar.finish_and_clear();
+    if state.step >= total {
+        g.save(&vs, &out.join("model"))?;
+    }
+    let _ = t_session;
+    Ok(TrainOutcome {
+        samples_per_s: if session_secs > 0.0 { session_samples as f64 / session_secs } else { 0.0 },
+        state,
+        total_steps: total,
+        val: last_val,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Calibration;
+    use crate::raster::Style;
+    use crate::traj::RandomTrajConfig;
+
+    fn tiny_dataset(dir: &Path) -> PathBuf {
+        let p = dir.join("ds");
+        let cal = Calibration::default_ur3e();
+        Dataset::random(40, &RandomTrajConfig::default(), &cal, Style::default(), 1)
+            .unwrap()
+            .save(&p)
+            .unwrap();
+        p
+    }
+
+    fn cfg(ds: PathBuf) -> TrainConfig {
+        TrainConfig {
+            dataset: ds,
+            val_frac: 0.25,
+            epochs: 3,
+            batch: 8,
+            ckpt_every: 2,
+            eval_every: 4,
+            seed: 7,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn adam_matches_the_closed_form_first_step() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let x = vs.root().var("x", &[3], nn::Init::Const(1.0));
+        let mut adam = Adam::new(&vs, 0.1);
+        let l = (&x * Tensor::from_slice(&[1.0f32, -2.0, 0.5])).sum(Kind::Float);
+        adam.zero_grad();
+        l.backward();
+        adam.step();
+        // first Adam step moves every coordinate by lr against the gradient sign
+        let v = Vec::<f32>::try_from(&x.detach()).unwrap();
+        assert!((v[0] - 0.9).abs() < 1e-5 && (v[1] - 1.1).abs() < 1e-5 && (v[2] - 0.9).abs() < 1e-5, "{v:?}");
+    }
+
+    #[test]
+    fn interrupted_training_resumes_where_it_stopped() {
+        let dir = tempfile::tempdir().unwrap();
+        let ds = tiny_dataset(dir.path());
+        tch::set_num_threads(1);
+        // straight through: 3 epochs × 4 steps = 12 steps
+        let a = dir.path().join("a");
+        let full = train(&a, Some(cfg(ds.clone())), &RunOptions::default()).unwrap();
+        assert_eq!(full.state.step, 12);
+        assert_eq!(full.total_steps, 12);
+        assert!(a.join("model/model.safetensors").exists());
+        // interrupted after 5 steps (checkpoint at 5), then resumed
+        let b = dir.path().join("b");
+        let part = train(
+            &b,
+            Some(cfg(ds.clone())),
+            &RunOptions {
+                stop_at_step: Some(5),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(part.state.step, 5);
+        assert!(!b.join("model").exists());
+        let ck = latest_checkpoint(&b).unwrap();
+        let st: TrainState = read_json(&ck.join("state.json")).unwrap();
+        assert_eq!((st.step, st.adam_t), (5, 5));
+        let rest = train(
+            &b,
+            None,
+            &RunOptions {
+                resume: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(rest.state.step, 12);
+        assert_eq!(rest.state.adam_t, 12, "Adam's step counter continues");
+        assert_eq!(rest.state.samples, full.state.samples);
+        // same weights as the uninterrupted run (deterministic batches/augmentation)
+        let (_va, ga) = Generator::load(&a.join("model")).unwrap();
+        let (_vb, gb) = Generator::load(&b.join("model")).unwrap();
+        let va = _va.variables();
+        let vb = _vb.variables();
+        let mut worst = 0.0f64;
+        for (k, t) in &va {
+            worst = worst.max((t - &vb[k]).abs().max().double_value(&[]));
+        }
+        assert!(worst < 1e-4, "resumed weights differ by {worst}");
+        let _ = (ga, gb);
+        // metrics rows are not duplicated by the resume
+        let m = std::fs::read_to_string(b.join("metrics.csv")).unwrap();
+        let steps: Vec<&str> = m.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        assert_eq!(steps, ["4", "8", "12"]);
+    }
+}
