@@ -8,6 +8,9 @@
 //! - [`program`]: the `# s2s-servo v1` program's register semantics.
 //! - [`scene`]: task randomisation and success detectors.
 //! - [`state`]: UR mode numbers, registers, the RTDE state snapshot.
+//! - [`camera`]: calibration.json and EGL snapshots of the sketch views.
+//! - [`runtime`]: the process: physics thread and time modes, the RTDE
+//!   server (`s2s-rtde`), [`script_socket`], [`dashboard`], [`gripper_socket`].
 //!
 //! # Example
 //! ```
@@ -22,9 +25,15 @@
 // Per-joint loops index several arrays at once; iterators would obscure that.
 #![allow(clippy::needless_range_loop)]
 
+pub mod camera;
+pub mod dashboard;
+pub mod gripper_socket;
 pub mod kin;
 pub mod model;
+mod netutil;
 pub mod program;
+pub mod runtime;
 pub mod scene;
+pub mod script_socket;
 pub mod sim;
 pub mod state;

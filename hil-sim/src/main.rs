@@ -1,4 +1,113 @@
-//! `s2s-hil-sim` binary.
+//! `s2s-hil-sim` binary: a MuJoCo UR3e + Hand-E behind the real UR
+//! interfaces. See the crate documentation and `hil-sim/README.md`.
+
+use clap::Parser;
+use s2s_hil_sim::model::Task;
+use s2s_hil_sim::runtime::{self, RunConfig, TimeMode};
+use s2s_hil_sim::sim::{DEFAULT_FORCE_LIMIT, SimConfig};
+use std::net::IpAddr;
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "s2s-hil-sim",
+    about = "MuJoCo UR3e + Hand-E simulator serving RTDE, script, dashboard and gripper ports"
+)]
+struct Args {
+    /// Task scene.
+    #[arg(long, value_enum, default_value_t = Task::ButtonPress)]
+    task: Task,
+    /// Seed of the first scene randomisation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1")]
+    host: IpAddr,
+    /// RTDE port.
+    #[arg(long, default_value_t = 30004)]
+    rtde_port: u16,
+    /// Script (secondary interface) port.
+    #[arg(long, default_value_t = 30002)]
+    script_port: u16,
+    /// Dashboard port.
+    #[arg(long, default_value_t = 29999)]
+    dashboard_port: u16,
+    /// Gripper (Robotiq URCap socket) port.
+    #[arg(long, default_value_t = 63352)]
+    gripper_port: u16,
+    /// Run K times faster than wall time (timestamps in simulated time).
+    #[arg(long, default_value_t = 1.0, conflicts_with = "lockstep")]
+    time_scale: f64,
+    /// Advance one control period, then wait for input_int_register_27 to change.
+    #[arg(long)]
+    lockstep: bool,
+    /// Controller rate for --lockstep (Hz): one period = 1/rate of robot time.
+    #[arg(long, default_value_t = 7.5)]
+    lockstep_rate: f64,
+    /// Start powered off with brakes engaged (like a real arm after boot);
+    /// by default the arm starts powered with brakes released.
+    #[arg(long)]
+    powered_off: bool,
+    /// Protective stop above this external force (N).
+    #[arg(long, default_value_t = DEFAULT_FORCE_LIMIT)]
+    force_limit: f64,
+    /// Folder for calibration.json and snapshots (default: <tmp>/s2s-hil-sim).
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+    /// Do not render snapshots.
+    #[arg(long)]
+    no_snapshots: bool,
+    /// Stop after this much simulated time (s).
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
 fn main() -> anyhow::Result<()> {
-    anyhow::bail!("s2s-hil-sim: the simulator is not built yet (issue 4)")
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,mujoco=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let a = Args::parse();
+    if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
+        anyhow::bail!("--time-scale must be > 0, got {}", a.time_scale);
+    }
+    if !(a.lockstep_rate.is_finite() && a.lockstep_rate > 0.0 && a.lockstep_rate <= 500.0) {
+        anyhow::bail!(
+            "--lockstep-rate must be in (0, 500] Hz, got {}",
+            a.lockstep_rate
+        );
+    }
+    let cfg = RunConfig {
+        sim: SimConfig {
+            task: a.task,
+            seed: a.seed,
+            force_limit: a.force_limit,
+            powered: !a.powered_off,
+            ..SimConfig::default()
+        },
+        host: a.host,
+        rtde_port: a.rtde_port,
+        script_port: a.script_port,
+        dashboard_port: a.dashboard_port,
+        gripper_port: a.gripper_port,
+        time: if a.lockstep {
+            TimeMode::Lockstep {
+                rate_hz: a.lockstep_rate,
+            }
+        } else {
+            TimeMode::Scaled {
+                scale: a.time_scale,
+            }
+        },
+        out_dir: a
+            .out_dir
+            .unwrap_or_else(|| std::env::temp_dir().join("s2s-hil-sim")),
+        snapshots: !a.no_snapshots,
+        duration: a.duration,
+    };
+    runtime::run(cfg)?;
+    Ok(())
 }

@@ -34,6 +34,17 @@ pub fn default_home(tcp_length: f64) -> [f64; 6] {
     kin::ik(&target, &seed, tcp_length).unwrap_or(seed)
 }
 
+/// Routes MuJoCo's messages to `log`/`tracing` instead of MUJOCO_LOG.TXT.
+/// Runs once, before the first model load of the process.
+pub fn install_log_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // SAFETY: every use of MuJoCo in this crate goes through Sim::new,
+        // which calls this first; the Once makes other threads wait.
+        unsafe { mujoco_rs::prelude::install_logging_hook() };
+    });
+}
+
 /// Configuration of a simulation.
 #[derive(Debug, Clone)]
 pub struct SimConfig {
@@ -205,6 +216,7 @@ fn jnt_adr(model: &MjModel, name: &'static str) -> Result<(usize, usize), SimCre
 impl Sim {
     /// Builds the model for `cfg.task` and puts the arm at home.
     pub fn new(cfg: SimConfig) -> Result<Self, SimCreateError> {
+        install_log_hook();
         let xml = model::mjcf(cfg.task);
         let model = Arc::new(
             MjModel::from_xml_string(&xml).map_err(|e| SimCreateError::Model(e.to_string()))?,
@@ -415,6 +427,20 @@ impl Sim {
     /// Input registers as last set.
     pub fn inputs(&self) -> &Registers {
         &self.inputs
+    }
+
+    /// Lockstep: the controller's tick moved on. The watchdog then requires
+    /// that input_int 24 changed since the previous tick.
+    pub fn feed_tick(&mut self) {
+        if let Some(p) = &mut self.program
+            && !p.feed_tick(&self.inputs, &mut self.outputs)
+        {
+            let t = self.time();
+            self.push_event(format!(
+                "watchdog: input_int_register_24 did not change between ticks (t={t:.3} s), program stopped"
+            ));
+            self.motion = Motion::Stopping { decel: 10.0 };
+        }
     }
 
     /// Teleports the arm to `q` at rest and holds it there (tests, resets).

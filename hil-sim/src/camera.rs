@@ -1,0 +1,251 @@
+//! Cameras: calibration.json in the contract's format (OpenCV convention)
+//! and offscreen PNG snapshots of the two sketch views through EGL.
+//!
+//! MuJoCo cameras look down their −z axis with +y up; OpenCV cameras look
+//! down +z with +y down. So `R_base_from_cv = R_base_from_mj · diag(1, −1, −1)`.
+//! Intrinsics of a square W×W image with vertical field of view `fovy`:
+//! `f = (W/2) / tan(fovy/2)`, `cx = cy = (W − 1)/2` (OpenCV pixel centres at
+//! integers; OpenGL's viewport spans the full pixels), no distortion.
+//! The wrist camera's `T_base_from_cam` is given at the home configuration;
+//! it moves with the flange (`T_flange_from_cam` is added for it).
+
+use crate::model::{FIXED_CAMERAS, FIXED_FOVY_DEG, IMAGE_SIZE, WRIST_CAMERA_POS, WRIST_FOVY_DEG};
+use crate::sim::Sim;
+use mujoco_rs::prelude::*;
+use nalgebra::{Matrix3, Matrix4, Vector3};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// One camera of calibration.json.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CameraCalibration {
+    /// Name (`view0`, `view1`, `wrist`).
+    pub name: String,
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Focal length x (px).
+    pub fx: f64,
+    /// Focal length y (px).
+    pub fy: f64,
+    /// Principal point x (px).
+    pub cx: f64,
+    /// Principal point y (px).
+    pub cy: f64,
+    /// OpenCV distortion (none).
+    pub dist: [f64; 5],
+    /// Pose of the OpenCV camera frame in the base frame, row-major.
+    #[serde(rename = "T_base_from_cam")]
+    pub t_base_from_cam: [[f64; 4]; 4],
+    /// Wrist camera only: pose in the flange frame.
+    #[serde(rename = "T_flange_from_cam", skip_serializing_if = "Option::is_none")]
+    pub t_flange_from_cam: Option<[[f64; 4]; 4]>,
+}
+
+fn focal(fovy_deg: f64) -> f64 {
+    (IMAGE_SIZE as f64 / 2.0) / (fovy_deg.to_radians() / 2.0).tan()
+}
+
+fn rows(m: &Matrix4<f64>) -> [[f64; 4]; 4] {
+    let mut out = [[0.0; 4]; 4];
+    for r in 0..4 {
+        for c in 0..4 {
+            out[r][c] = m[(r, c)];
+        }
+    }
+    out
+}
+
+fn pose(rot_mj: &Matrix3<f64>, pos: &Vector3<f64>) -> Matrix4<f64> {
+    let flip = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, -1.0));
+    let r = rot_mj * flip;
+    let mut t = Matrix4::identity();
+    t.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    t.fixed_view_mut::<3, 1>(0, 3).copy_from(pos);
+    t
+}
+
+/// The calibration of the sim's cameras (views 0 and 1, then the wrist).
+pub fn calibration(sim: &Sim) -> Vec<CameraCalibration> {
+    let model = sim.model();
+    let data = sim.data();
+    let c = (IMAGE_SIZE as f64 - 1.0) / 2.0;
+    let mut out = Vec::new();
+    let names: Vec<&str> = FIXED_CAMERAS
+        .iter()
+        .map(|c| c.name)
+        .chain(["wrist"])
+        .collect();
+    for name in names {
+        let Some(id) = model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name) else {
+            continue;
+        };
+        let p = data.cam_xpos()[id];
+        let m = data.cam_xmat()[id];
+        let rot = Matrix3::from_row_slice(&m);
+        let t = pose(&rot, &Vector3::new(p[0], p[1], p[2]));
+        let (f, flange) = if name == "wrist" {
+            // xyaxes="1 0 0 0 -1 0" in the gripper (= flange) frame.
+            let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+            let local = pose(&r, &Vector3::from(WRIST_CAMERA_POS));
+            (focal(WRIST_FOVY_DEG), Some(rows(&local)))
+        } else {
+            (focal(FIXED_FOVY_DEG), None)
+        };
+        out.push(CameraCalibration {
+            name: name.to_string(),
+            width: IMAGE_SIZE as u32,
+            height: IMAGE_SIZE as u32,
+            fx: f,
+            fy: f,
+            cx: c,
+            cy: c,
+            dist: [0.0; 5],
+            t_base_from_cam: rows(&t),
+            t_flange_from_cam: flange,
+        });
+    }
+    out
+}
+
+/// Why writing the calibration failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationWriteError {
+    /// File system.
+    #[error("cannot write {0}: {1}")]
+    Io(PathBuf, std::io::Error),
+    /// Serialisation.
+    #[error("cannot serialise the calibration: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Writes `calibration.json` (a JSON list, contract format).
+pub fn write_calibration(sim: &Sim, path: &Path) -> Result<(), CalibrationWriteError> {
+    let text = serde_json::to_string_pretty(&calibration(sim))?;
+    std::fs::write(path, text).map_err(|e| CalibrationWriteError::Io(path.to_path_buf(), e))
+}
+
+/// Projects a base-frame point with a calibration entry: `(u, v)` pixels.
+pub fn project(cam: &CameraCalibration, p: [f64; 3]) -> Option<(f64, f64)> {
+    let t = &cam.t_base_from_cam;
+    // cam_from_base = inverse: R^T (p − t)
+    let d = [p[0] - t[0][3], p[1] - t[1][3], p[2] - t[2][3]];
+    let x = t[0][0] * d[0] + t[1][0] * d[1] + t[2][0] * d[2];
+    let y = t[0][1] * d[0] + t[1][1] * d[1] + t[2][1] * d[2];
+    let z = t[0][2] * d[0] + t[1][2] * d[1] + t[2][2] * d[2];
+    (z > 1e-6).then(|| (cam.fx * x / z + cam.cx, cam.fy * y / z + cam.cy))
+}
+
+#[cfg(feature = "render")]
+mod render {
+    use super::*;
+    use mujoco_rs::renderer::MjRenderer;
+
+    /// Offscreen renderer of the sketch views (EGL). Lives on the thread
+    /// that created it.
+    pub struct Snapshotter {
+        renderer: MjRenderer,
+        data: MjData<Arc<MjModel>>,
+        cams: Vec<(String, usize)>,
+    }
+
+    impl Snapshotter {
+        /// Creates the EGL context; fails where EGL is missing.
+        pub fn new(model: &Arc<MjModel>) -> Result<Self, String> {
+            let renderer = MjRenderer::builder()
+                .width(IMAGE_SIZE as u32)
+                .height(IMAGE_SIZE as u32)
+                .rgb(true)
+                .depth(false)
+                .build(model)
+                .map_err(|e| format!("{e:?}"))?;
+            let cams = FIXED_CAMERAS
+                .iter()
+                .filter_map(|c| {
+                    model
+                        .name_to_id(MjtObjBase::mjOBJ_CAMERA, c.name)
+                        .map(|id| (c.name.to_string(), id))
+                })
+                .collect();
+            Ok(Self {
+                renderer,
+                data: MjData::new(model.clone()),
+                cams,
+            })
+        }
+
+        /// Renders camera `name` of the sim's current state; RGB rows top-down.
+        pub fn render(&mut self, sim: &Sim, name: &str) -> Result<Vec<u8>, String> {
+            let id = self
+                .cams
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|c| c.1)
+                .or_else(|| sim.model().name_to_id(MjtObjBase::mjOBJ_CAMERA, name))
+                .ok_or_else(|| format!("no camera {name:?}"))?;
+            self.data.qpos_mut().copy_from_slice(sim.data().qpos());
+            let nm = self.data.mocap_pos().len();
+            for i in 0..nm {
+                self.data.mocap_pos_mut()[i] = sim.data().mocap_pos()[i];
+                self.data.mocap_quat_mut()[i] = sim.data().mocap_quat()[i];
+            }
+            self.data.forward();
+            self.renderer.set_camera(MjvCamera::new_fixed(id));
+            self.renderer
+                .sync_data(&mut self.data)
+                .map_err(|e| format!("{e:?}"))?;
+            self.renderer.render().map_err(|e| format!("{e:?}"))?;
+            self.renderer
+                .rgb_flat()
+                .map(|s| s.to_vec())
+                .ok_or_else(|| "no RGB buffer".to_string())
+        }
+
+        /// Renders both sketch views into `dir/<name>.png`.
+        pub fn save_views(&mut self, sim: &Sim, dir: &Path) -> Result<Vec<PathBuf>, String> {
+            let mut paths = Vec::new();
+            let names: Vec<String> = self.cams.iter().map(|c| c.0.clone()).collect();
+            for name in names {
+                let rgb = self.render(sim, &name)?;
+                let path = dir.join(format!("{name}.png"));
+                write_png(&path, &rgb)?;
+                paths.push(path);
+            }
+            Ok(paths)
+        }
+    }
+
+    fn write_png(path: &Path, rgb: &[u8]) -> Result<(), String> {
+        let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut enc = mujoco_rs::renderer::png::Encoder::new(
+            std::io::BufWriter::new(f),
+            IMAGE_SIZE as u32,
+            IMAGE_SIZE as u32,
+        );
+        enc.set_color(mujoco_rs::renderer::png::ColorType::Rgb);
+        enc.set_depth(mujoco_rs::renderer::png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(|e| e.to_string())?;
+        w.write_image_data(rgb).map_err(|e| e.to_string())
+    }
+}
+
+#[cfg(feature = "render")]
+pub use render::Snapshotter;
+
+/// Stand-in when built without the `render` feature: snapshots are off.
+#[cfg(not(feature = "render"))]
+pub struct Snapshotter;
+
+#[cfg(not(feature = "render"))]
+impl Snapshotter {
+    /// Always fails: built without the `render` feature.
+    pub fn new(_model: &Arc<MjModel>) -> Result<Self, String> {
+        Err("built without the `render` feature".into())
+    }
+    /// Never called.
+    pub fn save_views(&mut self, _sim: &Sim, _dir: &Path) -> Result<Vec<PathBuf>, String> {
+        Err("built without the `render` feature".into())
+    }
+}

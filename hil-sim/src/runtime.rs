@@ -1,0 +1,492 @@
+//! The simulator process: the physics thread (time modes), the RTDE server
+//! (from `s2s-rtde`), and the script, dashboard and gripper sockets.
+//!
+//! The physics thread owns the [`Sim`]; the socket threads send it requests
+//! over a channel and wait for the reply, so every change happens between
+//! two 2 ms cycles and nothing needs a lock on the simulation.
+//!
+//! Time modes (robot-contract.md):
+//! - real time (`--time-scale 1`, default): cycle `n` starts at wall time
+//!   `t0 + n · 2 ms` (absolute deadlines; after a hiccup of more than 50 ms
+//!   the schedule is re-anchored and the overrun counted, never burst);
+//! - accelerated (`--time-scale K`): the same schedule K times faster;
+//!   RTDE timestamps are simulated time;
+//! - lockstep (`--lockstep`): advance one control period (`1/--lockstep-rate`
+//!   of robot time, boundaries rounded to whole 2 ms cycles), then wait until
+//!   input_int 27 changes. Inputs are sampled once per period, right after
+//!   the tick moved, so the same seed and the same commands give the same
+//!   trajectory. The watchdog checks that input_int 24 changed between ticks.
+
+use crate::camera;
+use crate::dashboard;
+use crate::gripper_socket;
+use crate::program::{ServoProgram, reg};
+use crate::script_socket;
+use crate::sim::{DT, Sim, SimConfig, StopCause};
+use crate::state::{Registers, RobotState};
+use s2s_rtde::server::{ManualClock, Server, ServerConfig};
+use std::collections::VecDeque;
+use std::net::{IpAddr, SocketAddr, TcpListener};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, mpsc};
+use std::time::{Duration, Instant};
+
+/// How simulated time relates to wall time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeMode {
+    /// `scale` × faster than wall time (1 = real time).
+    Scaled {
+        /// The factor K.
+        scale: f64,
+    },
+    /// Advance one control period, then wait for input_int 27.
+    Lockstep {
+        /// Controller rate (Hz): one period = 1/rate of robot time.
+        rate_hz: f64,
+    },
+}
+
+/// Everything the process needs.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// The simulation.
+    pub sim: SimConfig,
+    /// Address the sockets listen on.
+    pub host: IpAddr,
+    /// RTDE port.
+    pub rtde_port: u16,
+    /// Script (secondary) port.
+    pub script_port: u16,
+    /// Dashboard port.
+    pub dashboard_port: u16,
+    /// Gripper (Robotiq URCap) port.
+    pub gripper_port: u16,
+    /// Time mode.
+    pub time: TimeMode,
+    /// Where calibration.json and snapshots go.
+    pub out_dir: PathBuf,
+    /// Render snapshots of the two sketch views at start and on reset.
+    pub snapshots: bool,
+    /// Stop after this much simulated time (s); `None`: run until killed.
+    pub duration: Option<f64>,
+}
+
+/// A request to the physics thread.
+#[derive(Debug)]
+pub enum Request {
+    /// One dashboard line.
+    Dashboard(String),
+    /// A script uploaded on the script port.
+    Script(String),
+    /// One gripper socket line.
+    Gripper(String),
+}
+
+/// A request and where its reply goes.
+#[derive(Debug)]
+pub struct Envelope {
+    /// The request.
+    pub req: Request,
+    /// Reply channel; `Err` closes the connection (malformed traffic).
+    pub reply: mpsc::SyncSender<Result<String, String>>,
+}
+
+/// State shared between the socket threads and the physics thread.
+#[derive(Debug, Default)]
+pub struct Shared {
+    /// Incremented by `sim drop`: socket threads close their connections.
+    pub drop_generation: AtomicU64,
+    /// Set when the process should end.
+    pub shutdown: AtomicBool,
+}
+
+/// Sends a request to the physics thread and waits for the reply.
+pub fn ask(tx: &mpsc::Sender<Envelope>, req: Request) -> Result<String, String> {
+    let (rtx, rrx) = mpsc::sync_channel(1);
+    tx.send(Envelope { req, reply: rtx })
+        .map_err(|_| "simulator is shutting down".to_string())?;
+    rrx.recv_timeout(Duration::from_secs(10))
+        .map_err(|_| "simulator did not answer".to_string())?
+}
+
+/// Counters of the physics loop.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LoopStats {
+    /// Cycles run.
+    pub steps: u64,
+    /// Re-anchors of the real-time schedule.
+    pub overruns: u64,
+    /// Wall time spent in `Sim::step` (s).
+    pub step_time: f64,
+    /// Wall time spent waiting for the controller in lockstep (s).
+    pub lockstep_wait: f64,
+}
+
+/// Sim-only network effects set from the dashboard.
+#[derive(Debug, Default)]
+pub struct NetEffects {
+    /// RTDE outputs are not published before this wall instant.
+    pub stall_until: Option<Instant>,
+    /// Added latency on RTDE inputs and outputs (robot time, s).
+    pub latency: f64,
+}
+
+fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
+    // Motor current ≈ torque / (torque constant × gear ratio), per joint size.
+    const KT: [f64; 6] = [10.0, 10.0, 10.0, 5.0, 5.0, 5.0];
+    d.timestamp = s.timestamp;
+    d.target_q = s.target_q;
+    d.target_qd = s.target_qd;
+    d.target_qdd = s.target_qdd;
+    d.target_moment = s.target_moment;
+    d.actual_q = s.actual_q;
+    d.actual_qd = s.actual_qd;
+    for i in 0..6 {
+        d.target_current[i] = s.target_moment[i] / KT[i];
+        d.actual_current[i] = s.actual_torque[i] / KT[i];
+        d.joint_control_output[i] = d.actual_current[i];
+        d.actual_current_window[i] = 0.1;
+    }
+    d.actual_current_as_torque = s.actual_torque;
+    d.actual_TCP_pose = s.actual_tcp_pose;
+    d.actual_TCP_speed = s.actual_tcp_speed;
+    d.actual_TCP_force = s.actual_tcp_force;
+    d.ft_raw_wrench = s.actual_tcp_force;
+    d.wrench_calc_from_currents = s.actual_tcp_force;
+    let f = &s.actual_tcp_force;
+    d.tcp_force_scalar = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+    d.target_TCP_pose = s.target_tcp_pose;
+    d.target_TCP_speed = s.target_tcp_speed;
+    d.tcp_offset = s.tcp_offset;
+    d.elbow_position = s.elbow_position;
+    d.elbow_velocity = s.elbow_velocity;
+    d.robot_mode = s.robot_mode as i32;
+    d.safety_mode = s.safety_mode as i32;
+    d.safety_status = s.safety_mode as i32;
+    d.safety_status_bits = s.safety_mode.bits();
+    d.robot_status_bits = s.robot_status_bits();
+    d.runtime_state = s.runtime_state;
+    d.joint_mode = s.joint_mode();
+    d.actual_digital_input_bits = s.digital_inputs;
+    d.speed_scaling = s.speed_scaling;
+    d.payload = s.payload;
+    d.payload_cog = [0.0, 0.0, 0.06];
+    d.actual_execution_time = s.execution_time * 1e3;
+    d.target_execution_time = DT * 1e3;
+    d.output_int_registers = s.outputs.int;
+    d.output_double_registers = s.outputs.double;
+    d.output_bit_registers = (out_bits as u128) << 64;
+}
+
+fn registers_of(io: &s2s_rtde::InputState) -> Registers {
+    Registers {
+        int: io.input_int_registers,
+        double: io.input_double_registers,
+        bits: (io.input_bit_registers >> 64) as u64,
+    }
+}
+
+/// Ports actually bound.
+#[derive(Debug, Clone, Copy)]
+pub struct Bound {
+    /// RTDE.
+    pub rtde: SocketAddr,
+    /// Script.
+    pub script: SocketAddr,
+    /// Dashboard.
+    pub dashboard: SocketAddr,
+    /// Gripper.
+    pub gripper: SocketAddr,
+}
+
+/// Runs the simulator until `duration` (if any) or a `sim quit`.
+pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
+    let mut sim = Sim::new(cfg.sim.clone())?;
+    std::fs::create_dir_all(&cfg.out_dir)?;
+    let calib_path = cfg.out_dir.join("calibration.json");
+    camera::write_calibration(&sim, &calib_path)?;
+    tracing::info!(path = %calib_path.display(), "wrote camera calibration");
+    let mut snapshotter = if cfg.snapshots {
+        match camera::Snapshotter::new(sim.model()) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                tracing::warn!("snapshots are OFF: offscreen rendering (EGL) is unavailable: {e}");
+                None
+            }
+        }
+    } else {
+        tracing::info!("snapshots are off (--no-snapshots)");
+        None
+    };
+    if let Some(s) = &mut snapshotter {
+        match s.save_views(&sim, &cfg.out_dir) {
+            Ok(paths) => tracing::info!(?paths, "wrote snapshots"),
+            Err(e) => tracing::warn!("snapshot failed: {e}"),
+        }
+    }
+
+    let clock = Arc::new(ManualClock::new(0));
+    let rtde = Server::bind(
+        ServerConfig {
+            bind: SocketAddr::new(cfg.host, cfg.rtde_port),
+            ..Default::default()
+        },
+        clock.clone(),
+    )?;
+    let shared = Arc::new(Shared::default());
+    let (tx, rx) = mpsc::channel::<Envelope>();
+    let listen = |port: u16| TcpListener::bind(SocketAddr::new(cfg.host, port));
+    let script_l = listen(cfg.script_port)?;
+    let dash_l = listen(cfg.dashboard_port)?;
+    let grip_l = listen(cfg.gripper_port)?;
+    let bound = Bound {
+        rtde: rtde.local_addr(),
+        script: script_l.local_addr()?,
+        dashboard: dash_l.local_addr()?,
+        gripper: grip_l.local_addr()?,
+    };
+    script_socket::spawn(script_l, tx.clone(), shared.clone());
+    dashboard::spawn(dash_l, tx.clone(), shared.clone());
+    gripper_socket::spawn(grip_l, tx.clone(), shared.clone());
+    drop(tx);
+    let mode = match cfg.time {
+        TimeMode::Scaled { scale } if scale == 1.0 => "real time".to_string(),
+        TimeMode::Scaled { scale } => format!("{scale}x real time"),
+        TimeMode::Lockstep { rate_hz } => format!("lockstep at {rate_hz} Hz control periods"),
+    };
+    tracing::info!(
+        task = ?cfg.sim.task,
+        seed = cfg.sim.seed,
+        %mode,
+        "s2s-hil-sim ready"
+    );
+    // One machine-readable line for scripts and tests.
+    println!(
+        "s2s-hil-sim ready rtde={} script={} dashboard={} gripper={} calibration={}",
+        bound.rtde,
+        bound.script,
+        bound.dashboard,
+        bound.gripper,
+        calib_path.display()
+    );
+
+    let mut stats = LoopStats::default();
+    let mut effects = NetEffects::default();
+    let mut rtde_state = s2s_rtde::RobotState::default();
+    let mut in_delay: VecDeque<(f64, Registers)> = VecDeque::with_capacity(1024);
+    let mut out_delay: VecDeque<RobotState> = VecDeque::with_capacity(1024);
+    let t0 = Instant::now();
+    let mut anchor = (t0, 0u64);
+    let mut last_tick = rtde.io().inputs.input_int_registers[reg::IN_TICK];
+    let mut packages_seen = 0u64;
+    let mut period = 1u64;
+    let mut latched = registers_of(&rtde.io().inputs);
+    let mut ctx = Ctx {
+        rtde: &rtde,
+        shared: &shared,
+        effects: &mut effects,
+        snapshotter: &mut snapshotter,
+        out_dir: &cfg.out_dir,
+        lockstep: matches!(cfg.time, TimeMode::Lockstep { .. }),
+    };
+    loop {
+        // Requests from the sockets.
+        while let Ok(env) = rx.try_recv() {
+            let r = handle(&mut sim, &mut ctx, env.req);
+            let _ = env.reply.send(r);
+        }
+        if shared.shutdown.load(Ordering::Relaxed) {
+            break;
+        }
+        if let Some(d) = cfg.duration
+            && sim.time() >= d - 1e-9
+        {
+            break;
+        }
+        // Inputs.
+        let inputs = match cfg.time {
+            TimeMode::Lockstep { rate_hz } => {
+                let boundary = ((period as f64) / rate_hz / DT - 1e-9).ceil() as u64;
+                if stats.steps >= boundary {
+                    // Wait for the controller's tick (servicing requests).
+                    let w0 = Instant::now();
+                    loop {
+                        let io = rtde.wait_io(packages_seen, Duration::from_millis(2));
+                        packages_seen = io.packages;
+                        let tick = io.inputs.input_int_registers[reg::IN_TICK];
+                        if tick != last_tick {
+                            last_tick = tick;
+                            latched = registers_of(&io.inputs);
+                            break;
+                        }
+                        while let Ok(env) = rx.try_recv() {
+                            let r = handle(&mut sim, &mut ctx, env.req);
+                            let _ = env.reply.send(r);
+                        }
+                        if shared.shutdown.load(Ordering::Relaxed) {
+                            break;
+                        }
+                    }
+                    stats.lockstep_wait += w0.elapsed().as_secs_f64();
+                    period += 1;
+                    sim.set_inputs(&latched);
+                    sim.feed_tick();
+                }
+                latched
+            }
+            TimeMode::Scaled { .. } => registers_of(&rtde.io().inputs),
+        };
+        let inputs = if ctx.effects.latency > 0.0 {
+            in_delay.push_back((sim.time(), inputs));
+            let mut cur = in_delay.front().map(|f| f.1).unwrap_or(inputs);
+            while let Some(&(t, r)) = in_delay.front() {
+                if sim.time() - t >= ctx.effects.latency - 1e-9 {
+                    cur = r;
+                    in_delay.pop_front();
+                } else {
+                    break;
+                }
+            }
+            while in_delay.len() > 1000 {
+                in_delay.pop_front();
+            }
+            cur
+        } else {
+            in_delay.clear();
+            inputs
+        };
+        sim.set_inputs(&inputs);
+
+        let s0 = Instant::now();
+        sim.step();
+        let exec = s0.elapsed().as_secs_f64();
+        stats.step_time += exec;
+        stats.steps += 1;
+        while let Some(e) = sim.events.pop_front() {
+            tracing::warn!("{e}");
+        }
+
+        // Outputs.
+        let mut state = sim.state(exec);
+        if ctx.effects.latency > 0.0 {
+            out_delay.push_back(state);
+            while out_delay.len() > 1000
+                || out_delay
+                    .front()
+                    .is_some_and(|f| state.timestamp - f.timestamp > ctx.effects.latency + 1e-9)
+            {
+                out_delay.pop_front();
+            }
+            if let Some(f) = out_delay.front() {
+                let ts = state.timestamp;
+                state = *f;
+                // The timestamp says when the packet is sent.
+                state.timestamp = ts;
+            }
+        } else {
+            out_delay.clear();
+        }
+        let stalled = ctx.effects.stall_until.is_some_and(|u| Instant::now() < u);
+        if !stalled {
+            ctx.effects.stall_until = None;
+            fill_rtde(&mut rtde_state, &state, state.outputs.bits);
+            clock.set_ns((sim.time() * 1e9).round() as u64);
+            rtde.publish(&rtde_state);
+        }
+
+        // Pacing.
+        if let TimeMode::Scaled { scale } = cfg.time {
+            let (a_t, a_n) = anchor;
+            let due = a_t + Duration::from_secs_f64((stats.steps - a_n) as f64 * DT / scale);
+            let now = Instant::now();
+            if due > now {
+                if scale <= 1.0 || due - now > Duration::from_micros(500) {
+                    sleep_until(due);
+                }
+            } else if now - due > Duration::from_millis(50) {
+                stats.overruns += 1;
+                anchor = (now, stats.steps);
+            }
+        }
+    }
+    tracing::info!(?stats, rtde = ?rtde.stats(), "s2s-hil-sim stopping");
+    rtde.shutdown();
+    Ok(stats)
+}
+
+/// Sleeps until `due` on the monotonic clock (absolute deadline).
+fn sleep_until(due: Instant) {
+    let now = Instant::now();
+    if due <= now {
+        return;
+    }
+    let d = due - now;
+    // clock_nanosleep(TIMER_ABSTIME) on CLOCK_MONOTONIC, which is what
+    // Instant reads on Linux.
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: ts is a valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    let total = ts.tv_nsec as u64 + d.as_nanos() as u64;
+    ts.tv_sec += (total / 1_000_000_000) as libc::time_t;
+    ts.tv_nsec = (total % 1_000_000_000) as libc::c_long;
+    // SAFETY: ts is valid; a null remainder is allowed with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        )
+    };
+}
+
+/// What request handlers may touch besides the simulation.
+pub struct Ctx<'a> {
+    /// The RTDE server.
+    pub rtde: &'a Server,
+    /// Shared flags.
+    pub shared: &'a Arc<Shared>,
+    /// Sim-only network effects.
+    pub effects: &'a mut NetEffects,
+    /// The renderer, if EGL works.
+    pub snapshotter: &'a mut Option<camera::Snapshotter>,
+    /// Output folder.
+    pub out_dir: &'a PathBuf,
+    /// Lockstep mode.
+    pub lockstep: bool,
+}
+
+fn handle(sim: &mut Sim, ctx: &mut Ctx<'_>, req: Request) -> Result<String, String> {
+    match req {
+        Request::Dashboard(line) => Ok(dashboard::execute(sim, ctx, &line)),
+        Request::Gripper(line) => gripper_socket::execute(sim, &line),
+        Request::Script(text) => match ServoProgram::parse(&text) {
+            Ok(mut p) => {
+                p.watchdog_in_robot_time = !ctx.lockstep;
+                match sim.start_program(p) {
+                    Ok(()) => {
+                        tracing::info!("script port: s2s-servo v1 program started");
+                        Ok("s2s-hil-sim: s2s-servo v1 program started".into())
+                    }
+                    Err(e) => {
+                        tracing::warn!("script port: program loaded but not started: {e}");
+                        Ok(format!("s2s-hil-sim: program loaded but not started: {e}"))
+                    }
+                }
+            }
+            Err(e) => {
+                tracing::warn!("script port: {e}");
+                Err(format!("s2s-hil-sim: {e}"))
+            }
+        },
+    }
+}
+
+/// Raises an injected protective stop (dashboard `sim protective_stop`).
+pub fn inject_protective_stop(sim: &mut Sim) {
+    sim.protective_stop(StopCause::Injected);
+}
