@@ -60,6 +60,9 @@ pub fn image_aug<R: Rng>(poly: &[[f32; 2]], style: &Style, rng: &mut R) -> (Vec<
     (input, target)
 }
 
+/// A refitted trajectory and its two sketches (HWC f32).
+pub type PairedSample = (Vec<[f64; 3]>, [Vec<f32>; 2]);
+
 /// Augmentation (b): a deformed, refitted trajectory and its two sketches
 /// (HWC f32, with pixel noise). `None` when the deformed path leaves a view.
 pub fn paired_aug<R: Rng>(
@@ -67,7 +70,7 @@ pub fn paired_aug<R: Rng>(
     cal: &Calibration,
     style: &Style,
     rng: &mut R,
-) -> Option<(Vec<[f64; 3]>, [Vec<f32>; 2])> {
+) -> Option<PairedSample> {
     let n = traj.len();
     let mut modes = [[(0.0f64, 0.0f64); 3]; 3];
     for (k, axis) in modes.iter_mut().enumerate() {

@@ -5,6 +5,7 @@
 //! `[0]*(p+1) + [i/(n-p+1) for i in 1..=n-p] + [1]*(p+1)` (paper appendix).
 //! The basis matrix `W` (`n_tp × n_cp`) is evaluated once at `n_tp` evenly
 //! spaced `t ∈ [0, 1]`; a trajectory is `W · C`.
+#![allow(clippy::needless_range_loop)] // index loops read best in this numeric code
 
 /// The clamped uniform knot vector for `n_cp` control points of degree `p`.
 pub fn clamped_uniform_knots(n_cp: usize, p: usize) -> Vec<f64> {

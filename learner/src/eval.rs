@@ -49,12 +49,22 @@ impl GeneratedFile {
 fn tensor_to_trajs(t: &Tensor) -> Vec<Vec<[f64; 3]>> {
     let v: Vec<Vec<Vec<f32>>> = Vec::try_from(&t.to_kind(Kind::Float)).unwrap_or_default();
     v.into_iter()
-        .map(|tr| tr.into_iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect())
+        .map(|tr| {
+            tr.into_iter()
+                .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
+                .collect()
+        })
         .collect()
 }
 
 /// Generates `m` trajectories for a rasterised sketch pair (HWC u8).
-pub fn generate_file(g: &Generator, imgs: &[Vec<u8>; 2], m: i64, noise: f64, include_mean: bool) -> GeneratedFile {
+pub fn generate_file(
+    g: &Generator,
+    imgs: &[Vec<u8>; 2],
+    m: i64,
+    noise: f64,
+    include_mean: bool,
+) -> GeneratedFile {
     let a = images_to_tensor(&imgs[0], 1);
     let b = images_to_tensor(&imgs[1], 1);
     let t = g.generate(&a, &b, m, noise, include_mean);
@@ -100,14 +110,21 @@ pub struct EvalReport {
 /// The hand-drawn-like versions of samples `idx` (views 0, 1 as `[N,3,64,64]`).
 pub fn hand_drawn_tensors(ds: &Dataset, idx: &[usize], seed: u64) -> (Tensor, Tensor) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut v = [Vec::with_capacity(idx.len() * IMG_BYTES), Vec::with_capacity(idx.len() * IMG_BYTES)];
+    let mut v = [
+        Vec::with_capacity(idx.len() * IMG_BYTES),
+        Vec::with_capacity(idx.len() * IMG_BYTES),
+    ];
     for &i in idx {
         for (k, out) in v.iter_mut().enumerate() {
-            let (pts, style) = augment::hand_drawn(&ds.polyline(i, k), ds.meta.style.gradient, &mut rng);
+            let (pts, style) =
+                augment::hand_drawn(&ds.polyline(i, k), ds.meta.style.gradient, &mut rng);
             out.extend(raster::rasterize_f32(&pts, &style, SKETCH_SIZE));
         }
     }
-    (images_f32_to_tensor(&v[0], idx.len()), images_f32_to_tensor(&v[1], idx.len()))
+    (
+        images_f32_to_tensor(&v[0], idx.len()),
+        images_f32_to_tensor(&v[1], idx.len()),
+    )
 }
 
 /// Measures pair → m = 3 generation on the first sample of `idx`.
@@ -165,7 +182,13 @@ struct Panel {
     preds: Vec<(Traj, RGBColor)>,
 }
 
-fn plot_panels(path: &Path, ds: &Dataset, panels: &[Panel], grid: (usize, usize), size: (u32, u32)) -> Result<()> {
+fn plot_panels(
+    path: &Path,
+    ds: &Dataset,
+    panels: &[Panel],
+    grid: (usize, usize),
+    size: (u32, u32),
+) -> Result<()> {
     let e = plot_err(path);
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
@@ -176,7 +199,11 @@ fn plot_panels(path: &Path, ds: &Dataset, panels: &[Panel], grid: (usize, usize)
         let mut chart = ChartBuilder::on(area)
             .caption(&p.title, ("sans-serif", 16))
             .margin(4)
-            .build_cartesian_3d(ws.min[0]..ws.max[0], ws.min[2]..ws.max[2], ws.min[1]..ws.max[1])
+            .build_cartesian_3d(
+                ws.min[0]..ws.max[0],
+                ws.min[2]..ws.max[2],
+                ws.min[1]..ws.max[1],
+            )
             .map_err(|x| e(x.to_string()))?;
         chart.with_projection(|mut pb| {
             pb.yaw = 0.7;
@@ -194,7 +221,11 @@ fn plot_panels(path: &Path, ds: &Dataset, panels: &[Panel], grid: (usize, usize)
         let xyz = |q: &[f64; 3]| (q[0], q[2], q[1]);
         if let Some(gt) = &p.gt {
             chart
-                .draw_series(gt.iter().step_by(3).map(|q| Circle::new(xyz(q), 2, BLACK.filled())))
+                .draw_series(
+                    gt.iter()
+                        .step_by(3)
+                        .map(|q| Circle::new(xyz(q), 2, BLACK.filled())),
+                )
                 .map_err(|x| e(x.to_string()))?;
         }
         for (t, c) in &p.preds {
@@ -232,9 +263,13 @@ fn tile_png(path: &Path, rows: &[Vec<Vec<u8>>], scale: usize) -> Result<()> {
 
 fn tensor_images_u8(t: &Tensor) -> Vec<Vec<u8>> {
     // [N,3,64,64] float → N × HWC u8
-    let hwc = (t.permute([0, 2, 3, 1]).contiguous() * 255.0).clamp(0.0, 255.0).to_kind(Kind::Uint8);
+    let hwc = (t.permute([0, 2, 3, 1]).contiguous() * 255.0)
+        .clamp(0.0, 255.0)
+        .to_kind(Kind::Uint8);
     let n = hwc.size()[0];
-    (0..n).map(|i| Vec::<u8>::try_from(&hwc.get(i).flatten(0, -1)).unwrap_or_default()).collect()
+    (0..n)
+        .map(|i| Vec::<u8>::try_from(&hwc.get(i).flatten(0, -1)).unwrap_or_default())
+        .collect()
 }
 
 /// Writes the PNG plots into `dir`:
@@ -250,14 +285,24 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
     let pick: Vec<usize> = idx.iter().copied().take(6).collect();
     let (a, b, gt) = train::batch_tensors(ds, &pick);
     let (ha, hb) = hand_drawn_tensors(ds, &pick, seed);
-    let colours = [RED, BLUE, MAGENTA, CYAN, RGBColor(255, 140, 0), RGBColor(0, 150, 0)];
+    let colours = [
+        RED,
+        BLUE,
+        MAGENTA,
+        CYAN,
+        RGBColor(255, 140, 0),
+        RGBColor(0, 150, 0),
+    ];
     let (pred, hpred, rec) = tch::no_grad(|| {
         let f = g.forward_t(&a, &b, None, false);
         let h = g.forward_t(&ha, &hb, None, false);
         (g.denormalise(&f.traj), g.denormalise(&h.traj), f.recon)
     });
     let gts = tensor_to_trajs(&gt);
-    for (name, p, what) in [("traj_vs_gt.png", &pred, "synthetic"), ("hand_drawn_vs_gt.png", &hpred, "hand-drawn-like")] {
+    for (name, p, what) in [
+        ("traj_vs_gt.png", &pred, "synthetic"),
+        ("hand_drawn_vs_gt.png", &hpred, "hand-drawn-like"),
+    ] {
         let ps = tensor_to_trajs(p);
         let errs = train::point_errors_mm(p, &gt);
         let panels: Vec<Panel> = (0..pick.len())
@@ -275,13 +320,21 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
     let (ra, rb) = match &rec {
         Some(r) => {
             let n = pick.len() as i64;
-            (tensor_images_u8(&r.narrow(0, 0, n)), tensor_images_u8(&r.narrow(0, n, n)))
+            (
+                tensor_images_u8(&r.narrow(0, 0, n)),
+                tensor_images_u8(&r.narrow(0, n, n)),
+            )
         }
         None => (vec![], vec![]),
     };
     let rows: Vec<Vec<Vec<u8>>> = (0..pick.len().min(4))
         .map(|k| {
-            let mut row = vec![ds.image(pick[k], 0).to_vec(), ds.image(pick[k], 1).to_vec(), ha_u8[k].clone(), hb_u8[k].clone()];
+            let mut row = vec![
+                ds.image(pick[k], 0).to_vec(),
+                ds.image(pick[k], 1).to_vec(),
+                ha_u8[k].clone(),
+                hb_u8[k].clone(),
+            ];
             if !ra.is_empty() {
                 row.push(ra[k].clone());
                 row.push(rb[k].clone());
@@ -298,22 +351,40 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
     let (trajs, dec) = tch::no_grad(|| {
         let (_, t) = g.decode_traj(&z);
         let l = g.cfg.latent;
-        let dec = g.decoder.as_ref().map(|d| (d.forward_t(&z.narrow(1, 0, l), false), d.forward_t(&z.narrow(1, l, l), false)));
+        let dec = g.decoder.as_ref().map(|d| {
+            (
+                d.forward_t(&z.narrow(1, 0, l), false),
+                d.forward_t(&z.narrow(1, l, l), false),
+            )
+        });
         (tensor_to_trajs(&g.denormalise(&t)), dec)
     });
     let panels = vec![Panel {
-        title: format!("latent interpolation #{} -> #{} (red -> blue)", pick[0], pick[1.min(pick.len() - 1)]),
+        title: format!(
+            "latent interpolation #{} -> #{} (red -> blue)",
+            pick[0],
+            pick[1.min(pick.len() - 1)]
+        ),
         gt: None,
         preds: trajs
             .iter()
             .enumerate()
             .map(|(k, t)| {
                 let al = alphas[k];
-                (t.clone(), RGBColor((255.0 * (1.0 - al)) as u8, 0, (255.0 * al) as u8))
+                (
+                    t.clone(),
+                    RGBColor((255.0 * (1.0 - al)) as u8, 0, (255.0 * al) as u8),
+                )
             })
             .collect(),
     }];
-    plot_panels(&dir.join("latent_interp.png"), ds, &panels, (1, 1), (800, 700))?;
+    plot_panels(
+        &dir.join("latent_interp.png"),
+        ds,
+        &panels,
+        (1, 1),
+        (800, 700),
+    )?;
     if let Some((d0, d1)) = dec {
         let rows = vec![tensor_images_u8(&d0), tensor_images_u8(&d1)];
         tile_png(&dir.join("latent_interp_sketches.png"), &rows, 4)?;
@@ -323,12 +394,22 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
     for k in 0..pick.len().min(2) {
         for noise in [1.0, 3.0] {
             tch::manual_seed(seed as i64 + k as i64);
-            let t = g.generate(&a.narrow(0, k as i64, 1), &b.narrow(0, k as i64, 1), 10, noise, false);
+            let t = g.generate(
+                &a.narrow(0, k as i64, 1),
+                &b.narrow(0, k as i64, 1),
+                10,
+                noise,
+                false,
+            );
             let ts = tensor_to_trajs(&t);
             panels.push(Panel {
                 title: format!("#{}: m = 10, noise {noise} sigma", pick[k]),
                 gt: Some(gts[k].clone()),
-                preds: ts.into_iter().enumerate().map(|(j, t)| (t, colours[j % colours.len()])).collect(),
+                preds: ts
+                    .into_iter()
+                    .enumerate()
+                    .map(|(j, t)| (t, colours[j % colours.len()]))
+                    .collect(),
             });
         }
     }

@@ -1,5 +1,58 @@
 //! `s2s-learner`: the Sketch-to-Skill learner (tch/libtorch). This crate holds
-//! the Sketch-to-3D trajectory generator (issue 6).
+//! the Sketch-to-3D trajectory generator (issue 6): a pair of 2D sketches,
+//! one per fixed camera, becomes several smooth 3D TCP trajectories in the
+//! UR3e base frame.
+//!
+//! # Layout
+//! * [`camera`] — pinhole cameras with OpenCV distortion from
+//!   `calibration.json`; projection of base-frame points into the views.
+//! * [`raster`] — the one sketch rasteriser (64×64, black background, yellow
+//!   path or green→red gradient, green start / red end dot) and PNG I/O.
+//! * [`sketch`] — user sketches: per-view polyline JSON and PNG pairs, with
+//!   validation against the calibration.
+//! * [`traj`] — the workspace box, random smooth trajectories, play-data CSV
+//!   and its segmentation into training trajectories.
+//! * [`bspline`] — clamped uniform knots, Cox–de Boor basis matrix, fitting,
+//!   arc-length resampling.
+//! * [`augment`] — the paper's two augmentation kinds and the
+//!   evaluation-only hand-drawn-like deformation family.
+//! * [`dataset`] — dataset folders (safetensors + JSON).
+//! * [`model`] — the VAE encoder/decoder + MLP + B-spline generator,
+//!   TorchScript export.
+//! * [`train`] — loss, Adam, checkpoints, resumption, metrics.
+//! * [`eval`] — error metrics, timing, generated-trajectory files, plots.
+//!
+//! File formats are described in `learner/FORMATS.md`, measured results in
+//! `learner/BENCHMARKS.md`. The binary `s2s-learner` wraps all of it
+//! (`info`, `write-calibration`, `build-dataset`, `train`, `evaluate`,
+//! `generate`, `export`).
+//!
+//! # Example
+//! ```
+//! use s2s_learner::camera::Calibration;
+//! use s2s_learner::model::{Generator, ModelConfig, images_to_tensor};
+//! use s2s_learner::raster::Style;
+//! use s2s_learner::sketch::{SketchFile, SketchView};
+//!
+//! let cal = Calibration::default_ur3e();
+//! let line = |k: f64| (0..20).map(|i| [150.0 + 10.0 * i as f64, 250.0 + k * i as f64]).collect();
+//! let file = SketchFile {
+//!     gradient: false,
+//!     views: vec![
+//!         SketchView { camera: "front".into(), width: 512, height: 512, points: line(2.0) },
+//!         SketchView { camera: "side".into(), width: 512, height: 512, points: line(-3.0) },
+//!     ],
+//! };
+//! let imgs = file.validate(&cal)?.rasterize(&Style::default());
+//! // An untrained generator; `Generator::load(dir)` reads a trained one.
+//! let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+//! let g = Generator::new(&vs, ModelConfig::default());
+//! let a = images_to_tensor(&imgs[0], 1);
+//! let b = images_to_tensor(&imgs[1], 1);
+//! let trajs = g.generate(&a, &b, 3, 1.0, true); // m = 3, metres, base frame
+//! assert_eq!(trajs.size(), [3, 100, 3]);
+//! # Ok::<(), s2s_learner::LearnerError>(())
+//! ```
 #![warn(missing_docs)]
 
 pub mod augment;

@@ -4,13 +4,16 @@ use clap::{Parser, Subcommand};
 use s2s_learner::camera::Calibration;
 use s2s_learner::dataset::Dataset;
 use s2s_learner::raster::Style;
-use s2s_learner::traj::{self, RandomTrajConfig, Workspace};
 use s2s_learner::train::{RunOptions, TrainConfig};
+use s2s_learner::traj::{self, RandomTrajConfig, Workspace};
 use s2s_learner::{eval, model::Generator, sketch};
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "s2s-learner", about = "Sketch-to-Skill learner: sketch-to-3D trajectory generator")]
+#[command(
+    name = "s2s-learner",
+    about = "Sketch-to-Skill learner: sketch-to-3D trajectory generator"
+)]
 struct Cli {
     /// libtorch intra-op threads.
     #[arg(long, global = true, default_value_t = 1)]
@@ -190,7 +193,9 @@ fn load_cal(p: &Option<PathBuf>) -> anyhow::Result<Calibration> {
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();

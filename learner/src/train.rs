@@ -104,7 +104,11 @@ pub struct Adam {
 impl Adam {
     /// Adam over every trainable variable of `vs` (β = 0.9, 0.999; ε = 1e-8).
     pub fn new(vs: &nn::VarStore, lr: f64) -> Self {
-        let vars: BTreeMap<String, Tensor> = vs.variables().into_iter().filter(|(_, t)| t.requires_grad()).collect();
+        let vars: BTreeMap<String, Tensor> = vs
+            .variables()
+            .into_iter()
+            .filter(|(_, t)| t.requires_grad())
+            .collect();
         let params = vars
             .into_iter()
             .map(|(k, p)| {
@@ -170,10 +174,12 @@ impl Adam {
         let map: BTreeMap<String, Tensor> = Tensor::read_safetensors(path)?.into_iter().collect();
         for (k, _, m, v) in self.params.iter_mut() {
             for (prefix, dst) in [("m", &mut *m), ("v", &mut *v)] {
-                let src = map.get(&format!("{prefix}.{k}")).ok_or_else(|| LearnerError::Checkpoint {
-                    path: path.to_path_buf(),
-                    msg: format!("no Adam moment {prefix}.{k}"),
-                })?;
+                let src =
+                    map.get(&format!("{prefix}.{k}"))
+                        .ok_or_else(|| LearnerError::Checkpoint {
+                            path: path.to_path_buf(),
+                            msg: format!("no Adam moment {prefix}.{k}"),
+                        })?;
                 tch::no_grad(|| dst.copy_(src));
             }
         }
@@ -196,7 +202,13 @@ pub struct Losses {
 }
 
 /// The loss: recon + kl_weight·KL + trajectory MSE (each term as in [`Losses`]).
-pub fn loss(g: &Generator, f: &crate::model::Forward, targets: Option<&Tensor>, gt_traj_n: &Tensor, kl_weight: f64) -> (Tensor, Losses) {
+pub fn loss(
+    g: &Generator,
+    f: &crate::model::Forward,
+    targets: Option<&Tensor>,
+    gt_traj_n: &Tensor,
+    kl_weight: f64,
+) -> (Tensor, Losses) {
     let traj = f.traj.mse_loss(gt_traj_n, tch::Reduction::Mean);
     let mut total = traj.shallow_clone();
     let mut l = Losses {
@@ -206,7 +218,8 @@ pub fn loss(g: &Generator, f: &crate::model::Forward, targets: Option<&Tensor>, 
     if let (Some(recon), Some(lv), Some(tg)) = (&f.recon, &f.logvar, targets) {
         let rec = recon.mse_loss(tg, tch::Reduction::Mean) * 2.0;
         let n_img = f.mu.size()[0] as f64;
-        let kl = ((lv + 1.0 - f.mu.pow_tensor_scalar(2) - lv.exp()).sum(Kind::Float) * (-0.5)) * (2.0 / n_img);
+        let kl = ((lv + 1.0 - f.mu.pow_tensor_scalar(2) - lv.exp()).sum(Kind::Float) * (-0.5))
+            * (2.0 / n_img);
         l.recon = rec.double_value(&[]);
         l.kl = kl.double_value(&[]);
         total = total + rec + kl * kl_weight;
@@ -236,7 +249,11 @@ pub struct Errors {
 /// Point errors of predicted vs ground-truth trajectories `[B, N, 3]` (metres):
 /// per-sample mean and max distance, mm.
 pub fn point_errors_mm(pred: &Tensor, gt: &Tensor) -> Vec<(f64, f64)> {
-    let d = (pred - gt).square().sum_dim_intlist([2i64].as_slice(), false, Kind::Float).sqrt() * 1000.0;
+    let d = (pred - gt)
+        .square()
+        .sum_dim_intlist([2i64].as_slice(), false, Kind::Float)
+        .sqrt()
+        * 1000.0;
     let rows: Vec<Vec<f32>> = Vec::<Vec<f32>>::try_from(&d).unwrap_or_default();
     rows.iter()
         .map(|r| {
@@ -264,7 +281,13 @@ pub fn summarise(per: &[(f64, f64)], losses: Losses) -> Errors {
 
 /// Evaluates on given images `[N,3,64,64]` ×2 against trajectories `[N,100,3]`
 /// (metres), eval mode, in chunks.
-pub fn evaluate_tensors(g: &Generator, a: &Tensor, b: &Tensor, gt: &Tensor, kl_weight: f64) -> Errors {
+pub fn evaluate_tensors(
+    g: &Generator,
+    a: &Tensor,
+    b: &Tensor,
+    gt: &Tensor,
+    kl_weight: f64,
+) -> Errors {
     let n = a.size()[0];
     let mut per = Vec::new();
     let mut acc = Losses::default();
@@ -329,7 +352,13 @@ struct Batch {
     gt: Tensor,
 }
 
-fn make_batch(ds: &Dataset, idx: &[usize], train_idx: &[usize], cfg: &TrainConfig, rng: &mut impl Rng) -> Batch {
+fn make_batch(
+    ds: &Dataset,
+    idx: &[usize],
+    train_idx: &[usize],
+    cfg: &TrainConfig,
+    rng: &mut impl Rng,
+) -> Batch {
     let n = idx.len();
     let style = ds.meta.style;
     let mut ia = vec![0f32; n * IMG_BYTES];
@@ -366,7 +395,11 @@ fn make_batch(ds: &Dataset, idx: &[usize], train_idx: &[usize], cfg: &TrainConfi
     let a = images_f32_to_tensor(&ia, n);
     let b = images_f32_to_tensor(&ib, n);
     let mut targets = vec![images_f32_to_tensor(&ca, n), images_f32_to_tensor(&cb, n)];
-    let n_extra = if cfg.vae { (cfg.batch as f64 * cfg.image_aug_frac).round() as usize } else { 0 };
+    let n_extra = if cfg.vae {
+        (cfg.batch as f64 * cfg.image_aug_frac).round() as usize
+    } else {
+        0
+    };
     let extra = (n_extra > 0).then(|| {
         let mut inp = Vec::with_capacity(n_extra * IMG_BYTES);
         let mut tgt = Vec::with_capacity(n_extra * IMG_BYTES);
@@ -443,15 +476,24 @@ fn save_checkpoint(out: &Path, vs: &nn::VarStore, adam: &Adam, state: &TrainStat
     let _ = std::fs::remove_dir_all(&dst);
     std::fs::rename(&tmp, &dst).map_err(io_err(&dst))?;
     let latest_tmp = out.join(".latest.tmp");
-    std::fs::write(&latest_tmp, dst.file_name().unwrap_or_default().to_string_lossy().as_bytes())
-        .map_err(io_err(&latest_tmp))?;
+    std::fs::write(
+        &latest_tmp,
+        dst.file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .as_bytes(),
+    )
+    .map_err(io_err(&latest_tmp))?;
     std::fs::rename(&latest_tmp, out.join("latest")).map_err(io_err(out.join("latest")))?;
     // keep the two newest checkpoints
     if let Ok(rd) = std::fs::read_dir(out) {
         let mut old: Vec<PathBuf> = rd
             .flatten()
             .map(|e| e.path())
-            .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("ckpt-")))
+            .filter(|p| {
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("ckpt-"))
+            })
             .collect();
         old.sort();
         let keep = old.len().saturating_sub(2);
@@ -471,9 +513,19 @@ pub fn latest_checkpoint(out: &Path) -> Option<PathBuf> {
     p.join("state.json").exists().then_some(p)
 }
 
-fn append_metrics(path: &Path, epoch: usize, state: &TrainState, train: &Losses, val: &Errors) -> Result<()> {
+fn append_metrics(
+    path: &Path,
+    epoch: usize,
+    state: &TrainState,
+    train: &Losses,
+    val: &Errors,
+) -> Result<()> {
     let new = !path.exists();
-    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(io_err(path))?;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io_err(path))?;
     if new {
         writeln!(f, "step,epoch,samples,train_total,train_recon,train_kl,train_traj,val_total,val_recon,val_kl,val_traj,val_mean_mm,val_max_mm")
             .map_err(io_err(path))?;
@@ -482,7 +534,19 @@ fn append_metrics(path: &Path, epoch: usize, state: &TrainState, train: &Losses,
     writeln!(
         f,
         "{},{},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.6},{:.4},{:.6},{:.3},{:.3}",
-        state.step, epoch, state.samples, train.total, train.recon, train.kl, train.traj, l.total, l.recon, l.kl, l.traj, val.mean_mm, val.max_mm
+        state.step,
+        epoch,
+        state.samples,
+        train.total,
+        train.recon,
+        train.kl,
+        train.traj,
+        l.total,
+        l.recon,
+        l.kl,
+        l.traj,
+        val.mean_mm,
+        val.max_mm
     )
     .map_err(io_err(path))
 }
@@ -496,7 +560,13 @@ fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
     let kept: Vec<&str> = text
         .lines()
         .enumerate()
-        .filter(|(i, l)| *i == 0 || l.split(',').next().and_then(|s| s.parse::<usize>().ok()).is_some_and(|s| s <= step))
+        .filter(|(i, l)| {
+            *i == 0
+                || l.split(',')
+                    .next()
+                    .and_then(|s| s.parse::<usize>().ok())
+                    .is_some_and(|s| s <= step)
+        })
         .map(|(_, l)| l)
         .collect();
     std::fs::write(path, kept.join("\n") + "\n").map_err(io_err(path))
@@ -561,8 +631,10 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(total as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b.set_position(state.step as u64);
         b
@@ -593,10 +665,20 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
             .collect();
         let t0 = Instant::now();
         let mut rng = step_rng(cfg.seed, state.step);
-        tch::manual_seed((cfg.seed as i64).wrapping_mul(1_000_003).wrapping_add(state.step as i64));
+        tch::manual_seed(
+            (cfg.seed as i64)
+                .wrapping_mul(1_000_003)
+                .wrapping_add(state.step as i64),
+        );
         let batch = make_batch(&ds, &idx, &train_idx, &cfg, &mut rng);
         let f = g.forward_t(&batch.a, &batch.b, batch.extra.as_ref(), true);
-        let (total_loss, l) = loss(&g, &f, Some(&batch.targets), &g.normalise(&batch.gt), cfg.kl_weight);
+        let (total_loss, l) = loss(
+            &g,
+            &f,
+            Some(&batch.targets),
+            &g.normalise(&batch.gt),
+            cfg.kl_weight,
+        );
         adam.zero_grad();
         total_loss.backward();
         adam.step();
@@ -615,7 +697,8 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         bar.set_position(state.step as u64);
         bar.set_message(format!("loss {:.4} traj {:.5}", l.total, l.traj));
         let end = state.step == total || opts.stop_at_step.is_some_and(|s| state.step >= s);
-        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total) && !val_idx.is_empty() {
+        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total) && !val_idx.is_empty()
+        {
             let v = evaluate_dataset(&g, &ds, &val_idx, cfg.kl_weight);
             let m = run_n.max(1) as f64;
             let avg = Losses {
@@ -643,7 +726,11 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
     }
     let _ = t_session;
     Ok(TrainOutcome {
-        samples_per_s: if session_secs > 0.0 { session_samples as f64 / session_secs } else { 0.0 },
+        samples_per_s: if session_secs > 0.0 {
+            session_samples as f64 / session_secs
+        } else {
+            0.0
+        },
         state,
         total_steps: total,
         val: last_val,
@@ -691,7 +778,10 @@ mod tests {
         adam.step();
         // first Adam step moves every coordinate by lr against the gradient sign
         let v = Vec::<f32>::try_from(&x.detach()).unwrap();
-        assert!((v[0] - 0.9).abs() < 1e-5 && (v[1] - 1.1).abs() < 1e-5 && (v[2] - 0.9).abs() < 1e-5, "{v:?}");
+        assert!(
+            (v[0] - 0.9).abs() < 1e-5 && (v[1] - 1.1).abs() < 1e-5 && (v[2] - 0.9).abs() < 1e-5,
+            "{v:?}"
+        );
     }
 
     #[test]
@@ -746,7 +836,11 @@ mod tests {
         let _ = (ga, gb);
         // metrics rows are not duplicated by the resume
         let m = std::fs::read_to_string(b.join("metrics.csv")).unwrap();
-        let steps: Vec<&str> = m.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        let steps: Vec<&str> = m
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').next().unwrap())
+            .collect();
         assert_eq!(steps, ["4", "8", "12"]);
     }
 }
