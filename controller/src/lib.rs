@@ -1,4 +1,37 @@
 //! `s2s-controller`: the hard 7.5 Hz loop between the UR3e and the learner.
 //!
-//! (Being built under issue 5.)
+//! It is the only process that moves the robot and keeps running — holding
+//! the arm safely — whatever the learner does.
+//!
+//! # Layout
+//! - [`filter`]: the safety filter, a pure function on fixed-size data.
+//! - [`config`]: the TOML config, validated with errors that name the field.
+//! - [`core`]: the state machine and per-tick logic (hold, fault, episodes), no I/O.
+//! - [`io`]: the [`io::RobotIo`] and [`io::Bus`] traits the loop runs against.
+//! - [`runner`]: the tick loop (absolute deadlines, overrun skipping, histograms).
+//! - [`clock`]: the injected clock (`clock_nanosleep` absolute deadlines; a fake).
+//! - [`hist`]: preallocated latency histogram.
+//! - [`rtde_io`]: the real robot over `s2s-rtde` (RTDE, script upload, dashboard, heartbeat thread).
+//! - [`shm_bus`]: the real bus over iceoryx2 (`s2s-shm` services).
+//! - [`rt`]: SCHED_FIFO, mlockall, affinity, timer slack, sd_notify.
+//! - [`fake`]: a fake robot and bus for tests and benchmarks.
+//!
+//! # Example
+//! ```
+//! use s2s_controller::filter::{filter, Limits};
+//! let f = filter(&Limits::default(), [0.0, 0.0, 0.2], 0.02, [0.5, 0.0, 0.0, 0.02]);
+//! assert!(f.delta[0] <= 0.01 + 1e-12); // clamped to step_max
+//! ```
 #![warn(missing_docs)]
+
+pub mod clock;
+pub mod config;
+pub mod core;
+pub mod fake;
+pub mod filter;
+pub mod hist;
+pub mod io;
+pub mod rt;
+pub mod rtde_io;
+pub mod runner;
+pub mod shm_bus;

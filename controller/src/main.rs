@@ -1,4 +1,384 @@
-//! `s2s-controller` binary.
+//! `s2s-controller` binary: `run` the loop, or talk to a running one with `ctl`.
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use iceoryx2::prelude::*;
+
+use s2s_controller::clock::MonotonicClock;
+use s2s_controller::config::Config;
+use s2s_controller::core::CoreParams;
+use s2s_controller::io::{RobotCommand, RobotIo};
+use s2s_controller::rt;
+use s2s_controller::rtde_io::RtdeRobot;
+use s2s_controller::runner::{Runner, RunnerParams};
+use s2s_controller::shm_bus::ShmBus;
+use s2s_shm::{Command, CommandKind, CommandSource, ControllerState, ControllerStatus, services};
+
+#[derive(Parser)]
+#[command(
+    name = "s2s-controller",
+    version,
+    about = "The 7.5 Hz loop that moves (and keeps safe) the UR3e"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the controller.
+    Run {
+        /// Config file (TOML).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Override the config's namespace.
+        #[arg(long)]
+        namespace: Option<String>,
+        /// Override robot.host.
+        #[arg(long)]
+        host: Option<String>,
+        /// Override robot.rtde_port / script_port / dashboard_port (tests).
+        #[arg(long, num_args = 3, value_names = ["RTDE", "SCRIPT", "DASHBOARD"])]
+        ports: Option<Vec<u16>>,
+        /// Stop after this many ticks (tests, benchmarks).
+        #[arg(long)]
+        ticks: Option<u64>,
+    },
+    /// Validate a config file and print it.
+    CheckConfig {
+        /// Config file (TOML).
+        #[arg(long, short)]
+        config: PathBuf,
+    },
+    /// Operator commands to a running controller.
+    Ctl {
+        /// Namespace of the controller (default: from --config, else "s2s").
+        #[arg(long)]
+        namespace: Option<String>,
+        /// Read the namespace from this config.
+        #[arg(long, short)]
+        config: Option<PathBuf>,
+        /// How long to wait for the controller's answer, s.
+        #[arg(long, default_value_t = 3.0)]
+        timeout: f64,
+        #[command(subcommand)]
+        what: CtlCmd,
+    },
+}
+
+#[derive(Subcommand, Clone, Copy)]
+enum CtlCmd {
+    /// Print the controller status.
+    Status,
+    /// Clear a fault (after its cause is gone): unlock/replay, re-seed, hold.
+    ClearFault,
+    /// Move home (no new episode).
+    Home,
+    /// Reset the episode: home, scene reset, new episode id.
+    Reset,
+    /// Stop motion and the robot program (latched until clear-fault).
+    Stop,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn install_signal_handlers() {
+    // SAFETY: the handler only stores to an atomic (async-signal-safe).
+    unsafe {
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+    }
+}
+
 fn main() -> anyhow::Result<()> {
-    anyhow::bail!("s2s-controller: the control loop is not built yet (issue 5)")
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    set_log_level_from_env_or(LogLevel::Warn);
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run {
+            config,
+            namespace,
+            host,
+            ports,
+            ticks,
+        } => {
+            let mut c = Config::load(&config)?;
+            if let Some(ns) = namespace {
+                c.namespace = ns;
+            }
+            if let Some(h) = host {
+                c.robot.host = h;
+            }
+            if let Some(p) = ports {
+                c.robot.rtde_port = p[0];
+                c.robot.script_port = p[1];
+                c.robot.dashboard_port = p[2];
+            }
+            c.validate()
+                .context("config after command-line overrides")?;
+            run(c, ticks)
+        }
+        Cmd::CheckConfig { config } => {
+            let c = Config::load(&config)?;
+            println!("{c:#?}");
+            Ok(())
+        }
+        Cmd::Ctl {
+            namespace,
+            config,
+            timeout,
+            what,
+        } => {
+            let ns = match (namespace, config) {
+                (Some(ns), _) => ns,
+                (None, Some(p)) => Config::load(&p)?.namespace,
+                (None, None) => services::DEFAULT_NAMESPACE.to_string(),
+            };
+            ctl(&ns, what, Duration::from_secs_f64(timeout))
+        }
+    }
+}
+
+fn run(c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
+    install_signal_handlers();
+    let shm_cfg = services::config(None);
+    let bus = ShmBus::open(&shm_cfg, &c.namespace).context("open iceoryx2 services")?;
+    tracing::info!(namespace = %c.namespace, "iceoryx2 services open");
+
+    let mut robot = loop {
+        match RtdeRobot::connect(&c) {
+            Ok(r) => break r,
+            Err(e) => {
+                tracing::warn!("{e}; retrying in 1 s");
+                if STOP.load(Ordering::SeqCst) {
+                    return Ok(());
+                }
+                std::thread::sleep(Duration::from_secs(1));
+            }
+        }
+    };
+    tracing::info!(host = %c.robot.host, "RTDE connected");
+    if c.robot.upload_program {
+        robot.upload_program().context("upload the servo program")?;
+        tracing::info!(port = c.robot.script_port, "servo program uploaded");
+    }
+
+    let rep = rt::apply(&c.realtime);
+    for w in &rep.warnings {
+        tracing::warn!("realtime: {w} — continuing without it");
+    }
+    tracing::info!(
+        fifo = rep.fifo,
+        mlockall = rep.mlockall,
+        affinity = rep.affinity,
+        "realtime settings"
+    );
+
+    let clock = MonotonicClock {
+        spin_ns: (c.timing.spin * 1e9) as u64,
+    };
+    let mut runner = Runner::new(
+        CoreParams::from_config(&c),
+        RunnerParams::from_config(&c),
+        robot,
+        bus,
+        clock,
+    );
+
+    // systemd: READY now, WATCHDOG from a thread while the loop ticks.
+    let tick_count = Arc::new(AtomicU64::new(0));
+    if rt::sd_notify("READY=1") {
+        tracing::info!("sd_notify READY");
+    }
+    if let Some(iv) = rt::watchdog_interval() {
+        let tc = tick_count.clone();
+        let period = Duration::from_secs_f64(1.0 / c.timing.rate_hz);
+        std::thread::Builder::new()
+            .name("sd-watchdog".into())
+            .spawn(move || {
+                let mut last = 0;
+                let mut last_change = Instant::now();
+                loop {
+                    std::thread::sleep(iv / 3);
+                    let now = tc.load(Ordering::Relaxed);
+                    if now != last {
+                        last = now;
+                        last_change = Instant::now();
+                    }
+                    // Robot-clock modes may legitimately pause; a stuck wall loop does not.
+                    if last_change.elapsed() < iv.max(period * 4) {
+                        rt::sd_notify("WATCHDOG=1");
+                    }
+                }
+            })?;
+    }
+
+    let stop_after = ticks.unwrap_or(u64::MAX);
+    let tc = tick_count.clone();
+    let mut last_state = ControllerState::Starting;
+    while !STOP.load(Ordering::SeqCst) {
+        let r = runner.tick();
+        let n = tc.fetch_add(1, Ordering::Relaxed) + 1;
+        let s = runner.core.state();
+        if s != last_state {
+            tracing::info!(from = ?last_state, to = ?s, fault = ?runner.core.fault(), tick = r.record.tick, "state change");
+            last_state = s;
+        }
+        if n >= stop_after {
+            break;
+        }
+    }
+    // Safe state first: hold where it is, then report.
+    let last = runner.last_cmd;
+    let hold = RobotCommand {
+        mode: 0,
+        cmd_seq: last.cmd_seq.wrapping_add(1),
+        ..last
+    };
+    let _ = runner.robot.write(&hold);
+    let k = runner.core.counters();
+    tracing::info!(
+        ticks = k.ticks,
+        missed = k.missed_periods,
+        holds = k.holds,
+        faults = k.faults,
+        late_p50_us = runner.late.percentile(50.0) as f64 / 1e3,
+        late_p99_us = runner.late.percentile(99.0) as f64 / 1e3,
+        late_max_us = runner.late.max() as f64 / 1e3,
+        cycle_p99_us = runner.cycle.percentile(99.0) as f64 / 1e3,
+        "controller stopped"
+    );
+    let _ = rt::sd_notify("STOPPING=1");
+    Ok(())
+}
+
+fn print_status(s: &ControllerStatus) {
+    let state = u8::try_from(s.state)
+        .ok()
+        .and_then(ControllerState::from_u8);
+    println!("state:            {state:?}");
+    println!("faults:           {:?}", s.faults());
+    println!(
+        "episode:          {} step {} / {}",
+        s.episode_id, s.episode_step, s.max_episode_steps
+    );
+    println!(
+        "ticks:            {} (missed periods {}, holds {}, faults {}, stale actions {})",
+        s.ticks, s.missed_periods, s.holds, s.faults, s.stale_actions
+    );
+    println!(
+        "rate:             {} Hz, action deadline {} s",
+        s.rate_hz, s.action_deadline_s
+    );
+    println!(
+        "step_max:         axis {:?} m, norm {} m, mode {}",
+        s.step_max_axis,
+        s.step_max_norm,
+        if s.step_mode == 0 { "clamp" } else { "reject" }
+    );
+    println!(
+        "box:              {:?} … {:?}, z_min {}",
+        s.box_min, s.box_max, s.z_min
+    );
+    println!(
+        "gripper:          {} … {} m, ≤ {} m/tick",
+        s.gripper_min, s.gripper_max, s.gripper_step_max
+    );
+    println!("learner clear:    {}", s.allow_learner_clear == 1);
+    println!(
+        "wake lateness:    p99 {:.1} µs, max {:.1} µs",
+        s.late_p99_ns as f64 / 1e3,
+        s.late_max_ns as f64 / 1e3
+    );
+    println!(
+        "commands:         {} accepted, {} refused",
+        s.commands_accepted, s.commands_refused
+    );
+}
+
+fn latest_status(
+    sub: &iceoryx2::port::subscriber::Subscriber<ipc::Service, ControllerStatus, ()>,
+    until: Instant,
+) -> Option<ControllerStatus> {
+    loop {
+        let mut last = None;
+        while let Ok(Some(s)) = sub.receive() {
+            last = Some(*s);
+        }
+        if last.is_some() || Instant::now() > until {
+            return last;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn ctl(ns: &str, what: CtlCmd, timeout: Duration) -> anyhow::Result<()> {
+    let cfg = services::config(None);
+    let node = NodeBuilder::new()
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .context("iceoryx2 node")?;
+    let status = services::status(&node, ns)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("status subscriber: {e:?}"))?;
+    let until = Instant::now() + timeout;
+    let Some(before) = latest_status(&status, until) else {
+        bail!(
+            "no controller status on namespace {ns:?} within {timeout:?} (is s2s-controller running?)"
+        );
+    };
+    let kind = match what {
+        CtlCmd::Status => {
+            print_status(&before);
+            return Ok(());
+        }
+        CtlCmd::ClearFault => CommandKind::ClearFault,
+        CtlCmd::Home => CommandKind::Home,
+        CtlCmd::Reset => CommandKind::ResetEpisode,
+        CtlCmd::Stop => CommandKind::Stop,
+    };
+    let publisher = services::command(&node, ns)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("command publisher: {e:?}"))?;
+    let seq = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(1);
+    publisher
+        .send_copy(Command::new(seq, kind, CommandSource::Operator))
+        .map_err(|e| anyhow::anyhow!("send command: {e:?}"))?;
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if let Some(s) = latest_status(&status, Instant::now() + Duration::from_millis(200)) {
+            if s.commands_accepted > before.commands_accepted {
+                println!("{kind:?}: accepted");
+                print_status(&s);
+                return Ok(());
+            }
+            if s.commands_refused > before.commands_refused {
+                print_status(&s);
+                bail!(
+                    "{kind:?}: refused by the controller (not allowed in this state, or the fault is still present)"
+                );
+            }
+        }
+    }
+    bail!("{kind:?}: no answer from the controller within {timeout:?}")
 }

@@ -1,0 +1,596 @@
+//! The controller's TOML config: typed serde structs with
+//! `deny_unknown_fields` and defaults, then [`Config::validate`] that names
+//! the offending field and value. Limits live only here; nothing a learner
+//! sends can change them.
+//!
+//! See `controller/config/sim.toml` for a complete example.
+
+use serde::Deserialize;
+use std::path::Path;
+
+use crate::filter::Limits;
+use s2s_shm::StepMode;
+
+/// A config that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigLoadError {
+    /// The file could not be read.
+    #[error("read {path}: {source}")]
+    Read {
+        /// The path.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML for this schema (unknown field, wrong type, …).
+    #[error("parse {path}: {message}")]
+    Parse {
+        /// The path.
+        path: String,
+        /// toml's message (names the field and line).
+        message: String,
+    },
+    /// A value out of range.
+    #[error("invalid config: {0}")]
+    Invalid(#[from] ConfigValidateError),
+}
+
+/// One field with a bad value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} = {value}: {reason}")]
+pub struct ConfigValidateError {
+    /// Dotted field name, e.g. `limits.step_max_norm`.
+    pub field: &'static str,
+    /// The value, as text.
+    pub value: String,
+    /// What is wrong.
+    pub reason: &'static str,
+}
+
+/// Which clock the ticks follow (robot-contract.md "Time").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// Wall clock (CLOCK_MONOTONIC) absolute deadlines: real robot, real-time sim.
+    #[default]
+    Wall,
+    /// Robot `timestamp` (accelerated simulation, `--time-scale K`).
+    Robot,
+    /// Lockstep simulation: robot time, and the simulator waits for the tick counter.
+    Lockstep,
+}
+
+/// How the scene is reset after homing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SceneReset {
+    /// Send `episode.scene_reset_command` to the dashboard (simulation).
+    #[default]
+    Dashboard,
+    /// Wait for DI 1 (operator "scene reset done", real rig).
+    Di1,
+}
+
+/// The whole config file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// iceoryx2 service namespace (`<namespace>/observation`, …).
+    pub namespace: String,
+    /// Let the learner clear faults (unattended training in simulation only).
+    pub allow_learner_clear: bool,
+    /// Robot connection and program.
+    pub robot: RobotConfig,
+    /// Tick rate, deadlines, clock, health thresholds.
+    pub timing: TimingConfig,
+    /// Safety limits.
+    pub limits: LimitsConfig,
+    /// Episode handling.
+    pub episode: EpisodeConfig,
+    /// Real-time scheduling.
+    pub realtime: RealtimeConfig,
+}
+
+/// `[robot]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// Robot or simulator host.
+    pub host: String,
+    /// RTDE port.
+    pub rtde_port: u16,
+    /// Secondary interface (script upload) port.
+    pub script_port: u16,
+    /// Dashboard server port.
+    pub dashboard_port: u16,
+    /// RTDE output frequency, Hz (0: the controller's maximum).
+    pub rtde_frequency_hz: f64,
+    /// TCP = flange + z · tcp_length, m.
+    pub tcp_length: f64,
+    /// Home joint configuration, rad.
+    pub home_q: [f64; 6],
+    /// Bound on |target − measured| applied by the robot program, m.
+    pub track_max: f64,
+    /// servoj lookahead, s.
+    pub lookahead: f64,
+    /// servoj gain.
+    pub gain: f64,
+    /// Joint speed of the home move, rad/s.
+    pub home_speed: f64,
+    /// Fixed tool orientation (rotation vector); absent: the measured
+    /// orientation at each re-seed.
+    pub orientation: Option<[f64; 3]>,
+    /// Upload the servo program at start-up (false: it is already running).
+    pub upload_program: bool,
+    /// PC heartbeat send rate, Hz (≥ 50).
+    pub heartbeat_hz: f64,
+    /// How long start-up waits for the program heartbeat, s.
+    pub startup_timeout: f64,
+}
+
+/// `[timing]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimingConfig {
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// Deadline for the action after the observation is published, s
+    /// (controller clock; must leave room in the period).
+    pub action_deadline: f64,
+    /// Clock source.
+    pub clock: ClockMode,
+    /// Robot time per wall time of the simulator (clock = robot): wall
+    /// timeouts are robot timeouts / time_scale.
+    pub time_scale: f64,
+    /// Lockstep: wall-clock wait for the action, s (robot time stands still).
+    pub lockstep_action_timeout: f64,
+    /// Robot state older than this (wall, s) is stale → fault.
+    pub stale_after: f64,
+    /// Program heartbeat unchanged for this long (controller clock, s) → fault.
+    pub heartbeat_timeout: f64,
+    /// Busy-spin this long before each deadline (wall clock only), s.
+    pub spin: f64,
+    /// Robot-clock modes: how long to wait for robot time to reach the next
+    /// deadline before counting the state stale, s (wall).
+    pub robot_clock_timeout: f64,
+}
+
+/// `[limits]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// Per-axis step limit x, y, z, m per tick.
+    pub step_max_axis: [f64; 3],
+    /// Norm step limit, m per tick.
+    pub step_max_norm: f64,
+    /// "clamp" (default) or "reject".
+    pub step_mode: StepModeConfig,
+    /// Workspace box min corner, m.
+    pub box_min: [f64; 3],
+    /// Workspace box max corner, m.
+    pub box_max: [f64; 3],
+    /// Floor for the target z, m.
+    pub z_min: f64,
+    /// Gripper range, m.
+    pub gripper_min: f64,
+    /// Gripper range, m.
+    pub gripper_max: f64,
+    /// Gripper change per tick, m.
+    pub gripper_step_max: f64,
+}
+
+/// `limits.step_mode`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum StepModeConfig {
+    /// Scale over-limit steps down.
+    #[default]
+    Clamp,
+    /// Do not move on over-limit steps.
+    Reject,
+}
+
+/// `[episode]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EpisodeConfig {
+    /// Steps per episode before `truncated` (0: no limit).
+    pub max_steps: u32,
+    /// How the scene is reset.
+    pub scene_reset: SceneReset,
+    /// Dashboard line that resets the simulated scene.
+    pub scene_reset_command: String,
+    /// Homing must finish within this, s (controller clock).
+    pub home_timeout: f64,
+    /// Scene reset must finish within this, s (controller clock).
+    pub scene_reset_timeout: f64,
+}
+
+/// `[realtime]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// SCHED_FIFO priority of the loop thread (0: leave the scheduler alone).
+    pub fifo_priority: i32,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    pub mlockall: bool,
+    /// Pin the loop thread to this CPU.
+    pub cpu: Option<usize>,
+    /// Timer slack of the loop thread, ns (PR_SET_TIMERSLACK; 0: default).
+    pub timer_slack_ns: u64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            namespace: s2s_shm::services::DEFAULT_NAMESPACE.into(),
+            allow_learner_clear: false,
+            robot: RobotConfig::default(),
+            timing: TimingConfig::default(),
+            limits: LimitsConfig::default(),
+            episode: EpisodeConfig::default(),
+            realtime: RealtimeConfig::default(),
+        }
+    }
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        RobotConfig {
+            host: "127.0.0.1".into(),
+            rtde_port: 30004,
+            script_port: 30002,
+            dashboard_port: 29999,
+            rtde_frequency_hz: 0.0,
+            tcp_length: 0.15,
+            home_q: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
+            track_max: 0.02,
+            lookahead: 0.1,
+            gain: 300.0,
+            home_speed: 0.5,
+            orientation: None,
+            upload_program: true,
+            heartbeat_hz: 100.0,
+            startup_timeout: 10.0,
+        }
+    }
+}
+
+impl Default for TimingConfig {
+    fn default() -> Self {
+        TimingConfig {
+            rate_hz: 7.5,
+            action_deadline: 0.08,
+            clock: ClockMode::Wall,
+            time_scale: 1.0,
+            lockstep_action_timeout: 2.0,
+            stale_after: 0.05,
+            heartbeat_timeout: 0.1,
+            spin: 0.0002,
+            robot_clock_timeout: 1.0,
+        }
+    }
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        let l = Limits::default();
+        LimitsConfig {
+            step_max_axis: l.step_max_axis,
+            step_max_norm: l.step_max_norm,
+            step_mode: StepModeConfig::Clamp,
+            box_min: l.box_min,
+            box_max: l.box_max,
+            z_min: l.z_min,
+            gripper_min: l.gripper_min,
+            gripper_max: l.gripper_max,
+            gripper_step_max: l.gripper_step_max,
+        }
+    }
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        EpisodeConfig {
+            max_steps: 200,
+            scene_reset: SceneReset::Dashboard,
+            scene_reset_command: "sim reset".into(),
+            home_timeout: 30.0,
+            scene_reset_timeout: 30.0,
+        }
+    }
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        RealtimeConfig {
+            fifo_priority: 0,
+            mlockall: false,
+            cpu: None,
+            timer_slack_ns: 1,
+        }
+    }
+}
+
+fn bad(
+    field: &'static str,
+    value: impl std::fmt::Debug,
+    reason: &'static str,
+) -> ConfigValidateError {
+    ConfigValidateError {
+        field,
+        value: format!("{value:?}"),
+        reason,
+    }
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), ConfigValidateError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(bad(field, v, "must be a finite number > 0"))
+    }
+}
+
+fn finite3(field: &'static str, v: [f64; 3]) -> Result<(), ConfigValidateError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(bad(field, v, "must be finite"))
+    }
+}
+
+impl Config {
+    /// Reads, parses and validates a config file.
+    pub fn load(path: &Path) -> Result<Config, ConfigLoadError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigLoadError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text).map_err(|e| match e {
+            ConfigLoadError::Parse { message, .. } => ConfigLoadError::Parse {
+                path: path.display().to_string(),
+                message,
+            },
+            e => e,
+        })
+    }
+
+    /// Parses and validates TOML text.
+    pub fn from_toml(text: &str) -> Result<Config, ConfigLoadError> {
+        let c: Config = toml::from_str(text).map_err(|e| ConfigLoadError::Parse {
+            path: "<text>".into(),
+            message: e.to_string(),
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks every value; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigValidateError> {
+        s2s_shm::services::validate_namespace(&self.namespace).map_err(|_| {
+            bad(
+                "namespace",
+                &self.namespace,
+                "ASCII letters, digits, - _ . / only, not empty",
+            )
+        })?;
+        let r = &self.robot;
+        if r.host.trim().is_empty() {
+            return Err(bad("robot.host", &r.host, "must not be empty"));
+        }
+        for (f, p) in [
+            ("robot.rtde_port", r.rtde_port),
+            ("robot.script_port", r.script_port),
+            ("robot.dashboard_port", r.dashboard_port),
+        ] {
+            if p == 0 {
+                return Err(bad(f, p, "must be 1 … 65535"));
+            }
+        }
+        if !(r.rtde_frequency_hz.is_finite() && (0.0..=500.0).contains(&r.rtde_frequency_hz)) {
+            return Err(bad(
+                "robot.rtde_frequency_hz",
+                r.rtde_frequency_hz,
+                "must be 0 (maximum) … 500",
+            ));
+        }
+        if !(r.tcp_length.is_finite() && (0.0..=0.5).contains(&r.tcp_length)) {
+            return Err(bad("robot.tcp_length", r.tcp_length, "must be 0 … 0.5 m"));
+        }
+        if !r
+            .home_q
+            .iter()
+            .all(|q| q.is_finite() && q.abs() <= 2.0 * std::f64::consts::PI)
+        {
+            return Err(bad(
+                "robot.home_q",
+                r.home_q,
+                "each joint must be finite, within ±2π",
+            ));
+        }
+        positive("robot.track_max", r.track_max)?;
+        if r.track_max > 0.1 {
+            return Err(bad("robot.track_max", r.track_max, "must be ≤ 0.1 m"));
+        }
+        if !(0.03..=0.2).contains(&r.lookahead) {
+            return Err(bad("robot.lookahead", r.lookahead, "must be 0.03 … 0.2 s"));
+        }
+        if !(100.0..=2000.0).contains(&r.gain) {
+            return Err(bad("robot.gain", r.gain, "must be 100 … 2000"));
+        }
+        if !(0.01..=3.0).contains(&r.home_speed) {
+            return Err(bad(
+                "robot.home_speed",
+                r.home_speed,
+                "must be 0.01 … 3 rad/s",
+            ));
+        }
+        if let Some(o) = r.orientation {
+            finite3("robot.orientation", o)?;
+        }
+        if !(r.heartbeat_hz.is_finite() && r.heartbeat_hz >= 50.0 && r.heartbeat_hz <= 1000.0) {
+            return Err(bad(
+                "robot.heartbeat_hz",
+                r.heartbeat_hz,
+                "must be 50 … 1000 Hz",
+            ));
+        }
+        positive("robot.startup_timeout", r.startup_timeout)?;
+
+        let t = &self.timing;
+        positive("timing.rate_hz", t.rate_hz)?;
+        if t.rate_hz > 1000.0 {
+            return Err(bad("timing.rate_hz", t.rate_hz, "must be ≤ 1000 Hz"));
+        }
+        positive("timing.action_deadline", t.action_deadline)?;
+        if t.action_deadline >= 0.9 / t.rate_hz {
+            return Err(bad(
+                "timing.action_deadline",
+                t.action_deadline,
+                "must be < 0.9 × the period (1/rate_hz)",
+            ));
+        }
+        positive("timing.time_scale", t.time_scale)?;
+        positive("timing.lockstep_action_timeout", t.lockstep_action_timeout)?;
+        positive("timing.stale_after", t.stale_after)?;
+        positive("timing.heartbeat_timeout", t.heartbeat_timeout)?;
+        positive("timing.robot_clock_timeout", t.robot_clock_timeout)?;
+        if !(t.spin.is_finite() && t.spin >= 0.0 && t.spin < 0.5 / t.rate_hz) {
+            return Err(bad(
+                "timing.spin",
+                t.spin,
+                "must be ≥ 0 and < half the period",
+            ));
+        }
+
+        let l = &self.limits;
+        for i in 0..3 {
+            positive("limits.step_max_axis", l.step_max_axis[i])?;
+        }
+        positive("limits.step_max_norm", l.step_max_norm)?;
+        if l.step_max_axis.iter().any(|&s| s > 0.05) || l.step_max_norm > 0.05 {
+            return Err(bad(
+                "limits.step_max_axis",
+                l.step_max_axis,
+                "step limits must be ≤ 0.05 m per tick",
+            ));
+        }
+        finite3("limits.box_min", l.box_min)?;
+        finite3("limits.box_max", l.box_max)?;
+        if (0..3).any(|i| l.box_min[i] >= l.box_max[i]) {
+            return Err(bad(
+                "limits.box_max",
+                l.box_max,
+                "each axis must exceed limits.box_min",
+            ));
+        }
+        if !(l.z_min.is_finite() && l.z_min < l.box_max[2]) {
+            return Err(bad(
+                "limits.z_min",
+                l.z_min,
+                "must be finite and below limits.box_max[2]",
+            ));
+        }
+        let (gmin, gmax) = s2s_rtde::servo_contract::GRIPPER_RANGE;
+        if !(l.gripper_min >= gmin && l.gripper_min < l.gripper_max) {
+            return Err(bad(
+                "limits.gripper_min",
+                l.gripper_min,
+                "must be ≥ 0 and < gripper_max",
+            ));
+        }
+        if !(l.gripper_max <= gmax) {
+            return Err(bad("limits.gripper_max", l.gripper_max, "must be ≤ 0.05 m"));
+        }
+        positive("limits.gripper_step_max", l.gripper_step_max)?;
+
+        let e = &self.episode;
+        if e.scene_reset == SceneReset::Dashboard && e.scene_reset_command.trim().is_empty() {
+            return Err(bad(
+                "episode.scene_reset_command",
+                &e.scene_reset_command,
+                "must not be empty with scene_reset = \"dashboard\"",
+            ));
+        }
+        positive("episode.home_timeout", e.home_timeout)?;
+        positive("episode.scene_reset_timeout", e.scene_reset_timeout)?;
+
+        let rt = &self.realtime;
+        if !(0..=99).contains(&rt.fifo_priority) {
+            return Err(bad(
+                "realtime.fifo_priority",
+                rt.fifo_priority,
+                "must be 0 (off) … 99",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The safety limits of the filter.
+    pub fn filter_limits(&self) -> Limits {
+        let l = &self.limits;
+        Limits {
+            step_max_axis: l.step_max_axis,
+            step_max_norm: l.step_max_norm,
+            step_mode: match l.step_mode {
+                StepModeConfig::Clamp => StepMode::Clamp,
+                StepModeConfig::Reject => StepMode::Reject,
+            },
+            box_min: l.box_min,
+            box_max: l.box_max,
+            z_min: l.z_min,
+            gripper_min: l.gripper_min,
+            gripper_max: l.gripper_max,
+            gripper_step_max: l.gripper_step_max,
+        }
+    }
+
+    /// The tick period, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.timing.rate_hz).round() as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn example_configs_validate() {
+        for (name, text) in [
+            ("sim.toml", include_str!("../config/sim.toml")),
+            ("robot.toml", include_str!("../config/robot.toml")),
+        ] {
+            Config::from_toml(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
+
+    #[test]
+    fn unknown_field_is_refused_by_name() {
+        let e = Config::from_toml("[limits]\nstep_maxx = 1.0\n").unwrap_err();
+        assert!(e.to_string().contains("step_maxx"), "{e}");
+    }
+
+    #[test]
+    fn bad_value_names_the_field() {
+        let e = Config::from_toml("[limits]\nstep_max_norm = -1.0\n").unwrap_err();
+        assert!(e.to_string().contains("limits.step_max_norm"), "{e}");
+        let e =
+            Config::from_toml("[limits]\nbox_min = [0.0, 0.0, 0.0]\nbox_max = [0.1, -0.1, 0.1]\n")
+                .unwrap_err();
+        assert!(e.to_string().contains("limits.box_max"), "{e}");
+        let e = Config::from_toml("[timing]\nrate_hz = 10.0\naction_deadline = 0.2\n").unwrap_err();
+        assert!(e.to_string().contains("timing.action_deadline"), "{e}");
+        let e = Config::from_toml("namespace = \"a b\"\n").unwrap_err();
+        assert!(e.to_string().contains("namespace"), "{e}");
+        let e = Config::from_toml("[limits]\ngripper_max = 0.08\n").unwrap_err();
+        assert!(e.to_string().contains("limits.gripper_max"), "{e}");
+    }
+
+    #[test]
+    fn defaults_are_valid() {
+        Config::default().validate().unwrap();
+        assert_eq!(Config::default().period_ns(), 133_333_333);
+    }
+}

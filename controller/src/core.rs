@@ -1,0 +1,745 @@
+//! The controller's state machine and per-tick logic, free of I/O: the
+//! runner ([`crate::runner`]) feeds it the robot snapshot, commands and the
+//! action wait result, and writes out what it returns. Deterministic for a
+//! given input sequence and clock (tests drive it with fakes).
+//!
+//! States (`s2s_shm::ControllerState`):
+//! - `Starting` → `Hold` once the robot is healthy and the program heartbeat moves.
+//! - `Hold` ⇄ `Servo`: a fresh action (answering the current observation)
+//!   servos; none by the deadline, or a stale one, holds (mode 0) and the
+//!   target is re-seeded from the measured pose before the next servo step.
+//! - `Homing` → `SceneReset` → `Hold` (new episode) on a reset command.
+//! - any → `Fault` on a robot fault; latched: only an allowed clear-fault
+//!   command moves it to `Recovering` (unlock / replay), and from there to
+//!   `Hold` once healthy again. Never auto-resumes.
+//! - any → `Stopped` on a stop command (mode 3); cleared like a fault.
+
+use s2s_shm::{
+    Command, CommandKind, CommandSource, ControllerState, ControllerStatus, FaultFlags, LimitFlags,
+    Observation, StatusFlags, StepRecord,
+};
+
+use crate::config::{ClockMode, Config, SceneReset};
+use crate::filter::{Limits, filter};
+use crate::io::{ActionWait, RobotCommand, RobotSnapshot};
+
+/// Robot modes, safety modes and program codes (robot-contract.md / rtde.md).
+pub mod codes {
+    /// robot_mode RUNNING.
+    pub const ROBOT_MODE_RUNNING: i32 = 7;
+    /// safety_mode normal.
+    pub const SAFETY_NORMAL: i32 = 1;
+    /// safety_mode reduced.
+    pub const SAFETY_REDUCED: i32 = 2;
+    /// safety_mode protective stop.
+    pub const SAFETY_PROTECTIVE_STOP: i32 = 3;
+    /// runtime_state playing.
+    pub const RUNTIME_PLAYING: u32 = 2;
+    /// program state: at home.
+    pub const PROGRAM_AT_HOME: i32 = 4;
+    /// program state: fault.
+    pub const PROGRAM_FAULT: i32 = 5;
+    /// Mode hold.
+    pub const MODE_HOLD: i32 = 0;
+    /// Mode servo.
+    pub const MODE_SERVO: i32 = 1;
+    /// Mode home.
+    pub const MODE_HOME: i32 = 2;
+    /// Mode stop program.
+    pub const MODE_STOP: i32 = 3;
+    /// DI 0: task success.
+    pub const DI_SUCCESS: u64 = 1 << 0;
+    /// DI 1: scene reset done.
+    pub const DI_SCENE_RESET_DONE: u64 = 1 << 1;
+}
+use codes::*;
+
+/// Parameters of the core, derived from the config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoreParams {
+    /// Safety limits.
+    pub limits: Limits,
+    /// Tick rate, Hz (status only).
+    pub rate_hz: f64,
+    /// Action deadline, s (status only).
+    pub action_deadline_s: f64,
+    /// Wall age past which the state is stale, ns.
+    pub stale_ns: u64,
+    /// Program heartbeat timeout on the controller clock, ns.
+    pub heartbeat_timeout_ns: u64,
+    /// Homing timeout, ns (controller clock).
+    pub home_timeout_ns: u64,
+    /// Scene reset timeout, ns.
+    pub scene_reset_timeout_ns: u64,
+    /// Start-up / recovery timeout, ns.
+    pub startup_timeout_ns: u64,
+    /// Steps per episode (0: unlimited).
+    pub max_steps: u32,
+    /// Scene reset method.
+    pub scene_reset: SceneReset,
+    /// The learner may clear faults.
+    pub allow_learner_clear: bool,
+    /// Fixed orientation, or measured at re-seed.
+    pub orientation: Option<[f64; 3]>,
+    /// Home joints.
+    pub home_q: [f64; 6],
+    /// track_max register value.
+    pub track_max: f64,
+    /// TCP length (status only).
+    pub tcp_length: f64,
+    /// Ticks follow robot time.
+    pub robot_clock: bool,
+}
+
+impl CoreParams {
+    /// From a validated config.
+    pub fn from_config(c: &Config) -> Self {
+        let ns = |s: f64| (s * 1e9).round() as u64;
+        CoreParams {
+            limits: c.filter_limits(),
+            rate_hz: c.timing.rate_hz,
+            action_deadline_s: c.timing.action_deadline,
+            stale_ns: ns(c.timing.stale_after),
+            heartbeat_timeout_ns: ns(c.timing.heartbeat_timeout),
+            home_timeout_ns: ns(c.episode.home_timeout),
+            scene_reset_timeout_ns: ns(c.episode.scene_reset_timeout),
+            startup_timeout_ns: ns(c.robot.startup_timeout),
+            max_steps: c.episode.max_steps,
+            scene_reset: c.episode.scene_reset,
+            allow_learner_clear: c.allow_learner_clear,
+            orientation: c.robot.orientation,
+            home_q: c.robot.home_q,
+            track_max: c.robot.track_max,
+            tcp_length: c.robot.tcp_length,
+            robot_clock: c.timing.clock != ClockMode::Wall,
+        }
+    }
+}
+
+/// A cold-path request for the runner to carry out after the tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum IoRequest {
+    /// Nothing.
+    #[default]
+    None,
+    /// Clear a fault: unlock a protective stop and/or re-upload the program.
+    Recover {
+        /// Unlock the protective stop (dashboard).
+        unlock: bool,
+        /// Upload the servo program again.
+        upload: bool,
+    },
+    /// Reset the simulated scene (dashboard).
+    ResetScene,
+}
+
+/// Counters published in the status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    /// Ticks.
+    pub ticks: u64,
+    /// Periods skipped.
+    pub missed_periods: u64,
+    /// Held ticks.
+    pub holds: u64,
+    /// Fault entries.
+    pub faults: u64,
+    /// Stale actions.
+    pub stale_actions: u64,
+    /// Commands accepted.
+    pub commands_accepted: u64,
+    /// Commands refused.
+    pub commands_refused: u64,
+}
+
+/// The controller core.
+#[derive(Debug, Clone)]
+pub struct Core {
+    p: CoreParams,
+    state: ControllerState,
+    state_since_ns: u64,
+    fault: FaultFlags,
+    target: [f64; 3],
+    orientation: [f64; 3],
+    gripper: f64,
+    seeded: bool,
+    mode: i32,
+    cmd_seq: i32,
+    obs_seq: u64,
+    tick: u64,
+    episode_id: u64,
+    episode_start_tick: u64,
+    episode_step: u32,
+    terminal: bool,
+    truncated: bool,
+    last_exec: [f64; 4],
+    hb_last: i32,
+    hb_changed_ns: u64,
+    hb_moved: bool,
+    hb_init: bool,
+    home_then_episode: bool,
+    request: IoRequest,
+    request_in_flight: bool,
+    counters: Counters,
+    wants_action: bool,
+    flags: LimitFlags,
+}
+
+impl Core {
+    /// A core in `Starting` at controller time `now_ns`.
+    pub fn new(p: CoreParams, now_ns: u64) -> Self {
+        Core {
+            p,
+            state: ControllerState::Starting,
+            state_since_ns: now_ns,
+            fault: FaultFlags::EMPTY,
+            target: [0.0; 3],
+            orientation: p.orientation.unwrap_or([0.0; 3]),
+            gripper: 0.0,
+            seeded: false,
+            mode: MODE_HOLD,
+            cmd_seq: 1,
+            obs_seq: 0,
+            tick: 0,
+            episode_id: 1,
+            episode_start_tick: 1,
+            episode_step: 0,
+            terminal: false,
+            truncated: false,
+            last_exec: [0.0; 4],
+            hb_last: 0,
+            hb_changed_ns: now_ns,
+            hb_moved: false,
+            hb_init: false,
+            home_then_episode: false,
+            request: IoRequest::None,
+            request_in_flight: false,
+            counters: Counters::default(),
+            wants_action: false,
+            flags: LimitFlags::EMPTY,
+        }
+    }
+
+    /// The current state.
+    pub fn state(&self) -> ControllerState {
+        self.state
+    }
+    /// The current (or last) fault causes.
+    pub fn fault(&self) -> FaultFlags {
+        self.fault
+    }
+    /// The counters.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    /// The commanded target position.
+    pub fn target(&self) -> [f64; 3] {
+        self.target
+    }
+    /// The parameters.
+    pub fn params(&self) -> &CoreParams {
+        &self.p
+    }
+    /// Episode id and step.
+    pub fn episode(&self) -> (u64, u32) {
+        (self.episode_id, self.episode_step)
+    }
+    /// The tick counter.
+    pub fn tick_count(&self) -> u64 {
+        self.tick
+    }
+    /// True when this tick waits for an action.
+    pub fn wants_action(&self) -> bool {
+        self.wants_action
+    }
+
+    fn enter(&mut self, s: ControllerState, now_ns: u64) {
+        if self.state != s {
+            self.state = s;
+            self.state_since_ns = now_ns;
+        }
+        if matches!(
+            s,
+            ControllerState::Fault | ControllerState::Stopped | ControllerState::Starting
+        ) {
+            self.seeded = false;
+        }
+    }
+
+    fn enter_fault(&mut self, why: FaultFlags, now_ns: u64) {
+        if self.state != ControllerState::Fault {
+            self.counters.faults += 1;
+        }
+        self.fault = why;
+        self.enter(ControllerState::Fault, now_ns);
+    }
+
+    /// Health of the robot: the empty set when motion may be streamed.
+    pub fn health(&self, now_ns: u64, r: &RobotSnapshot) -> FaultFlags {
+        let mut f = FaultFlags::EMPTY;
+        if !r.valid || r.age_ns > self.p.stale_ns {
+            f.insert(FaultFlags::STATE_STALE);
+            return f;
+        }
+        if r.robot_mode != ROBOT_MODE_RUNNING {
+            f.insert(FaultFlags::ROBOT_MODE);
+        }
+        if r.safety_mode != SAFETY_NORMAL && r.safety_mode != SAFETY_REDUCED {
+            f.insert(FaultFlags::SAFETY_MODE);
+        }
+        if r.runtime_state != RUNTIME_PLAYING {
+            f.insert(FaultFlags::PROGRAM_NOT_RUNNING);
+        }
+        if !self.hb_moved || now_ns.saturating_sub(self.hb_changed_ns) > self.p.heartbeat_timeout_ns
+        {
+            f.insert(FaultFlags::HEARTBEAT_LOST);
+        }
+        if r.program_state == PROGRAM_FAULT {
+            f.insert(FaultFlags::PROGRAM_FAULT);
+        }
+        if !r.tcp_pose.iter().all(|x| x.is_finite()) {
+            f.insert(FaultFlags::STATE_STALE);
+        }
+        f
+    }
+
+    /// Applies one command (call before [`Core::begin_tick`], once per
+    /// pending command). Returns whether it was accepted.
+    pub fn command(&mut self, c: &Command, r: &RobotSnapshot, now_ns: u64) -> bool {
+        let ok = self.apply_command(c, r, now_ns);
+        if ok {
+            self.counters.commands_accepted += 1;
+        } else {
+            self.counters.commands_refused += 1;
+        }
+        ok
+    }
+
+    fn apply_command(&mut self, c: &Command, r: &RobotSnapshot, now_ns: u64) -> bool {
+        let Some(kind) = CommandKind::from_u32(c.kind) else {
+            return false;
+        };
+        let Some(source) = CommandSource::from_u32(c.source) else {
+            return false;
+        };
+        use ControllerState as S;
+        match kind {
+            CommandKind::Stop => {
+                self.fault = FaultFlags::STOP_COMMAND;
+                self.enter(S::Stopped, now_ns);
+                true
+            }
+            CommandKind::ResetEpisode | CommandKind::Home => match self.state {
+                S::Hold | S::Servo | S::Homing | S::SceneReset => {
+                    self.home_then_episode = kind == CommandKind::ResetEpisode;
+                    self.enter(S::Homing, now_ns);
+                    self.state_since_ns = now_ns;
+                    self.seeded = false;
+                    true
+                }
+                _ => false,
+            },
+            CommandKind::ClearFault => {
+                if source == CommandSource::Learner && !self.p.allow_learner_clear {
+                    return false;
+                }
+                if !matches!(self.state, S::Fault | S::Stopped) {
+                    return false;
+                }
+                // An emergency stop or a robot that is not powered and
+                // running is not ours to clear: the fault is not gone.
+                if r.valid
+                    && (r.robot_mode != ROBOT_MODE_RUNNING
+                        || !matches!(
+                            r.safety_mode,
+                            SAFETY_NORMAL | SAFETY_REDUCED | SAFETY_PROTECTIVE_STOP
+                        ))
+                {
+                    return false;
+                }
+                if !r.valid || r.age_ns > self.p.stale_ns {
+                    return false;
+                }
+                let unlock = r.safety_mode == SAFETY_PROTECTIVE_STOP;
+                let upload = self.state == S::Stopped
+                    || r.runtime_state != RUNTIME_PLAYING
+                    || self.fault.intersects(
+                        FaultFlags::HEARTBEAT_LOST
+                            | FaultFlags::PROGRAM_NOT_RUNNING
+                            | FaultFlags::PROGRAM_FAULT
+                            | FaultFlags::STARTUP,
+                    );
+                self.request = if unlock || upload {
+                    IoRequest::Recover { unlock, upload }
+                } else {
+                    IoRequest::None
+                };
+                self.hb_moved = false;
+                self.enter(S::Recovering, now_ns);
+                true
+            }
+        }
+    }
+
+    /// Phase 1 of a tick: health, state transitions, episode flags; returns
+    /// the observation to publish. `now_ns` is on the controller clock.
+    pub fn begin_tick(&mut self, now_ns: u64, r: &RobotSnapshot) -> Observation {
+        use ControllerState as S;
+        self.tick += 1;
+        self.counters.ticks += 1;
+        self.flags = LimitFlags::EMPTY;
+        if r.valid {
+            if !self.hb_init {
+                // The first value proves nothing: a dead program leaves a
+                // frozen counter. Only a change counts.
+                self.hb_init = true;
+                self.hb_last = r.program_heartbeat;
+                self.hb_changed_ns = now_ns;
+            } else if r.program_heartbeat != self.hb_last {
+                self.hb_moved = true;
+                self.hb_last = r.program_heartbeat;
+                self.hb_changed_ns = now_ns;
+            }
+        }
+        let health = self.health(now_ns, r);
+        let in_state = now_ns.saturating_sub(self.state_since_ns);
+        match self.state {
+            S::Starting => {
+                if health.is_empty() {
+                    self.enter(S::Hold, now_ns);
+                } else if in_state > self.p.startup_timeout_ns {
+                    self.enter_fault(health | FaultFlags::STARTUP, now_ns);
+                }
+            }
+            S::Recovering => {
+                if !self.request_in_flight && self.request == IoRequest::None {
+                    if health.is_empty() {
+                        self.fault = FaultFlags::EMPTY;
+                        self.enter(S::Hold, now_ns);
+                    } else if in_state > self.p.startup_timeout_ns {
+                        self.enter_fault(health, now_ns);
+                    }
+                }
+            }
+            S::Hold | S::Servo | S::Homing | S::SceneReset => {
+                if !health.is_empty() {
+                    self.enter_fault(health, now_ns);
+                }
+            }
+            S::Fault | S::Stopped => {}
+        }
+        match self.state {
+            S::Homing => {
+                if r.accepted_seq == self.cmd_seq
+                    && self.mode == MODE_HOME
+                    && r.program_state == PROGRAM_AT_HOME
+                {
+                    if self.home_then_episode {
+                        self.enter(S::SceneReset, now_ns);
+                        if self.p.scene_reset == SceneReset::Dashboard {
+                            self.request = IoRequest::ResetScene;
+                        }
+                    } else {
+                        self.enter(S::Hold, now_ns);
+                    }
+                } else if in_state > self.p.home_timeout_ns {
+                    self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
+                }
+            }
+            S::SceneReset => {
+                let done = match self.p.scene_reset {
+                    SceneReset::Dashboard => {
+                        self.request == IoRequest::None && !self.request_in_flight
+                    }
+                    SceneReset::Di1 => r.digital_inputs & DI_SCENE_RESET_DONE != 0,
+                };
+                if done {
+                    self.new_episode();
+                    self.enter(S::Hold, now_ns);
+                } else if in_state > self.p.scene_reset_timeout_ns {
+                    self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
+                }
+            }
+            _ => {}
+        }
+
+        let active = matches!(self.state, S::Hold | S::Servo);
+        if active {
+            if r.digital_inputs & DI_SUCCESS != 0 {
+                self.terminal = true;
+            }
+            self.episode_step = (self.tick - self.episode_start_tick) as u32;
+            if self.p.max_steps > 0 && self.episode_step >= self.p.max_steps {
+                self.truncated = true;
+            }
+        }
+        self.wants_action = active && !self.terminal && !self.truncated;
+
+        self.obs_seq += 1;
+        let mut status = StatusFlags::EMPTY;
+        match self.state {
+            S::Servo => status.insert(StatusFlags::SERVOING),
+            S::Hold => status.insert(StatusFlags::HOLDING),
+            S::Fault | S::Recovering | S::Starting => status.insert(StatusFlags::FAULT),
+            S::Stopped => status.insert(StatusFlags::STOPPED | StatusFlags::FAULT),
+            S::Homing | S::SceneReset => status.insert(StatusFlags::RESETTING),
+        }
+        if health.contains(FaultFlags::STATE_STALE) {
+            status.insert(StatusFlags::STATE_STALE);
+        }
+        if self.p.allow_learner_clear {
+            status.insert(StatusFlags::LEARNER_MAY_CLEAR);
+        }
+        if self.p.robot_clock {
+            status.insert(StatusFlags::ROBOT_CLOCK);
+        }
+        Observation {
+            seq: self.obs_seq,
+            tick: self.tick,
+            robot_time_s: r.timestamp,
+            mono_ns: 0,
+            episode_id: self.episode_id,
+            episode_step: self.episode_step,
+            status_flags: status.0,
+            tcp_pose: r.tcp_pose,
+            tcp_speed: r.tcp_speed,
+            tcp_force: r.tcp_force,
+            q: r.q,
+            qd: r.qd,
+            target_xyz: self.target,
+            gripper_opening: r.gripper_opening,
+            reward: if self.terminal { 1.0 } else { 0.0 },
+            last_action: self.last_exec,
+            terminal: self.terminal as u8,
+            truncated: self.truncated as u8,
+            state: self.state as u8,
+            _pad: [0; 5],
+        }
+    }
+
+    fn new_episode(&mut self) {
+        self.episode_id += 1;
+        self.episode_start_tick = self.tick;
+        self.episode_step = 0;
+        self.terminal = false;
+        self.truncated = false;
+        self.last_exec = [0.0, 0.0, 0.0, self.gripper];
+    }
+
+    fn reseed(&mut self, r: &RobotSnapshot) {
+        self.target = [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]];
+        if self.p.orientation.is_none() {
+            self.orientation = [r.tcp_pose[3], r.tcp_pose[4], r.tcp_pose[5]];
+        }
+        self.gripper = r
+            .gripper_opening
+            .clamp(self.p.limits.gripper_min, self.p.limits.gripper_max);
+        self.seeded = true;
+        self.flags.insert(LimitFlags::RESEEDED);
+    }
+
+    /// Phase 2 of a tick: applies the action (or holds), returns the robot
+    /// command and the step record (timing fields left for the runner).
+    pub fn finish_tick(
+        &mut self,
+        r: &RobotSnapshot,
+        wait: &ActionWait,
+    ) -> (RobotCommand, StepRecord) {
+        use ControllerState as S;
+        let mut proposed = [0.0; 4];
+        let (mut action_seq, mut policy) = (0, 0);
+        if let Some(a) = wait.fresh.or(wait.stale) {
+            proposed = [a.delta_xyz[0], a.delta_xyz[1], a.delta_xyz[2], a.gripper];
+            action_seq = a.obs_seq;
+            policy = a.policy_version;
+        }
+        if wait.fresh.is_none() && wait.stale.is_some() {
+            self.flags.insert(LimitFlags::STALE_ACTION);
+            self.counters.stale_actions += 1;
+        }
+        let mode = match self.state {
+            S::Hold | S::Servo => {
+                if self.wants_action && wait.fresh.is_some() {
+                    if !self.seeded {
+                        self.reseed(r);
+                    }
+                    let f = filter(&self.p.limits, self.target, self.gripper, proposed);
+                    self.flags.insert(f.flags);
+                    self.target = f.target;
+                    self.gripper = f.gripper;
+                    self.last_exec = [f.delta[0], f.delta[1], f.delta[2], f.gripper];
+                    self.state = S::Servo;
+                    MODE_SERVO
+                } else {
+                    self.flags.insert(LimitFlags::HOLD);
+                    if !self.wants_action {
+                        self.flags.insert(LimitFlags::EPISODE_ENDED);
+                    }
+                    self.counters.holds += 1;
+                    self.seeded = false;
+                    self.state = S::Hold;
+                    self.last_exec = [0.0, 0.0, 0.0, self.gripper];
+                    MODE_HOLD
+                }
+            }
+            S::Homing => {
+                self.flags.insert(LimitFlags::RESETTING);
+                MODE_HOME
+            }
+            S::SceneReset => {
+                self.flags.insert(LimitFlags::RESETTING);
+                MODE_HOLD
+            }
+            S::Stopped => {
+                self.flags.insert(LimitFlags::FAULT);
+                MODE_STOP
+            }
+            S::Fault | S::Recovering | S::Starting => {
+                self.flags.insert(LimitFlags::FAULT);
+                self.seeded = false;
+                MODE_HOLD
+            }
+        };
+        if mode != self.mode {
+            self.mode = mode;
+            self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        }
+        // While not servoing, the target registers carry the measured pose
+        // (and the internal target follows it) so nothing stale is ever
+        // left to jump to.
+        let pose = if mode == MODE_SERVO {
+            [
+                self.target[0],
+                self.target[1],
+                self.target[2],
+                self.orientation[0],
+                self.orientation[1],
+                self.orientation[2],
+            ]
+        } else {
+            if r.valid && r.tcp_pose.iter().all(|x| x.is_finite()) {
+                self.target = [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]];
+            }
+            if r.valid && r.tcp_pose.iter().all(|x| x.is_finite()) {
+                r.tcp_pose
+            } else {
+                [
+                    self.target[0],
+                    self.target[1],
+                    self.target[2],
+                    self.orientation[0],
+                    self.orientation[1],
+                    self.orientation[2],
+                ]
+            }
+        };
+        let cmd = RobotCommand {
+            mode,
+            cmd_seq: self.cmd_seq,
+            target_pose: pose,
+            gripper: self.gripper,
+            home_q: self.p.home_q,
+            track_max: self.p.track_max,
+            tick: self.tick as i32,
+        };
+        let rec = StepRecord {
+            tick: self.tick,
+            obs_seq: self.obs_seq,
+            action_obs_seq: action_seq,
+            policy_version: policy,
+            episode_id: self.episode_id,
+            episode_step: self.episode_step,
+            limit_flags: self.flags.0,
+            proposed,
+            executed: if mode == MODE_SERVO {
+                self.last_exec
+            } else {
+                [0.0, 0.0, 0.0, self.gripper]
+            },
+            target_xyz: self.target,
+            measured_xyz: [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]],
+            state: self.state as u8,
+            ..Default::default()
+        };
+        (cmd, rec)
+    }
+
+    /// The runner could not write the command: fault.
+    pub fn write_failed(&mut self, now_ns: u64) {
+        if !matches!(
+            self.state,
+            ControllerState::Fault | ControllerState::Stopped
+        ) {
+            self.enter_fault(FaultFlags::RTDE_WRITE, now_ns);
+        }
+    }
+
+    /// Takes the pending cold-path request (the runner executes it and
+    /// reports with [`Core::request_done`]).
+    pub fn take_request(&mut self) -> IoRequest {
+        let r = core::mem::take(&mut self.request);
+        if r != IoRequest::None {
+            self.request_in_flight = true;
+        }
+        r
+    }
+
+    /// The runner finished a request.
+    pub fn request_done(&mut self, req: IoRequest, ok: bool, now_ns: u64) {
+        self.request_in_flight = false;
+        if ok {
+            if matches!(req, IoRequest::Recover { .. }) {
+                // Wait for health from now on.
+                self.state_since_ns = now_ns;
+                self.hb_moved = false;
+            }
+            return;
+        }
+        match req {
+            IoRequest::Recover { .. } => self.enter_fault(self.fault, now_ns),
+            IoRequest::ResetScene => self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns),
+            IoRequest::None => {}
+        }
+    }
+
+    /// Counts skipped periods.
+    pub fn add_missed(&mut self, n: u64) {
+        self.counters.missed_periods += n;
+    }
+
+    /// The status message (timing fields from the runner).
+    pub fn status(&self, mono_ns: u64, late_p99_ns: u64, late_max_ns: u64) -> ControllerStatus {
+        let l = &self.p.limits;
+        ControllerStatus {
+            mono_ns,
+            ticks: self.counters.ticks,
+            missed_periods: self.counters.missed_periods,
+            holds: self.counters.holds,
+            faults: self.counters.faults,
+            stale_actions: self.counters.stale_actions,
+            episode_id: self.episode_id,
+            episode_step: self.episode_step,
+            max_episode_steps: self.p.max_steps,
+            state: self.state as u32,
+            fault_flags: self.fault.0,
+            step_mode: l.step_mode as u32,
+            allow_learner_clear: self.p.allow_learner_clear as u32,
+            rate_hz: self.p.rate_hz,
+            action_deadline_s: self.p.action_deadline_s,
+            step_max_axis: l.step_max_axis,
+            step_max_norm: l.step_max_norm,
+            box_min: l.box_min,
+            box_max: l.box_max,
+            z_min: l.z_min,
+            gripper_min: l.gripper_min,
+            gripper_max: l.gripper_max,
+            gripper_step_max: l.gripper_step_max,
+            tcp_length: self.p.tcp_length,
+            home_q: self.p.home_q,
+            late_p99_ns,
+            late_max_ns,
+            commands_accepted: self.counters.commands_accepted,
+            commands_refused: self.counters.commands_refused,
+        }
+    }
+}

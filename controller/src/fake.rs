@@ -1,0 +1,286 @@
+//! Fakes for tests and benchmarks. **These are fakes, not the robot:** a
+//! kinematic point that follows the servo target, and an in-process learner.
+
+use crate::clock::{Clock, FakeClock};
+use crate::core::codes::*;
+use crate::io::{
+    ActionWait, Bus, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot, RobotWriteError,
+};
+use s2s_shm::{Action, Command, ControllerStatus, Observation, StepRecord};
+
+/// A fake robot: the TCP moves toward the servo target by at most
+/// `speed_per_read` per read, home is a fixed pose, the heartbeat counts reads.
+#[derive(Debug, Clone)]
+pub struct FakeRobot {
+    /// The state it reports.
+    pub state: RobotSnapshot,
+    /// The last command written.
+    pub last_cmd: RobotCommand,
+    /// Commands written.
+    pub writes: u64,
+    /// Max TCP motion per read, m.
+    pub speed_per_read: f64,
+    /// TCP pose at home.
+    pub home_pose: [f64; 6],
+    /// Reads that homing takes.
+    pub home_reads: u32,
+    home_left: u32,
+    /// Freeze the program heartbeat (simulates a dead program).
+    pub freeze_heartbeat: bool,
+    /// Report this age (stale state).
+    pub age_ns: u64,
+    /// Make writes fail.
+    pub fail_writes: bool,
+    /// Protective stop unlocks / uploads / scene resets requested.
+    pub unlocks: u32,
+    /// Program uploads requested.
+    pub uploads: u32,
+    /// Scene resets requested.
+    pub scene_resets: u32,
+    /// Time source for the robot timestamp (None: +2 ms per read).
+    pub clock: Option<FakeClock>,
+}
+
+impl FakeRobot {
+    /// A healthy robot at `pose`.
+    pub fn new(pose: [f64; 6]) -> Self {
+        FakeRobot {
+            state: RobotSnapshot {
+                valid: true,
+                packet_seq: 0,
+                age_ns: 0,
+                timestamp: 1.0,
+                tcp_pose: pose,
+                robot_mode: ROBOT_MODE_RUNNING,
+                safety_mode: SAFETY_NORMAL,
+                runtime_state: RUNTIME_PLAYING,
+                program_heartbeat: 1,
+                program_state: 1,
+                gripper_opening: 0.02,
+                ..Default::default()
+            },
+            last_cmd: RobotCommand::default(),
+            writes: 0,
+            speed_per_read: 0.05,
+            home_pose: [0.1, -0.25, 0.25, 0.0, 3.14159, 0.0],
+            home_reads: 3,
+            home_left: 0,
+            freeze_heartbeat: false,
+            age_ns: 0,
+            fail_writes: false,
+            unlocks: 0,
+            uploads: 0,
+            scene_resets: 0,
+            clock: None,
+        }
+    }
+
+    /// Trips a protective stop: safety_mode 3, the program stops.
+    pub fn protective_stop(&mut self) {
+        self.state.safety_mode = SAFETY_PROTECTIVE_STOP;
+        self.state.runtime_state = 1;
+    }
+
+    fn physics(&mut self) {
+        let c = self.last_cmd;
+        match c.mode {
+            MODE_SERVO
+                if self.state.runtime_state == RUNTIME_PLAYING
+                    && self.state.safety_mode == SAFETY_NORMAL =>
+            {
+                for i in 0..3 {
+                    let d = (c.target_pose[i] - self.state.tcp_pose[i])
+                        .clamp(-self.speed_per_read, self.speed_per_read);
+                    self.state.tcp_pose[i] += d;
+                }
+                self.state.gripper_opening = c.gripper;
+                self.state.program_state = 2;
+            }
+            MODE_HOME if self.state.runtime_state == RUNTIME_PLAYING => {
+                if self.home_left == 0 && self.state.program_state != PROGRAM_AT_HOME {
+                    self.home_left = self.home_reads;
+                    self.state.program_state = 3;
+                }
+                if self.home_left > 0 {
+                    self.home_left -= 1;
+                    if self.home_left == 0 {
+                        self.state.tcp_pose = self.home_pose;
+                        self.state.program_state = PROGRAM_AT_HOME;
+                    }
+                }
+            }
+            MODE_STOP => {
+                self.state.runtime_state = 1;
+                self.state.program_state = 0;
+            }
+            _ => {
+                if self.state.runtime_state == RUNTIME_PLAYING {
+                    self.state.program_state = 1;
+                }
+            }
+        }
+        self.state.accepted_seq = c.cmd_seq;
+    }
+}
+
+impl RobotIo for FakeRobot {
+    fn read(&mut self, out: &mut RobotSnapshot) {
+        self.physics();
+        self.state.packet_seq += 1;
+        self.state.timestamp = match &self.clock {
+            Some(c) => c.now_ns() as f64 * 1e-9,
+            None => self.state.timestamp + 0.002,
+        };
+        if !self.freeze_heartbeat && self.state.runtime_state == RUNTIME_PLAYING {
+            self.state.program_heartbeat = self.state.program_heartbeat.wrapping_add(1);
+        }
+        self.state.age_ns = self.age_ns;
+        *out = self.state;
+    }
+
+    fn write(&mut self, cmd: &RobotCommand) -> Result<(), RobotWriteError> {
+        if self.fail_writes {
+            return Err(RobotWriteError::Link);
+        }
+        self.last_cmd = *cmd;
+        self.writes += 1;
+        Ok(())
+    }
+
+    fn wait_robot_time(&mut self, t_s: f64, _wall_timeout_ns: u64) -> bool {
+        if let Some(c) = &self.clock {
+            let t = (t_s * 1e9) as u64;
+            if c.now_ns() < t {
+                c.set(t);
+            }
+        } else if self.state.timestamp < t_s {
+            self.state.timestamp = t_s;
+        }
+        true
+    }
+
+    fn unlock_protective_stop(&mut self) -> Result<(), RobotRequestError> {
+        self.unlocks += 1;
+        if self.state.safety_mode == SAFETY_PROTECTIVE_STOP {
+            self.state.safety_mode = SAFETY_NORMAL;
+        }
+        Ok(())
+    }
+
+    fn upload_program(&mut self) -> Result<(), RobotRequestError> {
+        self.uploads += 1;
+        if self.state.safety_mode == SAFETY_NORMAL {
+            self.state.runtime_state = RUNTIME_PLAYING;
+            self.state.program_state = 0;
+        }
+        Ok(())
+    }
+
+    fn reset_scene(&mut self) -> Result<(), RobotRequestError> {
+        self.scene_resets += 1;
+        self.state.digital_inputs &= !DI_SUCCESS;
+        Ok(())
+    }
+}
+
+/// A learner policy for [`FakeBus`]: observation → action (or none).
+pub type Policy = Box<dyn FnMut(&Observation) -> Option<Action>>;
+
+/// A fake bus with an in-process learner. It keeps only the latest
+/// messages (no allocation per tick).
+pub struct FakeBus {
+    /// The learner; `None`: a dead learner.
+    pub policy: Option<Policy>,
+    /// Answer the previous observation instead of the current one (stale learner).
+    pub answer_old: bool,
+    /// Pending commands (fixed capacity).
+    pub commands: heapless::Deque<Command, 16>,
+    /// The last observation published.
+    pub last_obs: Observation,
+    /// The last step record.
+    pub last_step: StepRecord,
+    /// The last status.
+    pub last_status: ControllerStatus,
+    /// Observations published.
+    pub observations: u64,
+    prev_obs: Option<Observation>,
+}
+
+impl Default for FakeBus {
+    fn default() -> Self {
+        FakeBus {
+            policy: None,
+            answer_old: false,
+            commands: heapless::Deque::new(),
+            last_obs: Observation::default(),
+            last_step: StepRecord::default(),
+            last_status: ControllerStatus::default(),
+            observations: 0,
+            prev_obs: None,
+        }
+    }
+}
+
+impl FakeBus {
+    /// A bus whose learner is `policy`.
+    pub fn with_policy(policy: impl FnMut(&Observation) -> Option<Action> + 'static) -> Self {
+        FakeBus {
+            policy: Some(Box::new(policy)),
+            ..Default::default()
+        }
+    }
+
+    /// Queues a command; hands it back when full.
+    pub fn push_command(&mut self, c: Command) -> Result<(), Command> {
+        self.commands.push_back(c)
+    }
+}
+
+impl Bus for FakeBus {
+    fn publish_observation(&mut self, obs: &Observation) {
+        self.prev_obs = Some(self.last_obs);
+        self.last_obs = *obs;
+        self.observations += 1;
+    }
+
+    fn wait_action(&mut self, seq: u64, _timeout_ns: u64) -> ActionWait {
+        let obs = if self.answer_old {
+            match self.prev_obs {
+                Some(o) => o,
+                None => return ActionWait::default(),
+            }
+        } else {
+            self.last_obs
+        };
+        let Some(p) = self.policy.as_mut() else {
+            return ActionWait::default();
+        };
+        match p(&obs) {
+            Some(a) if a.obs_seq == seq => ActionWait {
+                fresh: Some(a),
+                stale: None,
+                waited_ns: 1_000,
+            },
+            Some(a) => ActionWait {
+                fresh: None,
+                stale: Some(a),
+                waited_ns: 0,
+            },
+            None => ActionWait::default(),
+        }
+    }
+
+    fn drain_actions(&mut self) {}
+
+    fn publish_step(&mut self, rec: &StepRecord) {
+        self.last_step = *rec;
+    }
+
+    fn publish_status(&mut self, st: &ControllerStatus) {
+        self.last_status = *st;
+    }
+
+    fn poll_command(&mut self) -> Option<Command> {
+        self.commands.pop_front()
+    }
+}

@@ -1,0 +1,305 @@
+//! The safety filter: a pure function on fixed-size data.
+//!
+//! Order (libfranka style): finite check → step limit → workspace box and
+//! floor on the target → gripper range and rate. Orientation is not an input:
+//! the controller keeps it fixed.
+//!
+//! `step_max` is enforced **per axis and on the Euclidean norm**: a step is
+//! over the limit when any |Δᵢ| > `step_max_axis[i]` or ‖Δ‖ > `step_max_norm`.
+//! In `clamp` mode the whole vector is scaled by the largest factor s ≤ 1 that
+//! satisfies both (direction kept); in `reject` mode the arm does not move on
+//! that tick (the gripper is still filtered and applied by its own limits).
+//!
+//! The box clamps the target (previous target + Δ). When the previous target
+//! is inside the box this never lengthens the step; when it is outside (a
+//! seed from a measured pose outside the box), the correction toward the box
+//! is itself bounded by the step limit, so nothing ever jumps.
+
+use s2s_shm::{LimitFlags, StepMode};
+
+/// The limits in force (from the config only).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Per-axis step limit, m per tick (each > 0).
+    pub step_max_axis: [f64; 3],
+    /// Step limit on the norm, m per tick (> 0).
+    pub step_max_norm: f64,
+    /// Clamp or reject over-limit steps.
+    pub step_mode: StepMode,
+    /// Workspace box minimum corner, m, base frame.
+    pub box_min: [f64; 3],
+    /// Workspace box maximum corner.
+    pub box_max: [f64; 3],
+    /// Floor for the target z (the effective lower z bound is max(box_min.z, z_min)).
+    pub z_min: f64,
+    /// Gripper range, m.
+    pub gripper_min: f64,
+    /// Gripper range, m.
+    pub gripper_max: f64,
+    /// Gripper change per tick, m.
+    pub gripper_step_max: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            step_max_axis: [0.01; 3],
+            step_max_norm: 0.015,
+            step_mode: StepMode::Clamp,
+            box_min: [-0.45, -0.45, 0.0],
+            box_max: [0.45, 0.45, 0.5],
+            z_min: 0.02,
+            gripper_min: 0.0,
+            gripper_max: 0.05,
+            gripper_step_max: 0.01,
+        }
+    }
+}
+
+/// What the filter decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Filtered {
+    /// The new target position (m).
+    pub target: [f64; 3],
+    /// The new gripper target (m).
+    pub gripper: f64,
+    /// The step actually applied: `target - previous target`.
+    pub delta: [f64; 3],
+    /// Every limit that fired.
+    pub flags: LimitFlags,
+}
+
+/// Largest s in [0, 1] with s·|dᵢ| ≤ axisᵢ for all i and s·‖d‖ ≤ norm.
+/// `d` must be finite.
+#[inline]
+fn step_scale(d: [f64; 3], axis: [f64; 3], norm_max: f64) -> f64 {
+    let mut s = 1.0f64;
+    let mut m = 0.0f64;
+    for i in 0..3 {
+        let a = d[i].abs();
+        if a > axis[i] {
+            s = s.min(axis[i] / a);
+        }
+        m = m.max(a);
+    }
+    if m > 0.0 {
+        // Overflow-safe norm: m · ‖d/m‖.
+        let (x, y, z) = (d[0] / m, d[1] / m, d[2] / m);
+        let n = m * (x * x + y * y + z * z).sqrt();
+        if n > norm_max {
+            s = s.min(norm_max / n);
+        }
+    }
+    s
+}
+
+#[inline]
+fn clamp(v: f64, lo: f64, hi: f64) -> f64 {
+    if v < lo {
+        lo
+    } else if v > hi {
+        hi
+    } else {
+        v
+    }
+}
+
+/// Filters one action. `target`/`gripper` are the last executed targets
+/// (finite); `action` is Δx, Δy, Δz, gripper as proposed.
+#[inline]
+pub fn filter(lim: &Limits, target: [f64; 3], gripper: f64, action: [f64; 4]) -> Filtered {
+    let mut flags = LimitFlags::EMPTY;
+    if !(action[0].is_finite()
+        && action[1].is_finite()
+        && action[2].is_finite()
+        && action[3].is_finite())
+    {
+        return Filtered {
+            target,
+            gripper,
+            delta: [0.0; 3],
+            flags: LimitFlags::NON_FINITE,
+        };
+    }
+
+    // 1. Step limit on the proposed step.
+    let mut d = [action[0], action[1], action[2]];
+    let s = step_scale(d, lim.step_max_axis, lim.step_max_norm);
+    if s < 1.0 {
+        match lim.step_mode {
+            StepMode::Clamp => {
+                flags.insert(LimitFlags::STEP_CLAMPED);
+                d = [d[0] * s, d[1] * s, d[2] * s];
+            }
+            StepMode::Reject => {
+                flags.insert(LimitFlags::STEP_REJECTED);
+                d = [0.0; 3];
+            }
+        }
+    }
+
+    // 2. Box and floor on the target.
+    let lo = [
+        lim.box_min[0],
+        lim.box_min[1],
+        lim.box_min[2].max(lim.z_min),
+    ];
+    let hi = lim.box_max;
+    let mut desired = [0.0; 3];
+    for i in 0..3 {
+        let want = target[i] + d[i];
+        let got = clamp(want, lo[i], hi[i]);
+        if got != want {
+            if i == 2 && want < lo[2] && lim.z_min >= lim.box_min[2] {
+                flags.insert(LimitFlags::FLOOR);
+            } else {
+                flags.insert(LimitFlags::BOX);
+            }
+        }
+        desired[i] = got;
+    }
+    // 3. The box correction must itself respect the step limit (only matters
+    //    when the previous target was outside the box).
+    let step = [
+        desired[0] - target[0],
+        desired[1] - target[1],
+        desired[2] - target[2],
+    ];
+    let s2 = step_scale(step, lim.step_max_axis, lim.step_max_norm);
+    let new_target = if s2 < 1.0 {
+        flags.insert(LimitFlags::STEP_CLAMPED);
+        [
+            target[0] + step[0] * s2,
+            target[1] + step[1] * s2,
+            target[2] + step[2] * s2,
+        ]
+    } else {
+        desired
+    };
+
+    // 4. Gripper: range, then rate, then range again (range wins).
+    let g_in = action[3];
+    let mut g = clamp(g_in, lim.gripper_min, lim.gripper_max);
+    let g_rated = clamp(
+        g,
+        gripper - lim.gripper_step_max,
+        gripper + lim.gripper_step_max,
+    );
+    g = clamp(g_rated, lim.gripper_min, lim.gripper_max);
+    if g != g_in {
+        flags.insert(LimitFlags::GRIPPER);
+    }
+
+    Filtered {
+        target: new_target,
+        gripper: g,
+        delta: [
+            new_target[0] - target[0],
+            new_target[1] - target[1],
+            new_target[2] - target[2],
+        ],
+        flags,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lim() -> Limits {
+        Limits {
+            step_max_axis: [0.01, 0.01, 0.01],
+            step_max_norm: 0.012,
+            step_mode: StepMode::Clamp,
+            box_min: [-0.3, -0.4, 0.0],
+            box_max: [0.3, 0.0, 0.4],
+            z_min: 0.05,
+            gripper_min: 0.0,
+            gripper_max: 0.05,
+            gripper_step_max: 0.01,
+        }
+    }
+
+    const T: [f64; 3] = [0.0, -0.2, 0.2];
+
+    #[test]
+    fn small_step_passes_unchanged() {
+        let f = filter(&lim(), T, 0.02, [0.001, -0.002, 0.003, 0.025]);
+        assert_eq!(f.flags, LimitFlags::EMPTY);
+        assert_eq!(f.target, [0.001, -0.202, 0.203]);
+        assert_eq!(f.gripper, 0.025);
+    }
+
+    #[test]
+    fn nan_and_inf_are_rejected_without_motion() {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for i in 0..4 {
+                let mut a = [0.001, 0.001, 0.001, 0.02];
+                a[i] = bad;
+                let f = filter(&lim(), T, 0.02, a);
+                assert_eq!(f.flags, LimitFlags::NON_FINITE);
+                assert_eq!(f.target, T);
+                assert_eq!(f.gripper, 0.02);
+                assert_eq!(f.delta, [0.0; 3]);
+            }
+        }
+    }
+
+    #[test]
+    fn clamp_scales_keeping_direction() {
+        let f = filter(&lim(), T, 0.02, [0.1, 0.0, 0.0, 0.02]);
+        assert!(f.flags.contains(LimitFlags::STEP_CLAMPED));
+        assert!((f.delta[0] - 0.01).abs() < 1e-15);
+        assert_eq!(f.delta[1], 0.0);
+        // Norm limit binds on a diagonal step.
+        let f = filter(&lim(), T, 0.02, [0.01, 0.01, 0.0, 0.02]);
+        let n = (f.delta[0].powi(2) + f.delta[1].powi(2)).sqrt();
+        assert!((n - 0.012).abs() < 1e-12, "{n}");
+        assert!((f.delta[0] - f.delta[1]).abs() < 1e-15);
+    }
+
+    #[test]
+    fn huge_step_is_clamped_not_zeroed() {
+        let f = filter(&lim(), T, 0.02, [1e308, -1e308, 0.0, 0.02]);
+        assert!(f.flags.contains(LimitFlags::STEP_CLAMPED));
+        assert!(f.delta[0] > 0.008 && f.delta[1] < -0.008, "{:?}", f.delta);
+    }
+
+    #[test]
+    fn reject_does_not_move() {
+        let l = Limits {
+            step_mode: StepMode::Reject,
+            ..lim()
+        };
+        let f = filter(&l, T, 0.02, [0.02, 0.0, 0.0, 0.03]);
+        assert!(f.flags.contains(LimitFlags::STEP_REJECTED));
+        assert_eq!(f.target, T);
+        assert_eq!(f.gripper, 0.03);
+    }
+
+    #[test]
+    fn floor_and_box() {
+        let f = filter(&lim(), [0.0, -0.2, 0.055], 0.02, [0.0, 0.0, -0.01, 0.02]);
+        assert!(f.flags.contains(LimitFlags::FLOOR));
+        assert_eq!(f.target[2], 0.05);
+        let f = filter(&lim(), [0.295, -0.2, 0.2], 0.02, [0.01, 0.0, 0.0, 0.02]);
+        assert!(f.flags.contains(LimitFlags::BOX));
+        assert_eq!(f.target[0], 0.3);
+    }
+
+    #[test]
+    fn outside_box_seed_moves_back_by_at_most_step_max() {
+        let f = filter(&lim(), [0.5, -0.2, 0.2], 0.02, [0.0, 0.0, 0.0, 0.02]);
+        assert!(f.flags.contains(LimitFlags::BOX));
+        assert!((f.delta[0] + 0.01).abs() < 1e-12, "{:?}", f.delta);
+    }
+
+    #[test]
+    fn gripper_range_and_rate() {
+        let f = filter(&lim(), T, 0.02, [0.0, 0.0, 0.0, 0.2]);
+        assert!(f.flags.contains(LimitFlags::GRIPPER));
+        assert!((f.gripper - 0.03).abs() < 1e-15);
+        let f = filter(&lim(), T, 0.005, [0.0, 0.0, 0.0, -1.0]);
+        assert_eq!(f.gripper, 0.0);
+    }
+}

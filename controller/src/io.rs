@@ -1,0 +1,128 @@
+//! The loop's two boundaries, as small traits so the loop can be tested with
+//! fakes: [`RobotIo`] (RTDE + script + dashboard; real one in
+//! [`crate::rtde_io`]) and [`Bus`] (iceoryx2; real one in [`crate::shm_bus`]).
+//! The hot methods take caller-owned buffers and must not allocate.
+
+use s2s_shm::{Action, Command, ControllerStatus, Observation, StepRecord};
+
+/// What the loop needs of the robot state (fixed size, `Copy`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotSnapshot {
+    /// Any state received yet.
+    pub valid: bool,
+    /// Count of RTDE packets received (changes when a new one arrived).
+    pub packet_seq: u64,
+    /// Wall age of the sample when read, ns.
+    pub age_ns: u64,
+    /// RTDE `timestamp`, s.
+    pub timestamp: f64,
+    /// actual_TCP_pose.
+    pub tcp_pose: [f64; 6],
+    /// actual_TCP_speed.
+    pub tcp_speed: [f64; 6],
+    /// actual_TCP_force.
+    pub tcp_force: [f64; 6],
+    /// actual_q.
+    pub q: [f64; 6],
+    /// actual_qd.
+    pub qd: [f64; 6],
+    /// robot_mode (7 RUNNING).
+    pub robot_mode: i32,
+    /// safety_mode (1 normal, 2 reduced, 3 protective stop, …).
+    pub safety_mode: i32,
+    /// runtime_state (2 playing).
+    pub runtime_state: u32,
+    /// actual_digital_input_bits.
+    pub digital_inputs: u64,
+    /// output_int 24.
+    pub program_heartbeat: i32,
+    /// output_int 25.
+    pub program_state: i32,
+    /// output_int 26.
+    pub accepted_seq: i32,
+    /// output_double 24.
+    pub gripper_opening: f64,
+}
+
+/// What the loop writes to the robot each tick (the PC heartbeat is added by
+/// the writer, which refreshes it independently of the tick).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotCommand {
+    /// input_int 25: 0 hold, 1 servo, 2 home, 3 stop program.
+    pub mode: i32,
+    /// input_int 26.
+    pub cmd_seq: i32,
+    /// input_double 24–29.
+    pub target_pose: [f64; 6],
+    /// input_double 30.
+    pub gripper: f64,
+    /// input_double 31–36.
+    pub home_q: [f64; 6],
+    /// input_double 37.
+    pub track_max: f64,
+    /// input_int 27.
+    pub tick: i32,
+}
+
+/// Writing the inputs failed (small, `Copy`: hot path).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RobotWriteError {
+    /// The RTDE link is down.
+    #[error("RTDE link down")]
+    Link,
+}
+
+/// A cold-path robot request failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {reason}")]
+pub struct RobotRequestError {
+    /// What was attempted.
+    pub what: &'static str,
+    /// Why it failed.
+    pub reason: String,
+}
+
+/// The robot side.
+pub trait RobotIo {
+    /// Copies the latest state into `out` (hot; no allocation, no blocking).
+    fn read(&mut self, out: &mut RobotSnapshot);
+    /// Sends the command (hot; no allocation).
+    fn write(&mut self, cmd: &RobotCommand) -> Result<(), RobotWriteError>;
+    /// Robot-clock modes: blocks until a state with `timestamp ≥ t_s` arrived
+    /// or `wall_timeout_ns` passed; true if reached.
+    fn wait_robot_time(&mut self, t_s: f64, wall_timeout_ns: u64) -> bool;
+    /// Cold: unlock a protective stop through the dashboard.
+    fn unlock_protective_stop(&mut self) -> Result<(), RobotRequestError>;
+    /// Cold: (re-)upload the servo program over the script port.
+    fn upload_program(&mut self) -> Result<(), RobotRequestError>;
+    /// Cold: reset the simulated scene (dashboard).
+    fn reset_scene(&mut self) -> Result<(), RobotRequestError>;
+}
+
+/// Result of waiting for the action answering an observation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ActionWait {
+    /// The action answering the current observation, if it came in time.
+    pub fresh: Option<Action>,
+    /// The newest action that answered an older observation (stale/replayed).
+    pub stale: Option<Action>,
+    /// Wall ns from the start of the wait to the receipt of `fresh`.
+    pub waited_ns: u64,
+}
+
+/// The learner side.
+pub trait Bus {
+    /// Publishes the observation (and notifies listeners).
+    fn publish_observation(&mut self, obs: &Observation);
+    /// Waits up to `timeout_ns` (wall) for an action with `obs_seq == seq`,
+    /// draining everything older. Must not busy-poll.
+    fn wait_action(&mut self, seq: u64, timeout_ns: u64) -> ActionWait;
+    /// Drains actions without waiting (so stale ones never pile up).
+    fn drain_actions(&mut self);
+    /// Publishes the step record.
+    fn publish_step(&mut self, rec: &StepRecord);
+    /// Publishes the status.
+    fn publish_status(&mut self, st: &ControllerStatus);
+    /// Takes the next pending command, if any.
+    fn poll_command(&mut self) -> Option<Command>;
+}

@@ -1,0 +1,349 @@
+//! The real robot: [`RobotIo`] over `s2s-rtde` (RTDE on 30004), the script
+//! port (30002) for the servo program and the dashboard (29999).
+//!
+//! A heartbeat thread re-sends the last input package with a fresh PC
+//! heartbeat (input_int 24) at `robot.heartbeat_hz` × `time_scale`,
+//! independent of the tick, so the robot program's watchdog only fires when
+//! the controller is really gone. Tick writes also bump the heartbeat.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use s2s_rtde::client::{Client, ClientConfig, InputHandle};
+use s2s_rtde::servo_contract as sc;
+use s2s_rtde::{InputState, RobotState};
+
+use crate::config::Config;
+use crate::io::{RobotCommand, RobotIo, RobotRequestError, RobotSnapshot, RobotWriteError};
+
+/// Connecting failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RtdeRobotConnectError {
+    /// The RTDE client could not connect or set up its recipes.
+    #[error("RTDE connect to {addr}: {reason}")]
+    Rtde {
+        /// host:port.
+        addr: String,
+        /// Why.
+        reason: String,
+    },
+    /// The heartbeat thread could not start.
+    #[error("spawn heartbeat thread: {0}")]
+    Spawn(std::io::Error),
+    /// The servo program could not be rendered.
+    #[error("servo program: {0}")]
+    Script(String),
+}
+
+/// The output variables the controller reads.
+pub fn output_names() -> Vec<String> {
+    let mut v: Vec<String> = [
+        "timestamp",
+        "actual_TCP_pose",
+        "actual_TCP_speed",
+        "actual_TCP_force",
+        "actual_q",
+        "actual_qd",
+        "robot_mode",
+        "safety_mode",
+        "runtime_state",
+        "actual_digital_input_bits",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    v.extend(sc::STATUS_OUTPUTS.iter().map(|s| s.to_string()));
+    v
+}
+
+struct Shared {
+    inputs: Mutex<InputState>,
+    stop: AtomicBool,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The robot over RTDE.
+pub struct RtdeRobot {
+    client: Arc<Client>,
+    input: InputHandle,
+    shared: Arc<Shared>,
+    hb_thread: Option<JoinHandle<()>>,
+    raw: RobotState,
+    script: String,
+    script_addr: SocketAddr,
+    dashboard_addr: SocketAddr,
+    scene_reset_command: String,
+    io_timeout: Duration,
+}
+
+fn addr(host: &str, port: u16) -> Result<SocketAddr, String> {
+    use std::net::ToSocketAddrs;
+    (host, port)
+        .to_socket_addrs()
+        .map_err(|e| e.to_string())?
+        .next()
+        .ok_or_else(|| format!("{host}:{port} does not resolve"))
+}
+
+impl RtdeRobot {
+    /// Connects RTDE (outputs + one input recipe with every command
+    /// register) and starts the heartbeat thread. Does not upload the program.
+    pub fn connect(c: &Config) -> Result<Self, RtdeRobotConnectError> {
+        let r = &c.robot;
+        let rtde_err = |reason: String| RtdeRobotConnectError::Rtde {
+            addr: format!("{}:{}", r.host, r.rtde_port),
+            reason,
+        };
+        let mut cc = ClientConfig::new(r.host.clone());
+        cc.port = r.rtde_port;
+        cc.frequency = (r.rtde_frequency_hz > 0.0).then_some(r.rtde_frequency_hz);
+        cc.outputs = output_names();
+        cc.inputs = vec![sc::COMMAND_INPUTS.iter().map(|s| s.to_string()).collect()];
+        let client = Client::connect(cc).map_err(|e| rtde_err(e.to_string()))?;
+        let input = client
+            .input_recipe(0)
+            .ok_or_else(|| rtde_err("no input recipe".into()))?;
+        let script = sc::ScriptParams {
+            tcp_length: r.tcp_length,
+            lookahead: r.lookahead,
+            gain: r.gain,
+            home_speed: r.home_speed,
+            ..Default::default()
+        }
+        .render()
+        .map_err(|e| RtdeRobotConnectError::Script(e.to_string()))?;
+        let mut inputs = InputState::default();
+        sc::MODE.set(&mut inputs, sc::Mode::Hold as i32);
+        sc::TRACK_MAX.set(&mut inputs, r.track_max);
+        for (i, reg) in sc::HOME_Q.iter().enumerate() {
+            reg.set(&mut inputs, r.home_q[i]);
+        }
+        let shared = Arc::new(Shared {
+            inputs: Mutex::new(inputs),
+            stop: AtomicBool::new(false),
+        });
+        let client = Arc::new(client);
+        let hb_period =
+            Duration::from_secs_f64(1.0 / (r.heartbeat_hz * c.timing.time_scale.max(1.0)));
+        let (cl, sh) = (client.clone(), shared.clone());
+        let hb_thread = std::thread::Builder::new()
+            .name("rtde-heartbeat".into())
+            .spawn(move || {
+                let mut next = Instant::now();
+                while !sh.stop.load(Ordering::Relaxed) {
+                    {
+                        let mut i = lock(&sh.inputs);
+                        let hb = sc::PC_HEARTBEAT.get(&i).wrapping_add(1);
+                        sc::PC_HEARTBEAT.set(&mut i, hb);
+                        let _ = cl.send(input, &i);
+                    }
+                    next += hb_period;
+                    let now = Instant::now();
+                    if next > now {
+                        std::thread::sleep(next - now);
+                    } else {
+                        next = now;
+                    }
+                }
+            })
+            .map_err(RtdeRobotConnectError::Spawn)?;
+        Ok(RtdeRobot {
+            client,
+            input,
+            shared,
+            hb_thread: Some(hb_thread),
+            raw: RobotState::default(),
+            script,
+            script_addr: addr(&r.host, r.script_port).map_err(rtde_err)?,
+            dashboard_addr: addr(&r.host, r.dashboard_port).map_err(rtde_err)?,
+            scene_reset_command: c.episode.scene_reset_command.clone(),
+            io_timeout: Duration::from_secs(3),
+        })
+    }
+
+    /// The rendered servo program.
+    pub fn script(&self) -> &str {
+        &self.script
+    }
+
+    /// Sends one line to the dashboard and returns the reply line (cold).
+    pub fn dashboard(&self, line: &str) -> Result<String, RobotRequestError> {
+        dashboard_request(self.dashboard_addr, line, self.io_timeout)
+    }
+}
+
+/// One dashboard request: connect, read the greeting, send `line`, read the reply.
+pub fn dashboard_request(
+    addr: SocketAddr,
+    line: &str,
+    timeout: Duration,
+) -> Result<String, RobotRequestError> {
+    let err = |reason: String| RobotRequestError {
+        what: "dashboard",
+        reason: format!("{line:?}: {reason}"),
+    };
+    let s = TcpStream::connect_timeout(&addr, timeout).map_err(|e| err(e.to_string()))?;
+    s.set_read_timeout(Some(timeout))
+        .map_err(|e| err(e.to_string()))?;
+    let mut r = BufReader::new(s.try_clone().map_err(|e| err(e.to_string()))?);
+    let mut greeting = String::new();
+    r.read_line(&mut greeting)
+        .map_err(|e| err(format!("greeting: {e}")))?;
+    (&s).write_all(format!("{line}\n").as_bytes())
+        .map_err(|e| err(e.to_string()))?;
+    let mut reply = String::new();
+    r.read_line(&mut reply)
+        .map_err(|e| err(format!("reply: {e}")))?;
+    Ok(reply.trim_end().to_string())
+}
+
+/// Uploads a program to the script port (cold).
+pub fn upload_script(
+    addr: SocketAddr,
+    script: &str,
+    timeout: Duration,
+) -> Result<(), RobotRequestError> {
+    let err = |reason: String| RobotRequestError {
+        what: "script upload",
+        reason: format!("{addr}: {reason}"),
+    };
+    let mut s = TcpStream::connect_timeout(&addr, timeout).map_err(|e| err(e.to_string()))?;
+    s.set_write_timeout(Some(timeout))
+        .map_err(|e| err(e.to_string()))?;
+    s.write_all(script.as_bytes())
+        .map_err(|e| err(e.to_string()))?;
+    if !script.ends_with('\n') {
+        s.write_all(b"\n").map_err(|e| err(e.to_string()))?;
+    }
+    s.flush().map_err(|e| err(e.to_string()))?;
+    let _ = s.shutdown(std::net::Shutdown::Write);
+    Ok(())
+}
+
+fn snapshot(raw: &RobotState, out: &mut RobotSnapshot, seq: u64, age_ns: u64) {
+    out.valid = true;
+    out.packet_seq = seq;
+    out.age_ns = age_ns;
+    out.timestamp = raw.timestamp;
+    out.tcp_pose = raw.actual_TCP_pose;
+    out.tcp_speed = raw.actual_TCP_speed;
+    out.tcp_force = raw.actual_TCP_force;
+    out.q = raw.actual_q;
+    out.qd = raw.actual_qd;
+    out.robot_mode = raw.robot_mode;
+    out.safety_mode = raw.safety_mode;
+    out.runtime_state = raw.runtime_state;
+    out.digital_inputs = raw.actual_digital_input_bits;
+    out.program_heartbeat = sc::PROGRAM_HEARTBEAT.get(raw);
+    out.program_state = sc::PROGRAM_STATE.get(raw);
+    out.accepted_seq = sc::ACCEPTED_SEQ.get(raw);
+    out.gripper_opening = sc::GRIPPER_MEASURED.get(raw);
+}
+
+impl RobotIo for RtdeRobot {
+    fn read(&mut self, out: &mut RobotSnapshot) {
+        match self.client.latest(&mut self.raw) {
+            Some(s) => {
+                let age = s.received.elapsed().as_nanos() as u64;
+                snapshot(&self.raw, out, s.seq, age);
+            }
+            None => out.valid = false,
+        }
+    }
+
+    fn write(&mut self, cmd: &RobotCommand) -> Result<(), RobotWriteError> {
+        let mut i = lock(&self.shared.inputs);
+        for k in 0..6 {
+            sc::TARGET_POSE[k].set(&mut i, cmd.target_pose[k]);
+            sc::HOME_Q[k].set(&mut i, cmd.home_q[k]);
+        }
+        sc::GRIPPER_TARGET.set(&mut i, cmd.gripper);
+        sc::TRACK_MAX.set(&mut i, cmd.track_max);
+        sc::MODE.set(&mut i, cmd.mode);
+        sc::COMMAND_SEQ.set(&mut i, cmd.cmd_seq);
+        sc::CONTROLLER_TICK.set(&mut i, cmd.tick);
+        let hb = sc::PC_HEARTBEAT.get(&i).wrapping_add(1);
+        sc::PC_HEARTBEAT.set(&mut i, hb);
+        self.client
+            .send(self.input, &i)
+            .map_err(|_| RobotWriteError::Link)
+    }
+
+    fn wait_robot_time(&mut self, t_s: f64, wall_timeout_ns: u64) -> bool {
+        let deadline = Instant::now() + Duration::from_nanos(wall_timeout_ns);
+        let mut after = self.client.packets();
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            match self.client.wait_newer(after, &mut self.raw, deadline - now) {
+                Some(s) => {
+                    if self.raw.timestamp >= t_s {
+                        return true;
+                    }
+                    after = s.seq;
+                }
+                None => return false,
+            }
+        }
+    }
+
+    fn unlock_protective_stop(&mut self) -> Result<(), RobotRequestError> {
+        // The controller refuses an unlock within 5 s of the stop: retry.
+        let until = Instant::now() + Duration::from_secs(8);
+        loop {
+            let reply = self.dashboard("unlock protective stop")?;
+            if reply.to_ascii_lowercase().contains("releasing")
+                || reply.to_ascii_lowercase().contains("unlock")
+                    && !reply.to_ascii_lowercase().contains("cannot")
+            {
+                let _ = self.dashboard("close safety popup");
+                return Ok(());
+            }
+            if Instant::now() > until {
+                return Err(RobotRequestError {
+                    what: "unlock protective stop",
+                    reason: reply,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    }
+
+    fn upload_program(&mut self) -> Result<(), RobotRequestError> {
+        upload_script(self.script_addr, &self.script, self.io_timeout)
+    }
+
+    fn reset_scene(&mut self) -> Result<(), RobotRequestError> {
+        let reply = self.dashboard(&self.scene_reset_command)?;
+        let l = reply.to_ascii_lowercase();
+        if l.contains("fail")
+            || l.contains("error")
+            || l.contains("unknown")
+            || l.contains("not understood")
+        {
+            return Err(RobotRequestError {
+                what: "scene reset",
+                reason: reply,
+            });
+        }
+        Ok(())
+    }
+}
+
+impl Drop for RtdeRobot {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.hb_thread.take() {
+            let _ = t.join();
+        }
+    }
+}

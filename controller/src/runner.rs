@@ -1,0 +1,299 @@
+//! The tick loop: absolute deadlines, robot I/O, the bus, timing
+//! histograms. Generic over [`RobotIo`], [`Bus`] and [`Clock`] so tests run
+//! it with fakes; `run` in the binary wires the real ones.
+//!
+//! One tick: sleep to the deadline → read the latest robot state → apply
+//! pending commands → health/state machine → publish the Observation → wait
+//! (until the action deadline) for the Action answering it → safety filter →
+//! write the registers → publish StepRecord and ControllerStatus → cold-path
+//! requests (fault clearing, scene reset) → next deadline, skipping whole
+//! periods on overrun.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::clock::{Clock, Schedule, monotonic_ns};
+use crate::config::{ClockMode, Config};
+use crate::core::{Core, CoreParams, IoRequest};
+use crate::hist::Histogram;
+use crate::io::{ActionWait, Bus, RobotIo, RobotSnapshot};
+
+/// Loop parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunnerParams {
+    /// Period, ns (controller clock).
+    pub period_ns: u64,
+    /// Action deadline after the tick deadline, ns (controller clock).
+    pub action_deadline_ns: u64,
+    /// Clock source.
+    pub clock: ClockMode,
+    /// Robot time per wall time (clock = robot).
+    pub time_scale: f64,
+    /// Lockstep wall timeout for the action, ns.
+    pub lockstep_action_timeout_ns: u64,
+    /// Robot-clock wall timeout for reaching the next deadline, ns.
+    pub robot_clock_timeout_ns: u64,
+    /// Commands applied per tick at most.
+    pub max_commands_per_tick: usize,
+}
+
+impl RunnerParams {
+    /// From a validated config.
+    pub fn from_config(c: &Config) -> Self {
+        let ns = |s: f64| (s * 1e9).round() as u64;
+        RunnerParams {
+            period_ns: c.period_ns(),
+            action_deadline_ns: ns(c.timing.action_deadline),
+            clock: c.timing.clock,
+            time_scale: c.timing.time_scale,
+            lockstep_action_timeout_ns: ns(c.timing.lockstep_action_timeout),
+            robot_clock_timeout_ns: ns(c.timing.robot_clock_timeout),
+            max_commands_per_tick: 8,
+        }
+    }
+}
+
+/// What one tick did (for tests and benches).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickReport {
+    /// The step record published.
+    pub record: s2s_shm::StepRecord,
+    /// The observation published.
+    pub observation: s2s_shm::Observation,
+    /// The command written.
+    pub command: crate::io::RobotCommand,
+}
+
+/// The loop.
+pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
+    /// The core (state machine).
+    pub core: Core,
+    /// The robot.
+    pub robot: R,
+    /// The bus.
+    pub bus: B,
+    /// The wall clock (also the controller clock in wall mode).
+    pub clock: C,
+    p: RunnerParams,
+    sched: Option<Schedule>,
+    snap: RobotSnapshot,
+    /// Wake-up lateness, ns.
+    pub late: Histogram,
+    /// Compute time per tick excluding the action wait, ns.
+    pub cycle: Histogram,
+    /// Observation → action receipt, ns.
+    pub action_wait: Histogram,
+    /// The last command written.
+    pub last_cmd: crate::io::RobotCommand,
+}
+
+impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
+    /// A runner; allocates everything it will use.
+    pub fn new(core_params: CoreParams, p: RunnerParams, robot: R, bus: B, clock: C) -> Self {
+        let now = clock.now_ns();
+        Runner {
+            core: Core::new(core_params, now),
+            robot,
+            bus,
+            clock,
+            p,
+            sched: None,
+            snap: RobotSnapshot::default(),
+            late: Histogram::new(),
+            cycle: Histogram::new(),
+            action_wait: Histogram::new(),
+            last_cmd: crate::io::RobotCommand::default(),
+        }
+    }
+
+    fn robot_now_ns(&self) -> u64 {
+        if self.snap.valid && self.snap.timestamp.is_finite() && self.snap.timestamp > 0.0 {
+            (self.snap.timestamp * 1e9) as u64
+        } else {
+            0
+        }
+    }
+
+    /// Controller-clock now.
+    fn ctl_now(&self) -> u64 {
+        match self.p.clock {
+            ClockMode::Wall => self.clock.now_ns(),
+            _ => self.robot_now_ns(),
+        }
+    }
+
+    /// Sleeps to the next deadline and runs one tick. Never allocates
+    /// once running (checked by the counting-allocator test).
+    pub fn tick(&mut self) -> TickReport {
+        // 1. The deadline.
+        let (deadline, late_ns) = match self.p.clock {
+            ClockMode::Wall => {
+                let start = self.clock.now_ns();
+                let period = self.p.period_ns;
+                let s = *self
+                    .sched
+                    .get_or_insert_with(|| Schedule::new(start, period));
+                let d = s.next_deadline();
+                self.clock.sleep_until(d);
+                let woke = self.clock.now_ns();
+                self.robot.read(&mut self.snap);
+                (d, woke.saturating_sub(d))
+            }
+            ClockMode::Robot | ClockMode::Lockstep => {
+                self.robot.read(&mut self.snap);
+                let start = self.robot_now_ns();
+                let period = self.p.period_ns;
+                let s = *self
+                    .sched
+                    .get_or_insert_with(|| Schedule::new(start, period));
+                let d = s.next_deadline();
+                if self.robot_now_ns() < d {
+                    self.robot
+                        .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
+                    self.robot.read(&mut self.snap);
+                }
+                (d, self.robot_now_ns().saturating_sub(d))
+            }
+        };
+        let t0 = self.clock.now_ns();
+        self.late.record(late_ns);
+
+        // 2. Commands, then phase 1.
+        let now = self.ctl_now();
+        for _ in 0..self.p.max_commands_per_tick {
+            match self.bus.poll_command() {
+                Some(c) => {
+                    self.core.command(&c, &self.snap, now);
+                }
+                None => break,
+            }
+        }
+        let mut obs = self.core.begin_tick(now, &self.snap);
+        obs.mono_ns = monotonic_ns();
+        self.bus.publish_observation(&obs);
+
+        // 3. The action.
+        let t_wait = self.clock.now_ns();
+        let wait = if self.core.wants_action() {
+            let timeout = match self.p.clock {
+                ClockMode::Wall => (deadline + self.p.action_deadline_ns).saturating_sub(t_wait),
+                ClockMode::Robot => (self.p.action_deadline_ns as f64 / self.p.time_scale) as u64,
+                ClockMode::Lockstep => self.p.lockstep_action_timeout_ns,
+            };
+            self.bus.wait_action(obs.seq, timeout)
+        } else {
+            self.bus.drain_actions();
+            ActionWait::default()
+        };
+        let waited = self.clock.now_ns().saturating_sub(t_wait);
+        if wait.fresh.is_some() {
+            self.action_wait.record(wait.waited_ns);
+        }
+
+        // 4. Phase 2, write.
+        let (cmd, mut rec) = self.core.finish_tick(&self.snap, &wait);
+        self.last_cmd = cmd;
+        if self.robot.write(&cmd).is_err() {
+            let now = self.ctl_now();
+            self.core.write_failed(now);
+        }
+
+        // 5. Records.
+        let t_end = self.clock.now_ns();
+        let cycle = t_end.saturating_sub(t0).saturating_sub(waited);
+        self.cycle.record(cycle);
+        rec.deadline_ns = deadline;
+        rec.wake_late_ns = late_ns;
+        rec.action_wait_ns = if wait.fresh.is_some() {
+            wait.waited_ns
+        } else {
+            0
+        };
+        rec.cycle_ns = cycle;
+        self.bus.publish_step(&rec);
+        let st = self
+            .core
+            .status(monotonic_ns(), self.late.percentile(99.0), self.late.max());
+        self.bus.publish_status(&st);
+
+        // 6. Cold-path requests (only in states that stream no motion).
+        let req = self.core.take_request();
+        if req != IoRequest::None {
+            let ok = self.execute(req);
+            let now = self.ctl_now();
+            self.core.request_done(req, ok, now);
+        }
+
+        // 7. Next deadline, skipping whole periods.
+        let after = match self.p.clock {
+            ClockMode::Wall => self.clock.now_ns(),
+            _ => {
+                self.robot.read(&mut self.snap);
+                self.robot_now_ns()
+            }
+        };
+        if let Some(s) = self.sched.as_mut() {
+            let skipped = if self.p.clock == ClockMode::Lockstep {
+                // Robot time only moves once the tick counter moved on.
+                s.next_k += 1;
+                0
+            } else {
+                s.advance(after)
+            };
+            rec.skipped_periods = skipped as u32;
+            self.core.add_missed(skipped);
+        }
+        TickReport {
+            record: rec,
+            observation: obs,
+            command: cmd,
+        }
+    }
+
+    fn execute(&mut self, req: IoRequest) -> bool {
+        match req {
+            IoRequest::None => true,
+            IoRequest::ResetScene => match self.robot.reset_scene() {
+                Ok(()) => true,
+                Err(e) => {
+                    tracing::error!("scene reset failed: {e}");
+                    false
+                }
+            },
+            IoRequest::Recover { unlock, upload } => {
+                if unlock {
+                    if let Err(e) = self.robot.unlock_protective_stop() {
+                        tracing::error!("clear-fault: {e}");
+                        return false;
+                    }
+                }
+                if upload {
+                    if let Err(e) = self.robot.upload_program() {
+                        tracing::error!("clear-fault: {e}");
+                        return false;
+                    }
+                }
+                tracing::info!(
+                    unlock,
+                    upload,
+                    "clear-fault: recovery requested, waiting for health"
+                );
+                true
+            }
+        }
+    }
+
+    /// Runs until `stop` is set. Logs state changes (outside the tick's
+    /// time-critical part).
+    pub fn run(&mut self, stop: &AtomicBool, mut on_tick: impl FnMut(&TickReport)) {
+        let mut last_state = self.core.state();
+        while !stop.load(Ordering::Relaxed) {
+            let rep = self.tick();
+            on_tick(&rep);
+            let s = self.core.state();
+            if s != last_state {
+                tracing::info!(from = ?last_state, to = ?s, fault = ?self.core.fault(), tick = rep.record.tick, "state change");
+                last_state = s;
+            }
+        }
+    }
+}

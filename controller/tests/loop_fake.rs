@@ -1,0 +1,330 @@
+//! The tick loop against a FAKE robot and an in-process FAKE learner
+//! (`s2s_controller::fake`): hold, fault latching and clearing, episodes,
+//! overrun skipping. Behaviour only, on a fake clock.
+use s2s_controller::clock::FakeClock;
+use s2s_controller::config::Config;
+use s2s_controller::core::CoreParams;
+use s2s_controller::fake::{FakeBus, FakeRobot};
+use s2s_controller::runner::{Runner, RunnerParams};
+use s2s_shm::{
+    Action, Command, CommandKind, CommandSource, ControllerState, FaultFlags, LimitFlags,
+};
+
+const START: [f64; 6] = [0.0, -0.25, 0.2, 0.0, 3.14159, 0.0];
+
+type R = Runner<FakeRobot, FakeBus, FakeClock>;
+
+fn cfg() -> Config {
+    let mut c = Config::default();
+    c.episode.max_steps = 0;
+    c
+}
+
+fn runner_with(c: &Config, bus: FakeBus) -> R {
+    let clock = FakeClock::new(1_000_000_000);
+    let mut robot = FakeRobot::new(START);
+    robot.clock = Some(clock.clone());
+    Runner::new(
+        CoreParams::from_config(c),
+        RunnerParams::from_config(c),
+        robot,
+        bus,
+        clock,
+    )
+}
+
+fn push_x(step: f64) -> FakeBus {
+    FakeBus::with_policy(move |o| {
+        Some(Action {
+            obs_seq: o.seq,
+            policy_version: 1,
+            delta_xyz: [step, 0.0, 0.0],
+            gripper: 0.02,
+        })
+    })
+}
+
+fn ticks(r: &mut R, n: usize) -> s2s_controller::runner::TickReport {
+    let mut last = Default::default();
+    for _ in 0..n {
+        last = r.tick();
+    }
+    last
+}
+
+fn cmd(kind: CommandKind, source: CommandSource) -> Command {
+    Command::new(1, kind, source)
+}
+
+#[test]
+fn starts_in_hold_then_servos_toward_commanded_point() {
+    let mut r = runner_with(&cfg(), push_x(0.005));
+    let first = r.tick();
+    assert_eq!(first.observation.state, ControllerState::Starting as u8);
+    let rep = ticks(&mut r, 20);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+    assert_eq!(rep.command.mode, 1);
+    // 20 servo steps of 5 mm each from x = 0 (the first tick waits for the heartbeat).
+    let x = rep.command.target_pose[0];
+    assert!(x > 0.09 && x < 0.1 + 1e-9, "x = {x}");
+    // The fake robot applies a command on its next read: one step behind.
+    assert!((r.robot.state.tcp_pose[0] - x).abs() < 0.005 + 1e-9);
+    // The orientation stays the measured one.
+    assert_eq!(&rep.command.target_pose[3..], &START[3..]);
+}
+
+#[test]
+fn killed_learner_holds_and_restarted_learner_takes_over_without_a_jump() {
+    let mut r = runner_with(&cfg(), push_x(0.005));
+    ticks(&mut r, 10);
+    let policy = r.bus.policy.take();
+    let rep = ticks(&mut r, 5);
+    assert_eq!(r.core.state(), ControllerState::Hold);
+    assert_eq!(rep.command.mode, 0);
+    assert!(rep.record.limits().contains(LimitFlags::HOLD));
+    let holds = r.core.counters().holds;
+    assert_eq!(holds, 5);
+    let held_at = r.robot.state.tcp_pose[0];
+    // The arm moves a bit while holding (the fake drifts it); on resume the
+    // target is re-seeded from the measured pose, not the old target.
+    r.robot.state.tcp_pose[0] += 0.003;
+    r.bus.policy = policy;
+    let rep = r.tick();
+    assert!(rep.record.limits().contains(LimitFlags::RESEEDED));
+    assert!((rep.command.target_pose[0] - (held_at + 0.003 + 0.005)).abs() < 1e-9);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+}
+
+#[test]
+fn stale_actions_hold_and_are_flagged() {
+    let mut bus = push_x(0.005);
+    bus.answer_old = true;
+    let mut r = runner_with(&cfg(), bus);
+    let rep = ticks(&mut r, 5);
+    assert_eq!(r.core.state(), ControllerState::Hold);
+    assert!(
+        rep.record
+            .limits()
+            .contains(LimitFlags::STALE_ACTION | LimitFlags::HOLD)
+    );
+    assert!(r.core.counters().stale_actions >= 3);
+}
+
+#[test]
+fn protective_stop_faults_and_never_auto_resumes() {
+    let mut c = cfg();
+    c.allow_learner_clear = false;
+    let mut r = runner_with(&c, push_x(0.005));
+    ticks(&mut r, 5);
+    r.robot.protective_stop();
+    let rep = r.tick();
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::SAFETY_MODE));
+    assert_eq!(rep.command.mode, 0);
+    assert!(rep.record.limits().contains(LimitFlags::FAULT));
+    // The cause goes away on its own: still no motion.
+    r.robot.state.safety_mode = 1;
+    r.robot.state.runtime_state = 2;
+    let rep = ticks(&mut r, 5);
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert_eq!(rep.command.mode, 0);
+    // A learner may not clear here.
+    r.robot.protective_stop();
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Learner))
+        .unwrap();
+    r.tick();
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert_eq!(r.core.counters().commands_refused, 1);
+    // The operator can: unlock + replay, then hold, then servo again.
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
+        .unwrap();
+    r.tick();
+    assert_eq!(r.robot.unlocks, 1);
+    assert_eq!(r.robot.uploads, 1);
+    let rep = ticks(&mut r, 4);
+    assert_eq!(
+        r.core.state(),
+        ControllerState::Servo,
+        "{:?}",
+        r.core.fault()
+    );
+    assert_eq!(rep.command.mode, 1);
+}
+
+#[test]
+fn learner_may_clear_when_allowed() {
+    let mut c = cfg();
+    c.allow_learner_clear = true;
+    let mut r = runner_with(&c, push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.protective_stop();
+    r.tick();
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Learner))
+        .unwrap();
+    ticks(&mut r, 5);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+}
+
+#[test]
+fn emergency_stop_cannot_be_cleared() {
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.state.safety_mode = 7;
+    r.tick();
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
+        .unwrap();
+    ticks(&mut r, 3);
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert_eq!(r.robot.unlocks, 0);
+}
+
+#[test]
+fn reset_goes_home_resets_the_scene_and_starts_a_new_episode() {
+    let mut r = runner_with(&cfg(), push_x(0.002));
+    ticks(&mut r, 6);
+    let (ep, _) = r.core.episode();
+    r.bus
+        .push_command(cmd(CommandKind::ResetEpisode, CommandSource::Learner))
+        .unwrap();
+    let rep = r.tick();
+    assert_eq!(r.core.state(), ControllerState::Homing);
+    assert_eq!(rep.command.mode, 2);
+    assert!(rep.record.limits().contains(LimitFlags::RESETTING));
+    let mut saw_scene = false;
+    for _ in 0..20 {
+        r.tick();
+        saw_scene |= r.core.state() == ControllerState::SceneReset;
+        if r.core.episode().0 != ep {
+            break;
+        }
+    }
+    assert!(saw_scene);
+    assert_eq!(r.robot.scene_resets, 1);
+    assert_eq!(r.core.episode().0, ep + 1);
+    let rep = ticks(&mut r, 2);
+    assert_eq!(rep.observation.episode_step, 2);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+    // It started from home.
+    assert!((rep.command.target_pose[1] - r.robot.home_pose[1]).abs() < 0.01);
+}
+
+#[test]
+fn step_limit_truncates_and_di0_terminates() {
+    let mut c = cfg();
+    c.episode.max_steps = 5;
+    let mut r = runner_with(&c, push_x(0.001));
+    let mut truncated_at = None;
+    for i in 0..10 {
+        let rep = r.tick();
+        if rep.observation.truncated == 1 && truncated_at.is_none() {
+            truncated_at = Some(i);
+            assert_eq!(rep.observation.episode_step, 5);
+            assert_eq!(rep.command.mode, 0, "no motion after the episode ended");
+            assert!(rep.record.limits().contains(LimitFlags::EPISODE_ENDED));
+        }
+    }
+    assert!(truncated_at.is_some());
+
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.state.digital_inputs |= 1;
+    let rep = r.tick();
+    assert_eq!(rep.observation.terminal, 1);
+    assert_eq!(rep.observation.reward, 1.0);
+    r.robot.state.digital_inputs = 0;
+    let rep = r.tick();
+    assert_eq!(
+        rep.observation.terminal, 1,
+        "success is latched until reset"
+    );
+}
+
+#[test]
+fn frozen_heartbeat_stale_state_and_write_failure_fault() {
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.freeze_heartbeat = true;
+    ticks(&mut r, 2);
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::HEARTBEAT_LOST));
+
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.age_ns = 1_000_000_000;
+    let rep = r.tick();
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::STATE_STALE));
+    assert!(
+        rep.observation
+            .status()
+            .contains(s2s_shm::StatusFlags::STATE_STALE)
+    );
+
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.fail_writes = true;
+    ticks(&mut r, 2);
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::RTDE_WRITE));
+}
+
+#[test]
+fn stop_stops_the_program_until_clear() {
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.bus
+        .push_command(cmd(CommandKind::Stop, CommandSource::Learner))
+        .unwrap();
+    let rep = ticks(&mut r, 3);
+    assert_eq!(r.core.state(), ControllerState::Stopped);
+    assert_eq!(rep.command.mode, 3);
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
+        .unwrap();
+    ticks(&mut r, 4);
+    assert_eq!(r.robot.uploads, 1);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+}
+
+#[test]
+fn overrun_skips_whole_periods_and_counts_them() {
+    let c = cfg();
+    let period = c.period_ns();
+    let mut r = runner_with(&c, push_x(0.001));
+    ticks(&mut r, 3);
+    let d0 = r.tick().record.deadline_ns;
+    // Every wake-up 2.5 periods late: two deadlines are skipped each tick.
+    r.clock.late_ns.set(period * 5 / 2);
+    let a = r.tick();
+    let b = r.tick();
+    assert_eq!(a.record.deadline_ns, d0 + period);
+    assert_eq!(b.record.deadline_ns, d0 + 4 * period, "skipped 2, no burst");
+    assert_eq!(
+        (b.record.deadline_ns - d0) % period,
+        0,
+        "no drift off the grid"
+    );
+    assert_eq!(r.core.counters().missed_periods, 4);
+}
+
+#[test]
+fn nan_actions_never_move_the_arm() {
+    let bus = FakeBus::with_policy(|o| {
+        Some(Action {
+            obs_seq: o.seq,
+            policy_version: 1,
+            delta_xyz: [f64::NAN, 0.0, f64::INFINITY],
+            gripper: 0.02,
+        })
+    });
+    let mut r = runner_with(&cfg(), bus);
+    let rep = ticks(&mut r, 6);
+    assert!(rep.record.limits().contains(LimitFlags::NON_FINITE));
+    assert!((rep.command.target_pose[0] - START[0]).abs() < 1e-12);
+    assert!((rep.command.target_pose[2] - START[2]).abs() < 1e-12);
+}
