@@ -57,7 +57,7 @@ fn main() -> anyhow::Result<()> {
                 *q = 0.3 * (t * 0.5 + j as f64).sin();
             }
             s.target_q = s.actual_q;
-            s.actual_TCP_pose = [-0.3, -0.2, 0.3 + 0.05 * (t * 0.5).sin(), 3.14, 0.0, 0.0];
+            s.actual_TCP_pose = [-0.3, -0.2, 0.3 + 0.05 * (t * 0.5).sin(), 3.1, 0.0, 0.0];
             s.runtime_state = 2;
             s.robot_status_bits = 3;
             sc::PROGRAM_HEARTBEAT.set(s, beat);

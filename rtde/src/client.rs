@@ -874,10 +874,7 @@ impl Client {
     /// input recipes, starts streaming, and spawns the receiver thread.
     pub fn connect(cfg: ClientConfig) -> Result<Client, ClientConnectError> {
         let session = open_session(&cfg, true)?;
-        let writer_stream = session
-            .conn
-            .try_clone_stream()
-            .map_err(|e| LinkError::from(e))?;
+        let writer_stream = session.conn.try_clone_stream().map_err(LinkError::from)?;
         let shared = Arc::new(Shared {
             latest: SeqLock::new(Published {
                 state: RobotState::default(),

@@ -6,6 +6,7 @@
 
 pub mod client;
 pub mod codec;
+mod plan;
 pub mod recipe;
 pub mod seqlock;
 pub mod server;

@@ -2,6 +2,7 @@
 //! layout. Built once at setup (allocates), used per packet (does not).
 
 use crate::codec::{EncodeError, HEADER_LEN, PackageType, PacketWriter, ProtocolError};
+use crate::plan::{self, Op};
 use crate::types::{DataType, Value};
 use crate::vars::{InputState, InputVar, OutputVar, RobotState, TypeMismatchError};
 
@@ -11,6 +12,7 @@ pub struct OutputRecipe {
     id: u8,
     frequency: f64,
     vars: Box<[OutputVar]>,
+    plan: Box<[Op]>,
     payload_len: usize,
 }
 
@@ -18,10 +20,13 @@ impl OutputRecipe {
     /// A recipe with the given id (1..255), frequency and variables.
     pub fn new(id: u8, frequency: f64, vars: Vec<OutputVar>) -> Self {
         let payload_len = vars.iter().map(|v| v.data_type().wire_size()).sum();
+        let plan: Box<[Op]> = vars.iter().map(|v| Op::output(*v)).collect();
+        debug_assert_eq!(plan.iter().map(Op::wire_len).sum::<usize>(), payload_len);
         OutputRecipe {
             id,
             frequency,
             vars: vars.into_boxed_slice(),
+            plan,
             payload_len,
         }
     }
@@ -70,14 +75,9 @@ impl OutputRecipe {
                 got: fields.len(),
             });
         }
-        let mut off = 0;
-        for v in self.vars.iter() {
-            let n = v.data_type().wire_size();
-            // In bounds: the total length was checked above.
-            let b = &fields[off..off + n];
-            v.decode_into(state, b)?;
-            off += n;
-        }
+        // In bounds: the total length was checked above and the plan's
+        // lengths sum to it.
+        plan::decode(&self.plan, fields, state)?;
         Ok(())
     }
 
@@ -92,12 +92,7 @@ impl OutputRecipe {
         let mut w = PacketWriter::new(out, PackageType::DataPackage);
         w.put_u8(self.id);
         if let Some(body) = w.reserve(self.payload_len) {
-            let mut off = 0;
-            for v in self.vars.iter() {
-                let n = v.data_type().wire_size();
-                v.encode_from(state, inputs, &mut body[off..off + n]);
-                off += n;
-            }
+            plan::encode(&self.plan, state, inputs, body);
         }
         w.finish()
     }

@@ -40,7 +40,7 @@ impl<T: Copy> SeqLock<T> {
     /// (the crate upholds this: only the receiver thread writes).
     pub(crate) fn write(&self, value: &T) {
         let s = self.seq.load(Ordering::Relaxed);
-        debug_assert!(s % 2 == 0, "two writers on one seqlock");
+        debug_assert!(s.is_multiple_of(2), "two writers on one seqlock");
         self.seq.store(s.wrapping_add(1), Ordering::Relaxed);
         fence(Ordering::Release);
         // SAFETY: single writer (see above). Concurrent readers copy the

@@ -55,7 +55,7 @@ impl RegisterIndex {
         }
     }
     #[inline]
-    const fn idx(self) -> usize {
+    pub(crate) const fn idx(self) -> usize {
         // The invariant (< 48) makes every array access with it in bounds.
         self.0 as usize % REGISTER_COUNT
     }
@@ -270,12 +270,19 @@ macro_rules! std_vars {
             /// Decodes a standard variable from its wire bytes; `b` must hold
             /// at least `v.data_type().wire_size()` bytes (checked by callers).
             #[inline]
+            #[cfg_attr(not(test), allow(dead_code))] // outputs decode through plan.rs
             pub(crate) fn decode_std(&mut self, v: $Enum, b: &[u8]) -> Result<(), ValueDecodeError> {
                 match v { $( $Enum::$f => { self.$f = dec!($ty, b); } )* }
                 Ok(())
             }
+            /// Byte offset of a standard variable's field in the state struct.
+            #[allow(dead_code)] // used for outputs only
+            pub(crate) const fn field_offset(v: $Enum) -> usize {
+                match v { $( $Enum::$f => core::mem::offset_of!($State, $f), )* }
+            }
             /// Encodes a standard variable into `o` (at least its wire size).
             #[inline]
+            #[cfg_attr(not(test), allow(dead_code))] // outputs encode through plan.rs
             pub(crate) fn encode_std(&self, v: $Enum, o: &mut [u8]) {
                 match v { $( $Enum::$f => { enc!($ty, o, self.$f); } )* }
             }
@@ -618,8 +625,11 @@ impl OutputVar {
         Ok(())
     }
 
-    /// Decodes wire bytes (at least the type's size) into the state.
+    /// Decodes wire bytes (at least the type's size) into the state. The
+    /// reference path: recipes use the compiled plan (plan.rs), whose tests
+    /// check it against this.
     #[inline]
+    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) fn decode_into(self, s: &mut RobotState, b: &[u8]) -> Result<(), ValueDecodeError> {
         match self {
             OutputVar::Std(v) => return s.decode_std(v, b),
@@ -649,8 +659,9 @@ impl OutputVar {
 
     /// Encodes this variable into `o` (at least the type's size). Input
     /// registers are read from `inputs` (the live input state), everything
-    /// else from `s`.
+    /// else from `s`. The reference path (see `decode_into`).
     #[inline]
+    #[cfg_attr(not(test), allow(dead_code))]
     pub(crate) fn encode_from(self, s: &RobotState, inputs: &InputState, o: &mut [u8]) {
         let put32 = |o: &mut [u8], v: u32| o[..4].copy_from_slice(&v.to_be_bytes());
         match self {

@@ -8,6 +8,8 @@
 //! ur-rtde always connects to port 30004, so the server binds a loopback
 //! address of its own (127.x.y.z:30004) to stay clear of other tests.
 
+#![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
+
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Arc;

@@ -1,5 +1,7 @@
 //! Client ↔ server over loopback TCP.
 
+#![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
+
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 

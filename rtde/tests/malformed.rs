@@ -1,6 +1,8 @@
 //! Malformed input: never a panic, always a typed error; the server closes
 //! only the offending connection.
 
+#![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
+
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::Arc;

@@ -3,6 +3,8 @@
 //! client's receiver thread while streaming at 500 Hz (the server's streamer
 //! too, as it shares the process).
 
+#![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};

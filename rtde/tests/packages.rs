@@ -1,6 +1,8 @@
 //! Byte-exact encoding and decoding of every package type, against vectors
 //! computed by hand (rtde.md's examples among them).
 
+#![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
+
 use s2s_rtde::codec::{
     ControllerVersion, Frame, FrameBuffer, FrameError, MessageLevel, NameList, PackageType,
     ProtocolError, Reply, Request, TextMessage, TypeEntry, TypeList, parse_frame,

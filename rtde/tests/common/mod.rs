@@ -1,5 +1,6 @@
 //! Shared by tests and benches.
 #![allow(dead_code)]
+#![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
 
 /// A 58-variable output recipe of about 1.2 KB per package, like the default
 /// recipe of SDU's ur_rtde receive interface.
