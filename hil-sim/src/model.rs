@@ -362,8 +362,18 @@ fn scene_xml(out: &mut String, task: Task) {
     }
 }
 
+/// Position of the calibration marker site (m, base frame); drawn only
+/// when `marker` is set in [`mjcf_with`].
+pub const MARKER_POS: [f64; 3] = [-0.30, -0.10, 0.03];
+
 /// The complete MJCF of the arm, gripper, table, task scene and cameras.
 pub fn mjcf(task: Task) -> String {
+    mjcf_with(task, false)
+}
+
+/// [`mjcf`], optionally with a visible red calibration marker at
+/// [`MARKER_POS`].
+pub fn mjcf_with(task: Task, marker: bool) -> String {
     let mut out = String::with_capacity(16 * 1024);
     let _ = write!(
         out,
@@ -371,6 +381,7 @@ pub fn mjcf(task: Task) -> String {
 <compiler angle="radian" autolimits="true"/>
 <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
 <visual><global offwidth="{IMAGE_SIZE}" offheight="{IMAGE_SIZE}"/><quality shadowsize="2048"/></visual>
+<asset><material name="marker" rgba="1 0 0 1" emission="1" specular="0" shininess="0"/></asset>
 <default>
 <default class="arm"><geom contype="2" conaffinity="1" rgba="0.55 0.6 0.65 1" friction="0.8 0.01 0.001"/></default>
 <default class="finger"><geom contype="2" conaffinity="1" rgba="0.1 0.1 0.1 1" friction="1.5 0.01 0.001" condim="4"/></default>
@@ -382,9 +393,13 @@ pub fn mjcf(task: Task) -> String {
 <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.35 0.35 0.38 1" contype="1" conaffinity="3"/>
 <geom name="table" class="scene" type="box" pos="-0.25 0 -0.02" size="0.55 0.6 0.02" rgba="0.55 0.42 0.3 1"/>
 <geom name="base" type="cylinder" pos="0 0 0.045" size="0.064 0.045" rgba="0.55 0.6 0.65 1" contype="0" conaffinity="0" mass="{base_mass}"/>
-<site name="marker" pos="-0.30 -0.10 0.03" size="0.006" rgba="1 0 0 0"/>
+<site name="marker" pos="{mx} {my} {mz}" size="0.006" material="marker" rgba="1 0 0 {alpha}"/>
 "#,
         base_mass = LINK_MASS[0],
+        mx = MARKER_POS[0],
+        my = MARKER_POS[1],
+        mz = MARKER_POS[2],
+        alpha = if marker { 1 } else { 0 },
     );
     for cam in FIXED_CAMERAS {
         let (x, y) = look_at_axes(cam.pos, cam.target);

@@ -58,6 +58,8 @@ pub struct SimConfig {
     pub force_limit: f64,
     /// Start powered on with brakes released.
     pub powered: bool,
+    /// Draw the red calibration marker (camera tests).
+    pub marker: bool,
 }
 
 impl Default for SimConfig {
@@ -68,6 +70,7 @@ impl Default for SimConfig {
             tcp_length: model::DEFAULT_TCP_LENGTH,
             force_limit: DEFAULT_FORCE_LIMIT,
             powered: true,
+            marker: false,
         }
     }
 }
@@ -217,7 +220,7 @@ impl Sim {
     /// Builds the model for `cfg.task` and puts the arm at home.
     pub fn new(cfg: SimConfig) -> Result<Self, SimCreateError> {
         install_log_hook();
-        let xml = model::mjcf(cfg.task);
+        let xml = model::mjcf_with(cfg.task, cfg.marker);
         let model = Arc::new(
             MjModel::from_xml_string(&xml).map_err(|e| SimCreateError::Model(e.to_string()))?,
         );
