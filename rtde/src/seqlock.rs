@@ -8,7 +8,7 @@ use core::mem::MaybeUninit;
 use core::sync::atomic::{AtomicU64, Ordering, fence};
 
 /// A seqlock around a `Copy` value. Exactly one thread may call
-/// [`SeqLock::write`] (the crate's receiver thread); any thread may read.
+/// `SeqLock::write` (the crate's receiver thread); any thread may read.
 pub struct SeqLock<T: Copy> {
     seq: AtomicU64,
     data: UnsafeCell<T>,
