@@ -6,6 +6,7 @@
 //! See `controller/config/sim.toml` for a complete example.
 
 use serde::Deserialize;
+use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 
 use crate::filter::Limits;
@@ -243,7 +244,7 @@ impl Default for RobotConfig {
             dashboard_port: 29999,
             rtde_frequency_hz: 0.0,
             tcp_length: 0.15,
-            home_q: [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0],
+            home_q: [0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0],
             track_max: 0.02,
             lookahead: 0.1,
             gain: 300.0,
@@ -500,7 +501,7 @@ impl Config {
                 "must be ≥ 0 and < gripper_max",
             ));
         }
-        if !(l.gripper_max <= gmax) {
+        if l.gripper_max > gmax || l.gripper_max.is_nan() {
             return Err(bad("limits.gripper_max", l.gripper_max, "must be ≤ 0.05 m"));
         }
         positive("limits.gripper_step_max", l.gripper_step_max)?;

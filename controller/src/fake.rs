@@ -62,7 +62,7 @@ impl FakeRobot {
             last_cmd: RobotCommand::default(),
             writes: 0,
             speed_per_read: 0.05,
-            home_pose: [0.1, -0.25, 0.25, 0.0, 3.14159, 0.0],
+            home_pose: [0.1, -0.25, 0.25, 0.0, std::f64::consts::PI, 0.0],
             home_reads: 3,
             home_left: 0,
             freeze_heartbeat: false,

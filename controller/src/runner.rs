@@ -260,17 +260,13 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                 }
             },
             IoRequest::Recover { unlock, upload } => {
-                if unlock {
-                    if let Err(e) = self.robot.unlock_protective_stop() {
-                        tracing::error!("clear-fault: {e}");
-                        return false;
-                    }
+                if unlock && let Err(e) = self.robot.unlock_protective_stop() {
+                    tracing::error!("clear-fault: {e}");
+                    return false;
                 }
-                if upload {
-                    if let Err(e) = self.robot.upload_program() {
-                        tracing::error!("clear-fault: {e}");
-                        return false;
-                    }
+                if upload && let Err(e) = self.robot.upload_program() {
+                    tracing::error!("clear-fault: {e}");
+                    return false;
                 }
                 tracing::info!(
                     unlock,

@@ -10,7 +10,7 @@ use s2s_shm::{
     Action, Command, CommandKind, CommandSource, ControllerState, FaultFlags, LimitFlags,
 };
 
-const START: [f64; 6] = [0.0, -0.25, 0.2, 0.0, 3.14159, 0.0];
+const START: [f64; 6] = [0.0, -0.25, 0.2, 0.0, std::f64::consts::PI, 0.0];
 
 type R = Runner<FakeRobot, FakeBus, FakeClock>;
 

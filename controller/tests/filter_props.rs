@@ -1,0 +1,162 @@
+//! Property tests of the safety filter with adversarial actions: NaN, ±inf,
+//! huge values, sign flips, long random sequences (replayed or stale
+//! sequence numbers are the core's business and are covered there and in
+//! `loop_fake.rs`; the filter never sees them).
+use proptest::prelude::*;
+use s2s_controller::filter::{Limits, filter};
+use s2s_shm::{LimitFlags, StepMode};
+
+fn limits() -> impl Strategy<Value = Limits> {
+    (
+        prop::array::uniform3(0.001f64..0.03),
+        0.001f64..0.04,
+        prop::bool::ANY,
+        prop::array::uniform3(-0.5f64..0.0),
+        prop::array::uniform3(0.05f64..0.5),
+        0.0f64..0.04,
+        0.001f64..0.02,
+    )
+        .prop_map(|(axis, norm, reject, lo, span, z_min, gstep)| Limits {
+            step_max_axis: axis,
+            step_max_norm: norm,
+            step_mode: if reject {
+                StepMode::Reject
+            } else {
+                StepMode::Clamp
+            },
+            box_min: lo,
+            box_max: [lo[0] + span[0], lo[1] + span[1], lo[2] + span[2]],
+            z_min: (lo[2] + z_min).min(lo[2] + span[2] - 0.001),
+            gripper_min: 0.0,
+            gripper_max: 0.05,
+            gripper_step_max: gstep,
+        })
+}
+
+fn adversarial() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -0.05f64..0.05,
+        1 => -1e3f64..1e3,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => Just(f64::MAX),
+        1 => Just(-f64::MAX),
+        1 => Just(f64::MIN_POSITIVE),
+        1 => Just(-0.0),
+        1 => Just(1e308),
+    ]
+}
+
+fn action() -> impl Strategy<Value = [f64; 4]> {
+    prop::array::uniform4(adversarial())
+}
+
+fn inside(l: &Limits, t: [f64; 3]) -> bool {
+    let zlo = l.box_min[2].max(l.z_min);
+    (0..2).all(|i| t[i] >= l.box_min[i] && t[i] <= l.box_max[i])
+        && t[2] >= zlo
+        && t[2] <= l.box_max[2]
+}
+
+const EPS: f64 = 1e-12;
+
+fn within_step(l: &Limits, a: [f64; 3], b: [f64; 3]) -> bool {
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    (0..3).all(|i| d[i].abs() <= l.step_max_axis[i] + EPS) && n <= l.step_max_norm + EPS
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+    /// From inside the box, any sequence of adversarial actions keeps the
+    /// target inside the box, at or above the floor, within the step limit
+    /// each tick, the gripper in range, and every output finite.
+    #[test]
+    fn sequences_stay_inside_and_within_step(l in limits(), seq in prop::collection::vec(action(), 1..60), f in prop::array::uniform3(0.0f64..1.0)) {
+        let zlo = l.box_min[2].max(l.z_min);
+        let mut t = [
+            l.box_min[0] + f[0] * (l.box_max[0] - l.box_min[0]),
+            l.box_min[1] + f[1] * (l.box_max[1] - l.box_min[1]),
+            zlo + f[2] * (l.box_max[2] - zlo),
+        ];
+        let mut g = 0.02;
+        for a in seq {
+            let out = filter(&l, t, g, a);
+            prop_assert!(out.target.iter().all(|x| x.is_finite()) && out.gripper.is_finite());
+            prop_assert!(inside(&l, out.target), "{:?} left the box {:?}", out.target, l);
+            prop_assert!(within_step(&l, t, out.target), "{:?} -> {:?}", t, out.target);
+            prop_assert!(out.gripper >= l.gripper_min && out.gripper <= l.gripper_max);
+            prop_assert!((out.gripper - g).abs() <= l.gripper_step_max + EPS);
+            if !a.iter().all(|x| x.is_finite()) {
+                prop_assert_eq!(out.flags, LimitFlags::NON_FINITE);
+                prop_assert_eq!(out.target, t);
+            }
+            t = out.target;
+            g = out.gripper;
+        }
+    }
+
+    /// Reject mode never moves on an over-limit step.
+    #[test]
+    fn reject_never_moves_on_over_limit(mut l in limits(), a in action(), f in prop::array::uniform3(0.0f64..1.0)) {
+        l.step_mode = StepMode::Reject;
+        let zlo = l.box_min[2].max(l.z_min);
+        let t = [
+            l.box_min[0] + f[0] * (l.box_max[0] - l.box_min[0]),
+            l.box_min[1] + f[1] * (l.box_max[1] - l.box_min[1]),
+            zlo + f[2] * (l.box_max[2] - zlo),
+        ];
+        let d = [a[0], a[1], a[2]];
+        let over = d.iter().any(|x| !x.is_finite())
+            || (0..3).any(|i| d[i].abs() > l.step_max_axis[i])
+            || (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() > l.step_max_norm;
+        let out = filter(&l, t, 0.02, a);
+        if over {
+            prop_assert_eq!(out.target, t);
+            prop_assert!(out.flags.intersects(LimitFlags::STEP_REJECTED | LimitFlags::NON_FINITE));
+        }
+    }
+
+    /// Sign flips: alternating ±huge steps never exceed the limit per tick.
+    #[test]
+    fn sign_flips(l in limits(), mag in 0.0f64..1e6, n in 2usize..40) {
+        let zlo = l.box_min[2].max(l.z_min);
+        let mut t = [
+            0.5 * (l.box_min[0] + l.box_max[0]),
+            0.5 * (l.box_min[1] + l.box_max[1]),
+            0.5 * (zlo + l.box_max[2]),
+        ];
+        for k in 0..n {
+            let s = if k % 2 == 0 { mag } else { -mag };
+            let out = filter(&l, t, 0.02, [s, -s, s, 0.02]);
+            prop_assert!(within_step(&l, t, out.target));
+            prop_assert!(inside(&l, out.target));
+            t = out.target;
+        }
+    }
+
+    /// From a seed outside the box (a measured pose after a fault), the
+    /// target still never jumps more than the step limit, and never moves
+    /// farther from the box.
+    #[test]
+    fn outside_seed_never_jumps(l in limits(), off in prop::array::uniform3(-1.0f64..1.0), a in action()) {
+        let t = [
+            l.box_min[0] + off[0] * 2.0,
+            l.box_min[1] + off[1] * 2.0,
+            l.box_min[2] + off[2] * 2.0,
+        ];
+        let out = filter(&l, t, 0.02, a);
+        prop_assert!(within_step(&l, t, out.target));
+        let zlo = l.box_min[2].max(l.z_min);
+        let dist = |p: [f64; 3]| {
+            let lo = [l.box_min[0], l.box_min[1], zlo];
+            (0..3).map(|i| {
+                let e = if p[i] < lo[i] { lo[i] - p[i] } else if p[i] > l.box_max[i] { p[i] - l.box_max[i] } else { 0.0 };
+                e * e
+            }).sum::<f64>().sqrt()
+        };
+        prop_assert!(dist(out.target) <= dist(t) + EPS);
+    }
+}
