@@ -278,4 +278,38 @@ mod tests {
                 .contains("expected")
         );
     }
+
+    #[test]
+    fn play_data_becomes_a_dataset() {
+        let cal = Calibration::default_ur3e();
+        let c = Workspace::default().centre();
+        // 12 s figure-eight at 10 Hz, as a controller would record it
+        let rec: Vec<PlaySample> = (0..120)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                let a = t * 0.6;
+                PlaySample {
+                    t,
+                    x: c[0] + 0.08 * a.sin(),
+                    y: c[1] + 0.12 * (a * 0.5).sin(),
+                    z: c[2] + 0.03 * a.cos(),
+                }
+            })
+            .collect();
+        let d = Dataset::from_play(
+            &[rec],
+            4.0,
+            2.0,
+            0.05,
+            Workspace::default(),
+            &cal,
+            Style::default(),
+        )
+        .unwrap();
+        assert_eq!(d.meta.source, "play");
+        assert_eq!(d.len(), 4, "windows at 0, 2, 4, 6 s; 8 s + 4 s passes the end (11.9 s)");
+        // each sample starts where its window starts
+        let t0 = d.trajectory(1)[0];
+        assert!((t0[0] - (c[0] + 0.08 * (2.0f64 * 0.6).sin())).abs() < 1e-6);
+    }
 }
