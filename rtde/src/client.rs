@@ -709,8 +709,10 @@ pub struct ClientConfig {
     pub inputs: Vec<Vec<String>>,
     /// Reconnect policy; `None`: the client stops at the first link failure.
     pub reconnect: Option<Backoff>,
-    /// Streaming but no data package for this long counts as a lost link.
-    pub data_timeout: Duration,
+    /// Streaming but no data package for this long counts as a lost link
+    /// (and triggers a reconnect). `None`: never (e.g. a lockstep simulator
+    /// that may wait for a slow peer); TCP keepalive still detects dead links.
+    pub data_timeout: Option<Duration>,
 }
 
 impl ClientConfig {
@@ -725,7 +727,7 @@ impl ClientConfig {
             outputs: vec!["timestamp".into(), "actual_q".into()],
             inputs: Vec::new(),
             reconnect: Some(Backoff::default()),
-            data_timeout: Duration::from_secs(1),
+            data_timeout: Some(Duration::from_secs(1)),
         }
     }
 }
@@ -1154,7 +1156,7 @@ fn receiver(sh: Arc<Shared>, session: Session, cfg: ClientConfig) {
                     seq,
                 });
                 sh.has_data.store(true, Ordering::Release);
-                sh.packets.store(seq, Ordering::Release);
+                sh.packets.store(seq, Ordering::SeqCst);
                 if sh.waiters.load(Ordering::SeqCst) > 0 {
                     let _g = lock(&sh.data_mx);
                     sh.data_cv.notify_all();
@@ -1175,7 +1177,7 @@ fn receiver(sh: Arc<Shared>, session: Session, cfg: ClientConfig) {
             Ok(Event::Message) => None,
             Ok(Event::Idle) => {
                 if sh.want_streaming.load(Ordering::Relaxed)
-                    && last_data.elapsed() > cfg.data_timeout
+                    && cfg.data_timeout.is_some_and(|t| last_data.elapsed() > t)
                 {
                     Some(LinkError::Timeout(PackageType::DataPackage))
                 } else {

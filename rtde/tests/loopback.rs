@@ -330,7 +330,7 @@ fn manual_clock_streams_in_simulated_time() {
     let mut cc = config(&s);
     cc.outputs = vec!["timestamp".into()];
     cc.frequency = Some(100.0);
-    cc.data_timeout = Duration::from_secs(30);
+    cc.data_timeout = None;
     let client = Client::connect(cc).unwrap();
     let mut st = RobotState::default();
     // first package right after start
@@ -360,4 +360,30 @@ fn manual_clock_streams_in_simulated_time() {
     client.latest(&mut st).unwrap();
     // every package carries the state of its step
     assert!((st.timestamp - 1.0).abs() < 1e-9, "{}", st.timestamp);
+}
+
+#[test]
+fn a_silent_stream_counts_as_a_lost_link() {
+    // a simulated clock that never moves: after the first package, silence
+    let clock = Arc::new(ManualClock::new(0));
+    let cfg = ServerConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..Default::default()
+    };
+    let s = Server::bind(cfg, clock).unwrap();
+    let mut cc = config(&s);
+    cc.data_timeout = Some(Duration::from_millis(200));
+    let client = Client::connect(cc).unwrap();
+    wait_until("data timeout", Duration::from_secs(5), || {
+        client.stats().link_losses >= 1
+    });
+    assert_eq!(
+        client.last_error(),
+        Some(s2s_rtde::client::LinkError::Timeout(
+            s2s_rtde::PackageType::DataPackage
+        ))
+    );
+    wait_until("reconnect", Duration::from_secs(5), || {
+        client.stats().reconnects >= 1
+    });
 }
