@@ -364,7 +364,7 @@ fn scene_xml(out: &mut String, task: Task) {
 
 /// Position of the calibration marker site (m, base frame); drawn only
 /// when `marker` is set in [`mjcf_with`].
-pub const MARKER_POS: [f64; 3] = [-0.30, -0.10, 0.03];
+pub const MARKER_POS: [f64; 3] = [-0.23, -0.03, 0.05];
 
 /// The complete MJCF of the arm, gripper, table, task scene and cameras.
 pub fn mjcf(task: Task) -> String {
