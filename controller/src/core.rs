@@ -412,13 +412,13 @@ impl Core {
                 }
             }
             S::Recovering => {
-                if !self.request_in_flight && self.request == IoRequest::None {
-                    if health.is_empty() {
-                        self.fault = FaultFlags::EMPTY;
-                        self.enter(S::Hold, now_ns);
-                    } else if in_state > self.p.startup_timeout_ns {
-                        self.enter_fault(health, now_ns);
-                    }
+                let pending = self.request_in_flight || self.request != IoRequest::None;
+                if !pending && health.is_empty() {
+                    self.fault = FaultFlags::EMPTY;
+                    self.enter(S::Hold, now_ns);
+                } else if in_state > self.p.startup_timeout_ns {
+                    self.request = IoRequest::None;
+                    self.enter_fault(health, now_ns);
                 }
             }
             S::Hold | S::Servo | S::Homing | S::SceneReset => {
@@ -682,6 +682,13 @@ impl Core {
             self.request_in_flight = true;
         }
         r
+    }
+
+    /// The runner could not finish the request yet: it stays pending and is
+    /// retried after the next tick (the state's timeout still runs).
+    pub fn request_retry(&mut self, req: IoRequest) {
+        self.request_in_flight = false;
+        self.request = req;
     }
 
     /// The runner finished a request.

@@ -35,6 +35,8 @@ pub struct FakeRobot {
     pub unlocks: u32,
     /// Program uploads requested.
     pub uploads: u32,
+    /// Refuse this many unlock attempts (UR: within 5 s of the stop).
+    pub refuse_unlocks: u32,
     /// Scene resets requested.
     pub scene_resets: u32,
     /// Time source for the robot timestamp (None: +2 ms per read).
@@ -70,6 +72,7 @@ impl FakeRobot {
             fail_writes: false,
             unlocks: 0,
             uploads: 0,
+            refuse_unlocks: 0,
             scene_resets: 0,
             clock: None,
         }
@@ -159,12 +162,16 @@ impl RobotIo for FakeRobot {
         true
     }
 
-    fn unlock_protective_stop(&mut self) -> Result<(), RobotRequestError> {
+    fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError> {
         self.unlocks += 1;
+        if self.refuse_unlocks > 0 {
+            self.refuse_unlocks -= 1;
+            return Ok(false);
+        }
         if self.state.safety_mode == SAFETY_PROTECTIVE_STOP {
             self.state.safety_mode = SAFETY_NORMAL;
         }
-        Ok(())
+        Ok(true)
     }
 
     fn upload_program(&mut self) -> Result<(), RobotRequestError> {

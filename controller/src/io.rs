@@ -91,8 +91,11 @@ pub trait RobotIo {
     /// Robot-clock modes: blocks until a state with `timestamp ≥ t_s` arrived
     /// or `wall_timeout_ns` passed; true if reached.
     fn wait_robot_time(&mut self, t_s: f64, wall_timeout_ns: u64) -> bool;
-    /// Cold: unlock a protective stop through the dashboard.
-    fn unlock_protective_stop(&mut self) -> Result<(), RobotRequestError>;
+    /// Cold: one attempt to unlock a protective stop through the dashboard.
+    /// `Ok(false)`: refused for now (UR refuses within 5 s of the stop) —
+    /// the loop keeps ticking and retries on the next tick, so robot time
+    /// moves on even in lockstep.
+    fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError>;
     /// Cold: (re-)upload the servo program over the script port.
     fn upload_program(&mut self) -> Result<(), RobotRequestError>;
     /// Cold: reset the simulated scene (dashboard).

@@ -296,26 +296,23 @@ impl RobotIo for RtdeRobot {
         }
     }
 
-    fn unlock_protective_stop(&mut self) -> Result<(), RobotRequestError> {
-        // The controller refuses an unlock within 5 s of the stop: retry.
-        let until = Instant::now() + Duration::from_secs(8);
-        loop {
-            let reply = self.dashboard("unlock protective stop")?;
-            if reply.to_ascii_lowercase().contains("releasing")
-                || reply.to_ascii_lowercase().contains("unlock")
-                    && !reply.to_ascii_lowercase().contains("cannot")
-            {
-                let _ = self.dashboard("close safety popup");
-                return Ok(());
-            }
-            if Instant::now() > until {
-                return Err(RobotRequestError {
-                    what: "unlock protective stop",
-                    reason: reply,
-                });
-            }
-            std::thread::sleep(Duration::from_millis(500));
+    fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError> {
+        let reply = self.dashboard("unlock protective stop")?;
+        let l = reply.to_ascii_lowercase();
+        if l.contains("releasing") {
+            let _ = self.dashboard("close safety popup");
+            return Ok(true);
         }
+        if l.contains("not in protective stop") {
+            return Ok(true);
+        }
+        if l.contains("cannot unlock") {
+            return Ok(false);
+        }
+        Err(RobotRequestError {
+            what: "unlock protective stop",
+            reason: reply,
+        })
     }
 
     fn upload_program(&mut self) -> Result<(), RobotRequestError> {

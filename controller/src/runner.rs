@@ -151,6 +151,13 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                         .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
                     self.robot.read(&mut self.snap);
                 }
+                // Lockstep: the simulator sends nothing while it waits for
+                // our tick, so wall age means nothing; the state is fresh
+                // when robot time reached the deadline (else the wait above
+                // timed out and the real age makes it stale).
+                if self.p.clock == ClockMode::Lockstep && self.robot_now_ns() >= d {
+                    self.snap.age_ns = 0;
+                }
                 (d, self.robot_now_ns().saturating_sub(d))
             }
         };
@@ -218,9 +225,11 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
         // 6. Cold-path requests (only in states that stream no motion).
         let req = self.core.take_request();
         if req != IoRequest::None {
-            let ok = self.execute(req);
             let now = self.ctl_now();
-            self.core.request_done(req, ok, now);
+            match self.execute(req) {
+                Some(ok) => self.core.request_done(req, ok, now),
+                None => self.core.request_retry(req),
+            }
         }
 
         // 7. Next deadline, skipping whole periods.
@@ -249,31 +258,39 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
         }
     }
 
-    fn execute(&mut self, req: IoRequest) -> bool {
+    /// Carries out a cold-path request. `None`: not done yet, retry on
+    /// the next tick.
+    fn execute(&mut self, req: IoRequest) -> Option<bool> {
         match req {
-            IoRequest::None => true,
+            IoRequest::None => Some(true),
             IoRequest::ResetScene => match self.robot.reset_scene() {
-                Ok(()) => true,
+                Ok(()) => Some(true),
                 Err(e) => {
                     tracing::error!("scene reset failed: {e}");
-                    false
+                    Some(false)
                 }
             },
             IoRequest::Recover { unlock, upload } => {
-                if unlock && let Err(e) = self.robot.unlock_protective_stop() {
-                    tracing::error!("clear-fault: {e}");
-                    return false;
+                if unlock {
+                    match self.robot.unlock_protective_stop() {
+                        Ok(true) => {}
+                        Ok(false) => return None,
+                        Err(e) => {
+                            tracing::error!("clear-fault: {e}");
+                            return Some(false);
+                        }
+                    }
                 }
                 if upload && let Err(e) = self.robot.upload_program() {
                     tracing::error!("clear-fault: {e}");
-                    return false;
+                    return Some(false);
                 }
                 tracing::info!(
                     unlock,
                     upload,
-                    "clear-fault: recovery requested, waiting for health"
+                    "clear-fault: recovery done, waiting for health"
                 );
-                true
+                Some(true)
             }
         }
     }

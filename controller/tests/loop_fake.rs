@@ -328,3 +328,22 @@ fn nan_actions_never_move_the_arm() {
     assert!((rep.command.target_pose[0] - START[0]).abs() < 1e-12);
     assert!((rep.command.target_pose[2] - START[2]).abs() < 1e-12);
 }
+
+#[test]
+fn refused_unlock_is_retried_on_later_ticks() {
+    let mut r = runner_with(&cfg(), push_x(0.001));
+    ticks(&mut r, 3);
+    r.robot.protective_stop();
+    r.tick();
+    r.robot.refuse_unlocks = 3;
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
+        .unwrap();
+    r.tick();
+    assert_eq!(r.core.state(), ControllerState::Recovering);
+    ticks(&mut r, 3);
+    assert_eq!(r.robot.unlocks, 4);
+    assert_eq!(r.robot.uploads, 1);
+    ticks(&mut r, 3);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+}
