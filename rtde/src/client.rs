@@ -702,7 +702,7 @@ pub struct ClientConfig {
     /// Output frequency in Hz; `None`: the controller's maximum (500 Hz on
     /// e-Series, 125 Hz on CB3, by the `v` reply).
     pub frequency: Option<f64>,
-    /// Output variable names.
+    /// Output variable names (empty: an input-only client, no output recipe).
     pub outputs: Vec<String>,
     /// Input recipes, each a list of names; [`Client::input_recipe`]`(i)` is
     /// the i-th.
@@ -854,7 +854,12 @@ fn open_session(cfg: &ClientConfig, start: bool) -> Result<Session, ClientConnec
     conn.negotiate_protocol_version()?;
     let version = conn.controller_version()?;
     let freq = cfg.frequency.unwrap_or(version.max_frequency());
-    let output = conn.setup_outputs(freq, &cfg.outputs)?;
+    let output = if cfg.outputs.is_empty() {
+        // an input-only client (like a pure I/O writer)
+        OutputRecipe::new(0, freq, Vec::new())
+    } else {
+        conn.setup_outputs(freq, &cfg.outputs)?
+    };
     let mut inputs = Vec::with_capacity(cfg.inputs.len());
     for names in &cfg.inputs {
         inputs.push(conn.setup_inputs(names)?);
@@ -1177,6 +1182,7 @@ fn receiver(sh: Arc<Shared>, session: Session, cfg: ClientConfig) {
             Ok(Event::Message) => None,
             Ok(Event::Idle) => {
                 if sh.want_streaming.load(Ordering::Relaxed)
+                    && !output.vars().is_empty()
                     && cfg.data_timeout.is_some_and(|t| last_data.elapsed() > t)
                 {
                     Some(LinkError::Timeout(PackageType::DataPackage))

@@ -387,3 +387,19 @@ fn a_silent_stream_counts_as_a_lost_link() {
         client.stats().reconnects >= 1
     });
 }
+
+#[test]
+fn an_input_only_client_works() {
+    let s = server();
+    let mut cfg = config(&s);
+    cfg.outputs.clear();
+    cfg.inputs = vec![vec!["input_int_register_33".into()]];
+    let client = Client::connect(cfg).unwrap();
+    client
+        .send_values(client.input_recipe(0).unwrap(), &[Value::Int32(-9)])
+        .unwrap();
+    let io = s.wait_io(0, Duration::from_secs(2));
+    assert_eq!(io.inputs.input_int_registers[33], -9);
+    std::thread::sleep(Duration::from_millis(1200));
+    assert_eq!(client.stats().link_losses, 0);
+}
