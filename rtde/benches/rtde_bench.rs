@@ -5,7 +5,8 @@
 //! RTDE_BENCH_SECONDS=10 cargo bench -p s2s-rtde --bench rtde_bench
 //! ```
 //!
-//! 1. decode of a 58-variable (1194-byte payload) data package into a
+//! 1. decode of a 58-variable (1176-byte payload, ur_rtde's default recipe)
+//!    data package into a
 //!    `RobotState`, with and without framing; allocations counted;
 //! 2. reference: a raw big-endian decode of 150 doubles;
 //! 3. encode of the same package (server side) and of the 18-field command
@@ -137,7 +138,7 @@ fn main() {
     });
     let a1 = ALLOCS.load(Ordering::Relaxed);
     println!(
-        "decode_into (58 vars, 1194 B):           {ns:7.1} ns/package, {} allocations in 5M",
+        "decode_into (58 vars, 1176 B):           {ns:7.1} ns/package, {} allocations in 5M",
         a1 - a0
     );
     let mut fb = FrameBuffer::new();

@@ -115,7 +115,7 @@
 //! clients to reconnect (e.g. to emulate a controller restart).
 //!
 //! # Measured
-//! Decode of a 58-variable (1194-byte) data package: ~0.23 µs, zero
+//! Decode of a 58-variable (1176-byte, ur_rtde's default recipe) data package: ~0.23 µs, zero
 //! allocations; client CPU receiving it at 500 Hz: < 1 % of one core. See
 //! `rtde/BENCHMARKS.md` for the commands and full numbers.
 #![warn(missing_docs)]

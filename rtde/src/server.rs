@@ -726,6 +726,7 @@ fn handle_request(
             conn.reply(&Reply::ControllerVersion(inner.cfg.controller_version))?;
         }
         Request::SetupOutputs { frequency, names } => {
+            tracing::debug!(target: "s2s_rtde::server", peer = %conn.peer, frequency, names = names.0, "output recipe requested");
             let mut types = String::new();
             let mut vars = Vec::new();
             let mut ok = true;
@@ -783,6 +784,7 @@ fn handle_request(
             )?;
         }
         Request::SetupInputs { names } => {
+            tracing::debug!(target: "s2s_rtde::server", peer = %conn.peer, names = names.0, "input recipe requested");
             let mut types = String::new();
             let mut vars = Vec::new();
             let mut ok = true;

@@ -2,10 +2,11 @@
 #![allow(dead_code)]
 #![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
 
-/// A 58-variable output recipe of about 1.2 KB per package, like the default
-/// recipe of SDU's ur_rtde receive interface.
+/// The 58-variable output recipe that SDU's ur_rtde 1.6.5
+/// RTDEReceiveInterface requests by default (captured from its `O` request
+/// to our server), 1176 bytes of fields per package.
 pub const OUTPUTS_58: [&str; 58] = [
-    // 18 × VECTOR6D
+    "timestamp",
     "target_q",
     "target_qd",
     "target_qdd",
@@ -20,57 +21,49 @@ pub const OUTPUTS_58: [&str; 58] = [
     "actual_TCP_force",
     "target_TCP_pose",
     "target_TCP_speed",
+    "actual_digital_input_bits",
     "joint_temperatures",
-    "actual_joint_voltage",
-    "ft_raw_wrench",
-    "actual_current_window",
-    // 22 × DOUBLE
-    "timestamp",
     "actual_execution_time",
+    "robot_mode",
+    "joint_mode",
+    "safety_mode",
+    "actual_tool_accelerometer",
     "speed_scaling",
     "target_speed_fraction",
     "actual_momentum",
     "actual_main_voltage",
     "actual_robot_voltage",
     "actual_robot_current",
+    "actual_joint_voltage",
+    "actual_digital_output_bits",
+    "runtime_state",
     "standard_analog_input0",
     "standard_analog_input1",
     "standard_analog_output0",
     "standard_analog_output1",
-    "io_current",
-    "tool_analog_input0",
-    "tool_analog_input1",
-    "tool_output_current",
-    "tool_temperature",
-    "payload",
-    "output_double_register_24",
-    "output_double_register_25",
-    "output_double_register_26",
-    "output_double_register_27",
-    // 3 × VECTOR3D
-    "actual_tool_accelerometer",
-    "payload_cog",
-    "elbow_position",
-    // VECTOR6INT32
-    "joint_mode",
-    // 6 × INT32
-    "robot_mode",
-    "safety_mode",
-    "safety_status",
-    "output_int_register_24",
-    "output_int_register_25",
-    "output_int_register_26",
-    // 4 × UINT32
-    "runtime_state",
     "robot_status_bits",
     "safety_status_bits",
-    "output_bit_registers0_to_31",
-    // 2 × UINT64
-    "actual_digital_input_bits",
-    "actual_digital_output_bits",
-    // UINT8, BOOL
-    "tool_output_mode",
-    "output_bit_register_64",
+    "ft_raw_wrench",
+    "payload",
+    "payload_cog",
+    "payload_inertia",
+    "output_int_register_2",
+    "output_int_register_12",
+    "output_int_register_13",
+    "output_int_register_14",
+    "output_int_register_15",
+    "output_int_register_16",
+    "output_int_register_17",
+    "output_int_register_18",
+    "output_int_register_19",
+    "output_double_register_12",
+    "output_double_register_13",
+    "output_double_register_14",
+    "output_double_register_15",
+    "output_double_register_16",
+    "output_double_register_17",
+    "output_double_register_18",
+    "output_double_register_19",
 ];
 
 pub fn recipe_58() -> s2s_rtde::OutputRecipe {
@@ -87,8 +80,8 @@ pub fn busy_state() -> s2s_rtde::RobotState {
     s.timestamp = 123.456;
     s.actual_q = [0.1, -1.2, 1.3, -1.4, -1.5, 0.6];
     s.actual_TCP_pose = [-0.3, -0.2, 0.3, 3.1, 0.01, 0.02];
-    s.output_int_registers[24] = 99;
-    s.output_double_registers[24] = 0.025;
+    s.output_int_registers[12] = 99;
+    s.output_double_registers[12] = 0.025;
     s.output_bit_registers = 1 << 64 | 5;
     s.actual_digital_input_bits = 1;
     s
