@@ -391,8 +391,16 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         if !stalled {
             ctx.effects.stall_until = None;
             fill_rtde(&mut rtde_state, &state, state.outputs.bits);
-            clock.set_ns((sim.time() * 1e9).round() as u64);
-            rtde.publish(&rtde_state);
+            // Clock and state change in one critical section, so a streamer
+            // that sees the new time also sees the new state (otherwise the
+            // last sample of a lockstep period could be lost).
+            let io = rtde.io();
+            let ns = (sim.time() * 1e9).round() as u64;
+            rtde.update(|s| {
+                *s = rtde_state;
+                io.apply_to(s);
+                clock.set_ns(ns);
+            });
         }
 
         // Pacing.

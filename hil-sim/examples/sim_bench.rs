@@ -1,0 +1,257 @@
+//! Benchmarks of the simulator (numbers, no assertions). See BENCHMARKS.md.
+//!
+//! ```text
+//! cargo build -p s2s-hil-sim --bins --examples
+//! target/debug/examples/sim_bench            # all
+//! target/debug/examples/sim_bench step       # physics step cost only
+//! target/debug/examples/sim_bench scaled     # RTF, --time-scale 1000, one 500 Hz client
+//! target/debug/examples/sim_bench lockstep   # RTF, --lockstep, one client ticking
+//! target/debug/examples/sim_bench jitter     # RTDE period jitter in real time
+//! ```
+
+use s2s_hil_sim::model::Task;
+use s2s_hil_sim::program::ServoProgram;
+use s2s_hil_sim::sim::{Sim, SimConfig};
+use s2s_hil_sim::state::Registers;
+use s2s_rtde::client::{ConnectOptions, Connection};
+use s2s_rtde::servo_contract as sc;
+use s2s_rtde::{InputState, RobotState};
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn pct(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let i = ((v.len() as f64 - 1.0) * p).round() as usize;
+    v[i]
+}
+
+fn bench_step() {
+    for task in [
+        Task::Empty,
+        Task::ButtonPress,
+        Task::ToastPress,
+        Task::PickPlace,
+    ] {
+        let mut sim = Sim::new(SimConfig {
+            task,
+            ..SimConfig::default()
+        })
+        .unwrap();
+        let mut regs = Registers::default();
+        let pose = s2s_hil_sim::kin::to_ur_pose(&sim.tcp_pose());
+        regs.double[24..30].copy_from_slice(&pose);
+        regs.double[37] = 0.02;
+        sim.set_inputs(&regs);
+        sim.start_program(ServoProgram::parse(sc::SCRIPT).unwrap())
+            .unwrap();
+        regs.int[25] = 1;
+        regs.int[26] = 1;
+        let n = 20_000;
+        let mut dts = Vec::with_capacity(n);
+        let t0 = Instant::now();
+        for k in 0..n {
+            regs.int[24] = k as i32;
+            // Servo in a slow circle so IK and contacts are exercised.
+            let a = k as f64 * 0.002;
+            regs.double[24] = pose[0] + 0.05 * a.cos();
+            regs.double[25] = pose[1] + 0.05 * a.sin();
+            sim.set_inputs(&regs);
+            let s = Instant::now();
+            sim.step();
+            std::hint::black_box(sim.state(0.0));
+            dts.push(s.elapsed().as_secs_f64() * 1e6);
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        let mean = dts.iter().sum::<f64>() / n as f64;
+        println!(
+            "step+snapshot {task:?}: mean {mean:.1} µs, p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {:.0}x real time (physics alone)",
+            pct(&mut dts, 0.5),
+            pct(&mut dts, 0.99),
+            pct(&mut dts, 1.0),
+            n as f64 * 0.002 / wall
+        );
+    }
+}
+
+struct Proc(Child);
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn(args: &[&str]) -> (Proc, SocketAddr) {
+    let exe = std::env::current_exe().unwrap();
+    let bin = exe.parent().unwrap().parent().unwrap().join("s2s-hil-sim");
+    let mut child = Command::new(&bin)
+        .args([
+            "--rtde-port",
+            "0",
+            "--script-port",
+            "0",
+            "--dashboard-port",
+            "0",
+            "--gripper-port",
+            "0",
+            "--no-snapshots",
+            "--out-dir",
+        ])
+        .arg(std::env::temp_dir().join("s2s-hil-sim-bench"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{}: {e} (cargo build -p s2s-hil-sim first)", bin.display()));
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("rtde="))
+        .unwrap()
+        .parse()
+        .unwrap();
+    (Proc(child), addr)
+}
+
+const OUTPUTS: &[&str] = &[
+    "timestamp",
+    "actual_q",
+    "actual_qd",
+    "actual_TCP_pose",
+    "actual_TCP_speed",
+    "actual_TCP_force",
+    "robot_mode",
+    "safety_mode",
+    "runtime_state",
+    "actual_digital_input_bits",
+    "output_int_register_24",
+    "output_int_register_25",
+    "output_int_register_26",
+    "output_double_register_24",
+];
+
+fn connect(addr: SocketAddr) -> (Connection, s2s_rtde::OutputRecipe, s2s_rtde::InputRecipe) {
+    let mut c = Connection::connect(addr, &ConnectOptions::default()).unwrap();
+    c.negotiate_protocol_version().unwrap();
+    let _ = c.controller_version().unwrap();
+    let out = c.setup_outputs(500.0, OUTPUTS).unwrap();
+    let inp = c.setup_inputs(&sc::COMMAND_INPUTS).unwrap();
+    c.start().unwrap();
+    (c, out, inp)
+}
+
+fn bench_scaled() {
+    let (_p, addr) = spawn(&["--task", "button-press", "--time-scale", "1000"]);
+    let (mut c, out, _inp) = connect(addr);
+    let mut s = RobotState::default();
+    c.recv_data(&out, &mut s).unwrap();
+    let (t0, w0) = (s.timestamp, Instant::now());
+    let mut n = 0u64;
+    while w0.elapsed() < Duration::from_secs(5) {
+        c.recv_data(&out, &mut s).unwrap();
+        n += 1;
+    }
+    let wall = w0.elapsed().as_secs_f64();
+    let sim = s.timestamp - t0;
+    println!(
+        "--time-scale 1000 (as fast as it goes), one client at 500 Hz robot time: {:.1} simulated s per wall s; {n} packets received = {:.0} % of the 500 Hz samples",
+        sim / wall,
+        100.0 * n as f64 / (sim * 500.0)
+    );
+}
+
+fn bench_lockstep() {
+    for rate in ["7.5", "125"] {
+        let (_p, addr) = spawn(&[
+            "--task",
+            "button-press",
+            "--lockstep",
+            "--lockstep-rate",
+            rate,
+        ]);
+        let rate_hz: f64 = rate.parse().unwrap();
+        let (mut c, out, inp) = connect(addr);
+        let mut s = RobotState::default();
+        let mut i = InputState::default();
+        let period = 1.0 / rate_hz;
+        let w0 = Instant::now();
+        let mut k = 0;
+        let mut t0 = None;
+        while w0.elapsed() < Duration::from_secs(5) {
+            // Wait until the current period's last sample arrived, then tick.
+            let boundary = ((k + 1) as f64 * period / 0.002 - 1e-9).ceil() * 0.002;
+            loop {
+                c.recv_data(&out, &mut s).unwrap();
+                if s.timestamp >= boundary - 1e-9 {
+                    break;
+                }
+            }
+            if t0.is_none() {
+                t0 = Some((s.timestamp, Instant::now()));
+            }
+            k += 1;
+            sc::PC_HEARTBEAT.set(&mut i, k);
+            sc::CONTROLLER_TICK.set(&mut i, k);
+            c.send_inputs(&inp, &i).unwrap();
+        }
+        let (ts0, wt0) = t0.unwrap();
+        let wall = wt0.elapsed().as_secs_f64();
+        println!(
+            "--lockstep --lockstep-rate {rate}: {:.1} simulated s per wall s ({k} ticks in {wall:.2} s, client waits for each period's last sample)",
+            (s.timestamp - ts0) / wall
+        );
+    }
+}
+
+fn bench_jitter() {
+    let (_p, addr) = spawn(&["--task", "button-press"]);
+    let (mut c, out, _inp) = connect(addr);
+    let mut s = RobotState::default();
+    for _ in 0..250 {
+        c.recv_data(&out, &mut s).unwrap();
+    }
+    let n = 15_000; // 30 s at 500 Hz
+    let mut arrivals = Vec::with_capacity(n);
+    let mut stamps = Vec::with_capacity(n);
+    for _ in 0..n {
+        c.recv_data(&out, &mut s).unwrap();
+        arrivals.push(Instant::now());
+        stamps.push(s.timestamp);
+    }
+    let mut dev: Vec<f64> = arrivals
+        .windows(2)
+        .map(|w| ((w[1] - w[0]).as_secs_f64() - 0.002).abs() * 1e6)
+        .collect();
+    let gaps = stamps
+        .windows(2)
+        .filter(|w| ((w[1] - w[0]) / 0.002).round() as i64 != 1)
+        .count();
+    println!(
+        "real time, one client at 500 Hz, {n} packets: |period − 2 ms| p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {gaps} timestamp gaps ≠ 2 ms",
+        pct(&mut dev, 0.5),
+        pct(&mut dev, 0.99),
+        pct(&mut dev, 0.999),
+        pct(&mut dev, 1.0),
+    );
+}
+
+fn main() {
+    let which = std::env::args().nth(1).unwrap_or_else(|| "all".into());
+    if which == "all" || which == "step" {
+        bench_step();
+    }
+    if which == "all" || which == "scaled" {
+        bench_scaled();
+    }
+    if which == "all" || which == "lockstep" {
+        bench_lockstep();
+    }
+    if which == "all" || which == "jitter" {
+        bench_jitter();
+    }
+}
