@@ -442,7 +442,7 @@ fn lockstep_run(ticks: i32) -> Vec<[f64; 6]> {
     cfg.outputs = OUTPUTS.iter().map(|s| s.to_string()).collect();
     cfg.inputs = vec![sc::COMMAND_INPUTS.iter().map(|s| s.to_string()).collect()];
     cfg.reconnect = None;
-    cfg.data_timeout = Duration::from_secs(30);
+    cfg.data_timeout = Some(Duration::from_secs(30));
     let client = Client::connect(cfg).unwrap();
     let h = client.input_recipe(0).unwrap();
     let mut st = RobotState::default();
