@@ -36,7 +36,7 @@ pub fn execute(sim: &mut Sim, line: &str) -> Result<String, String> {
     match it.next() {
         Some("SET") => {
             let rest: Vec<&str> = it.collect();
-            if rest.is_empty() || rest.len() % 2 != 0 {
+            if rest.is_empty() || !rest.len().is_multiple_of(2) {
                 return Err(format!("gripper: SET needs VAR VALUE pairs, got {line:?}"));
             }
             // Validate everything before applying anything.

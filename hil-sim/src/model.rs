@@ -251,12 +251,12 @@ fn arm_xml(out: &mut String) {
 <geom class="arm" type="cylinder" fromto="0 0 0 0 0 0.02" size="0.037" rgba="0.15 0.15 0.15 1"/>
 <geom class="arm" type="box" pos="0 0 0.0625" size="0.045 0.028 0.0425" rgba="0.15 0.15 0.15 1"/>
 <camera name="wrist" pos="{wx} {wy} {wz}" xyaxes="1 0 0 0 -1 0" fovy="{WRIST_FOVY_DEG}"/>
-<body name="finger_r" pos="0.005 0 0.1325" gravcomp="1">
+<body name="finger_r" pos="0 0 0.1325" gravcomp="1">
 <inertial pos="0 0 0" mass="{FINGER_MASS}" diaginertia="1e-5 1e-5 1e-5"/>
 <joint name="finger_r" type="slide" axis="1 0 0" range="0 0.025" damping="2" armature="0.01"/>
 <geom name="pad_r" class="finger" type="box" pos="0.005 0 0" size="0.005 0.011 0.0275"/>
 </body>
-<body name="finger_l" pos="-0.005 0 0.1325" gravcomp="1">
+<body name="finger_l" pos="0 0 0.1325" gravcomp="1">
 <inertial pos="0 0 0" mass="{FINGER_MASS}" diaginertia="1e-5 1e-5 1e-5"/>
 <joint name="finger_l" type="slide" axis="-1 0 0" range="0 0.025" damping="2" armature="0.01"/>
 <geom name="pad_l" class="finger" type="box" pos="-0.005 0 0" size="0.005 0.011 0.0275"/>

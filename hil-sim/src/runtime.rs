@@ -251,7 +251,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     gripper_socket::spawn(grip_l, tx.clone(), shared.clone());
     drop(tx);
     let mode = match cfg.time {
-        TimeMode::Scaled { scale } if scale == 1.0 => "real time".to_string(),
+        TimeMode::Scaled { scale: 1.0 } => "real time".to_string(),
         TimeMode::Scaled { scale } => format!("{scale}x real time"),
         TimeMode::Lockstep { rate_hz } => format!("lockstep at {rate_hz} Hz control periods"),
     };

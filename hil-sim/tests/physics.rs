@@ -341,3 +341,99 @@ fn every_task_scene_loads_and_settles() {
         assert!(!s.success(), "{task:?}");
     }
 }
+
+#[test]
+fn pushing_the_toaster_lever_latches_di0() {
+    let mut s = sim(Task::ToastPress);
+    let [mx, my] = s.scene().main_xy;
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_GRIPPER] = 0.0;
+    pc.set_mode(1);
+    // Lever knob top at z = 0.108, x from mx + 0.065 to mx + 0.105.
+    let x = mx + 0.09;
+    pc.set_target([x, my, 0.20]);
+    pc.run(&mut s, 3.0);
+    pc.set_target([x, my, 0.125]);
+    pc.run(&mut s, 2.0);
+    assert!(!s.success(), "pressed before pushing");
+    pc.set_target([x, my, 0.075]);
+    pc.run(&mut s, 3.0);
+    assert!(
+        s.success(),
+        "lever travel {}",
+        s.scene().press_depth(s.data())
+    );
+    assert_eq!(s.safety_mode(), SafetyMode::Normal, "{:?}", s.stop_cause());
+}
+
+#[test]
+fn moving_the_bread_onto_the_plate_latches_di0() {
+    let mut s = sim(Task::PickPlace);
+    let [bx, by] = s.scene().main_xy;
+    let [px, py] = s.scene().plate_xy;
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_GRIPPER] = 0.05;
+    pc.set_mode(1);
+    let mut go = |pc: &mut Pc, s: &mut Sim, xyz: [f64; 3], secs: f64| {
+        pc.set_target(xyz);
+        pc.run(s, secs);
+        assert_eq!(
+            s.safety_mode(),
+            SafetyMode::Normal,
+            "{:?} at {xyz:?}",
+            s.stop_cause()
+        );
+    };
+    go(&mut pc, &mut s, [bx, by, 0.22], 3.0);
+    go(&mut pc, &mut s, [bx, by, 0.14], 3.0);
+    pc.regs.double[reg::IN_GRIPPER] = 0.0;
+    pc.run(&mut s, 1.0);
+    assert!(
+        s.gripper_opening() > 0.008,
+        "closed on the bread: {}",
+        s.gripper_opening()
+    );
+    go(&mut pc, &mut s, [bx, by, 0.22], 3.0);
+    go(&mut pc, &mut s, [px, py, 0.22], 3.0);
+    assert!(!s.success());
+    go(&mut pc, &mut s, [px, py, 0.105], 3.0);
+    pc.regs.double[reg::IN_GRIPPER] = 0.05;
+    pc.run(&mut s, 1.0);
+    go(&mut pc, &mut s, [px, py, 0.22], 3.0);
+    pc.run(&mut s, 1.0);
+    assert!(s.success(), "bread not on the plate");
+}
+
+#[test]
+fn a_joint_at_its_limit_raises_a_protective_stop() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    let mut home = s.q();
+    home[5] = 6.4;
+    pc.regs.double[reg::IN_HOME..reg::IN_HOME + 6].copy_from_slice(&home);
+    pc.set_mode(2);
+    pc.run(&mut s, 16.0);
+    assert_eq!(s.safety_mode(), SafetyMode::ProtectiveStop);
+    assert_eq!(s.stop_cause(), Some(StopCause::JointLimit(5)));
+}
+
+#[test]
+fn a_command_counts_only_when_its_sequence_number_changes() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.regs.int[reg::IN_MODE] = 1;
+    pc.run(&mut s, 0.1);
+    assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::Idle as i32);
+    pc.regs.int[reg::IN_SEQ] = 7;
+    pc.run(&mut s, 0.01);
+    assert_eq!(
+        s.outputs().int[reg::OUT_STATE],
+        ProgramState::Servoing as i32
+    );
+    assert_eq!(s.outputs().int[reg::OUT_SEQ], 7);
+    // Mode 3 ends the program.
+    pc.set_mode(3);
+    pc.run(&mut s, 0.01);
+    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::Idle as i32);
+}

@@ -4,6 +4,9 @@
 //!
 //! Build the binary first: `cargo build -p s2s-hil-sim` (or `./dev test`).
 
+// Per-joint loops index several arrays at once.
+#![allow(clippy::needless_range_loop)]
+
 use s2s_rtde::client::{Client, ClientConfig};
 use s2s_rtde::servo_contract as sc;
 use s2s_rtde::{InputState, RobotState};
