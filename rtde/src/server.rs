@@ -189,6 +189,12 @@ pub struct IoState {
     pub analog_outputs: [f64; 2],
     /// Input packages applied so far (all clients).
     pub packages: u64,
+    /// Server clock time (ns) of the last input package that wrote each
+    /// `input_int_register_N`; 0 = never (or at clock time 0). For emulating
+    /// `rtde_set_watchdog` (it watches updates, not value changes).
+    pub int_register_write_ns: [u64; crate::vars::REGISTER_COUNT],
+    /// Server clock time (ns) of the last input package (any client).
+    pub last_package_ns: u64,
 }
 
 impl Default for IoState {
@@ -201,6 +207,8 @@ impl Default for IoState {
             speed_slider: 1.0,
             analog_outputs: [0.0; 2],
             packages: 0,
+            int_register_write_ns: [0; crate::vars::REGISTER_COUNT],
+            last_package_ns: 0,
         }
     }
 }
@@ -861,6 +869,13 @@ fn handle_request(
                 recipe.apply(payload, &mut io.inputs)?;
                 io.apply_masks(recipe.vars());
                 io.packages += 1;
+                let now = inner.clock.now_ns();
+                io.last_package_ns = now;
+                for v in recipe.vars() {
+                    if let InputVar::IntRegister(r) = v {
+                        io.int_register_write_ns[r.get() as usize % 48] = now;
+                    }
+                }
                 *io
             };
             inner.io_cv.notify_all();

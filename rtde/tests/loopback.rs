@@ -226,6 +226,10 @@ fn inputs_reach_the_server_and_come_back_as_outputs() {
     client.send(cmd, &inputs).unwrap();
     let io = s.wait_io(0, Duration::from_secs(2));
     assert_eq!(sc::MODE.get(&io.inputs), 1);
+    // watchdog emulation: the heartbeat register's last write time is known
+    assert!(io.int_register_write_ns[24] > 0);
+    assert_eq!(io.int_register_write_ns[24], io.last_package_ns);
+    assert_eq!(io.int_register_write_ns[30], 0);
     assert_eq!(sc::TARGET_POSE[0].get(&io.inputs), -0.3);
     // digital outputs with mask semantics
     let dio = client.input_recipe(1).unwrap();

@@ -190,6 +190,38 @@ fn client_gets_typed_errors_from_bad_servers() {
     );
     h.join().unwrap();
 
+    // a reply whose types contradict the variable table
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let p = l.local_addr().unwrap().port();
+    let h = std::thread::spawn(move || {
+        let (mut t, _) = l.accept().unwrap();
+        let mut fb = FrameBuffer::new();
+        let mut out = [0u8; 256];
+        while fb.fill_from(&mut t).unwrap_or(0) > 0 {
+            while let Ok(f) = fb.next_frame() {
+                let reply = match Request::from_frame(f).unwrap() {
+                    Request::ProtocolVersion(_) => Reply::ProtocolVersion { accepted: true },
+                    Request::ControllerVersion => Reply::ControllerVersion(Default::default()),
+                    _ => Reply::SetupOutputs {
+                        recipe_id: 1,
+                        types: s2s_rtde::codec::TypeList("INT32,VECTOR6D"),
+                    },
+                };
+                let n = reply.encode(&mut out).unwrap();
+                t.write_all(&out[..n]).unwrap();
+            }
+        }
+    });
+    let e = Client::connect(client_cfg(p)).unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            ClientConnectError::Setup(s2s_rtde::client::ClientSetupError::TypeMismatch { name, .. }) if name == "timestamp"
+        ),
+        "{e}"
+    );
+    h.join().unwrap();
+
     // nothing listening
     let p = TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -323,4 +355,12 @@ proptest! {
         prop_assert_eq!(got.output_bit_registers, (b as u128) << 100);
         prop_assert_eq!(got.input_double_registers[30].to_bits(), ts.to_bits());
     }
+}
+
+#[test]
+fn client_and_server_are_send_and_sync() {
+    fn check<T: Send + Sync>() {}
+    check::<Client>();
+    check::<Server>();
+    check::<s2s_rtde::client::ClientSendError>();
 }

@@ -21,6 +21,39 @@
 //! | output_int 26 | robot → PC | [`ACCEPTED_SEQ`] |
 //! | output_double 24 | robot → PC | [`GRIPPER_MEASURED`] (m) |
 //!
+//! # What the program does (what a simulator must emulate)
+//! At start: `set_tcp(p[0,0,tcp_length,0,0,0])`, arm
+//! `rtde_set_watchdog("input_int_register_24", 10, "stop")` (the program
+//! stops if no input package writing input_int_register_24 arrives for
+//! 0.1 s — a simulator can check the server's
+//! `IoState::int_register_write_ns[24]` against its clock), write
+//! heartbeat 0, state 0 (idle), accepted seq 0, gripper 0.0. Then one cycle
+//! per 2 ms:
+//! 1. heartbeat += 1 → output_int 24 (wraps to 1 after 2·10⁹);
+//! 2. if input_int 26 (seq) ≠ last accepted and input_int 25 ∈ 0..=3:
+//!    accept the mode, clear a fault, echo seq → output_int 26 (an invalid
+//!    mode is not accepted and not echoed);
+//! 3. by mode:
+//!    - 3 stop: leave the loop, `stopj`, state 0, program ends;
+//!    - faulted: state 5, hold (a fault clears only with a new command);
+//!    - 1 servo: target = input_double 24..29; if the TCP-position distance
+//!      to `get_actual_tcp_pose()` exceeds `track_max` (input_double 37,
+//!      negative = 0) the position is pulled back onto the sphere of radius
+//!      `track_max` around the measured position (orientation kept);
+//!      `get_inverse_kin(target, qnear=actual q)`; no solution → fault
+//!      (state 5, `stopj`); else state 2 and
+//!      `servoj(q, t=0.002, lookahead_time, gain)`;
+//!    - 2 home: per cycle each joint moves toward input_double 31..36 by at
+//!      most `home_speed · 0.002` rad from the *target* joint positions
+//!      (servoj); state 4 once every joint is within 1e-3 rad, else 3;
+//!    - 0 hold (after a first command): `stopj` on entering, then state 1;
+//!    - no command yet: state 0.
+//!
+//! A gripper thread (every 20 ms) maps input_double 30 (clamped to
+//! 0 … 0.05 m) to `SET POS round((0.05 − opening)/0.05 · 255)` on the Hand-E
+//! URCap socket (127.0.0.1:63352) and writes `GET POS` back as an opening
+//! `0.05 · (255 − pos)/255` → output_double 24.
+//!
 //! ```
 //! use s2s_rtde::servo_contract::{self as sc, Mode};
 //! use s2s_rtde::InputState;
