@@ -106,6 +106,13 @@ impl RtdeRobot {
         cc.frequency = (r.rtde_frequency_hz > 0.0).then_some(r.rtde_frequency_hz);
         cc.outputs = output_names();
         cc.inputs = vec![sc::COMMAND_INPUTS.iter().map(|s| s.to_string()).collect()];
+        if c.timing.clock == crate::config::ClockMode::Lockstep {
+            // The simulator sends nothing while it waits for our tick (which
+            // may wait for a slow learner): not a lost link.
+            cc.data_timeout = Some(Duration::from_secs_f64(
+                1.0 + c.timing.lockstep_action_timeout + c.timing.robot_clock_timeout,
+            ));
+        }
         let client = Client::connect(cc).map_err(|e| rtde_err(e.to_string()))?;
         let input = client
             .input_recipe(0)

@@ -84,7 +84,12 @@ pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
     pub action_wait: Histogram,
     /// The last command written.
     pub last_cmd: crate::io::RobotCommand,
+    last_lockstep_ns: Option<u64>,
 }
+
+/// Lockstep: the simulator rounds period boundaries up to whole 2 ms
+/// cycles, so one period of robot time is within this of `1/rate`.
+pub const LOCKSTEP_ROUNDING_NS: u64 = 3_000_000;
 
 impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
     /// A runner; allocates everything it will use.
@@ -102,6 +107,7 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             cycle: Histogram::new(),
             action_wait: Histogram::new(),
             last_cmd: crate::io::RobotCommand::default(),
+            last_lockstep_ns: None,
         }
     }
 
@@ -138,7 +144,7 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                 self.robot.read(&mut self.snap);
                 (d, woke.saturating_sub(d))
             }
-            ClockMode::Robot | ClockMode::Lockstep => {
+            ClockMode::Robot => {
                 self.robot.read(&mut self.snap);
                 let start = self.robot_now_ns();
                 let period = self.p.period_ns;
@@ -151,14 +157,33 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                         .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
                     self.robot.read(&mut self.snap);
                 }
-                // Lockstep: the simulator sends nothing while it waits for
-                // our tick, so wall age means nothing; the state is fresh
-                // when robot time reached the deadline (else the wait above
-                // timed out and the real age makes it stale).
-                if self.p.clock == ClockMode::Lockstep && self.robot_now_ns() >= d {
-                    self.snap.age_ns = 0;
-                }
                 (d, self.robot_now_ns().saturating_sub(d))
+            }
+            ClockMode::Lockstep => {
+                // The simulator advances one period (its boundaries rounded
+                // to whole 2 ms cycles) once our tick counter moved, then
+                // waits: tick when robot time moved on by a period, less
+                // the rounding.
+                self.robot.read(&mut self.snap);
+                let d = match self.last_lockstep_ns {
+                    None => self.robot_now_ns(),
+                    Some(t) => t + self.p.period_ns.saturating_sub(LOCKSTEP_ROUNDING_NS),
+                };
+                if self.robot_now_ns() < d {
+                    self.robot
+                        .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
+                    self.robot.read(&mut self.snap);
+                }
+                // The simulator sends nothing while it waits for our tick,
+                // so wall age means nothing: the state is fresh when robot
+                // time reached the deadline (else the wait above timed out
+                // and the real age makes it stale).
+                if self.robot_now_ns() >= d {
+                    self.snap.age_ns = 0;
+                    self.last_lockstep_ns = Some(self.robot_now_ns());
+                }
+                // Lateness is not defined in lockstep.
+                (d, 0)
             }
         };
         let t0 = self.clock.now_ns();
@@ -241,13 +266,9 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             }
         };
         if let Some(s) = self.sched.as_mut() {
-            let skipped = if self.p.clock == ClockMode::Lockstep {
-                // Robot time only moves once the tick counter moved on.
-                s.next_k += 1;
-                0
-            } else {
-                s.advance(after)
-            };
+            // (Lockstep has no schedule: robot time only moves once the
+            // tick counter moved on, so nothing is ever skipped.)
+            let skipped = s.advance(after);
             rec.skipped_periods = skipped as u32;
             self.core.add_missed(skipped);
         }

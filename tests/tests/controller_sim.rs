@@ -1,0 +1,360 @@
+//! Cross-process tests of `s2s-controller`: the real simulator
+//! (`s2s-hil-sim --lockstep`, real RTDE / script / dashboard sockets), the
+//! real controller binary, and a scripted learner process
+//! (`s2s-test-learner`) over real iceoryx2 shared memory. The test watches
+//! the controller's `<ns>/step` and `<ns>/status` services itself.
+//!
+//! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
+
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use s2s_shm::{ControllerState, ControllerStatus, StepRecord, services};
+use s2s_tests::{ChildGuard, bin, free_port, unique_namespace};
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Stack {
+    ns: String,
+    dashboard: SocketAddr,
+    _sim: ChildGuard,
+    controller: ChildGuard,
+    _dir: std::path::PathBuf,
+    node: Node<ipc::Service>,
+    status: Subscriber<ipc::Service, ControllerStatus, ()>,
+    steps: Subscriber<ipc::Service, StepRecord, ()>,
+    last_status: Option<ControllerStatus>,
+    last_step: Option<StepRecord>,
+}
+
+fn addr_field(line: &str, k: &str) -> SocketAddr {
+    line.split_whitespace()
+        .find_map(|w| w.strip_prefix(&format!("{k}=")))
+        .unwrap_or_else(|| panic!("no {k} in {line}"))
+        .parse()
+        .expect("address")
+}
+
+const CONFIG: &str = r#"
+allow_learner_clear = false
+[robot]
+host = "127.0.0.1"
+startup_timeout = 20.0
+[timing]
+rate_hz = 7.5
+action_deadline = 0.08
+clock = "lockstep"
+lockstep_action_timeout = 0.3
+stale_after = 2.0
+robot_clock_timeout = 3.0
+[limits]
+step_max_axis = [0.01, 0.01, 0.01]
+step_max_norm = 0.015
+box_min = [-0.6, -0.6, 0.0]
+box_max = [0.6, 0.6, 0.7]
+z_min = 0.02
+[episode]
+max_steps = 0
+"#;
+
+fn spawn_stack(test: &str) -> Stack {
+    let ns = unique_namespace(test);
+    let dir = std::env::temp_dir().join(format!(
+        "s2s-ctl-test-{test}-{}-{}",
+        std::process::id(),
+        free_port()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cmd = Command::new(bin("s2s-hil-sim"));
+    cmd.args([
+        "--host",
+        "127.0.0.1",
+        "--rtde-port",
+        "0",
+        "--script-port",
+        "0",
+        "--dashboard-port",
+        "0",
+        "--gripper-port",
+        "0",
+    ])
+    .arg("--out-dir")
+    .arg(&dir)
+    .args(["--no-snapshots", "--lockstep", "--lockstep-rate", "7.5"])
+    .stdout(Stdio::piped())
+    .stderr(Stdio::null());
+    let mut sim = ChildGuard::spawn("s2s-hil-sim", &mut cmd).expect("spawn s2s-hil-sim");
+    let mut line = String::new();
+    BufReader::new(sim.child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .expect("ready line");
+    assert!(line.starts_with("s2s-hil-sim ready"), "{line}");
+    let (rtde, script, dashboard) = (
+        addr_field(&line, "rtde"),
+        addr_field(&line, "script"),
+        addr_field(&line, "dashboard"),
+    );
+
+    let cfg_path = dir.join("controller.toml");
+    std::fs::write(&cfg_path, CONFIG).unwrap();
+    let log = std::fs::File::create(dir.join("controller.log")).unwrap();
+    let mut cmd = Command::new(bin("s2s-controller"));
+    cmd.arg("run")
+        .arg("--config")
+        .arg(&cfg_path)
+        .args(["--namespace", &ns])
+        .arg("--ports")
+        .args([
+            rtde.port().to_string(),
+            script.port().to_string(),
+            dashboard.port().to_string(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(log);
+    let controller = ChildGuard::spawn("s2s-controller", &mut cmd).expect("spawn s2s-controller");
+
+    let cfg = services::config(None);
+    let node = NodeBuilder::new()
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .unwrap();
+    let status = services::status(&node, &ns)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let steps = services::step(&node, &ns)
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(services::STEP_MAX_BUFFER)
+        .create()
+        .unwrap();
+    Stack {
+        ns,
+        dashboard,
+        _sim: sim,
+        controller,
+        _dir: dir,
+        node,
+        status,
+        steps,
+        last_status: None,
+        last_step: None,
+    }
+}
+
+impl Stack {
+    fn poll(&mut self) {
+        while let Ok(Some(s)) = self.status.receive() {
+            self.last_status = Some(*s);
+        }
+        while let Ok(Some(s)) = self.steps.receive() {
+            self.last_step = Some(*s);
+        }
+    }
+
+    fn log(&self) -> String {
+        std::fs::read_to_string(self._dir.join("controller.log")).unwrap_or_default()
+    }
+
+    /// Polls until `f` holds, failing after `secs` of wall time (a
+    /// watchdog against hangs, not a timing assertion).
+    fn wait_until(
+        &mut self,
+        what: &str,
+        secs: f64,
+        mut f: impl FnMut(&ControllerStatus, &StepRecord) -> bool,
+    ) -> (ControllerStatus, StepRecord) {
+        let until = Instant::now() + Duration::from_secs_f64(secs);
+        loop {
+            self.poll();
+            if let (Some(st), Some(sr)) = (self.last_status, self.last_step) {
+                if f(&st, &sr) {
+                    return (st, sr);
+                }
+            }
+            assert!(
+                self.controller.is_running(),
+                "controller exited while waiting for {what}:\n{}",
+                self.log()
+            );
+            if Instant::now() > until {
+                panic!(
+                    "timed out waiting for {what}; last status {:?}, last step {:?}\ncontroller log:\n{}",
+                    self.last_status,
+                    self.last_step,
+                    self.log()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn ticks_later(&mut self, n: u64, secs: f64) -> (ControllerStatus, StepRecord) {
+        self.poll();
+        let t0 = self.last_status.map(|s| s.ticks).unwrap_or(0);
+        self.wait_until("ticks", secs, |s, _| s.ticks >= t0 + n)
+    }
+
+    fn learner(&self, args: &[&str]) -> ChildGuard {
+        let mut cmd = Command::new(bin("s2s-test-learner"));
+        cmd.args(["--namespace", &self.ns])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null());
+        let mut g = ChildGuard::spawn("s2s-test-learner", &mut cmd).expect("spawn learner");
+        let mut line = String::new();
+        let out = g.child.stdout.take().unwrap();
+        let mut r = BufReader::new(out);
+        r.read_line(&mut line).expect("learner ready");
+        assert!(line.starts_with("learner ready"), "{line}");
+        // Keep draining its stdout so it never blocks on a full pipe.
+        std::thread::spawn(move || {
+            let mut l = String::new();
+            while r.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
+                l.clear();
+            }
+        });
+        g
+    }
+
+    fn dashboard(&self, line: &str) -> String {
+        let s = TcpStream::connect(self.dashboard).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut r = BufReader::new(s.try_clone().unwrap());
+        let mut g = String::new();
+        r.read_line(&mut g).unwrap();
+        (&s).write_all(format!("{line}\n").as_bytes()).unwrap();
+        let mut reply = String::new();
+        r.read_line(&mut reply).unwrap();
+        reply
+    }
+
+    fn ctl(&self, what: &str) -> std::process::Output {
+        Command::new(bin("s2s-controller"))
+            .args(["ctl", "--namespace", &self.ns, "--timeout", "5", what])
+            .output()
+            .expect("run ctl")
+    }
+}
+
+fn state(s: &ControllerStatus) -> ControllerState {
+    ControllerState::from_u8(s.state as u8).unwrap()
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn controller_reaches_commanded_point_and_holds_when_learner_is_killed() {
+    let mut st = spawn_stack("reach");
+    let (_, first) = st.wait_until("controller healthy", 60.0, |s, _| {
+        state(s) == ControllerState::Hold
+    });
+    let start = first.measured_xyz;
+    // Reach a point 4 cm away in x/y and 3 cm down.
+    let off = [0.04, -0.03, -0.03];
+    let goal = [start[0] + off[0], start[1] + off[1], start[2] + off[2]];
+    let mut learner = st.learner(&["--goal", &format!("{},{},{}", goal[0], goal[1], goal[2])]);
+    let (_, rec) = st.wait_until("arm at the commanded point", 120.0, |_, r| {
+        dist(r.measured_xyz, goal) < 0.003
+    });
+    assert!(rec.limits().is_empty() || !rec.limits().contains(s2s_shm::LimitFlags::FAULT));
+
+    // Head for a far point, then kill -9 the learner mid-motion.
+    let far = [goal[0] - 0.08, goal[1], goal[2]];
+    drop(learner);
+    learner = st.learner(&["--goal", &format!("{},{},{}", far[0], far[1], far[2])]);
+    st.wait_until("moving again", 60.0, |s, r| {
+        state(s) == ControllerState::Servo && dist(r.measured_xyz, goal) > 0.02
+    });
+    let pid = learner.child.id() as i32;
+    libc_kill(pid);
+    let _ = learner.child.wait();
+    let (s0, r0) = st.wait_until("hold after the learner died", 60.0, |s, r| {
+        state(s) == ControllerState::Hold && r.limits().contains(s2s_shm::LimitFlags::HOLD)
+    });
+    let held = r0.measured_xyz;
+    let (s1, r1) = st.ticks_later(10, 60.0);
+    assert!(
+        s1.ticks >= s0.ticks + 10,
+        "ticks continue while the learner is dead"
+    );
+    assert!(s1.holds >= s0.holds + 10);
+    assert_eq!(state(&s1), ControllerState::Hold);
+    assert!(
+        dist(r1.measured_xyz, held) < 0.005,
+        "held within a few mm: {:?} vs {:?}",
+        r1.measured_xyz,
+        held
+    );
+
+    // A restarted learner takes over.
+    let _learner = st.learner(&["--goal", &format!("{},{},{}", far[0], far[1], far[2])]);
+    st.wait_until("restarted learner reaches the far point", 120.0, |_, r| {
+        dist(r.measured_xyz, far) < 0.003
+    });
+}
+
+#[test]
+fn controller_protective_stop_stops_until_ctl_clear_fault_and_reset_goes_home() {
+    let mut st = spawn_stack("pstop");
+    st.wait_until("controller healthy", 60.0, |s, _| {
+        state(s) == ControllerState::Hold
+    });
+    let _learner = st.learner(&["--offset", "0.0,0.0,-0.2", "--step", "0.005"]);
+    st.wait_until("servoing", 60.0, |s, _| state(s) == ControllerState::Servo);
+    let reply = st.dashboard("sim protective_stop");
+    assert!(reply.contains("Protective stop"), "{reply}");
+    let (s0, r0) = st.wait_until("fault", 60.0, |s, _| state(s) == ControllerState::Fault);
+    assert!(
+        s0.faults().contains(s2s_shm::FaultFlags::SAFETY_MODE),
+        "{:?}",
+        s0.faults()
+    );
+    // Motion stays stopped (no auto-resume) although the learner keeps sending.
+    let (s1, r1) = st.ticks_later(60, 120.0);
+    assert_eq!(state(&s1), ControllerState::Fault);
+    assert!(
+        dist(r1.measured_xyz, r0.measured_xyz) < 0.005,
+        "{:?} vs {:?}",
+        r1.measured_xyz,
+        r0.measured_xyz
+    );
+    // The learner may not clear (allow_learner_clear = false); the operator can.
+    let out = st.ctl("clear-fault");
+    assert!(
+        out.status.success(),
+        "ctl clear-fault: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    st.wait_until("servoing after clear-fault", 120.0, |s, _| {
+        state(s) == ControllerState::Servo
+    });
+
+    // Reset: home, scene reset, new episode.
+    let ep = st.last_status.unwrap().episode_id;
+    let out = st.ctl("reset");
+    assert!(
+        out.status.success(),
+        "ctl reset: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    st.wait_until("new episode", 180.0, |s, _| s.episode_id == ep + 1);
+    let status = st.ctl("status");
+    assert!(status.status.success());
+    let text = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        text.contains(&format!("episode:          {}", ep + 1)),
+        "{text}"
+    );
+    let _ = &st.node;
+}
+
+fn libc_kill(pid: i32) {
+    // No libc dependency in the tests crate: use the kill binary.
+    let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+}
