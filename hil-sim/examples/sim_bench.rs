@@ -7,6 +7,7 @@
 //! target/debug/examples/sim_bench scaled     # RTF, --time-scale 1000, one 500 Hz client
 //! target/debug/examples/sim_bench lockstep   # RTF, --lockstep, one client ticking
 //! target/debug/examples/sim_bench jitter     # RTDE period jitter in real time
+//! target/debug/examples/sim_bench jitter-rt  # the same with --rt-priority 50
 //! ```
 
 use s2s_hil_sim::model::Task;
@@ -208,8 +209,10 @@ fn bench_lockstep() {
     }
 }
 
-fn bench_jitter() {
-    let (_p, addr) = spawn(&["--task", "button-press"]);
+fn bench_jitter(extra: &[&str]) {
+    let mut args = vec!["--task", "button-press"];
+    args.extend_from_slice(extra);
+    let (_p, addr) = spawn(&args);
     let (mut c, out, _inp) = connect(addr);
     let mut s = RobotState::default();
     for _ in 0..250 {
@@ -232,7 +235,7 @@ fn bench_jitter() {
         .filter(|w| ((w[1] - w[0]) / 0.002).round() as i64 != 1)
         .count();
     println!(
-        "real time, one client at 500 Hz, {n} packets: |period − 2 ms| p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {gaps} timestamp gaps ≠ 2 ms",
+        "real time {extra:?}, one client at 500 Hz, {n} packets: |period − 2 ms| p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {gaps} timestamp gaps ≠ 2 ms",
         pct(&mut dev, 0.5),
         pct(&mut dev, 0.99),
         pct(&mut dev, 0.999),
@@ -252,6 +255,9 @@ fn main() {
         bench_lockstep();
     }
     if which == "all" || which == "jitter" {
-        bench_jitter();
+        bench_jitter(&[]);
+    }
+    if which == "all" || which == "jitter-rt" {
+        bench_jitter(&["--rt-priority", "50"]);
     }
 }

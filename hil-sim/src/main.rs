@@ -60,6 +60,9 @@ struct Args {
     /// Stop after this much simulated time (s).
     #[arg(long)]
     duration: Option<f64>,
+    /// SCHED_FIFO priority for the physics thread in real time (0: off).
+    #[arg(long, default_value_t = 0)]
+    rt_priority: i32,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -107,6 +110,7 @@ fn main() -> anyhow::Result<()> {
             .unwrap_or_else(|| std::env::temp_dir().join("s2s-hil-sim")),
         snapshots: !a.no_snapshots,
         duration: a.duration,
+        rt_priority: a.rt_priority,
     };
     runtime::run(cfg)?;
     Ok(())

@@ -70,6 +70,8 @@ pub struct RunConfig {
     pub snapshots: bool,
     /// Stop after this much simulated time (s); `None`: run until killed.
     pub duration: Option<f64>,
+    /// SCHED_FIFO priority of the physics thread in real time (0: off).
+    pub rt_priority: i32,
 }
 
 /// A request to the physics thread.
@@ -271,6 +273,15 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         calib_path.display()
     );
 
+    if cfg.rt_priority > 0 {
+        if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
+            set_realtime(cfg.rt_priority);
+        } else {
+            tracing::warn!(
+                "--rt-priority applies to real time only (an accelerated or lockstep loop never sleeps); ignored"
+            );
+        }
+    }
     let mut stats = LoopStats::default();
     let mut effects = NetEffects::default();
     let mut rtde_state = s2s_rtde::RobotState::default();
@@ -421,6 +432,30 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     tracing::info!(?stats, rtde = ?rtde.stats(), "s2s-hil-sim stopping");
     rtde.shutdown();
     Ok(stats)
+}
+
+/// SCHED_FIFO for the calling thread and mlockall; warns when not permitted.
+fn set_realtime(priority: i32) {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: plain syscalls on the calling thread with a valid parameter.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc != 0 {
+        tracing::warn!(
+            "SCHED_FIFO {priority} not permitted ({}); running with normal priority",
+            std::io::Error::last_os_error()
+        );
+    } else {
+        tracing::info!("physics thread runs SCHED_FIFO {priority}");
+    }
+    // SAFETY: as above.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        tracing::warn!(
+            "mlockall not permitted ({})",
+            std::io::Error::last_os_error()
+        );
+    }
 }
 
 /// Sleeps until `due` on the monotonic clock (absolute deadline).

@@ -374,7 +374,7 @@ fn moving_the_bread_onto_the_plate_latches_di0() {
     let mut pc = start(&mut s);
     pc.regs.double[reg::IN_GRIPPER] = 0.05;
     pc.set_mode(1);
-    let mut go = |pc: &mut Pc, s: &mut Sim, xyz: [f64; 3], secs: f64| {
+    let go = |pc: &mut Pc, s: &mut Sim, xyz: [f64; 3], secs: f64| {
         pc.set_target(xyz);
         pc.run(s, secs);
         assert_eq!(
