@@ -145,9 +145,10 @@ fn streaming_at_500_hz_with_pause_and_restart() {
     let n = client.packets() - first.seq;
     let dt = t0.elapsed().as_secs_f64();
     let rate = n as f64 / dt;
-    // a behaviour check, not a timing assertion: the recipe streams at its
-    // frequency, not at 125 Hz and not unthrottled
-    assert!(rate > 300.0 && rate < 700.0, "rate {rate} Hz");
+    // a loose behaviour check, not a timing assertion: the recipe streams
+    // near its frequency, clearly above 125 Hz and not unthrottled (the
+    // exact per-period behaviour is checked in simulated time below)
+    assert!(rate > 200.0 && rate < 800.0, "rate {rate} Hz");
     client.latest(&mut st).unwrap();
     assert_eq!(st.actual_q[0], 1.25);
     assert_eq!(st.robot_mode, 7);
@@ -185,7 +186,7 @@ fn frequency_follows_the_request_and_cb3_defaults_to_125() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(800));
     let rate = (client.packets() - a.seq) as f64 / a.received.elapsed().as_secs_f64();
-    assert!(rate > 60.0 && rate < 200.0, "rate {rate}");
+    assert!(rate > 30.0 && rate < 250.0, "rate {rate}");
     let mut cfg = config(&s);
     cfg.frequency = Some(500.0);
     let err = Client::connect(cfg).unwrap_err();

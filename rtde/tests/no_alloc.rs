@@ -1,7 +1,8 @@
 //! A counting global allocator proves that the per-packet paths do not
 //! allocate: data package decode, input package encode and send, and the
 //! client's receiver thread while streaming at 500 Hz (the server's streamer
-//! too, as it shares the process).
+//! too, as it shares the process). Runs as a plain binary (`harness =
+//! false`) so that nothing else in the process allocates meanwhile.
 
 #![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
 
@@ -41,9 +42,13 @@ fn allocs() -> u64 {
     ALLOCS.load(Ordering::SeqCst)
 }
 
-// One test function in this binary, so that no other test allocates
-// concurrently.
-#[test]
+// `harness = false` (see Cargo.toml): no libtest threads that could allocate
+// concurrently; this binary's only threads are ours.
+fn main() {
+    decode_send_and_streaming_do_not_allocate();
+    println!("no_alloc: decode, input encode, send and 500 Hz streaming: 0 allocations");
+}
+
 fn decode_send_and_streaming_do_not_allocate() {
     use s2s_rtde::client::{Client, ClientConfig};
     use s2s_rtde::codec::{FrameBuffer, Reply};
