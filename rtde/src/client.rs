@@ -1140,7 +1140,9 @@ fn write_or_drop(stream: &mut Option<TcpStream>, bytes: &[u8]) -> Result<(), Cli
 
 fn receiver(sh: Arc<Shared>, session: Session, cfg: ClientConfig) {
     let Session {
-        mut conn, output, ..
+        mut conn,
+        mut output,
+        ..
     } = session;
     let mut state = RobotState::default();
     let poll = Duration::from_millis(50);
@@ -1243,6 +1245,8 @@ fn receiver(sh: Arc<Shared>, session: Session, cfg: ClientConfig) {
             w.inputs = s.inputs;
         }
         conn = s.conn;
+        // same variables (checked above), possibly another recipe id
+        output = s.output;
         let want = sh.want_streaming.load(Ordering::SeqCst);
         sh.state.store(
             if want {

@@ -364,3 +364,72 @@ fn client_and_server_are_send_and_sync() {
     check::<Server>();
     check::<s2s_rtde::client::ClientSendError>();
 }
+
+#[test]
+fn reconnect_follows_a_new_output_recipe_id() {
+    // a minimal fake controller that gives connection k recipe id k and
+    // drops the first connection after a few packages
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    let h = std::thread::spawn(move || {
+        for k in 1..=2u8 {
+            let (mut t, _) = l.accept().unwrap();
+            let mut fb = FrameBuffer::new();
+            let mut out = [0u8; 256];
+            let mut sent = 0;
+            'conn: loop {
+                if fb.fill_from(&mut t).unwrap_or(0) == 0 {
+                    break;
+                }
+                while let Ok(f) = fb.next_frame() {
+                    let reply = match Request::from_frame(f).unwrap() {
+                        Request::ProtocolVersion(_) => Reply::ProtocolVersion { accepted: true },
+                        Request::ControllerVersion => Reply::ControllerVersion(Default::default()),
+                        Request::SetupOutputs { .. } => Reply::SetupOutputs {
+                            recipe_id: k,
+                            types: s2s_rtde::codec::TypeList("DOUBLE"),
+                        },
+                        Request::Start => Reply::Start { accepted: true },
+                        _ => continue,
+                    };
+                    let n = reply.encode(&mut out).unwrap();
+                    t.write_all(&out[..n]).unwrap();
+                    if matches!(reply, Reply::Start { .. }) {
+                        while sent < 5 || k == 2 {
+                            let ts = (sent as f64).to_be_bytes();
+                            let n = Reply::Data {
+                                recipe_id: k,
+                                payload: &ts,
+                            }
+                            .encode(&mut out)
+                            .unwrap();
+                            if t.write_all(&out[..n]).is_err() {
+                                break 'conn;
+                            }
+                            sent += 1;
+                            std::thread::sleep(Duration::from_millis(8));
+                        }
+                        break 'conn;
+                    }
+                }
+            }
+        }
+    });
+    let mut cfg = client_cfg(port);
+    cfg.outputs = vec!["timestamp".into()];
+    cfg.frequency = Some(125.0);
+    cfg.reconnect = Some(s2s_rtde::client::Backoff {
+        initial: Duration::from_millis(10),
+        max: Duration::from_millis(50),
+        max_attempts: Some(20),
+    });
+    let c = Client::connect(cfg).unwrap();
+    let end = Instant::now() + Duration::from_secs(5);
+    while (c.stats().reconnects < 1 || c.packets() < 10) && Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(c.stats().reconnects, 1);
+    assert!(c.packets() >= 10, "{} packets", c.packets());
+    drop(c);
+    h.join().unwrap();
+}
