@@ -110,6 +110,14 @@ pub enum ClientSetupError {
         /// What the server said.
         got: String,
     },
+    /// The reply has a different number of types than names were asked.
+    #[error("{names} names asked, {types} types in the reply")]
+    TypeCount {
+        /// Names in the request.
+        names: usize,
+        /// Types in the reply.
+        types: usize,
+    },
     /// Names this crate does not know (it decodes only known variables).
     #[error("unknown variable names: {}", names.join(", "))]
     UnknownNames {
@@ -274,7 +282,7 @@ fn check_recipe(
     names: &[&str],
     recipe_id: u8,
     types: crate::codec::TypeList<'_>,
-    expected: &[DataType],
+    expected: &[Option<DataType>],
 ) -> Result<(), ClientSetupError> {
     let entries: Vec<TypeEntry<'_>> = types.iter().collect();
     let mut not_found = Vec::new();
@@ -300,6 +308,9 @@ fn check_recipe(
         });
     }
     for (i, (name, want)) in names.iter().zip(expected).enumerate() {
+        let Some(want) = want else {
+            continue; // unknown to this crate: reported by the caller
+        };
         match entries.get(i) {
             Some(TypeEntry::Type(t)) if t == want => {}
             other => {
@@ -312,10 +323,9 @@ fn check_recipe(
         }
     }
     if entries.len() != names.len() {
-        return Err(ClientSetupError::TypeMismatch {
-            name: "(count)".into(),
-            expected: DataType::Bool,
-            got: format!("{} types for {} names", entries.len(), names.len()),
+        return Err(ClientSetupError::TypeCount {
+            names: names.len(),
+            types: entries.len(),
         });
     }
     Ok(())
@@ -487,12 +497,15 @@ impl Connection {
         self.names_request(PackageType::ControlPackageSetupOutputs, frequency, &names)?;
         let (id, types) = match self.wait_reply(PackageType::ControlPackageSetupOutputs)? {
             Reply::SetupOutputs { recipe_id, types } => (recipe_id, types),
-            _ => return Err(LinkError::Protocol(ProtocolError::NotText).into()),
+            _ => {
+                return Err(LinkError::Protocol(ProtocolError::Unexpected(
+                    PackageType::ControlPackageSetupOutputs,
+                ))
+                .into());
+            }
         };
-        let expected: Vec<DataType> = vars
-            .iter()
-            .map(|v| v.map_or(DataType::Bool, |v| v.data_type()))
-            .collect();
+        let expected: Vec<Option<DataType>> =
+            vars.iter().map(|v| v.map(|v| v.data_type())).collect();
         check_recipe(
             PackageType::ControlPackageSetupOutputs,
             &names,
@@ -526,12 +539,15 @@ impl Connection {
         self.names_request(PackageType::ControlPackageSetupInputs, 0.0, &names)?;
         let (id, types) = match self.wait_reply(PackageType::ControlPackageSetupInputs)? {
             Reply::SetupInputs { recipe_id, types } => (recipe_id, types),
-            _ => return Err(LinkError::Protocol(ProtocolError::NotText).into()),
+            _ => {
+                return Err(LinkError::Protocol(ProtocolError::Unexpected(
+                    PackageType::ControlPackageSetupInputs,
+                ))
+                .into());
+            }
         };
-        let expected: Vec<DataType> = vars
-            .iter()
-            .map(|v| v.map_or(DataType::Bool, |v| v.data_type()))
-            .collect();
+        let expected: Vec<Option<DataType>> =
+            vars.iter().map(|v| v.map(|v| v.data_type())).collect();
         check_recipe(
             PackageType::ControlPackageSetupInputs,
             &names,

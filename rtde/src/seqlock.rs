@@ -82,24 +82,25 @@ mod tests {
 
     #[test]
     fn readers_never_see_torn_values() {
+        const N: u64 = if cfg!(miri) { 200 } else { 20_000 };
         let lock = Arc::new(SeqLock::new([0u64; 64]));
         let w = {
             let lock = lock.clone();
             std::thread::spawn(move || {
-                for i in 1..=20_000u64 {
+                for i in 1..=N {
                     lock.write(&[i; 64]);
                 }
             })
         };
         let mut last = 0;
-        while last < 20_000 {
+        while last < N {
             let (v, _) = lock.read();
             assert!(v.iter().all(|&x| x == v[0]), "torn read");
             assert!(v[0] >= last);
             last = v[0];
-            if w.is_finished() && last < 20_000 {
+            if w.is_finished() && last < N {
                 let (v, n) = lock.read();
-                assert_eq!((v[0], n), (20_000, 20_000));
+                assert_eq!((v[0], n), (N, N));
                 break;
             }
         }

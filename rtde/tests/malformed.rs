@@ -148,6 +148,37 @@ fn fake_server(reply: Vec<u8>, then_close: bool) -> (u16, std::thread::JoinHandl
     (port, h)
 }
 
+/// A fake controller that negotiates and answers every recipe setup with
+/// recipe id 1 and `types`.
+fn scripted_server(types: &'static str) -> (u16, std::thread::JoinHandle<()>) {
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    let h = std::thread::spawn(move || {
+        let (mut t, _) = l.accept().unwrap();
+        let mut fb = FrameBuffer::new();
+        let mut out = [0u8; 256];
+        while fb.fill_from(&mut t).unwrap_or(0) > 0 {
+            while let Ok(f) = fb.next_frame() {
+                let reply = match Request::from_frame(f).unwrap() {
+                    Request::ProtocolVersion(_) => Reply::ProtocolVersion { accepted: true },
+                    Request::ControllerVersion => Reply::ControllerVersion(Default::default()),
+                    Request::SetupInputs { .. } => Reply::SetupInputs {
+                        recipe_id: 1,
+                        types: s2s_rtde::codec::TypeList(types),
+                    },
+                    _ => Reply::SetupOutputs {
+                        recipe_id: 1,
+                        types: s2s_rtde::codec::TypeList(types),
+                    },
+                };
+                let n = reply.encode(&mut out).unwrap();
+                t.write_all(&out[..n]).unwrap();
+            }
+        }
+    });
+    (port, h)
+}
+
 fn client_cfg(port: u16) -> ClientConfig {
     let mut c = ClientConfig::new("127.0.0.1");
     c.port = port;
@@ -191,32 +222,39 @@ fn client_gets_typed_errors_from_bad_servers() {
     h.join().unwrap();
 
     // a reply whose types contradict the variable table
-    let l = TcpListener::bind("127.0.0.1:0").unwrap();
-    let p = l.local_addr().unwrap().port();
-    let h = std::thread::spawn(move || {
-        let (mut t, _) = l.accept().unwrap();
-        let mut fb = FrameBuffer::new();
-        let mut out = [0u8; 256];
-        while fb.fill_from(&mut t).unwrap_or(0) > 0 {
-            while let Ok(f) = fb.next_frame() {
-                let reply = match Request::from_frame(f).unwrap() {
-                    Request::ProtocolVersion(_) => Reply::ProtocolVersion { accepted: true },
-                    Request::ControllerVersion => Reply::ControllerVersion(Default::default()),
-                    _ => Reply::SetupOutputs {
-                        recipe_id: 1,
-                        types: s2s_rtde::codec::TypeList("INT32,VECTOR6D"),
-                    },
-                };
-                let n = reply.encode(&mut out).unwrap();
-                t.write_all(&out[..n]).unwrap();
-            }
-        }
-    });
+    let (p, h) = scripted_server("INT32,VECTOR6D");
     let e = Client::connect(client_cfg(p)).unwrap_err();
     assert!(
         matches!(
             &e,
             ClientConnectError::Setup(s2s_rtde::client::ClientSetupError::TypeMismatch { name, .. }) if name == "timestamp"
+        ),
+        "{e}"
+    );
+    h.join().unwrap();
+
+    // a name the server knows but this crate does not
+    let (p, h) = scripted_server("DOUBLE,DOUBLE");
+    let mut cfg = client_cfg(p);
+    cfg.outputs = vec!["timestamp".into(), "brand_new_output".into()];
+    let e = Client::connect(cfg).unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            ClientConnectError::Setup(s2s_rtde::client::ClientSetupError::UnknownNames { names }) if names == &["brand_new_output"]
+        ),
+        "{e}"
+    );
+    h.join().unwrap();
+
+    // fewer types than names
+    let (p, h) = scripted_server("DOUBLE");
+    let e = Client::connect(client_cfg(p)).unwrap_err();
+    assert!(
+        matches!(
+            &e,
+            ClientConnectError::Setup(s2s_rtde::client::ClientSetupError::TypeMismatch { .. })
+                | ClientConnectError::Setup(s2s_rtde::client::ClientSetupError::TypeCount { .. })
         ),
         "{e}"
     );
