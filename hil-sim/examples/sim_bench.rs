@@ -187,7 +187,12 @@ fn bench_lockstep() {
             // Wait until the current period's last sample arrived, then tick.
             let boundary = ((k + 1) as f64 * period / 0.002 - 1e-9).ceil() * 0.002;
             loop {
-                c.recv_data(&out, &mut s).unwrap();
+                if let Err(e) = c.recv_data(&out, &mut s) {
+                    panic!(
+                        "tick {k}: waiting for t = {boundary}, last sample t = {}: {e}",
+                        s.timestamp
+                    );
+                }
                 if s.timestamp >= boundary - 1e-9 {
                     break;
                 }
@@ -213,6 +218,14 @@ fn bench_jitter(extra: &[&str]) {
     let mut args = vec!["--task", "button-press"];
     args.extend_from_slice(extra);
     let (_p, addr) = spawn(&args);
+    if !extra.is_empty() {
+        // The measuring client gets the same priority as the simulator.
+        let param = libc::sched_param { sched_priority: 50 };
+        // SAFETY: plain syscall on this thread with a valid parameter.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+            println!("(client: SCHED_FIFO not permitted)");
+        }
+    }
     let (mut c, out, _inp) = connect(addr);
     let mut s = RobotState::default();
     for _ in 0..250 {

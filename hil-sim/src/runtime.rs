@@ -228,6 +228,16 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         }
     }
 
+    // Before any thread is spawned, so the RTDE streamers inherit it.
+    if cfg.rt_priority > 0 {
+        if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
+            set_realtime(cfg.rt_priority);
+        } else {
+            tracing::warn!(
+                "--rt-priority applies to real time only (an accelerated or lockstep loop never sleeps); ignored"
+            );
+        }
+    }
     let clock = Arc::new(ManualClock::new(0));
     let rtde = Server::bind(
         ServerConfig {
@@ -273,15 +283,6 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         calib_path.display()
     );
 
-    if cfg.rt_priority > 0 {
-        if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
-            set_realtime(cfg.rt_priority);
-        } else {
-            tracing::warn!(
-                "--rt-priority applies to real time only (an accelerated or lockstep loop never sleeps); ignored"
-            );
-        }
-    }
     let mut stats = LoopStats::default();
     let mut effects = NetEffects::default();
     let mut rtde_state = s2s_rtde::RobotState::default();
@@ -434,7 +435,8 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     Ok(stats)
 }
 
-/// SCHED_FIFO for the calling thread and mlockall; warns when not permitted.
+/// SCHED_FIFO for the calling thread (and the threads it spawns later) and
+/// mlockall; warns when not permitted.
 fn set_realtime(priority: i32) {
     let param = libc::sched_param {
         sched_priority: priority,
