@@ -169,10 +169,10 @@ impl Stack {
         let until = Instant::now() + Duration::from_secs_f64(secs);
         loop {
             self.poll();
-            if let (Some(st), Some(sr)) = (self.last_status, self.last_step) {
-                if f(&st, &sr) {
-                    return (st, sr);
-                }
+            if let (Some(st), Some(sr)) = (self.last_status, self.last_step)
+                && f(&st, &sr)
+            {
+                return (st, sr);
             }
             assert!(
                 self.controller.is_running(),

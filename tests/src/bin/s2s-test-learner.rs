@@ -6,6 +6,7 @@
 //! s2s-test-learner --namespace NS [--offset dx,dy,dz | --goal x,y,z]
 //!                  [--gripper m] [--step m] [--clear-faults] [--reset-first]
 //!                  [--echo]   # answer with a zero step (round-trip benchmark)
+//!                  [--reset-on-end]  # send ResetEpisode when terminal/truncated
 //! ```
 //! It prints `learner ready` once its ports exist, then one line per 100
 //! observations.
@@ -33,6 +34,7 @@ fn main() {
     let mut clear_faults = false;
     let mut reset_first = false;
     let mut echo = false;
+    let mut reset_on_end = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -44,6 +46,7 @@ fn main() {
             "--clear-faults" => clear_faults = true,
             "--reset-first" => reset_first = true,
             "--echo" => echo = true,
+            "--reset-on-end" => reset_on_end = true,
             other => panic!("unknown argument {other}"),
         }
     }
@@ -90,6 +93,7 @@ fn main() {
     }
     let mut n = 0u64;
     let mut last_clear_tick = 0u64;
+    let mut reset_sent_for = 0u64;
     loop {
         match obs_listener.timed_wait(|_| {}, Duration::from_millis(200)) {
             Ok(_) => {}
@@ -105,11 +109,12 @@ fn main() {
         let Some(o) = latest else { continue };
         n += 1;
         let p = [o.tcp_pose[0], o.tcp_pose[1], o.tcp_pose[2]];
-        if goal.is_none() && !echo {
-            if let Some(off) = offset {
-                goal = Some([p[0] + off[0], p[1] + off[1], p[2] + off[2]]);
-                println!("learner goal {:?}", goal.unwrap());
-            }
+        if goal.is_none()
+            && !echo
+            && let Some(off) = offset
+        {
+            goal = Some([p[0] + off[0], p[1] + off[1], p[2] + off[2]]);
+            println!("learner goal {:?}", goal.unwrap());
         }
         if clear_faults
             && o.status().contains(StatusFlags::FAULT)
@@ -121,6 +126,15 @@ fn main() {
             let _ = cmd_pub.send_copy(Command::new(
                 cmd_seq,
                 CommandKind::ClearFault,
+                CommandSource::Learner,
+            ));
+        }
+        if reset_on_end && (o.terminal == 1 || o.truncated == 1) && reset_sent_for != o.episode_id {
+            reset_sent_for = o.episode_id;
+            cmd_seq += 1;
+            let _ = cmd_pub.send_copy(Command::new(
+                cmd_seq,
+                CommandKind::ResetEpisode,
                 CommandSource::Learner,
             ));
         }
@@ -139,7 +153,7 @@ fn main() {
         if act_pub.send_copy(a).is_ok() {
             let _ = act_notifier.notify();
         }
-        if n % 100 == 0 {
+        if n.is_multiple_of(100) {
             println!(
                 "learner obs {} seq {} pos {:.4?} state {}",
                 n, o.seq, p, o.state
