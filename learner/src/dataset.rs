@@ -307,7 +307,11 @@ mod tests {
         )
         .unwrap();
         assert_eq!(d.meta.source, "play");
-        assert_eq!(d.len(), 4, "windows at 0, 2, 4, 6 s; 8 s + 4 s passes the end (11.9 s)");
+        assert_eq!(
+            d.len(),
+            4,
+            "windows at 0, 2, 4, 6 s; 8 s + 4 s passes the end (11.9 s)"
+        );
         // each sample starts where its window starts
         let t0 = d.trajectory(1)[0];
         assert!((t0[0] - (c[0] + 0.08 * (2.0f64 * 0.6).sin())).abs() < 1e-6);

@@ -190,57 +190,60 @@ fn plot_panels(
     size: (u32, u32),
 ) -> Result<()> {
     let e = plot_err(path);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-    let ws = ds.meta.workspace;
-    let areas = root.split_evenly(grid);
-    for (area, p) in areas.iter().zip(panels) {
-        // plotters' y is up: plot (x, z, y) of the base frame
-        let mut chart = ChartBuilder::on(area)
-            .caption(&p.title, ("sans-serif", 16))
-            .margin(4)
-            .build_cartesian_3d(
-                ws.min[0]..ws.max[0],
-                ws.min[2]..ws.max[2],
-                ws.min[1]..ws.max[1],
-            )
-            .map_err(|x| e(x.to_string()))?;
-        chart.with_projection(|mut pb| {
-            pb.yaw = 0.7;
-            pb.pitch = 0.35;
-            pb.scale = 0.8;
-            pb.into_matrix()
-        });
-        chart
-            .configure_axes()
-            .light_grid_style(BLACK.mix(0.08))
-            .max_light_lines(2)
-            .label_style(("sans-serif", 10))
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-        let xyz = |q: &[f64; 3]| (q[0], q[2], q[1]);
-        if let Some(gt) = &p.gt {
-            chart
-                .draw_series(
-                    gt.iter()
-                        .step_by(3)
-                        .map(|q| Circle::new(xyz(q), 2, BLACK.filled())),
+    let mut buf = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let ws = ds.meta.workspace;
+        let areas = root.split_evenly(grid);
+        for (area, p) in areas.iter().zip(panels) {
+            // plotters' y is up: plot (x, z, y) of the base frame
+            let mut chart = ChartBuilder::on(area)
+                .caption(&p.title, ("sans-serif", 16))
+                .margin(4)
+                .build_cartesian_3d(
+                    ws.min[0]..ws.max[0],
+                    ws.min[2]..ws.max[2],
+                    ws.min[1]..ws.max[1],
                 )
                 .map_err(|x| e(x.to_string()))?;
-        }
-        for (t, c) in &p.preds {
+            chart.with_projection(|mut pb| {
+                pb.yaw = 0.7;
+                pb.pitch = 0.35;
+                pb.scale = 0.8;
+                pb.into_matrix()
+            });
             chart
-                .draw_series(LineSeries::new(t.iter().map(xyz), c.stroke_width(2)))
+                .configure_axes()
+                .light_grid_style(BLACK.mix(0.08))
+                .max_light_lines(2)
+                .label_style(("sans-serif", 10))
+                .draw()
                 .map_err(|x| e(x.to_string()))?;
-            if let Some(s) = t.first() {
+            let xyz = |q: &[f64; 3]| (q[0], q[2], q[1]);
+            if let Some(gt) = &p.gt {
                 chart
-                    .draw_series(std::iter::once(Circle::new(xyz(s), 4, GREEN.filled())))
+                    .draw_series(
+                        gt.iter()
+                            .step_by(3)
+                            .map(|q| Circle::new(xyz(q), 2, BLACK.filled())),
+                    )
                     .map_err(|x| e(x.to_string()))?;
             }
+            for (t, c) in &p.preds {
+                chart
+                    .draw_series(LineSeries::new(t.iter().map(xyz), c.stroke_width(2)))
+                    .map_err(|x| e(x.to_string()))?;
+                if let Some(s) = t.first() {
+                    chart
+                        .draw_series(std::iter::once(Circle::new(xyz(s), 4, GREEN.filled())))
+                        .map_err(|x| e(x.to_string()))?;
+                }
+            }
         }
+        root.present().map_err(|x| e(x.to_string()))?;
     }
-    root.present().map_err(|x| e(x.to_string()))?;
-    Ok(())
+    raster::write_png(path, &buf, size.0 as usize, size.1 as usize, 1)
 }
 
 /// Tiles HWC u8 images (64×64) in a grid, upscaled ×`scale`, 2-px grey gaps.
@@ -312,7 +315,7 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
                 preds: vec![(ps[k].clone(), RED)],
             })
             .collect();
-        plot_panels(&dir.join(name), ds, &panels, (2, 3), (1200, 800))?;
+        plot_panels(&dir.join(name), ds, &panels, (2, 3), (1050, 700))?;
     }
     // sketches
     let ha_u8 = tensor_images_u8(&ha);
@@ -342,7 +345,7 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
             row
         })
         .collect();
-    tile_png(&dir.join("sketches.png"), &rows, 4)?;
+    tile_png(&dir.join("sketches.png"), &rows, 3)?;
     // latent interpolation between pick[0] and pick[1]
     let (mu0, _) = g.encode_pair(&a.narrow(0, 0, 1), &b.narrow(0, 0, 1));
     let (mu1, _) = g.encode_pair(&a.narrow(0, 1, 1), &b.narrow(0, 1, 1));
@@ -387,7 +390,7 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
     )?;
     if let Some((d0, d1)) = dec {
         let rows = vec![tensor_images_u8(&d0), tensor_images_u8(&d1)];
-        tile_png(&dir.join("latent_interp_sketches.png"), &rows, 4)?;
+        tile_png(&dir.join("latent_interp_sketches.png"), &rows, 3)?;
     }
     // spread of m samples
     let mut panels = Vec::new();
@@ -413,7 +416,7 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
             });
         }
     }
-    plot_panels(&dir.join("spread.png"), ds, &panels, (2, 2), (1000, 900))?;
+    plot_panels(&dir.join("spread.png"), ds, &panels, (2, 2), (840, 760))?;
     let _ = N_TP;
     Ok(())
 }

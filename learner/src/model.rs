@@ -2,7 +2,7 @@
 //!
 //! * Shared encoder for both views: four stride-2 4×4 convolutions
 //!   3→32→64→128→256 (64→32→16→8→4 px), each with BatchNorm and
-//!   LeakyReLU(0.2), flattened (4096) to linear heads μ and log σ² (latent 32).
+//!   LeakyReLU (slope 0.01), flattened (4096) to linear heads μ and log σ² (latent 32).
 //! * Mirrored decoder: linear 32→4096, four stride-2 4×4 transposed
 //!   convolutions 256→128→64→32→3 (BatchNorm + LeakyReLU between, sigmoid out).
 //! * MLP on the concatenated latents (64) → [1024, 512, 256] (ReLU) → 20×3

@@ -163,6 +163,7 @@ pub fn write_png(path: &Path, rgb: &[u8], width: usize, height: usize, scale: us
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Best);
     let png_err = |e: png::EncodingError| LearnerError::Png {
         path: path.to_path_buf(),
         msg: e.to_string(),
