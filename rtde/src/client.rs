@@ -7,8 +7,9 @@
 //!   package into a caller-owned [`RobotState`], send an input package.
 //! - [`Client`]: a [`Connection`] driven by a receiver thread that parses
 //!   every data package into its own [`RobotState`] (no allocation per
-//!   packet) and publishes it with its receive time through a seqlock, so
-//!   readers ([`Client::latest`]) never block it. Input packages go out from
+//!   packet) and publishes it with its receive time through a
+//!   [`crate::latest::Latest`] cell, so readers ([`Client::latest`]) never
+//!   block it and it never waits for them. Input packages go out from
 //!   the caller's thread ([`Client::send`]) without allocating. On a lost
 //!   connection it reconnects with exponential backoff and replays the setup.
 //!
@@ -43,8 +44,8 @@ use crate::codec::{
     ControllerVersion, FrameBuffer, FrameError, MAX_FRAME_LEN, PROTOCOL_VERSION, PackageType,
     ProtocolError, RTDE_PORT, Reply, Request, TypeEntry, check_frame,
 };
+use crate::latest::Latest;
 use crate::recipe::{InputEncodeError, InputRecipe, OutputRecipe};
-use crate::seqlock::SeqLock;
 use crate::types::{DataType, Value};
 use crate::vars::{InputState, InputVar, OutputVar, RobotState};
 
@@ -817,7 +818,7 @@ struct ControlSlot {
 }
 
 struct Shared {
-    latest: SeqLock<Published>,
+    latest: Latest<Published>,
     has_data: AtomicBool,
     writer: Mutex<Writer>,
     control: Mutex<ControlSlot>,
@@ -899,7 +900,7 @@ impl Client {
         let session = open_session(&cfg, true)?;
         let writer_stream = session.conn.try_clone_stream().map_err(LinkError::from)?;
         let shared = Arc::new(Shared {
-            latest: SeqLock::new(Published {
+            latest: Latest::new(Published {
                 state: RobotState::default(),
                 received: Instant::now(),
                 seq: 0,
@@ -956,8 +957,8 @@ impl Client {
     }
 
     /// Copies the latest state into `out`; `None` before the first data
-    /// package. Never blocks the receiver thread; wait-free unless a write
-    /// is in progress (then it retries, a few hundred ns).
+    /// package. Never blocks the receiver thread (nor waits for it, except
+    /// for a retry if a new state is published in the instant of the call).
     pub fn latest(&self, out: &mut RobotState) -> Option<Sample> {
         if !self.shared.has_data.load(Ordering::Acquire) {
             return None;
@@ -1173,7 +1174,7 @@ fn receiver(sh: Arc<Shared>, session: Session, cfg: ClientConfig) {
                 let now = Instant::now();
                 last_data = now;
                 let seq = sh.packets.load(Ordering::Relaxed) + 1;
-                sh.latest.write(&Published {
+                sh.latest.publish(&Published {
                     state,
                     received: now,
                     seq,

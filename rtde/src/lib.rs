@@ -27,14 +27,15 @@
 //!   then `decode_into(&payload, &mut RobotState)`, `encode(&RobotState, ..)`,
 //!   `InputRecipe::encode(&InputState, ..)` and `apply` — none allocate.
 //! - [`client`]: [`client::Connection`] (synchronous request/reply) and
-//!   [`client::Client`] (receiver thread + seqlock, reconnect with backoff).
+//!   [`client::Client`] (receiver thread + [`latest::Latest`] cell, reconnect
+//!   with backoff).
 //! - [`server`]: [`server::Server`] (accepts several clients, shared robot
 //!   and I/O state, injectable [`server::Clock`]).
 //! - [`servo_contract`]: typed register constants, [`servo_contract::Mode`],
 //!   [`servo_contract::ProgramState`], the URScript program
 //!   [`servo_contract::SCRIPT`] (`# s2s-servo v1`).
-//! - [`seqlock`]: the single-writer/many-reader seqlock the client publishes
-//!   through.
+//! - [`latest`]: the single-writer/many-reader latest-value cell the client
+//!   publishes through (no locks, no data race; checked under Miri).
 //!
 //! # Client (controller side)
 //! ```no_run
@@ -122,9 +123,9 @@
 
 pub mod client;
 pub mod codec;
+pub mod latest;
 mod plan;
 pub mod recipe;
-pub mod seqlock;
 pub mod server;
 pub mod servo_contract;
 pub mod types;
