@@ -12,11 +12,10 @@
 //! 2. bakes an rpath to the library folder into every binary, test and
 //!    doctest of the calling package, so nothing needs `LD_LIBRARY_PATH`.
 //!
-//! # Example (`build.rs`)
+//! # Example
+//! A `build.rs` whose `main` calls one helper:
 //! ```no_run
-//! fn main() {
-//!     s2s_native_build::link_mujoco();
-//! }
+//! s2s_native_build::link_mujoco();
 //! ```
 #![warn(missing_docs)]
 
@@ -28,7 +27,8 @@ pub const MUJOCO_VERSION: &str = "3.17.0";
 /// The libtorch version `tch 0.27` is built against.
 pub const LIBTORCH_VERSION: &str = "2.15.0";
 
-const INSTALL_HINT: &str = "run `./dev setup` (or `scripts/setup-native.sh`) in the repository root";
+const INSTALL_HINT: &str =
+    "run `./dev setup` (or `scripts/setup-native.sh`) in the repository root";
 
 fn fail(msg: String) -> ! {
     // A build script reports through cargo: an `error=` line, then a non-zero exit.
@@ -65,7 +65,11 @@ pub fn link_mujoco() {
         fail(format!(
             "MuJoCo {MUJOCO_VERSION} not found: expected {} (found: {}). mujoco-rs 7.0 needs exactly {MUJOCO_VERSION}; {INSTALL_HINT}",
             lib.display(),
-            if found.is_empty() { "nothing".to_string() } else { found.join(", ") }
+            if found.is_empty() {
+                "nothing".to_string()
+            } else {
+                found.join(", ")
+            }
         ));
     }
     if !dir.join("libmujoco.so").exists() {
@@ -102,16 +106,15 @@ pub fn link_libtorch() {
             ));
         }
     }
-    if let Some(root) = lib.parent() {
-        if let Ok(v) = std::fs::read_to_string(root.join("build-version")) {
-            let v = v.trim();
-            if !v.starts_with(LIBTORCH_VERSION) {
-                fail(format!(
-                    "libtorch: {} holds version {v}, tch 0.27 needs {LIBTORCH_VERSION}; {INSTALL_HINT}",
-                    root.display()
-                ));
-            }
-        }
+    if let Some(root) = lib.parent()
+        && let Ok(v) = std::fs::read_to_string(root.join("build-version"))
+        && !v.trim().starts_with(LIBTORCH_VERSION)
+    {
+        fail(format!(
+            "libtorch: {} holds version {}, tch 0.27 needs {LIBTORCH_VERSION}; {INSTALL_HINT}",
+            root.display(),
+            v.trim()
+        ));
     }
     rpath(&lib);
 }
