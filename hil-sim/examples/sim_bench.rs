@@ -193,7 +193,7 @@ fn bench_lockstep() {
                         s.timestamp
                     );
                 }
-                if s.timestamp >= boundary - 1e-9 {
+                if s.timestamp >= boundary - 1e-6 {
                     break;
                 }
             }

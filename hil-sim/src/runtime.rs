@@ -407,7 +407,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             // that sees the new time also sees the new state (otherwise the
             // last sample of a lockstep period could be lost).
             let io = rtde.io();
-            let ns = (sim.time() * 1e9).round() as u64;
+            let ns = sim.cycles() * (DT * 1e9) as u64;
             rtde.update(|s| {
                 *s = rtde_state;
                 io.apply_to(s);

@@ -172,6 +172,7 @@ impl Gripper {
 
 /// The simulated robot.
 pub struct Sim {
+    cycles: u64,
     model: Arc<MjModel>,
     data: MjData<Arc<MjModel>>,
     cfg: SimConfig,
@@ -247,6 +248,7 @@ impl Sim {
         let data = MjData::new(model.clone());
         let home = default_home(cfg.tcp_length);
         let mut sim = Self {
+            cycles: 0,
             model,
             data,
             scene,
@@ -297,9 +299,15 @@ impl Sim {
         &self.data
     }
 
-    /// Simulated time (s).
+    /// Simulated time (s): whole 2 ms cycles since start, exactly
+    /// `cycles × 0.002` (MuJoCo's own accumulated `time` drifts by rounding).
     pub fn time(&self) -> f64 {
-        self.data.ffi().time
+        self.cycles as f64 * DT
+    }
+
+    /// 2 ms cycles run since start.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
     }
 
     /// Configuration this simulation was created with.
@@ -671,6 +679,7 @@ impl Sim {
             mujoco_c::mj_kinematics(self.data.model().ffi(), self.data.ffi_mut());
             mujoco_c::mj_comPos(self.data.model().ffi(), self.data.ffi_mut());
         }
+        self.cycles += 1;
         self.check_safety();
         if !self.success && self.scene.success(&self.data, self.robot_bodies) {
             self.success = true;
