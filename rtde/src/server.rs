@@ -49,7 +49,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use socket2::{Domain, Protocol, Socket, Type};
+use socket2::{Domain, Protocol, SockRef, Socket, TcpKeepalive, Type};
 
 use crate::codec::{
     ControllerVersion, FrameBuffer, FrameError, MAX_FRAME_LEN, PROTOCOL_VERSION, ProtocolError,
@@ -537,6 +537,13 @@ fn accept_loop(inner: Arc<Inner>, listener: TcpListener) {
                 }
                 let _ = stream.set_nonblocking(false);
                 let _ = stream.set_nodelay(true);
+                // A peer that vanishes without a FIN (cable, crash) is
+                // detected in ~5 s and its inputs are released.
+                let ka = TcpKeepalive::new()
+                    .with_time(Duration::from_secs(2))
+                    .with_interval(Duration::from_secs(1))
+                    .with_retries(3);
+                let _ = SockRef::from(&stream).set_tcp_keepalive(&ka);
                 let id = inner.next_conn.fetch_add(1, Ordering::Relaxed);
                 let inn = inner.clone();
                 match std::thread::Builder::new()
@@ -640,6 +647,9 @@ fn serve_connection(inner: Arc<Inner>, stream: TcpStream, peer: SocketAddr, id: 
         }
     }
     conn.closed.store(true, Ordering::SeqCst);
+    // Release its inputs at once, so that a client reconnecting right away
+    // does not get IN_USE for its own registers.
+    lock(&inner.owners).retain(|_, owner| *owner != conn.id);
     {
         let mut w = lock(&conn.writer);
         w.closed = true;
@@ -649,7 +659,6 @@ fn serve_connection(inner: Arc<Inner>, stream: TcpStream, peer: SocketAddr, id: 
     if let Ok(h) = streamer {
         let _ = h.join();
     }
-    lock(&inner.owners).retain(|_, owner| *owner != conn.id);
     lock(&inner.conns).remove(&id);
     inner.active.fetch_sub(1, Ordering::SeqCst);
 }

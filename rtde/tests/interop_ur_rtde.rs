@@ -1,5 +1,8 @@
 //! Interop: SDU's `ur-rtde` 1.6.5 (a third-party C++ RTDE client, Python
-//! wheel from PyPI) against this crate's server.
+//! wheel from PyPI) against this crate's server: its default 58-output
+//! receive recipe at 500 Hz, a custom recipe at 125 Hz, the I/O interface
+//! (digital outputs, registers, speed slider), and its reconnect after the
+//! server drops every connection.
 //!
 //! Needs the wheel in `.native/pytools` (run `scripts/setup-pytools.sh`,
 //! which `./dev setup` calls). Without it this test FAILS and says so; it is
@@ -10,8 +13,9 @@
 
 #![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
 
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -88,9 +92,20 @@ r2 = rtde_receive.RTDEReceiveInterface(host, 125.0, ["timestamp", "actual_q", "o
 time.sleep(0.2)
 out["r2_q"] = r2.getActualQ()
 r2.disconnect()
+print("PHASE1 " + json.dumps(out), flush=True)
+# the test drops every connection on the server side, then says go
+sys.stdin.readline()
+time.sleep(0.3)
+out2 = {}
+out2["r_reconnect"] = r.reconnect()
+out2["io_reconnect"] = io.reconnect()
+time.sleep(0.3)
+out2["q_after"] = r.getActualQ()
+out2["set_after"] = io.setInputIntRegister(44, 5)
+time.sleep(0.2)
 io.disconnect()
 r.disconnect()
-print("RESULT " + json.dumps(out))
+print("RESULT " + json.dumps(out2), flush=True)
 "#;
 
 #[test]
@@ -104,23 +119,38 @@ fn sdu_ur_rtde_receive_and_io_interfaces_work_against_our_server() {
         s.actual_TCP_pose = [-0.3, -0.2, 0.25, 3.1, 0.0, 0.1];
         s.runtime_state = 2;
     });
-    let child = Command::new("python3")
+    let mut child = Command::new("python3")
         .arg("-c")
         .arg(SCRIPT)
         .arg(&host)
         .env("PYTHONPATH", &tools)
-        .output()
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .expect("python3 must be on PATH");
-    let stdout = String::from_utf8_lossy(&child.stdout);
-    let stderr = String::from_utf8_lossy(&child.stderr);
-    assert!(
-        child.status.success(),
-        "ur-rtde script failed:\n{stdout}\n{stderr}"
-    );
-    let line = stdout
-        .lines()
-        .find_map(|l| l.strip_prefix("RESULT "))
-        .unwrap_or_else(|| panic!("no RESULT line:\n{stdout}\n{stderr}"));
+    let mut stdin = child.stdin.take().unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let mut transcript = String::new();
+    let mut next_tagged = |tag: &str| -> Option<String> {
+        for l in lines.by_ref() {
+            let l = l.ok()?;
+            transcript.push_str(&l);
+            transcript.push('\n');
+            if let Some(rest) = l.strip_prefix(tag) {
+                return Some(rest.to_string());
+            }
+        }
+        None
+    };
+    let phase1 = next_tagged("PHASE1 ");
+    let Some(line) = phase1 else {
+        let out = child.wait_with_output().unwrap();
+        panic!(
+            "ur-rtde script failed before PHASE1:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
     let has = |needle: &str| line.contains(needle);
     assert!(has(r#""connected": true"#), "{line}");
     assert!(has(r#""timestamp": 12.5"#), "{line}");
@@ -138,6 +168,32 @@ fn sdu_ur_rtde_receive_and_io_interfaces_work_against_our_server() {
     );
     assert!(has(r#""do2": true"#), "{line}");
     assert!(has(r#""r2_q": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]"#), "{line}");
+
+    // the controller "restarts": every connection dropped; ur-rtde reconnects
+    server.drop_clients();
+    server.update(|s| s.actual_q = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    stdin.write_all(b"go\n").unwrap();
+    stdin.flush().unwrap();
+    let result = next_tagged("RESULT ");
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        let _ = e.read_to_string(&mut err);
+    }
+    let Some(line) = result else {
+        panic!("ur-rtde script failed after the drop ({status}):\n{transcript}\n{err}");
+    };
+    let has = |needle: &str| line.contains(needle);
+    assert!(has(r#""r_reconnect": true"#), "{line}");
+    assert!(has(r#""io_reconnect": true"#), "{line}");
+    assert!(
+        has(r#""q_after": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]"#),
+        "{line}"
+    );
+    assert!(has(r#""set_after": true"#), "{line}");
+    assert!(status.success(), "{status}: {err}");
+    assert_eq!(server.io().inputs.input_int_registers[44], 5);
+
     let io = server.io();
     assert_eq!(io.standard_digital_outputs, 1 << 2);
     assert_eq!(io.tool_digital_outputs, 1 << 1);
