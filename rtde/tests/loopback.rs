@@ -408,3 +408,58 @@ fn an_input_only_client_works() {
     std::thread::sleep(Duration::from_millis(1200));
     assert_eq!(client.stats().link_losses, 0);
 }
+
+#[test]
+fn each_client_streams_at_its_own_frequency_in_simulated_time() {
+    let clock = Arc::new(ManualClock::new(0));
+    let cfg = ServerConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..Default::default()
+    };
+    let s = Server::bind(cfg, clock.clone()).unwrap();
+    let client_at = |hz: f64| {
+        let mut cc = config(&s);
+        cc.outputs = vec!["timestamp".into()];
+        cc.frequency = Some(hz);
+        cc.data_timeout = None;
+        Client::connect(cc).unwrap()
+    };
+    let fast = client_at(100.0);
+    let slow = client_at(25.0);
+    let mut st = RobotState::default();
+    let f0 = fast
+        .wait_newer(0, &mut st, Duration::from_secs(2))
+        .unwrap()
+        .seq;
+    let s0 = slow
+        .wait_newer(0, &mut st, Duration::from_secs(2))
+        .unwrap()
+        .seq;
+    // 400 ms of simulated time in 1 ms steps, lockstep on both clients
+    for k in 1..=400u64 {
+        s.step(&clock, k * 1_000_000, |st| st.timestamp = k as f64 * 1e-3);
+        if k % 10 == 0 {
+            let want = f0 + k / 10;
+            wait_until("fast", Duration::from_secs(2), || fast.packets() >= want);
+        }
+        if k % 40 == 0 {
+            let want = s0 + k / 40;
+            wait_until("slow", Duration::from_secs(2), || slow.packets() >= want);
+        }
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(fast.packets(), f0 + 40);
+    assert_eq!(slow.packets(), s0 + 10);
+    assert_eq!(s.stats().periods_skipped, 0);
+
+    // a jump of 10 periods sends one package and counts 9 skipped periods
+    // (never a burst of 10)
+    let skipped = s.stats().periods_skipped;
+    let before = fast.packets();
+    s.step(&clock, 500_000_000, |st| st.timestamp = 0.5);
+    wait_until("jump", Duration::from_secs(2), || fast.packets() > before);
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(fast.packets(), before + 1);
+    // fast: due at 410 ms, now 500 ms -> 9 skipped; slow: due at 440 ms -> 1
+    assert_eq!(s.stats().periods_skipped - skipped, 9 + 1);
+}
