@@ -74,6 +74,9 @@ pub struct RunConfig {
     pub rt_priority: i32,
 }
 
+/// Cycles of input/output history kept for `sim latency` (≥ 1 s).
+const HISTORY: usize = 520;
+
 /// A request to the physics thread.
 #[derive(Debug)]
 pub enum Request {
@@ -286,8 +289,8 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     let mut stats = LoopStats::default();
     let mut effects = NetEffects::default();
     let mut rtde_state = s2s_rtde::RobotState::default();
-    let mut in_delay: VecDeque<(f64, Registers)> = VecDeque::with_capacity(1024);
-    let mut out_delay: VecDeque<RobotState> = VecDeque::with_capacity(1024);
+    let mut in_delay: VecDeque<(f64, Registers)> = VecDeque::with_capacity(HISTORY);
+    let mut out_delay: VecDeque<RobotState> = VecDeque::with_capacity(HISTORY);
     let t0 = Instant::now();
     let mut anchor = (t0, 0u64);
     let mut last_tick = rtde.io().inputs.input_int_registers[reg::IN_TICK];
@@ -349,23 +352,22 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             }
             TimeMode::Scaled { .. } => registers_of(&rtde.io().inputs),
         };
+        // Latency: history of the last second of inputs, always kept, so
+        // switching latency on delays without freezing the inputs.
+        let now_t = sim.time();
+        if in_delay.len() >= HISTORY {
+            in_delay.pop_front();
+        }
+        in_delay.push_back((now_t, inputs));
         let inputs = if ctx.effects.latency > 0.0 {
-            in_delay.push_back((sim.time(), inputs));
-            let mut cur = in_delay.front().map(|f| f.1).unwrap_or(inputs);
-            while let Some(&(t, r)) = in_delay.front() {
-                if sim.time() - t >= ctx.effects.latency - 1e-9 {
-                    cur = r;
-                    in_delay.pop_front();
-                } else {
-                    break;
-                }
-            }
-            while in_delay.len() > 1000 {
-                in_delay.pop_front();
-            }
-            cur
+            in_delay
+                .iter()
+                .rev()
+                .find(|(t, _)| now_t - t >= ctx.effects.latency - 1e-9)
+                .or(in_delay.front())
+                .map(|e| e.1)
+                .unwrap_or(inputs)
         } else {
-            in_delay.clear();
             inputs
         };
         sim.set_inputs(&inputs);
@@ -381,23 +383,21 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
 
         // Outputs.
         let mut state = sim.state(exec);
-        if ctx.effects.latency > 0.0 {
-            out_delay.push_back(state);
-            while out_delay.len() > 1000
-                || out_delay
-                    .front()
-                    .is_some_and(|f| state.timestamp - f.timestamp > ctx.effects.latency + 1e-9)
-            {
-                out_delay.pop_front();
-            }
-            if let Some(f) = out_delay.front() {
-                let ts = state.timestamp;
-                state = *f;
-                // The timestamp says when the packet is sent.
-                state.timestamp = ts;
-            }
-        } else {
-            out_delay.clear();
+        if out_delay.len() >= HISTORY {
+            out_delay.pop_front();
+        }
+        out_delay.push_back(state);
+        if ctx.effects.latency > 0.0
+            && let Some(old) = out_delay
+                .iter()
+                .rev()
+                .find(|o| state.timestamp - o.timestamp >= ctx.effects.latency - 1e-9)
+                .or(out_delay.front())
+        {
+            let ts = state.timestamp;
+            state = *old;
+            // The timestamp says when the packet is sent.
+            state.timestamp = ts;
         }
         let stalled = ctx.effects.stall_until.is_some_and(|u| Instant::now() < u);
         if !stalled {

@@ -437,3 +437,25 @@ fn a_command_counts_only_when_its_sequence_number_changes() {
     assert_eq!(s.runtime_state(), runtime_state::STOPPED);
     assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::Idle as i32);
 }
+
+#[test]
+fn emergency_stop_powers_off_until_released_and_powered_on() {
+    use s2s_hil_sim::state::RobotMode;
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.set_mode(1);
+    pc.run(&mut s, 0.1);
+    s.emergency_stop();
+    assert_eq!(s.robot_mode(), RobotMode::PowerOff);
+    assert_eq!(s.state(0.0).safety_mode as i32, 7);
+    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert!(!s.power_on(), "power on refused during an e-stop");
+    assert!(s.release_emergency_stop());
+    assert!(!s.brake_release(), "still powered off");
+    assert!(s.power_on());
+    assert!(s.brake_release());
+    assert_eq!(s.robot_mode(), RobotMode::Running);
+    s.play().expect("plays again");
+    pc.run(&mut s, 0.1);
+    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+}

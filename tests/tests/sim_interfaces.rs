@@ -291,6 +291,19 @@ fn sim_servo_button_stop_and_watchdog_over_the_real_interfaces() {
     assert_eq!(sc::PROGRAM_STATE.get(&s), sc::ProgramState::Servoing as i32);
     assert_eq!(sc::ACCEPTED_SEQ.get(&s), 1);
 
+    // Added latency: a command's echo takes two latencies (in and out).
+    assert!(d.ask("sim latency 100").starts_with("RTDE latency 100 ms"));
+    std::thread::sleep(Duration::from_millis(300));
+    pc.set_mode(sc::Mode::Servo);
+    let t0 = Instant::now();
+    pc.wait_for("echo of seq 2", 5.0, |s| sc::ACCEPTED_SEQ.get(s) == 2);
+    let echo = t0.elapsed();
+    assert!(
+        echo >= Duration::from_millis(190),
+        "echo after {echo:?} with 2 × 100 ms latency"
+    );
+    assert!(d.ask("sim latency 0").starts_with("RTDE latency 0 ms"));
+
     // Press the button (placed by seed 5): DI 0 latches.
     let reply = d.ask("sim reset 5");
     let (bx, by) = {
@@ -493,6 +506,19 @@ fn lockstep_run(ticks: i32) -> Vec<[f64; 6]> {
         out.push(st.actual_q);
     }
     out
+}
+
+#[test]
+fn sim_time_scale_runs_faster_than_wall_time() {
+    let sim = spawn_sim(&["--task", "empty", "--time-scale", "10"], "127.0.0.1", 0);
+    let pc = Pc::connect(&sim);
+    let a = pc.state().timestamp;
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_millis(1000));
+    let b = pc.state().timestamp;
+    let k = (b - a) / t0.elapsed().as_secs_f64();
+    // Loose bounds: this checks the mode, not the machine's speed.
+    assert!(k > 2.0 && k < 11.0, "simulated/wall = {k}");
 }
 
 #[test]
