@@ -109,7 +109,8 @@ impl ManualClock {
             ns: AtomicU64::new(ns),
         }
     }
-    /// Sets the time (should not go backwards).
+    /// Sets the time. It may go backwards (a simulator resetting its time):
+    /// the streamers then restart their schedules from the new time.
     pub fn set_ns(&self, ns: u64) {
         self.ns.store(ns, Ordering::Release);
     }
@@ -912,15 +913,22 @@ fn stream_loop(inner: Arc<Inner>, conn: Arc<Conn>) {
             return;
         }
         // When is the next package due?
+        let now = clock.now_ns();
         let (started, next_due) = {
-            let w = lock(&conn.writer);
+            let mut w = lock(&conn.writer);
             if w.closed {
                 return;
+            }
+            for o in w.outputs.iter_mut() {
+                // The clock went back (a simulator reset its time): start
+                // the schedule again from now instead of going silent.
+                if o.next_due_ns > now.saturating_add(o.period_ns) {
+                    o.next_due_ns = now;
+                }
             }
             let due = w.outputs.iter().map(|o| o.next_due_ns).min();
             (w.started, due)
         };
-        let now = clock.now_ns();
         let wait = match (started, next_due) {
             (true, Some(due)) if due <= now => None,
             (true, Some(due)) => Some(

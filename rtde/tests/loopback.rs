@@ -463,3 +463,34 @@ fn each_client_streams_at_its_own_frequency_in_simulated_time() {
     // fast: due at 410 ms, now 500 ms -> 9 skipped; slow: due at 440 ms -> 1
     assert_eq!(s.stats().periods_skipped - skipped, 9 + 1);
 }
+
+#[test]
+fn streaming_survives_the_simulated_clock_going_back() {
+    let clock = Arc::new(ManualClock::new(5_000_000_000));
+    let cfg = ServerConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..Default::default()
+    };
+    let s = Server::bind(cfg, clock.clone()).unwrap();
+    let mut cc = config(&s);
+    cc.frequency = Some(100.0);
+    cc.data_timeout = None;
+    let client = Client::connect(cc).unwrap();
+    let mut st = RobotState::default();
+    let first = client
+        .wait_newer(0, &mut st, Duration::from_secs(2))
+        .unwrap()
+        .seq;
+    // the simulator resets its time to 0 and steps on
+    for k in 0..=30u64 {
+        s.step(&clock, k * 1_000_000, |st| st.timestamp = k as f64 * 1e-3);
+        if k % 10 == 0 {
+            let want = first + 1 + k / 10;
+            wait_until("after reset", Duration::from_secs(2), || {
+                client.packets() >= want
+            });
+        }
+    }
+    client.latest(&mut st).unwrap();
+    assert!((st.timestamp - 0.03).abs() < 1e-9, "{}", st.timestamp);
+}
