@@ -54,15 +54,19 @@ fn bench_step() {
         let t0 = Instant::now();
         for k in 0..n {
             regs.int[24] = k as i32;
-            // Servo in a slow circle so IK and contacts are exercised.
+            // Servo in a slow circle (radius 4 cm, inside the reachable
+            // workspace) so IK and the servo are exercised.
             let a = k as f64 * 0.002;
-            regs.double[24] = pose[0] + 0.05 * a.cos();
-            regs.double[25] = pose[1] + 0.05 * a.sin();
+            regs.double[24] = pose[0] + 0.04 * a.cos();
+            regs.double[25] = pose[1] + 0.04 * a.sin();
             sim.set_inputs(&regs);
             let s = Instant::now();
             sim.step();
             std::hint::black_box(sim.state(0.0));
             dts.push(s.elapsed().as_secs_f64() * 1e6);
+        }
+        if let Some(c) = sim.stop_cause() {
+            println!("  ({task:?}: protective stop during the run: {c})");
         }
         let wall = t0.elapsed().as_secs_f64();
         let mean = dts.iter().sum::<f64>() / n as f64;

@@ -127,8 +127,16 @@ pub enum IkError {
     JointLimit(usize),
 }
 
+/// Position residual (m) below which an IK solution is accepted.
+pub const IK_POS_TOL: f64 = 1e-4;
+/// Rotation residual (rad) below which an IK solution is accepted.
+pub const IK_ROT_TOL: f64 = 1e-3;
+
 /// Damped least squares IK for the TCP pose, seeded at `q_near` (the
-/// solution stays on the seed's branch). Tolerances: 1e-6 m / 1e-6 rad.
+/// solution stays on the seed's branch). Iterates to 1e-7 m / 1e-7 rad (at
+/// most 200 iterations); near a singularity convergence slows, so a solution
+/// within [`IK_POS_TOL`] / [`IK_ROT_TOL`] is accepted, anything worse is
+/// [`IkError::Unreachable`].
 pub fn ik(
     target: &Isometry3<f64>,
     q_near: &[f64; 6],
@@ -142,7 +150,7 @@ pub fn ik(
     }
     let mut q = Vector6::from_column_slice(q_near);
     let mut err = Vector6::zeros();
-    for _ in 0..100 {
+    for _ in 0..200 {
         let qa: [f64; 6] = q.into();
         err = pose_error(target, &fk_tcp(&qa, tcp_length));
         if err.fixed_rows::<3>(0).norm() < 1e-7 && err.fixed_rows::<3>(3).norm() < 1e-7 {
@@ -165,7 +173,7 @@ pub fn ik(
     }
     let pos_err = err.fixed_rows::<3>(0).norm();
     let rot_err = err.fixed_rows::<3>(3).norm();
-    if pos_err > 1e-6 || rot_err > 1e-6 {
+    if pos_err > IK_POS_TOL || rot_err > IK_ROT_TOL {
         return Err(IkError::Unreachable { pos_err, rot_err });
     }
     let out: [f64; 6] = q.into();

@@ -206,7 +206,13 @@ fn pushing_into_the_table_raises_a_protective_stop() {
     pc.regs.double[reg::IN_TRACK_MAX] = 0.2;
     pc.set_mode(1);
     pc.set_target([-0.30, -0.10, -0.10]);
-    pc.run(&mut s, 4.0);
+    let mut max_fz: f64 = 0.0;
+    for _ in 0..2000 {
+        pc.run(&mut s, 0.002);
+        max_fz = max_fz.max(s.state(0.0).actual_tcp_force[2]);
+    }
+    // The table pushes the robot up: the external wrench on the TCP is +z.
+    assert!(max_fz > 150.0, "max external Fz {max_fz}");
     assert_eq!(s.safety_mode(), SafetyMode::ProtectiveStop);
     assert!(
         matches!(s.stop_cause(), Some(StopCause::Force(_))),
