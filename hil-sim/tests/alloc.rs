@@ -44,7 +44,7 @@ fn the_servo_cycle_does_not_allocate() {
         .unwrap();
     regs.int[reg::IN_MODE] = 1;
     regs.int[reg::IN_SEQ] = 1;
-    let mut run = |sim: &mut Sim, regs: &mut Registers, n: usize| {
+    let run = |sim: &mut Sim, regs: &mut Registers, n: usize| {
         for k in 0..n {
             regs.int[reg::IN_HEARTBEAT] += 1;
             // Inside the reachable workspace: x −0.32 … −0.24, z 0.20 … 0.25.
