@@ -416,6 +416,21 @@ fn sim_gripper_socket_and_malformed_traffic() {
     assert!(closed, "malformed RTDE connection stays open");
     let mut d = dashboard(&sim);
     assert_eq!(d.ask("robotmode"), "Robotmode: RUNNING");
+    // Malformed dashboard and script traffic closes only that connection.
+    let mut bad = dashboard(&sim);
+    bad.w.write_all(b"robot\xffmode\n").unwrap();
+    let mut rest = String::new();
+    let _ = bad.r.read_to_string(&mut rest);
+    assert!(rest.is_empty(), "{rest}");
+    let mut sc_bad = TcpStream::connect(sim.script).unwrap();
+    sc_bad
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    sc_bad.write_all(b"# s2s-servo v1\n\xff\xfe").unwrap();
+    let mut buf = Vec::new();
+    let _ = sc_bad.read_to_end(&mut buf);
+    assert!(buf.is_empty(), "{}", String::from_utf8_lossy(&buf));
+    assert_eq!(d.ask("programState"), "STOPPED <unnamed>");
     // Sim-only: stall RTDE, drop connections.
     let pc = Pc::connect(&sim);
     let _ = pc.state();
