@@ -146,6 +146,13 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             }
             ClockMode::Robot => {
                 self.robot.read(&mut self.snap);
+                if self.sched.is_none() && self.robot_now_ns() == 0 {
+                    // No state yet: anchor the schedule on the first real
+                    // robot time, not on 0.
+                    self.robot
+                        .wait_robot_time(1e-9, self.p.robot_clock_timeout_ns);
+                    self.robot.read(&mut self.snap);
+                }
                 let start = self.robot_now_ns();
                 let period = self.p.period_ns;
                 let s = *self

@@ -59,6 +59,10 @@ max_steps = 0
 "#;
 
 fn spawn_stack(test: &str) -> Stack {
+    spawn_stack_with(test, &["--lockstep", "--lockstep-rate", "7.5"], CONFIG)
+}
+
+fn spawn_stack_with(test: &str, sim_args: &[&str], config: &str) -> Stack {
     let ns = unique_namespace(test);
     let dir = std::env::temp_dir().join(format!(
         "s2s-ctl-test-{test}-{}-{}",
@@ -81,15 +85,22 @@ fn spawn_stack(test: &str) -> Stack {
     ])
     .arg("--out-dir")
     .arg(&dir)
-    .args(["--no-snapshots", "--lockstep", "--lockstep-rate", "7.5"])
+    .arg("--no-snapshots")
+    .args(sim_args)
     .stdout(Stdio::piped())
     .stderr(Stdio::null());
     let mut sim = ChildGuard::spawn("s2s-hil-sim", &mut cmd).expect("spawn s2s-hil-sim");
     let mut line = String::new();
-    BufReader::new(sim.child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .expect("ready line");
+    let mut sim_out = BufReader::new(sim.child.stdout.take().unwrap());
+    sim_out.read_line(&mut line).expect("ready line");
     assert!(line.starts_with("s2s-hil-sim ready"), "{line}");
+    // Keep reading its stdout: a closed pipe would kill it at its next line.
+    std::thread::spawn(move || {
+        let mut l = String::new();
+        while sim_out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
+            l.clear();
+        }
+    });
     let (rtde, script, dashboard) = (
         addr_field(&line, "rtde"),
         addr_field(&line, "script"),
@@ -97,7 +108,7 @@ fn spawn_stack(test: &str) -> Stack {
     );
 
     let cfg_path = dir.join("controller.toml");
-    std::fs::write(&cfg_path, CONFIG).unwrap();
+    std::fs::write(&cfg_path, config).unwrap();
     let log = std::fs::File::create(dir.join("controller.log")).unwrap();
     let mut cmd = Command::new(bin("s2s-controller"));
     cmd.arg("run")
@@ -357,4 +368,34 @@ fn controller_protective_stop_stops_until_ctl_clear_fault_and_reset_goes_home() 
 fn libc_kill(pid: i32) {
     // No libc dependency in the tests crate: use the kill binary.
     let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+}
+
+#[test]
+fn controller_follows_robot_time_in_accelerated_simulation() {
+    // --time-scale 4: ticks on the robot's timestamp, timeouts scaled.
+    let config = CONFIG
+        .replace(
+            "clock = \"lockstep\"",
+            "clock = \"robot\"\ntime_scale = 4.0",
+        )
+        .replace("stale_after = 2.0", "stale_after = 0.5");
+    let mut st = spawn_stack_with("scaled", &["--time-scale", "4"], &config);
+    let (_, first) = st.wait_until("controller healthy", 60.0, |s, _| {
+        state(s) == ControllerState::Hold
+    });
+    let p = first.measured_xyz;
+    let goal = [p[0] + 0.03, p[1], p[2] - 0.03];
+    let _learner = st.learner(&["--goal", &format!("{},{},{}", goal[0], goal[1], goal[2])]);
+    let (s, r) = st.wait_until("arm at the commanded point", 120.0, |_, r| {
+        dist(r.measured_xyz, goal) < 0.003
+    });
+    assert_eq!(s.faults, 0, "no false faults from wall-clock timing");
+    // Deadlines are on the robot-time grid of the period.
+    let period = (1e9 / 7.5) as u64;
+    let (_, r2) = st.ticks_later(5, 60.0);
+    let k = (r2.deadline_ns - r.deadline_ns) as f64 / period as f64;
+    assert!(
+        (k - k.round()).abs() < 1e-3,
+        "deadlines off the robot-time grid: {k}"
+    );
 }
