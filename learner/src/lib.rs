@@ -58,6 +58,7 @@
 pub mod augment;
 pub mod bspline;
 pub mod camera;
+pub mod collect;
 pub mod dataset;
 pub mod error;
 pub mod eval;

@@ -173,6 +173,8 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Demo collection: execute generated trajectories through the controller and record them.
+    Collect(s2s_learner::collect::CollectArgs),
     /// Export the generator as TorchScript (inputs a, b [1,3,64,64], eps [m,64]).
     Export {
         /// Model folder.
@@ -377,6 +379,7 @@ fn main() -> anyhow::Result<()> {
             file.save(&out)?;
             println!("wrote {} trajectories to {}", m, out.display());
         }
+        Cmd::Collect(a) => s2s_learner::collect::main(a)?,
         Cmd::Export { model, out } => {
             let (mut vs, g) = Generator::load(&model)?;
             g.export_torchscript(&mut vs, &out)?;
