@@ -138,6 +138,83 @@ pub fn project(cam: &CameraCalibration, p: [f64; 3]) -> Option<(f64, f64)> {
     (z > 1e-6).then(|| (cam.fx * x / z + cam.cx, cam.fy * y / z + cam.cy))
 }
 
+/// What a render needs of the simulation state (copied off the physics
+/// thread).
+#[derive(Debug, Clone, Default)]
+pub struct SceneState {
+    /// Joint positions.
+    pub qpos: Vec<f64>,
+    /// Mocap body positions.
+    pub mocap_pos: Vec<[f64; 3]>,
+    /// Mocap body orientations.
+    pub mocap_quat: Vec<[f64; 4]>,
+}
+
+impl SceneState {
+    /// Copies the state of `sim`.
+    pub fn of(sim: &Sim) -> Self {
+        Self {
+            qpos: sim.data().qpos().to_vec(),
+            mocap_pos: sim.data().mocap_pos().to_vec(),
+            mocap_quat: sim.data().mocap_quat().to_vec(),
+        }
+    }
+}
+
+/// Renders snapshots on a thread of its own (the EGL context lives there),
+/// so a snapshot never stalls the 2 ms physics cycle.
+pub struct SnapshotThread {
+    tx: std::sync::mpsc::Sender<(SceneState, PathBuf)>,
+}
+
+impl SnapshotThread {
+    /// Starts the thread and its renderer; `Err` (with why) where EGL does
+    /// not work.
+    pub fn start(model: Arc<MjModel>) -> Result<Self, String> {
+        let (tx, rx) = std::sync::mpsc::channel::<(SceneState, PathBuf)>();
+        let (ok_tx, ok_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+        std::thread::Builder::new()
+            .name("snapshots".into())
+            .spawn(move || {
+                let mut snap = match Snapshotter::new(&model) {
+                    Ok(s) => {
+                        let _ = ok_tx.send(Ok(()));
+                        s
+                    }
+                    Err(e) => {
+                        let _ = ok_tx.send(Err(e));
+                        return;
+                    }
+                };
+                while let Ok((mut state, mut dir)) = rx.recv() {
+                    // Only the newest request matters.
+                    while let Ok(newer) = rx.try_recv() {
+                        (state, dir) = newer;
+                    }
+                    match snap.save_views_of(&state, &dir) {
+                        Ok(p) => tracing::info!(paths = ?p, "wrote snapshots"),
+                        Err(e) => tracing::warn!("snapshot failed: {e}"),
+                    }
+                }
+            })
+            .map_err(|e| e.to_string())?;
+        ok_rx
+            .recv()
+            .map_err(|_| "the snapshot thread ended".to_string())??;
+        Ok(Self { tx })
+    }
+
+    /// Queues snapshots of the sketch views of `sim` into `dir`; returns
+    /// the paths the PNGs will have (each replaced atomically).
+    pub fn request(&self, sim: &Sim, dir: &Path) -> Vec<PathBuf> {
+        let _ = self.tx.send((SceneState::of(sim), dir.to_path_buf()));
+        FIXED_CAMERAS
+            .iter()
+            .map(|c| dir.join(format!("{}.png", c.name)))
+            .collect()
+    }
+}
+
 #[cfg(feature = "render")]
 mod render {
     use super::*;
@@ -178,19 +255,27 @@ mod render {
 
         /// Renders camera `name` of the sim's current state; RGB rows top-down.
         pub fn render(&mut self, sim: &Sim, name: &str) -> Result<Vec<u8>, String> {
+            self.render_state(&SceneState::of(sim), name)
+        }
+
+        /// Renders camera `name` of a copied state; RGB rows top-down.
+        pub fn render_state(&mut self, st: &SceneState, name: &str) -> Result<Vec<u8>, String> {
+            let model = self.data.model();
             let id = self
                 .cams
                 .iter()
                 .find(|(n, _)| n == name)
                 .map(|c| c.1)
-                .or_else(|| sim.model().name_to_id(MjtObjBase::mjOBJ_CAMERA, name))
+                .or_else(|| model.name_to_id(MjtObjBase::mjOBJ_CAMERA, name))
                 .ok_or_else(|| format!("no camera {name:?}"))?;
-            self.data.qpos_mut().copy_from_slice(sim.data().qpos());
-            let nm = self.data.mocap_pos().len();
-            for i in 0..nm {
-                self.data.mocap_pos_mut()[i] = sim.data().mocap_pos()[i];
-                self.data.mocap_quat_mut()[i] = sim.data().mocap_quat()[i];
+            if st.qpos.len() != self.data.qpos().len()
+                || st.mocap_pos.len() != self.data.mocap_pos().len()
+            {
+                return Err("state does not match the model".into());
             }
+            self.data.qpos_mut().copy_from_slice(&st.qpos);
+            self.data.mocap_pos_mut().copy_from_slice(&st.mocap_pos);
+            self.data.mocap_quat_mut().copy_from_slice(&st.mocap_quat);
             self.data.forward();
             self.renderer.set_camera(MjvCamera::new_fixed(id));
             self.renderer
@@ -205,12 +290,25 @@ mod render {
 
         /// Renders both sketch views into `dir/<name>.png`.
         pub fn save_views(&mut self, sim: &Sim, dir: &Path) -> Result<Vec<PathBuf>, String> {
+            self.save_views_of(&SceneState::of(sim), dir)
+        }
+
+        /// Renders both sketch views of a copied state into `dir/<name>.png`
+        /// (written to a temporary name, then renamed: readers never see a
+        /// partial file).
+        pub fn save_views_of(
+            &mut self,
+            st: &SceneState,
+            dir: &Path,
+        ) -> Result<Vec<PathBuf>, String> {
             let mut paths = Vec::new();
             let names: Vec<String> = self.cams.iter().map(|c| c.0.clone()).collect();
             for name in names {
-                let rgb = self.render(sim, &name)?;
+                let rgb = self.render_state(st, &name)?;
                 let path = dir.join(format!("{name}.png"));
-                write_png(&path, &rgb)?;
+                let tmp = dir.join(format!(".{name}.png.tmp"));
+                write_png(&tmp, &rgb)?;
+                std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))?;
                 paths.push(path);
             }
             Ok(paths)
@@ -246,6 +344,10 @@ impl Snapshotter {
     }
     /// Never called.
     pub fn save_views(&mut self, _sim: &Sim, _dir: &Path) -> Result<Vec<PathBuf>, String> {
+        Err("built without the `render` feature".into())
+    }
+    /// Never called.
+    pub fn save_views_of(&mut self, _st: &SceneState, _dir: &Path) -> Result<Vec<PathBuf>, String> {
         Err("built without the `render` feature".into())
     }
 }

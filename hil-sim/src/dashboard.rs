@@ -137,10 +137,8 @@ fn execute_sim(sim: &mut Sim, ctx: &mut Ctx<'_>, args: &[&str]) -> String {
             }
             let seed = sim.reset_scene(num(1));
             let [x, y] = sim.scene().main_xy;
-            if let Some(s) = ctx.snapshotter.as_mut()
-                && let Err(e) = s.save_views(sim, ctx.out_dir)
-            {
-                tracing::warn!("snapshot failed: {e}");
+            if let Some(s) = ctx.snapshotter.as_ref() {
+                s.request(sim, ctx.out_dir);
             }
             format!("Scene reset: seed {seed}, object at ({x:.4}, {y:.4})")
         }
@@ -183,17 +181,15 @@ fn execute_sim(sim: &mut Sim, ctx: &mut Ctx<'_>, args: &[&str]) -> String {
             ctx.shared.drop_generation.fetch_add(1, Ordering::SeqCst);
             format!("Dropped {n} RTDE clients and every script/gripper/dashboard connection")
         }
-        Some("snapshot") => match ctx.snapshotter.as_mut() {
-            Some(s) => match s.save_views(sim, ctx.out_dir) {
-                Ok(p) => format!(
-                    "Snapshots: {}",
-                    p.iter()
-                        .map(|p| p.display().to_string())
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                ),
-                Err(e) => format!("sim: snapshot failed: {e}"),
-            },
+        Some("snapshot") => match ctx.snapshotter.as_ref() {
+            Some(s) => format!(
+                "Snapshots requested: {}",
+                s.request(sim, ctx.out_dir)
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            ),
             None => "sim: snapshots are off (no EGL offscreen rendering)".into(),
         },
         Some("success") => sim.success().to_string(),

@@ -213,7 +213,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     camera::write_calibration(&sim, &calib_path)?;
     tracing::info!(path = %calib_path.display(), "wrote camera calibration");
     let mut snapshotter = if cfg.snapshots {
-        match camera::Snapshotter::new(sim.model()) {
+        match camera::SnapshotThread::start(sim.model().clone()) {
             Ok(s) => Some(s),
             Err(e) => {
                 tracing::warn!("snapshots are OFF: offscreen rendering (EGL) is unavailable: {e}");
@@ -224,13 +224,9 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         tracing::info!("snapshots are off (--no-snapshots)");
         None
     };
-    if let Some(s) = &mut snapshotter {
-        match s.save_views(&sim, &cfg.out_dir) {
-            Ok(paths) => tracing::info!(?paths, "wrote snapshots"),
-            Err(e) => tracing::warn!("snapshot failed: {e}"),
-        }
+    if let Some(s) = &snapshotter {
+        s.request(&sim, &cfg.out_dir);
     }
-
     // Before any thread is spawned, so the RTDE streamers inherit it.
     if cfg.rt_priority > 0 {
         if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
@@ -497,8 +493,8 @@ pub struct Ctx<'a> {
     pub shared: &'a Arc<Shared>,
     /// Sim-only network effects.
     pub effects: &'a mut NetEffects,
-    /// The renderer, if EGL works.
-    pub snapshotter: &'a mut Option<camera::Snapshotter>,
+    /// The snapshot thread, if EGL works.
+    pub snapshotter: &'a mut Option<camera::SnapshotThread>,
     /// Output folder.
     pub out_dir: &'a PathBuf,
     /// Lockstep mode.
