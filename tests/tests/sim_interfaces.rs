@@ -628,3 +628,42 @@ r.disconnect()
         assert!((q[k] - ours.actual_q[k]).abs() < 1e-4);
     }
 }
+
+#[test]
+fn sim_without_egl_runs_and_says_snapshots_are_off() {
+    let dir = std::env::temp_dir().join(format!("s2s-sim-noegl-{}", std::process::id()));
+    let mut cmd = Command::new(bin("s2s-hil-sim"));
+    cmd.args([
+        "--rtde-port",
+        "0",
+        "--script-port",
+        "0",
+        "--dashboard-port",
+        "0",
+    ])
+    .args([
+        "--gripper-port",
+        "0",
+        "--duration",
+        "0.5",
+        "--time-scale",
+        "5",
+    ])
+    .arg("--out-dir")
+    .arg(&dir)
+    // glvnd's libEGL without a vendor library: no EGL display.
+    .env(
+        "__EGL_VENDOR_LIBRARY_FILENAMES",
+        "/nonexistent/egl_vendor.json",
+    )
+    .env("RUST_LOG", "warn");
+    let out = cmd.output().expect("run s2s-hil-sim");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.starts_with("s2s-hil-sim ready"), "{stdout}");
+    assert!(stderr.contains("snapshots are OFF"), "{stderr}");
+    assert!(dir.join("calibration.json").is_file());
+    assert!(!dir.join("view0.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
