@@ -1,12 +1,179 @@
 #!/usr/bin/env bash
-# The main job: the Sketch-to-Skill pipeline on the simulator. Run through
-# `./dev demo`, which installs and builds first. Kept current as the
-# pipeline's parts land; it runs what exists today and says what does not.
+# The main job: the Sketch-to-Skill pipeline on the simulator, with the real
+# processes (s2s-hil-sim --lockstep, s2s-controller, s2s-learner) talking RTDE
+# over loopback TCP and iceoryx2 shared memory. Run through `./dev demo`,
+# which installs and builds first. Runs what exists today and says what does not.
+#
+# Knobs (environment):
+#   S2S_RUN_DIR        run folder (default runs/demo; wiped at the start)
+#   S2S_DEMO_SEED      scene seed of the button (default 7)
+#   S2S_DEMO_SAMPLES   random trajectories in the generator's dataset (default 800)
+#   S2S_DEMO_EPOCHS    generator training epochs (default 8)
+#   S2S_DEMO_M         trajectories generated for the sketch = demos (default 3)
+#   S2S_DEMO_THREADS   libtorch threads (default 2)
+#   S2S_DEMO_MODEL     an already trained model folder: skip the training
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=target/debug
+root=$(pwd)
+bin=$root/target/debug
 out=${S2S_RUN_DIR:-runs/demo}
+seed=${S2S_DEMO_SEED:-7}
+samples=${S2S_DEMO_SAMPLES:-800}
+epochs=${S2S_DEMO_EPOCHS:-8}
+m=${S2S_DEMO_M:-3}
+threads=${S2S_DEMO_THREADS:-2}
+task=button-press
+press_z=0.025 # TCP height that presses the cap (cap top 0.03 m, TCP 1 cm above the finger tips)
+
+t_start=$(date +%s)
+say() { printf '\033[1m[demo %4ss]\033[0m %s\n' "$(($(date +%s) - t_start))" "$*"; }
+die() { say "FAILED: $*"; exit 1; }
+
+rm -rf "$out"
 mkdir -p "$out"
-echo "[demo] run folder: $out"
-echo "[demo] 1/1 learner: libtorch check"
-"$bin/s2s-learner" info
+out=$(cd "$out" && pwd)
+ns="s2s-demo-$$-$(date +%s)"
+sim_pid=""
+ctl_pid=""
+
+stop_child() { # pid name
+  local pid=$1 name=$2
+  [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null || return 0
+  kill -TERM "$pid" 2>/dev/null || true
+  for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  if kill -0 "$pid" 2>/dev/null; then
+    say "$name did not stop on SIGTERM; SIGKILL"
+    kill -KILL "$pid" 2>/dev/null || true
+  fi
+  wait "$pid" 2>/dev/null || true
+}
+cleanup() {
+  local rc=$?
+  trap - EXIT INT TERM
+  # The controller first: it commands hold before it exits.
+  stop_child "$ctl_pid" s2s-controller
+  stop_child "$sim_pid" s2s-hil-sim
+  [ $rc -ne 0 ] && say "stopped (exit $rc); logs in $out"
+  exit $rc
+}
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+
+# One dashboard request: prints the reply line.
+dash() {
+  local reply greeting
+  exec 3<>"/dev/tcp/127.0.0.1/$dash_port" || return 1
+  read -r -t 10 greeting <&3 || { exec 3>&-; return 1; }
+  printf '%s\n' "$1" >&3
+  read -r -t 30 reply <&3 || { exec 3>&-; return 1; }
+  exec 3>&-
+  printf '%s\n' "$reply"
+}
+ctl() { "$bin/s2s-controller" ctl --namespace "$ns" --timeout 10 "$@"; }
+# The controller's status text (empty when it does not answer); read whole,
+# never through `grep -q`, which would close the pipe under ctl.
+ctl_status() { ctl status 2>/dev/null || true; }
+
+say "run folder: $out"
+
+# ---- 1. simulator -------------------------------------------------------
+say "1/8 simulator: s2s-hil-sim --lockstep --task $task --seed $seed"
+"$bin/s2s-hil-sim" --lockstep --task "$task" --seed "$seed" \
+  --rtde-port 0 --script-port 0 --dashboard-port 0 --gripper-port 0 \
+  --out-dir "$out/sim" >"$out/sim.stdout" 2>"$out/sim.log" &
+sim_pid=$!
+for _ in $(seq 600); do
+  grep -q '^s2s-hil-sim ready' "$out/sim.stdout" 2>/dev/null && break
+  kill -0 "$sim_pid" 2>/dev/null || die "the simulator exited: $(tail -5 "$out/sim.log")"
+  sleep 0.1
+done
+ready=$(grep '^s2s-hil-sim ready' "$out/sim.stdout") || die "no ready line from the simulator in 60 s"
+port_of() { sed -E "s/.* $1=[^ ]*:([0-9]+).*/\1/" <<<"$ready"; }
+rtde_port=$(port_of rtde); script_port=$(port_of script); dash_port=$(port_of dashboard)
+say "    ports: rtde $rtde_port, script $script_port, dashboard $dash_port; calibration $out/sim/calibration.json"
+
+# ---- 2. controller ------------------------------------------------------
+# The controller's own sim config, with a unique namespace, and a scene
+# reset that re-places the button at the sketched seed (every demo is for
+# the scene the person drew on).
+sed -e "s|^namespace = .*|namespace = \"$ns\"|" \
+  -e "s|^scene_reset_command = .*|scene_reset_command = \"sim reset $seed\"|" \
+  controller/config/sim.toml >"$out/controller.toml"
+grep -q "sim reset $seed" "$out/controller.toml" || die "could not set scene_reset_command in the demo config"
+say "2/8 controller: s2s-controller run --config $out/controller.toml (namespace $ns)"
+"$bin/s2s-controller" run --config "$out/controller.toml" \
+  --ports "$rtde_port" "$script_port" "$dash_port" >"$out/controller.stdout" 2>"$out/controller.log" &
+ctl_pid=$!
+healthy=""
+for _ in $(seq 60); do
+  kill -0 "$ctl_pid" 2>/dev/null || die "the controller exited: $(tail -5 "$out/controller.log")"
+  if grep -Eq 'state: +Some\((Hold|Servo)\)' <<<"$(ctl_status)"; then healthy=1; break; fi
+  sleep 1
+done
+[ -n "$healthy" ] || die "the controller is not healthy after 60 s: $(tail -5 "$out/controller.log")"
+ctl reset >/dev/null || die "ctl reset failed"
+for _ in $(seq 120); do
+  grep -Eq 'state: +Some\(Hold\)' <<<"$(ctl_status)" && grep -Eq 'episode: +2 ' <<<"$(ctl_status)" && break
+  sleep 0.5
+done
+grep -Eq 'state: +Some\(Hold\)' <<<"$(ctl_status)" || die "the arm did not reach home: $(ctl_status | head -3)"
+say "    controller healthy, arm at home"
+
+# ---- 3. "the person draws" ---------------------------------------------
+scene=$(dash "sim reset $seed") || die "dashboard: sim reset"
+status=$(dash "sim status") || die "dashboard: sim status"
+button=$(sed -E 's/.*object at \(([-0-9.]+), ([-0-9.]+)\).*/\1,\2/' <<<"$scene")
+home=$(sed -E 's/.*tcp=\[([-0-9.]+),([-0-9.]+),([-0-9.]+)\].*/\1,\2,\3/' <<<"$status")
+[[ $button =~ ^[-0-9.]+,[-0-9.]+$ ]] || die "no button position in: $scene"
+[[ $home =~ ^[-0-9.]+,[-0-9.]+,[-0-9.]+$ ]] || die "no TCP in: $status"
+say "3/8 sketch: nobody draws in a demo; scripted path from the home TCP ($home) down onto the button ($button, seed $seed)"
+"$bin/s2s-learner" collect sketch --calibration "$out/sim/calibration.json" \
+  --start="$home" --end="$button,$press_z" --out "$out/sketch.json" --path-out "$out/sketch-path.json" \
+  --snapshots "$out/sim" --overlay-dir "$out" | sed 's/^/    /'
+
+# ---- 4. generator: dataset, training, generation ------------------------
+if [ -n "${S2S_DEMO_MODEL:-}" ]; then
+  model=$S2S_DEMO_MODEL
+  say "4/8 generator: using the trained model $model (S2S_DEMO_MODEL)"
+else
+  say "4/8 generator: dataset of $samples random trajectories on the sim's calibration, $epochs epochs (S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)"
+  # A box around the arm's home and the button's region, down to the press
+  # height. build-dataset's --box-min cannot take negative values today
+  # (clap: "3 values required"); then the default box (z >= 0.05 m) is used
+  # and the generated paths stop above the press height.
+  ds_args=(--out "$out/dataset" --calibration "$out/sim/calibration.json" --n "$samples" --seed "$seed")
+  if ! "$bin/s2s-learner" build-dataset "${ds_args[@]}" --box-min=-0.42,-0.26,0.02 --box-max=-0.16,0.06,0.22 \
+    >"$out/dataset.log" 2>&1; then
+    say "    build-dataset refused the demo box ($(head -1 "$out/dataset.log")); using its default box"
+    "$bin/s2s-learner" build-dataset "${ds_args[@]}" >"$out/dataset.log" 2>&1 || die "build-dataset: $(tail -3 "$out/dataset.log")"
+  fi
+  sed 's/^/    /' "$out/dataset.log"
+  "$bin/s2s-learner" --threads "$threads" train --out "$out/train" --dataset "$out/dataset" \
+    --epochs "$epochs" --batch 32 --quiet | sed 's/^/    /'
+  model=$out/train/model
+fi
+"$bin/s2s-learner" --threads "$threads" generate --model "$model" --calibration "$out/sim/calibration.json" \
+  --sketch "$out/sketch.json" --m "$m" --include-mean --seed "$seed" --out "$out/generated.json" | sed 's/^/    /'
+
+# ---- 5. demo collection -------------------------------------------------
+say "5/8 demo collection: s2s-learner collect run ($m generated trajectories, open loop, through the controller)"
+"$bin/s2s-learner" collect run --namespace "$ns" --trajectories "$out/generated.json" \
+  --out "$out/demos" --gripper 0 2>"$out/collect.log" | sed 's/^/    /' \
+  || die "collection failed: $(tail -3 "$out/collect.log")"
+
+# ---- 6. summary + plot --------------------------------------------------
+say "6/8 summary (errors against the scripted sketch path)"
+"$bin/s2s-learner" collect report --dir "$out/demos" --reference "$out/sketch-path.json" \
+  --plot "$out/trajectories.png" --out "$out/report.json" | sed 's/^/    /'
+
+# ---- 7. what is not built yet -------------------------------------------
+say "7/8 behaviour cloning on the demos: not built yet"
+say "    IBRL (RL with the BC policy as the imitation reference): not built yet"
+
+# ---- 8. shut down -------------------------------------------------------
+say "8/8 shutting down controller and simulator"
+stop_child "$ctl_pid" s2s-controller; ctl_pid=""
+stop_child "$sim_pid" s2s-hil-sim; sim_pid=""
+say "done in $(($(date +%s) - t_start)) s; run folder $out:"
+(cd "$out" && find . -maxdepth 2 -type f ! -path './dataset/*' ! -path './train/ckpt-*' | sort | sed 's|^\./|    |')

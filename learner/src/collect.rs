@@ -167,22 +167,12 @@ pub struct SketchArgs {
     /// calibration.json of the cameras.
     #[arg(long)]
     pub calibration: PathBuf,
-    /// Start of the path (the TCP at home), x,y,z m.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        num_args = 3,
-        allow_negative_numbers = true
-    )]
-    pub start: Vec<f64>,
-    /// Press point (end of the path), x,y,z m.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        num_args = 3,
-        allow_negative_numbers = true
-    )]
-    pub end: Vec<f64>,
+    /// Start of the path (the TCP at home), `x,y,z` m.
+    #[arg(long, allow_hyphen_values = true)]
+    pub start: String,
+    /// Press point (end of the path), `x,y,z` m.
+    #[arg(long, allow_hyphen_values = true)]
+    pub end: String,
     /// Height above the press point the path comes down from, m.
     #[arg(long, default_value_t = 0.08)]
     pub approach: f64,
@@ -1321,10 +1311,15 @@ pub fn overlay(rgb: &mut [u8], w: usize, h: usize, pts: &[[f64; 2]]) {
     }
 }
 
-fn vec3(v: &[f64], what: &str) -> Result<[f64; 3]> {
-    match v {
-        [x, y, z] if v.iter().all(|x| x.is_finite()) => Ok([*x, *y, *z]),
-        _ => Err(CollectError::Invalid(format!("{what}: need x,y,z"))),
+fn vec3(v: &str, what: &str) -> Result<[f64; 3]> {
+    let p: Vec<f64> = v
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| CollectError::Invalid(format!("{what} {v:?}: {e}")))?;
+    match p[..] {
+        [x, y, z] if p.iter().all(|x| x.is_finite()) => Ok([x, y, z]),
+        _ => Err(CollectError::Invalid(format!("{what} {v:?}: need x,y,z"))),
     }
 }
 
