@@ -54,6 +54,7 @@ fn main() {
     }
     set_log_level_from_env_or(LogLevel::Warn);
     let dir = std::env::temp_dir().join(format!("s2s-bench-lockstep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
     let mut sim = Command::new(bin("s2s-hil-sim"))
         .args([
             "--lockstep",
@@ -76,9 +77,15 @@ fn main() {
         .spawn()
         .unwrap();
     let mut line = String::new();
-    BufReader::new(sim.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
+    let mut sim_out = BufReader::new(sim.stdout.take().unwrap());
+    sim_out.read_line(&mut line).unwrap();
+    // Keep reading: a closed pipe would kill the simulator at its next line.
+    std::thread::spawn(move || {
+        let mut l = String::new();
+        while sim_out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
+            l.clear();
+        }
+    });
     let _sim = Kill(sim);
     let ns = format!("s2s-bench-lockstep-{}", std::process::id());
     let cfg_path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
@@ -92,7 +99,7 @@ fn main() {
             field(&line, "script").port().to_string(),
             field(&line, "dashboard").port().to_string(),
         ])
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("controller.log")).unwrap())
         .spawn()
         .unwrap();
     let _ctl = Kill(ctl);
@@ -146,6 +153,14 @@ fn main() {
         last = s;
     }
     let wall = t0.elapsed().as_secs_f64();
+    if last.faults > first.faults {
+        println!(
+            "FAULT during the run: {:?} (state {}); see {}",
+            last.faults(),
+            last.state,
+            dir.join("controller.log").display()
+        );
+    }
     let ticks = last.ticks - first.ticks;
     let sim_s = ticks as f64 / first.rate_hz;
     println!(
