@@ -152,7 +152,7 @@ pub fn time_generation(g: &Generator, ds: &Dataset, i: usize, reps: usize) -> Ti
 
 /// Full evaluation on samples `idx`.
 pub fn evaluate(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64) -> EvalReport {
-    let kl = 1e-4;
+    let kl = train::LossWeights::plain(1e-4);
     let synthetic = train::evaluate_dataset(g, ds, idx, kl);
     let (a, b) = hand_drawn_tensors(ds, idx, seed);
     let (_, _, gt) = train::batch_tensors(ds, idx);

@@ -118,6 +118,10 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Learning-rate schedule: linear warm-up steps, then (with --cosine)
+        /// cosine decay to lr·--lr-min-frac; the authors' extra loss weights.
+        #[command(flatten)]
+        sched: Sched,
     },
     /// Evaluate a model: synthetic and hand-drawn-like errors, timing; JSON report.
     Evaluate {
@@ -184,6 +188,28 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct Sched {
+    /// Linear learning-rate warm-up steps.
+    #[arg(long, default_value_t = 0)]
+    warmup_steps: usize,
+    /// Cosine learning-rate decay after the warm-up.
+    #[arg(long)]
+    cosine: bool,
+    /// Final cosine learning rate as a fraction of --lr.
+    #[arg(long, default_value_t = 0.01)]
+    lr_min_frac: f64,
+    /// Fraction of the run (its last steps) the cosine decay spans.
+    #[arg(long, default_value_t = 1.0)]
+    decay_frac: f64,
+    /// Weight of the authors' control-point MSE term (0: off).
+    #[arg(long, default_value_t = 0.0)]
+    cp_weight: f64,
+    /// Weight of the authors' Euclidean trajectory distance term (0: off).
+    #[arg(long, default_value_t = 0.0)]
+    eucl_weight: f64,
 }
 
 fn load_cal(p: &Option<PathBuf>) -> anyhow::Result<Calibration> {
@@ -278,6 +304,7 @@ fn main() -> anyhow::Result<()> {
             eval_every,
             seed,
             quiet,
+            sched,
         } => {
             let cfg = if resume {
                 None
@@ -295,6 +322,12 @@ fn main() -> anyhow::Result<()> {
                     eval_every,
                     seed,
                     vae: !no_vae,
+                    warmup_steps: sched.warmup_steps,
+                    cosine: sched.cosine,
+                    lr_min_frac: sched.lr_min_frac,
+                    decay_frac: sched.decay_frac,
+                    cp_weight: sched.cp_weight,
+                    eucl_weight: sched.eucl_weight,
                 })
             };
             let opts = RunOptions {

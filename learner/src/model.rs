@@ -333,6 +333,26 @@ impl Generator {
         }
     }
 
+    /// Least-squares control points `W⁺ · ξ` `[B, n_cp, 3]` of
+    /// trajectories `ξ` `[B, n_tp, 3]` (any coordinates; the target of the
+    /// authors' control-point MSE).
+    pub fn fit_control_points(&self, traj: &Tensor) -> Tensor {
+        self.w.pinverse(1e-10).matmul(traj)
+    }
+
+    /// Mean Euclidean point distance between two normalised trajectories
+    /// `[B, n_tp, 3]`, measured in metres and divided by the mean
+    /// half-extent of the box (so it is isotropic in the workspace).
+    pub fn euclidean_distance(&self, a: &Tensor, b: &Tensor) -> Tensor {
+        let scale = &self.half / self.half.mean(Kind::Float);
+        ((a - b) * scale)
+            .square()
+            .sum_dim_intlist([2i64].as_slice(), false, Kind::Float)
+            .clamp_min(1e-12)
+            .sqrt()
+            .mean(Kind::Float)
+    }
+
     /// Normalised → metres.
     pub fn denormalise(&self, t: &Tensor) -> Tensor {
         t * &self.half + &self.centre

@@ -56,6 +56,56 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Use the VAE (false: the Table I "without VAE" ablation).
     pub vae: bool,
+    /// Linear learning-rate warm-up over this many steps (0: none).
+    #[serde(default)]
+    pub warmup_steps: usize,
+    /// Cosine decay of the learning rate from `lr` to `lr · lr_min_frac`
+    /// over the steps after the warm-up (false: constant `lr`).
+    #[serde(default)]
+    pub cosine: bool,
+    /// Final learning rate of the cosine schedule, as a fraction of `lr`.
+    #[serde(default = "default_lr_min_frac")]
+    pub lr_min_frac: f64,
+    /// Fraction of the steps (the last ones) the cosine decay spans; the
+    /// learning rate is constant before it (1: decay over the whole run
+    /// after the warm-up).
+    #[serde(default = "default_decay_frac")]
+    pub decay_frac: f64,
+    /// Weight of the authors' extra control-point MSE (predicted control
+    /// points vs the least-squares fit `W⁺ · ξ` of the ground truth; 0: off).
+    #[serde(default)]
+    pub cp_weight: f64,
+    /// Weight of the authors' extra Euclidean trajectory distance (mean over
+    /// points of the point distance, in units of the mean half-extent of the
+    /// workspace box; 0: off).
+    #[serde(default)]
+    pub eucl_weight: f64,
+}
+
+fn default_lr_min_frac() -> f64 {
+    0.01
+}
+
+fn default_decay_frac() -> f64 {
+    1.0
+}
+
+impl TrainConfig {
+    /// The learning rate of step `step` (0-based) of a `total`-step run.
+    pub fn lr_at(&self, step: usize, total: usize) -> f64 {
+        if self.warmup_steps > 0 && step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        if !self.cosine {
+            return self.lr;
+        }
+        let decay = (self.decay_frac.clamp(0.0, 1.0) * total as f64).round() as usize;
+        let start = self.warmup_steps.max(total.saturating_sub(decay));
+        let span = total.saturating_sub(start).max(1) as f64;
+        let x = (step.saturating_sub(start) as f64 / span).clamp(0.0, 1.0);
+        let lo = self.lr * self.lr_min_frac;
+        lo + 0.5 * (self.lr - lo) * (1.0 + (std::f64::consts::PI * x).cos())
+    }
 }
 
 impl Default for TrainConfig {
@@ -73,6 +123,12 @@ impl Default for TrainConfig {
             eval_every: 100,
             seed: 0,
             vae: true,
+            warmup_steps: 0,
+            cosine: false,
+            lr_min_frac: default_lr_min_frac(),
+            decay_frac: default_decay_frac(),
+            cp_weight: 0.0,
+            eucl_weight: 0.0,
         }
     }
 }
@@ -125,6 +181,11 @@ impl Adam {
             t: 0,
             params,
         }
+    }
+
+    /// Sets the learning rate (for a schedule).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
     }
 
     /// Clears the gradients.
@@ -199,22 +260,73 @@ pub struct Losses {
     pub kl: f64,
     /// Trajectory MSE in normalised coordinates.
     pub traj: f64,
+    /// Control-point MSE vs the least-squares fit of the ground truth
+    /// (normalised; computed always, optimised only with `cp_weight > 0`).
+    #[serde(default)]
+    pub cp: f64,
+    /// Mean Euclidean point distance (units of the mean half-extent;
+    /// computed always, optimised only with `eucl_weight > 0`).
+    #[serde(default)]
+    pub eucl: f64,
 }
 
-/// The loss: recon + kl_weight·KL + trajectory MSE (each term as in [`Losses`]).
+/// Weights of the loss terms.
+#[derive(Debug, Clone, Copy)]
+pub struct LossWeights {
+    /// KL weight.
+    pub kl: f64,
+    /// Control-point MSE weight.
+    pub cp: f64,
+    /// Euclidean distance weight.
+    pub eucl: f64,
+}
+
+impl LossWeights {
+    /// The loss: recon + `kl`·KL + trajectory MSE.
+    pub fn plain(kl: f64) -> Self {
+        LossWeights {
+            kl,
+            cp: 0.0,
+            eucl: 0.0,
+        }
+    }
+    /// The weights of a training configuration.
+    pub fn of(cfg: &TrainConfig) -> Self {
+        LossWeights {
+            kl: cfg.kl_weight,
+            cp: cfg.cp_weight,
+            eucl: cfg.eucl_weight,
+        }
+    }
+}
+
+/// The loss: recon + w.kl·KL + trajectory MSE (+ w.cp·control-point MSE
+/// + w.eucl·Euclidean distance, the authors' extra terms; each as in [`Losses`]).
 pub fn loss(
     g: &Generator,
     f: &crate::model::Forward,
     targets: Option<&Tensor>,
     gt_traj_n: &Tensor,
-    kl_weight: f64,
+    w: LossWeights,
 ) -> (Tensor, Losses) {
+    let kl_weight = w.kl;
     let traj = f.traj.mse_loss(gt_traj_n, tch::Reduction::Mean);
     let mut total = traj.shallow_clone();
+    let cp_gt = tch::no_grad(|| g.fit_control_points(gt_traj_n));
+    let cp = f.cp.mse_loss(&cp_gt, tch::Reduction::Mean);
+    let eucl = g.euclidean_distance(&f.traj, gt_traj_n);
     let mut l = Losses {
         traj: traj.double_value(&[]),
+        cp: cp.double_value(&[]),
+        eucl: eucl.double_value(&[]),
         ..Default::default()
     };
+    if w.cp > 0.0 {
+        total = &total + cp * w.cp;
+    }
+    if w.eucl > 0.0 {
+        total = &total + eucl * w.eucl;
+    }
     if let (Some(recon), Some(lv), Some(tg)) = (&f.recon, &f.logvar, targets) {
         let rec = recon.mse_loss(tg, tch::Reduction::Mean) * 2.0;
         let n_img = f.mu.size()[0] as f64;
@@ -286,7 +398,7 @@ pub fn evaluate_tensors(
     a: &Tensor,
     b: &Tensor,
     gt: &Tensor,
-    kl_weight: f64,
+    w: LossWeights,
 ) -> Errors {
     let n = a.size()[0];
     let mut per = Vec::new();
@@ -299,12 +411,14 @@ pub fn evaluate_tensors(
             let (aa, bb, gg) = (a.narrow(0, s, k), b.narrow(0, s, k), gt.narrow(0, s, k));
             let f = g.forward_t(&aa, &bb, None, false);
             let tg = Tensor::cat(&[&aa, &bb], 0);
-            let (_, l) = loss(g, &f, Some(&tg), &g.normalise(&gg), kl_weight);
+            let (_, l) = loss(g, &f, Some(&tg), &g.normalise(&gg), w);
             let w = k as f64 / n as f64;
             acc.total += l.total * w;
             acc.recon += l.recon * w;
             acc.kl += l.kl * w;
             acc.traj += l.traj * w;
+            acc.cp += l.cp * w;
+            acc.eucl += l.eucl * w;
             per.extend(point_errors_mm(&g.denormalise(&f.traj), &gg));
             s += k;
         }
@@ -313,9 +427,9 @@ pub fn evaluate_tensors(
 }
 
 /// Evaluates on samples `idx` of a dataset (stored sketches, no augmentation).
-pub fn evaluate_dataset(g: &Generator, ds: &Dataset, idx: &[usize], kl_weight: f64) -> Errors {
+pub fn evaluate_dataset(g: &Generator, ds: &Dataset, idx: &[usize], w: LossWeights) -> Errors {
     let (a, b, gt) = batch_tensors(ds, idx);
-    evaluate_tensors(g, &a, &b, &gt, kl_weight)
+    evaluate_tensors(g, &a, &b, &gt, w)
 }
 
 /// Stored images (views 0, 1) and trajectories of samples `idx`.
@@ -515,6 +629,7 @@ pub fn latest_checkpoint(out: &Path) -> Option<PathBuf> {
 
 fn append_metrics(
     path: &Path,
+    lr: f64,
     epoch: usize,
     state: &TrainState,
     train: &Losses,
@@ -527,13 +642,13 @@ fn append_metrics(
         .open(path)
         .map_err(io_err(path))?;
     if new {
-        writeln!(f, "step,epoch,samples,train_total,train_recon,train_kl,train_traj,val_total,val_recon,val_kl,val_traj,val_mean_mm,val_max_mm")
+        writeln!(f, "step,epoch,samples,train_total,train_recon,train_kl,train_traj,val_total,val_recon,val_kl,val_traj,val_mean_mm,val_max_mm,lr,train_cp,train_eucl,val_cp,val_eucl")
             .map_err(io_err(path))?;
     }
     let l = &val.losses;
     writeln!(
         f,
-        "{},{},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.6},{:.4},{:.6},{:.3},{:.3}",
+        "{},{},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.6},{:.4},{:.6},{:.3},{:.3},{:.3e},{:.6},{:.6},{:.6},{:.6}",
         state.step,
         epoch,
         state.samples,
@@ -546,7 +661,12 @@ fn append_metrics(
         l.kl,
         l.traj,
         val.mean_mm,
-        val.max_mm
+        val.max_mm,
+        lr,
+        train.cp,
+        train.eucl,
+        l.cp,
+        l.eucl
     )
     .map_err(io_err(path))
 }
@@ -671,13 +791,14 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
                 .wrapping_add(state.step as i64),
         );
         let batch = make_batch(&ds, &idx, &train_idx, &cfg, &mut rng);
+        adam.set_lr(cfg.lr_at(state.step, total));
         let f = g.forward_t(&batch.a, &batch.b, batch.extra.as_ref(), true);
         let (total_loss, l) = loss(
             &g,
             &f,
             Some(&batch.targets),
             &g.normalise(&batch.gt),
-            cfg.kl_weight,
+            LossWeights::of(&cfg),
         );
         adam.zero_grad();
         total_loss.backward();
@@ -693,21 +814,32 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         run_loss.recon += l.recon;
         run_loss.kl += l.kl;
         run_loss.traj += l.traj;
+        run_loss.cp += l.cp;
+        run_loss.eucl += l.eucl;
         run_n += 1;
         bar.set_position(state.step as u64);
         bar.set_message(format!("loss {:.4} traj {:.5}", l.total, l.traj));
         let end = state.step == total || opts.stop_at_step.is_some_and(|s| state.step >= s);
         if (state.step.is_multiple_of(cfg.eval_every) || state.step == total) && !val_idx.is_empty()
         {
-            let v = evaluate_dataset(&g, &ds, &val_idx, cfg.kl_weight);
+            let v = evaluate_dataset(&g, &ds, &val_idx, LossWeights::of(&cfg));
             let m = run_n.max(1) as f64;
             let avg = Losses {
                 total: run_loss.total / m,
                 recon: run_loss.recon / m,
                 kl: run_loss.kl / m,
                 traj: run_loss.traj / m,
+                cp: run_loss.cp / m,
+                eucl: run_loss.eucl / m,
             };
-            append_metrics(&out.join("metrics.csv"), epoch, &state, &avg, &v)?;
+            append_metrics(
+                &out.join("metrics.csv"),
+                cfg.lr_at(state.step - 1, total),
+                epoch,
+                &state,
+                &avg,
+                &v,
+            )?;
             bar.println(format!(
                 "step {} epoch {} train {:.4} (traj {:.5}) val {:.4} (traj {:.5}) val mean {:.2} mm max {:.1} mm",
                 state.step, epoch, avg.total, avg.traj, v.losses.total, v.losses.traj, v.mean_mm, v.max_mm
@@ -763,6 +895,11 @@ mod tests {
             ckpt_every: 2,
             eval_every: 4,
             seed: 7,
+            // the schedule and the extra terms must survive a resume too
+            warmup_steps: 2,
+            cosine: true,
+            cp_weight: 1.0,
+            eucl_weight: 0.2,
             ..Default::default()
         }
     }
@@ -782,6 +919,64 @@ mod tests {
             (v[0] - 0.9).abs() < 1e-5 && (v[1] - 1.1).abs() < 1e-5 && (v[2] - 0.9).abs() < 1e-5,
             "{v:?}"
         );
+    }
+
+    #[test]
+    fn lr_schedule_warms_up_then_decays_to_the_floor() {
+        let c = TrainConfig {
+            lr: 1e-3,
+            warmup_steps: 10,
+            cosine: true,
+            lr_min_frac: 0.01,
+            ..Default::default()
+        };
+        assert!((c.lr_at(0, 110) - 1e-4).abs() < 1e-12);
+        assert!((c.lr_at(9, 110) - 1e-3).abs() < 1e-12);
+        assert!((c.lr_at(10, 110) - 1e-3).abs() < 1e-12);
+        // half-way through the decay: the mean of lr and the floor
+        assert!((c.lr_at(60, 110) - 0.5 * (1e-3 + 1e-5)).abs() < 1e-9);
+        assert!((c.lr_at(110, 110) - 1e-5).abs() < 1e-12);
+        let mut prev = f64::INFINITY;
+        for s in 10..110 {
+            let l = c.lr_at(s, 110);
+            assert!(l <= prev && l >= 1e-5, "step {s}: {l}");
+            prev = l;
+        }
+        // decay over the last quarter only: constant before it
+        let q = TrainConfig {
+            decay_frac: 0.25,
+            warmup_steps: 0,
+            ..c.clone()
+        };
+        assert_eq!(q.lr_at(0, 100), 1e-3);
+        assert_eq!(q.lr_at(75, 100), 1e-3);
+        assert!(q.lr_at(76, 100) < 1e-3);
+        assert!((q.lr_at(100, 100) - 1e-5).abs() < 1e-12);
+        // the default: constant
+        let d = TrainConfig::default();
+        assert_eq!(d.lr_at(0, 100), d.lr);
+        assert_eq!(d.lr_at(99, 100), d.lr);
+    }
+
+    #[test]
+    fn extra_loss_terms_vanish_at_the_ground_truth() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(&vs, crate::model::ModelConfig::default());
+        // a trajectory that is exactly a spline: its fit gives back the control points
+        let cp = Tensor::randn([2, 20, 3], (Kind::Float, Device::Cpu));
+        let traj = g.basis().matmul(&cp);
+        let fit = g.fit_control_points(&traj);
+        let d = (&fit - &cp).abs().max().double_value(&[]);
+        assert!(d < 1e-3, "refit differs by {d}");
+        assert!(g.euclidean_distance(&traj, &traj).double_value(&[]) < 1e-5);
+        // a constant offset of 0.1 along x (normalised) is 0.1·half_x/mean(half)
+        let off = Tensor::from_slice(&[0.1f32, 0.0, 0.0]);
+        let h = g.cfg.workspace.half();
+        let want = 0.1 * h[0] / ((h[0] + h[1] + h[2]) / 3.0);
+        let got = g
+            .euclidean_distance(&(&traj + off), &traj)
+            .double_value(&[]);
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
     }
 
     #[test]
