@@ -305,7 +305,7 @@ pub fn plan_waypoints(start: [f64; 3], path: &[[f64; 3]], step: f64) -> Vec<[f64
     pts.push(start);
     pts.extend_from_slice(path);
     let mut out = Vec::new();
-    if !(step > 0.0) {
+    if step.is_nan() || step <= 0.0 {
         return out;
     }
     let mut next = step; // arc length of the next waypoint
@@ -328,9 +328,9 @@ pub fn plan_waypoints(start: [f64; 3], path: &[[f64; 3]], step: f64) -> Vec<[f64
 /// Scales `d` down so that it passes `lim` (keeps the direction).
 pub fn clamp_step(d: [f64; 3], lim: &StepLimits) -> [f64; 3] {
     let mut k: f64 = 1.0;
-    for i in 0..3 {
-        if lim.axis[i] > 0.0 && d[i].abs() > lim.axis[i] {
-            k = k.min(lim.axis[i] / d[i].abs());
+    for (di, ai) in d.iter().zip(lim.axis) {
+        if ai > 0.0 && di.abs() > ai {
+            k = k.min(ai / di.abs());
         }
     }
     let n = norm(d);
@@ -603,6 +603,8 @@ pub struct DemoEnd {
 /// One line of a demo file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
+// One line is built, written and dropped at a time: variant sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum DemoLine {
     /// First line.
     Header(DemoHeader),
@@ -1213,7 +1215,8 @@ fn run_demo(
 /// `collect run`: one demo per trajectory; writes `collect.json` after each.
 pub fn run(a: &RunArgs) -> Result<CollectSummary> {
     let trajs = load_trajectories(&a.trajectories)?;
-    if !(a.timeout > 0.0 && a.reset_timeout > 0.0) {
+    if a.timeout.is_nan() || a.timeout <= 0.0 || a.reset_timeout.is_nan() || a.reset_timeout <= 0.0
+    {
         return Err(CollectError::Invalid("timeouts must be > 0".into()));
     }
     std::fs::create_dir_all(&a.out).map_err(io(&a.out))?;
@@ -1720,7 +1723,7 @@ mod tests {
             tick: seq + 10,
             episode_id: 2,
             episode_step: seq as u32,
-            tcp_pose: [-0.3, -0.2, 0.2 - 0.001 * seq as f64, 0.0, 3.14, 0.0],
+            tcp_pose: [-0.3, -0.2, 0.2 - 0.001 * seq as f64, 0.0, 3.0, 0.0],
             target_xyz: [-0.3, -0.2, 0.19],
             state: ControllerState::Servo as u8,
             ..Default::default()
