@@ -70,6 +70,16 @@ pub mod traj;
 
 pub use error::{LearnerError, Result};
 
+/// Serialises the unit tests that use libtorch's process-global random
+/// generator (weight init, `rand`, the training loop's `manual_seed`), so
+/// that tests running in parallel threads cannot interleave their draws and
+/// break the determinism the resume test checks.
+#[cfg(test)]
+pub(crate) fn torch_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The libtorch device the learner trains on: CUDA where available, else CPU.
 pub fn default_device() -> tch::Device {
     tch::Device::cuda_if_available()

@@ -210,6 +210,9 @@ struct Sched {
     /// Weight of the authors' Euclidean trajectory distance term (0: off).
     #[arg(long, default_value_t = 0.0)]
     eucl_weight: f64,
+    /// Weight of the sketch reconstruction term (1: the loss).
+    #[arg(long, default_value_t = 1.0)]
+    recon_weight: f64,
 }
 
 fn load_cal(p: &Option<PathBuf>) -> anyhow::Result<Calibration> {
@@ -328,6 +331,7 @@ fn main() -> anyhow::Result<()> {
                     decay_frac: sched.decay_frac,
                     cp_weight: sched.cp_weight,
                     eucl_weight: sched.eucl_weight,
+                    recon_weight: sched.recon_weight,
                 })
             };
             let opts = RunOptions {

@@ -446,6 +446,7 @@ mod tests {
 
     #[test]
     fn shapes_and_spline_endpoints() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(Device::Cpu);
         let g = Generator::new(&vs, ModelConfig::default());
         let a = Tensor::rand([2, 3, 64, 64], (Kind::Float, Device::Cpu));
@@ -483,6 +484,7 @@ mod tests {
 
     #[test]
     fn xavier_bounds_hold() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(Device::Cpu);
         let _g = Generator::new(&vs, ModelConfig::default());
         let vars = vs.variables();
@@ -495,6 +497,7 @@ mod tests {
 
     #[test]
     fn torchscript_export_loads_back_and_matches() {
+        let _rng = crate::torch_rng_lock();
         let dir = tempfile::tempdir().unwrap();
         let mut vs = nn::VarStore::new(Device::Cpu);
         let g = Generator::new(&vs, ModelConfig::default());

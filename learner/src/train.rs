@@ -80,6 +80,13 @@ pub struct TrainConfig {
     /// workspace box; 0: off).
     #[serde(default)]
     pub eucl_weight: f64,
+    /// Weight of the sketch reconstruction term (1: the loss).
+    #[serde(default = "default_recon_weight")]
+    pub recon_weight: f64,
+}
+
+fn default_recon_weight() -> f64 {
+    1.0
 }
 
 fn default_lr_min_frac() -> f64 {
@@ -129,6 +136,7 @@ impl Default for TrainConfig {
             decay_frac: default_decay_frac(),
             cp_weight: 0.0,
             eucl_weight: 0.0,
+            recon_weight: default_recon_weight(),
         }
     }
 }
@@ -279,6 +287,8 @@ pub struct LossWeights {
     pub cp: f64,
     /// Euclidean distance weight.
     pub eucl: f64,
+    /// Sketch reconstruction weight.
+    pub recon: f64,
 }
 
 impl LossWeights {
@@ -288,6 +298,7 @@ impl LossWeights {
             kl,
             cp: 0.0,
             eucl: 0.0,
+            recon: 1.0,
         }
     }
     /// The weights of a training configuration.
@@ -296,6 +307,7 @@ impl LossWeights {
             kl: cfg.kl_weight,
             cp: cfg.cp_weight,
             eucl: cfg.eucl_weight,
+            recon: cfg.recon_weight,
         }
     }
 }
@@ -334,7 +346,7 @@ pub fn loss(
             * (2.0 / n_img);
         l.recon = rec.double_value(&[]);
         l.kl = kl.double_value(&[]);
-        total = total + rec + kl * kl_weight;
+        total = total + rec * w.recon + kl * kl_weight;
     }
     let _ = g;
     l.total = total.double_value(&[]);
@@ -960,6 +972,7 @@ mod tests {
 
     #[test]
     fn extra_loss_terms_vanish_at_the_ground_truth() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(Device::Cpu);
         let g = Generator::new(&vs, crate::model::ModelConfig::default());
         // a trajectory that is exactly a spline: its fit gives back the control points
@@ -980,7 +993,36 @@ mod tests {
     }
 
     #[test]
+    fn loss_weights_scale_their_terms() {
+        let _rng = crate::torch_rng_lock();
+        let vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(&vs, crate::model::ModelConfig::default());
+        let a = Tensor::rand([3, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let b = Tensor::rand([3, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let gt = Tensor::rand([3, 100, 3], (Kind::Float, Device::Cpu));
+        let tg = Tensor::cat(&[&a, &b], 0);
+        let f = tch::no_grad(|| g.forward_t(&a, &b, None, false));
+        let (_, plain) = loss(&g, &f, Some(&tg), &gt, LossWeights::plain(1e-4));
+        let want = plain.recon + 1e-4 * plain.kl + plain.traj;
+        assert!(
+            (plain.total - want).abs() < 1e-5 * want.max(1.0),
+            "{plain:?}"
+        );
+        let w = LossWeights {
+            kl: 1e-4,
+            cp: 1.0,
+            eucl: 0.2,
+            recon: 0.1,
+        };
+        let (_, l) = loss(&g, &f, Some(&tg), &gt, w);
+        let want = 0.1 * l.recon + 1e-4 * l.kl + l.traj + l.cp + 0.2 * l.eucl;
+        assert!((l.total - want).abs() < 1e-5 * want.max(1.0), "{l:?}");
+        assert!(l.cp > 0.0 && l.eucl > 0.0);
+    }
+
+    #[test]
     fn interrupted_training_resumes_where_it_stopped() {
+        let _rng = crate::torch_rng_lock();
         let dir = tempfile::tempdir().unwrap();
         let ds = tiny_dataset(dir.path());
         tch::set_num_threads(1);
