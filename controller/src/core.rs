@@ -453,7 +453,11 @@ impl Core {
                     }
                     SceneReset::Di1 => r.digital_inputs & DI_SCENE_RESET_DONE != 0,
                 };
-                if done {
+                // The first snapshot after the reset reply may still be from
+                // before it, with the previous episode's latched success on
+                // DI 0: a new episode starts only once DI 0 reads clear, or it
+                // would begin already terminal.
+                if done && r.digital_inputs & DI_SUCCESS == 0 {
                     self.new_episode();
                     self.enter(S::Hold, now_ns);
                 } else if in_state > self.p.scene_reset_timeout_ns {

@@ -347,3 +347,34 @@ fn refused_unlock_is_retried_on_later_ticks() {
     ticks(&mut r, 3);
     assert_eq!(r.core.state(), ControllerState::Servo);
 }
+
+#[test]
+fn new_episode_does_not_start_terminal_on_a_stale_success_input() {
+    // Regression: after the dashboard scene reset, the first robot snapshot
+    // can predate it and still show the previous episode's latched DI 0; the
+    // new episode then began terminal at step 0 and never moved.
+    use s2s_controller::core::codes::DI_SUCCESS;
+    let mut r = runner_with(&cfg(), push_x(0.002));
+    ticks(&mut r, 4);
+    let (ep, _) = r.core.episode();
+    r.bus
+        .push_command(cmd(CommandKind::ResetEpisode, CommandSource::Learner))
+        .unwrap();
+    let mut stale_ticks = 0;
+    for _ in 0..40 {
+        if r.robot.scene_resets == 1 && stale_ticks < 3 {
+            // the fake clears DI 0 on reset; put back the stale reading
+            r.robot.state.digital_inputs |= DI_SUCCESS;
+            stale_ticks += 1;
+        } else {
+            r.robot.state.digital_inputs &= !DI_SUCCESS;
+        }
+        let rep = r.tick();
+        if r.core.episode().0 != ep {
+            assert!(stale_ticks >= 3, "episode began while DI 0 still read set");
+            assert_eq!(rep.observation.terminal, 0, "new episode began terminal");
+            return;
+        }
+    }
+    panic!("no new episode after the stale DI 0 cleared");
+}
