@@ -138,16 +138,10 @@ if [ -n "${S2S_DEMO_MODEL:-}" ]; then
   say "4/8 generator: using the trained model $model (S2S_DEMO_MODEL)"
 else
   say "4/8 generator: dataset of $samples random trajectories on the sim's calibration, $epochs epochs (S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)"
-  # A box around the arm's home and the button's region, down to the press
-  # height. build-dataset's --box-min cannot take negative values today
-  # (clap: "3 values required"); then the default box (z >= 0.05 m) is used
-  # and the generated paths stop above the press height.
+  # A box around the arm's home and the button's region, down to the press height.
   ds_args=(--out "$out/dataset" --calibration "$out/sim/calibration.json" --n "$samples" --seed "$seed")
-  if ! "$bin/s2s-learner" build-dataset "${ds_args[@]}" --box-min=-0.42,-0.26,0.02 --box-max=-0.16,0.06,0.22 \
-    >"$out/dataset.log" 2>&1; then
-    say "    build-dataset refused the demo box ($(head -1 "$out/dataset.log")); using its default box"
-    "$bin/s2s-learner" build-dataset "${ds_args[@]}" >"$out/dataset.log" 2>&1 || die "build-dataset: $(tail -3 "$out/dataset.log")"
-  fi
+  "$bin/s2s-learner" build-dataset "${ds_args[@]}" --box-min=-0.42,-0.26,0.02 --box-max=-0.16,0.06,0.22 \
+    >"$out/dataset.log" 2>&1 || die "build-dataset: $(tail -3 "$out/dataset.log")"
   sed 's/^/    /' "$out/dataset.log"
   "$bin/s2s-learner" --threads "$threads" train --out "$out/train" --dataset "$out/dataset" \
     --epochs "$epochs" --batch 32 --quiet | sed 's/^/    /'

@@ -52,12 +52,12 @@ enum Cmd {
         /// Keep only paths that cross themselves in a sketch view.
         #[arg(long)]
         self_crossing: bool,
-        /// Workspace box min x,y,z (m).
-        #[arg(long, value_delimiter = ',', num_args = 3)]
-        box_min: Option<Vec<f64>>,
+        /// Workspace box min x,y,z (m), e.g. `--box-min=-0.42,-0.2,0.02`.
+        #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+        box_min: Option<[f64; 3]>,
         /// Workspace box max x,y,z (m).
-        #[arg(long, value_delimiter = ',', num_args = 3)]
-        box_max: Option<Vec<f64>>,
+        #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+        box_max: Option<[f64; 3]>,
         /// Play-data CSV files (t,x,y,z) instead of random trajectories.
         #[arg(long, num_args = 1..)]
         play: Vec<PathBuf>,
@@ -262,10 +262,10 @@ fn main() -> anyhow::Result<()> {
             let cal = load_cal(&calibration)?;
             let mut ws = Workspace::default();
             if let Some(v) = box_min {
-                ws.min = [v[0], v[1], v[2]];
+                ws.min = v;
             }
             if let Some(v) = box_max {
-                ws.max = [v[0], v[1], v[2]];
+                ws.max = v;
             }
             ws.validate()?;
             let style = Style::with_gradient(gradient);
@@ -424,4 +424,36 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Parses `x,y,z` (metres) for the workspace-box flags; negative values allowed.
+fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!(
+            "expected x,y,z (3 comma-separated numbers), got {s:?}"
+        ));
+    }
+    let mut v = [0.0; 3];
+    for (out, p) in v.iter_mut().zip(&parts) {
+        *out = p
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{p:?} in {s:?} is not a finite number"))?;
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_xyz;
+
+    #[test]
+    fn box_flags_take_negative_values_and_refuse_bad_ones() {
+        assert_eq!(parse_xyz("-0.42,-0.2,0.02"), Ok([-0.42, -0.2, 0.02]));
+        assert!(parse_xyz("1,2").is_err());
+        assert!(parse_xyz("1,nan,2").is_err());
+        assert!(parse_xyz("1,x,2").is_err());
+    }
 }
