@@ -84,3 +84,88 @@ impl Drop for ChildGuard {
         let _ = self.child.wait();
     }
 }
+
+/// A running `s2s-hil-sim` on ports the OS picked, with the addresses it
+/// announced on its ready line. Its stdout is drained on a thread, so the
+/// simulator never blocks (or dies) on a full or closed pipe.
+pub struct Sim {
+    /// The simulator process.
+    pub guard: ChildGuard,
+    /// RTDE (30004 on a robot).
+    pub rtde: std::net::SocketAddr,
+    /// Script interface (30002 on a robot).
+    pub script: std::net::SocketAddr,
+    /// Dashboard (29999 on a robot).
+    pub dashboard: std::net::SocketAddr,
+}
+
+impl Sim {
+    /// Starts the simulator with snapshots off, writing into `out_dir`, plus
+    /// `extra` flags (e.g. `--lockstep`, `--task`), and waits for its ready line.
+    pub fn spawn(out_dir: &std::path::Path, extra: &[&str]) -> Self {
+        use std::io::{BufRead, BufReader};
+        let mut cmd = Command::new(bin("s2s-hil-sim"));
+        cmd.args([
+            "--host",
+            "127.0.0.1",
+            "--rtde-port",
+            "0",
+            "--script-port",
+            "0",
+        ])
+        .args([
+            "--dashboard-port",
+            "0",
+            "--gripper-port",
+            "0",
+            "--no-snapshots",
+        ])
+        .arg("--out-dir")
+        .arg(out_dir)
+        .args(extra)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null());
+        let mut guard = ChildGuard::spawn("s2s-hil-sim", &mut cmd).expect("spawn s2s-hil-sim");
+        let mut out = BufReader::new(guard.child.stdout.take().expect("piped stdout"));
+        let mut line = String::new();
+        out.read_line(&mut line).expect("ready line");
+        assert!(line.starts_with("s2s-hil-sim ready"), "{line}");
+        std::thread::spawn(move || {
+            let mut l = String::new();
+            while out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
+                l.clear();
+            }
+        });
+        let addr = |k: &str| -> std::net::SocketAddr {
+            line.split_whitespace()
+                .find_map(|w| w.strip_prefix(&format!("{k}=")))
+                .unwrap_or_else(|| panic!("no {k}= in {line}"))
+                .parse()
+                .expect("address")
+        };
+        Self {
+            rtde: addr("rtde"),
+            script: addr("script"),
+            dashboard: addr("dashboard"),
+            guard,
+        }
+    }
+
+    /// Starts `s2s-controller run` against this simulator with the config
+    /// text `config` (written to `dir/controller.toml`) under namespace `ns`;
+    /// its log goes to `dir/controller.log`.
+    pub fn spawn_controller(&self, dir: &std::path::Path, config: &str, ns: &str) -> ChildGuard {
+        let cfg_path = dir.join("controller.toml");
+        std::fs::write(&cfg_path, config).expect("write controller.toml");
+        let log = std::fs::File::create(dir.join("controller.log")).expect("controller.log");
+        let mut cmd = Command::new(bin("s2s-controller"));
+        cmd.arg("run")
+            .arg("--config")
+            .arg(&cfg_path)
+            .args(["--namespace", ns, "--ports"])
+            .args([self.rtde, self.script, self.dashboard].map(|a| a.port().to_string()))
+            .stdout(std::process::Stdio::null())
+            .stderr(log);
+        ChildGuard::spawn("s2s-controller", &mut cmd).expect("spawn s2s-controller")
+    }
+}

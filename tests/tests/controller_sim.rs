@@ -9,7 +9,7 @@
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use s2s_shm::{ControllerState, ControllerStatus, StepRecord, services};
-use s2s_tests::{ChildGuard, bin, free_port, unique_namespace};
+use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::process::{Command, Stdio};
@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 struct Stack {
     ns: String,
     dashboard: SocketAddr,
-    _sim: ChildGuard,
+    _sim: Sim,
     controller: ChildGuard,
     _dir: std::path::PathBuf,
     node: Node<ipc::Service>,
@@ -26,14 +26,6 @@ struct Stack {
     steps: Subscriber<ipc::Service, StepRecord, ()>,
     last_status: Option<ControllerStatus>,
     last_step: Option<StepRecord>,
-}
-
-fn addr_field(line: &str, k: &str) -> SocketAddr {
-    line.split_whitespace()
-        .find_map(|w| w.strip_prefix(&format!("{k}=")))
-        .unwrap_or_else(|| panic!("no {k} in {line}"))
-        .parse()
-        .expect("address")
 }
 
 const CONFIG: &str = r#"
@@ -70,60 +62,9 @@ fn spawn_stack_with(test: &str, sim_args: &[&str], config: &str) -> Stack {
         free_port()
     ));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut cmd = Command::new(bin("s2s-hil-sim"));
-    cmd.args([
-        "--host",
-        "127.0.0.1",
-        "--rtde-port",
-        "0",
-        "--script-port",
-        "0",
-        "--dashboard-port",
-        "0",
-        "--gripper-port",
-        "0",
-    ])
-    .arg("--out-dir")
-    .arg(&dir)
-    .arg("--no-snapshots")
-    .args(sim_args)
-    .stdout(Stdio::piped())
-    .stderr(Stdio::null());
-    let mut sim = ChildGuard::spawn("s2s-hil-sim", &mut cmd).expect("spawn s2s-hil-sim");
-    let mut line = String::new();
-    let mut sim_out = BufReader::new(sim.child.stdout.take().unwrap());
-    sim_out.read_line(&mut line).expect("ready line");
-    assert!(line.starts_with("s2s-hil-sim ready"), "{line}");
-    // Keep reading its stdout: a closed pipe would kill it at its next line.
-    std::thread::spawn(move || {
-        let mut l = String::new();
-        while sim_out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
-            l.clear();
-        }
-    });
-    let (rtde, script, dashboard) = (
-        addr_field(&line, "rtde"),
-        addr_field(&line, "script"),
-        addr_field(&line, "dashboard"),
-    );
-
-    let cfg_path = dir.join("controller.toml");
-    std::fs::write(&cfg_path, config).unwrap();
-    let log = std::fs::File::create(dir.join("controller.log")).unwrap();
-    let mut cmd = Command::new(bin("s2s-controller"));
-    cmd.arg("run")
-        .arg("--config")
-        .arg(&cfg_path)
-        .args(["--namespace", &ns])
-        .arg("--ports")
-        .args([
-            rtde.port().to_string(),
-            script.port().to_string(),
-            dashboard.port().to_string(),
-        ])
-        .stdout(Stdio::null())
-        .stderr(log);
-    let controller = ChildGuard::spawn("s2s-controller", &mut cmd).expect("spawn s2s-controller");
+    let sim = Sim::spawn(&dir, sim_args);
+    let dashboard = sim.dashboard;
+    let controller = sim.spawn_controller(&dir, config, &ns);
 
     let cfg = services::config(None);
     let node = NodeBuilder::new()

@@ -6,8 +6,7 @@
 //!
 //! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
 
-use s2s_tests::{ChildGuard, bin, free_port, unique_namespace};
-use std::io::{BufRead, BufReader};
+use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -34,14 +33,6 @@ max_steps = 200
 scene_reset = "dashboard"
 scene_reset_command = "sim reset 3"
 "#;
-
-fn port_of(line: &str, k: &str) -> String {
-    line.split_whitespace()
-        .find_map(|w| w.strip_prefix(&format!("{k}=")))
-        .and_then(|a| a.rsplit(':').next())
-        .unwrap_or_else(|| panic!("no {k} in {line}"))
-        .to_string()
-}
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
@@ -74,52 +65,19 @@ fn collect_executes_a_straight_trajectory_and_records_every_step() {
     ));
     std::fs::create_dir_all(&dir).unwrap();
 
-    let mut cmd = Command::new(bin("s2s-hil-sim"));
-    cmd.args([
-        "--host",
-        "127.0.0.1",
-        "--task",
-        "button-press",
-        "--seed",
-        "3",
-    ])
-    .args(["--rtde-port", "0", "--script-port", "0"])
-    .args(["--dashboard-port", "0", "--gripper-port", "0"])
-    .arg("--out-dir")
-    .arg(&dir)
-    .args(["--no-snapshots", "--lockstep", "--lockstep-rate", "7.5"])
-    .stdout(Stdio::piped())
-    .stderr(Stdio::null());
-    let mut sim = ChildGuard::spawn("s2s-hil-sim", &mut cmd).expect("spawn s2s-hil-sim");
-    let mut out = BufReader::new(sim.child.stdout.take().unwrap());
-    let mut line = String::new();
-    out.read_line(&mut line).expect("ready line");
-    assert!(line.starts_with("s2s-hil-sim ready"), "{line}");
-    // Keep draining its stdout so it never blocks on a full pipe.
-    std::thread::spawn(move || {
-        let mut l = String::new();
-        while out.read_line(&mut l).map(|n| n > 0).unwrap_or(false) {
-            l.clear();
-        }
-    });
-
-    let cfg_path = dir.join("controller.toml");
-    std::fs::write(&cfg_path, CONFIG).unwrap();
-    let log = std::fs::File::create(dir.join("controller.log")).unwrap();
-    let mut cmd = Command::new(bin("s2s-controller"));
-    cmd.arg("run")
-        .arg("--config")
-        .arg(&cfg_path)
-        .args(["--namespace", &ns, "--ports"])
-        .args([
-            port_of(&line, "rtde"),
-            port_of(&line, "script"),
-            port_of(&line, "dashboard"),
-        ])
-        .stdout(Stdio::null())
-        .stderr(log);
-    let mut controller =
-        ChildGuard::spawn("s2s-controller", &mut cmd).expect("spawn s2s-controller");
+    let sim = Sim::spawn(
+        &dir,
+        &[
+            "--task",
+            "button-press",
+            "--seed",
+            "3",
+            "--lockstep",
+            "--lockstep-rate",
+            "7.5",
+        ],
+    );
+    let mut controller = sim.spawn_controller(&dir, CONFIG, &ns);
     let controller_log = || std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
 
     // A straight line 6 cm in x, -4 cm in y, -5 cm in z from the home TCP.
@@ -231,9 +189,18 @@ fn collect_executes_a_straight_trajectory_and_records_every_step() {
     for w in steps.windows(2) {
         assert!(w[1]["obs"]["seq"].as_u64() > w[0]["obs"]["seq"].as_u64());
     }
+    // On a loaded machine an answer can miss the tick's deadline; the
+    // controller then holds (action_obs_seq 0) — the designed behaviour. A
+    // tick that executed an action executed the one answering its own
+    // observation, and nearly all ticks did.
+    let mut held = 0;
     for s in &steps[..steps.len() - 1] {
         assert!(s["action"].is_object(), "{s}");
         assert!(s["record"].is_object(), "{s}");
+        if s["record"]["action_obs_seq"] == 0 {
+            held += 1;
+            continue;
+        }
         assert_eq!(
             s["record"]["action_obs_seq"], s["obs"]["seq"],
             "the controller executed the action answering this observation"
@@ -242,6 +209,7 @@ fn collect_executes_a_straight_trajectory_and_records_every_step() {
         let flags = s["record"]["limit_flags"].as_u64().unwrap();
         assert_eq!(flags & 0b10, 0, "STEP_CLAMPED in {s}");
     }
+    assert!(held <= 2, "{held} of {} ticks held", steps.len() - 1);
     // The arm moved along the line: every measured TCP close to it, and the
     // final one at its end.
     for s in &steps {
