@@ -278,6 +278,21 @@ pub fn resolve(host: &str, port: u16) -> Result<SocketAddr, ClientConnectError> 
     })
 }
 
+/// The variables of an accepted recipe, or the names our table does not know
+/// (the server accepted them, but we could not decode them).
+fn known_vars<V>(names: &[&str], vars: Vec<Option<V>>) -> Result<Vec<V>, ClientSetupError> {
+    let unknown: Vec<String> = names
+        .iter()
+        .zip(&vars)
+        .filter(|(_, v)| v.is_none())
+        .map(|(n, _)| n.to_string())
+        .collect();
+    if !unknown.is_empty() {
+        return Err(ClientSetupError::UnknownNames { names: unknown });
+    }
+    Ok(vars.into_iter().flatten().collect())
+}
+
 fn check_recipe(
     package: PackageType,
     names: &[&str],
@@ -514,20 +529,7 @@ impl Connection {
             types,
             &expected,
         )?;
-        let unknown: Vec<String> = names
-            .iter()
-            .zip(&vars)
-            .filter(|(_, v)| v.is_none())
-            .map(|(n, _)| n.to_string())
-            .collect();
-        if !unknown.is_empty() {
-            return Err(ClientSetupError::UnknownNames { names: unknown });
-        }
-        Ok(OutputRecipe::new(
-            id,
-            frequency,
-            vars.into_iter().flatten().collect(),
-        ))
+        Ok(OutputRecipe::new(id, frequency, known_vars(&names, vars)?))
     }
 
     /// `I`: an input recipe. `NOT_FOUND`/`IN_USE` names are listed in the error.
@@ -556,16 +558,7 @@ impl Connection {
             types,
             &expected,
         )?;
-        let unknown: Vec<String> = names
-            .iter()
-            .zip(&vars)
-            .filter(|(_, v)| v.is_none())
-            .map(|(n, _)| n.to_string())
-            .collect();
-        if !unknown.is_empty() {
-            return Err(ClientSetupError::UnknownNames { names: unknown });
-        }
-        Ok(InputRecipe::new(id, vars.into_iter().flatten().collect()))
+        Ok(InputRecipe::new(id, known_vars(&names, vars)?))
     }
 
     /// `S`: start streaming.
