@@ -1,5 +1,6 @@
 //! Profiles the pieces of one training step (batch 128 + 64 augmentation images).
-//! `cargo run -p s2s-learner --example profile_step -- DATASET [THREADS]`
+//! `cargo run -p s2s-learner --example profile_step -- DATASET [THREADS [WIDTHS [coordconv] [recon=FRAC]]]`
+//! e.g. `... ds1000 1 16,32,64,128 coordconv recon=0.25`.
 use rand::{Rng, SeedableRng};
 use s2s_learner::augment;
 use s2s_learner::dataset::Dataset;
@@ -40,7 +41,25 @@ fn main() {
         }
     });
     let vs = nn::VarStore::new(Device::Cpu);
-    let g = Generator::new(&vs, ModelConfig::default());
+    let widths = args
+        .get(3)
+        .map(|s| s2s_learner::model::parse_widths(s).unwrap())
+        .unwrap_or(s2s_learner::model::DEFAULT_WIDTHS);
+    let coordconv = args.iter().any(|a| a == "coordconv");
+    let recon_frac: f64 = args
+        .iter()
+        .find_map(|a| a.strip_prefix("recon="))
+        .map(|s| s.parse().unwrap())
+        .unwrap_or(1.0);
+    println!("widths {widths:?} coordconv {coordconv} recon_frac {recon_frac}");
+    let g = Generator::new(
+        &vs,
+        ModelConfig {
+            widths,
+            coordconv,
+            ..Default::default()
+        },
+    );
     let mut adam = Adam::new(&vs, 1e-3);
     let a = Tensor::rand([128, 3, 64, 64], (Kind::Float, Device::Cpu));
     let b = Tensor::rand([128, 3, 64, 64], (Kind::Float, Device::Cpu));
@@ -78,7 +97,7 @@ fn main() {
     let tg = Tensor::cat(&[&a, &b, &e], 0);
     time("full fwd+loss+bwd (128 + 64 extra)", 3, || {
         adam.zero_grad();
-        let f = g.forward_t(&a, &b, Some(&e), true);
+        let f = g.forward_sub(&a, &b, Some(&e), true, (128.0 * recon_frac) as i64);
         let (l, _) = loss(
             &g,
             &f,
@@ -90,7 +109,7 @@ fn main() {
     });
     time("full fwd+loss+bwd (128, no extra)", 3, || {
         adam.zero_grad();
-        let f = g.forward_t(&a, &b, None, true);
+        let f = g.forward_sub(&a, &b, None, true, (128.0 * recon_frac) as i64);
         let (l, _) = loss(
             &g,
             &f,

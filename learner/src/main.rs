@@ -97,6 +97,20 @@ enum Cmd {
         /// Train the "without VAE" ablation (same encoder, no decoder/KL).
         #[arg(long)]
         no_vae: bool,
+        /// Encoder conv widths a,b,c,d (decoder mirrors them).
+        #[arg(long, value_parser = s2s_learner::model::parse_widths, default_value = "32,64,128,256")]
+        widths: [i64; 4],
+        /// CoordConv: append normalised x/y coordinate channels to the encoder input.
+        #[arg(long)]
+        coordconv: bool,
+        /// Fraction of each view's batch images the decoder reconstructs per
+        /// step (augmentation-(a) images always).
+        #[arg(long, default_value_t = 1.0)]
+        recon_frac: f64,
+        /// Stop after this many training seconds (writes model/ anyway; for
+        /// equal-compute A/B runs).
+        #[arg(long)]
+        max_train_seconds: Option<f64>,
         /// Validation fraction (the dataset's last samples).
         #[arg(long, default_value_t = 0.2)]
         val_frac: f64,
@@ -300,6 +314,10 @@ fn main() -> anyhow::Result<()> {
             lr,
             kl_weight,
             no_vae,
+            widths,
+            coordconv,
+            recon_frac,
+            max_train_seconds,
             val_frac,
             paired_aug_p,
             image_aug_frac,
@@ -332,6 +350,9 @@ fn main() -> anyhow::Result<()> {
                     cp_weight: sched.cp_weight,
                     eucl_weight: sched.eucl_weight,
                     recon_weight: sched.recon_weight,
+                    widths,
+                    coordconv,
+                    recon_frac,
                 })
             };
             let opts = RunOptions {
@@ -339,6 +360,7 @@ fn main() -> anyhow::Result<()> {
                 stop_at_step: None,
                 progress: !quiet,
                 epochs: if resume { epochs } else { None },
+                max_train_seconds,
             };
             let o = s2s_learner::train::train(&out, cfg, &opts)?;
             println!(

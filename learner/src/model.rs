@@ -1,10 +1,13 @@
 //! The Sketch-to-3D trajectory generator in tch.
 //!
 //! * Shared encoder for both views: four stride-2 4×4 convolutions
-//!   3→32→64→128→256 (64→32→16→8→4 px), each with BatchNorm and
-//!   LeakyReLU (slope 0.01), flattened (4096) to linear heads μ and log σ² (latent 32).
-//! * Mirrored decoder: linear 32→4096, four stride-2 4×4 transposed
-//!   convolutions 256→128→64→32→3 (BatchNorm + LeakyReLU between, sigmoid out).
+//!   3→w0→w1→w2→w3 (64→32→16→8→4 px; `widths`, default 32-64-128-256), each
+//!   with BatchNorm and LeakyReLU (slope 0.01), flattened (16·w3) to linear
+//!   heads μ and log σ² (latent 32). With `coordconv` two coordinate channels
+//!   (x and y, −1…1 across the image) are appended to the 3 RGB channels of
+//!   the input (CoordConv), so the first convolution sees 5 channels.
+//! * Mirrored decoder: linear 32→16·w3, four stride-2 4×4 transposed
+//!   convolutions w3→w2→w1→w0→3 (BatchNorm + LeakyReLU between, sigmoid out).
 //! * MLP on the concatenated latents (64) → [1024, 512, 256] (ReLU) → 20×3
 //!   control points, in coordinates normalised by the workspace box
 //!   (`(p − centre) / half_extent`).
@@ -22,6 +25,38 @@ use std::path::Path;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Tensor};
 
+/// The example encoder widths.
+pub const DEFAULT_WIDTHS: [i64; 4] = [32, 64, 128, 256];
+
+/// Parses encoder widths `"a,b,c,d"` (or `a-b-c-d`): four positive channel counts.
+pub fn parse_widths(s: &str) -> std::result::Result<[i64; 4], String> {
+    let v: Vec<i64> = s
+        .split([',', '-'])
+        .map(|t| t.trim().parse::<i64>().map_err(|e| format!("{t:?}: {e}")))
+        .collect::<std::result::Result<_, _>>()?;
+    match <[i64; 4]>::try_from(v) {
+        Ok(w) if w.iter().all(|&c| c > 0) => Ok(w),
+        Ok(w) => Err(format!("widths must be positive, got {w:?}")),
+        Err(v) => Err(format!(
+            "four widths expected (e.g. 16,32,64,128), got {}",
+            v.len()
+        )),
+    }
+}
+
+/// Appends the two CoordConv channels to `x` `[B, C, H, W]`: channel C is
+/// x = −1 + 2·col/(W−1), channel C+1 is y = −1 + 2·row/(H−1). The batch
+/// size is taken from `x` at run time (also in a traced module).
+pub fn add_coord_channels(x: &Tensor) -> Tensor {
+    let s = x.size();
+    let (h, w) = (s[2], s[3]);
+    let opt = (Kind::Float, x.device());
+    let xs = Tensor::linspace(-1.0, 1.0, w, opt).view([1, 1, 1, w]);
+    let ys = Tensor::linspace(-1.0, 1.0, h, opt).view([1, 1, h, 1]);
+    let base = x.narrow(1, 0, 1).zeros_like();
+    Tensor::cat(&[x, &(&base + xs), &(&base + ys)], 1)
+}
+
 /// Architecture and normalisation, saved beside the weights as `model.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
@@ -29,6 +64,10 @@ pub struct ModelConfig {
     pub latent: i64,
     /// Encoder channel widths (decoder mirrors them).
     pub widths: [i64; 4],
+    /// CoordConv: two normalised x/y coordinate channels appended to the
+    /// encoder input (absent in older `model.json` files: false).
+    #[serde(default)]
+    pub coordconv: bool,
     /// MLP hidden sizes.
     pub mlp_hidden: Vec<i64>,
     /// B-spline control points.
@@ -49,7 +88,8 @@ impl Default for ModelConfig {
     fn default() -> Self {
         ModelConfig {
             latent: 32,
-            widths: [32, 64, 128, 256],
+            widths: DEFAULT_WIDTHS,
+            coordconv: false,
             mlp_hidden: vec![1024, 512, 256],
             n_cp: 20,
             n_tp: N_TP as i64,
@@ -96,6 +136,7 @@ const K: i64 = 4;
 #[derive(Debug)]
 pub struct Encoder {
     convs: Vec<(nn::Conv2D, nn::BatchNorm)>,
+    coordconv: bool,
     mu: nn::Linear,
     logvar: Option<nn::Linear>,
 }
@@ -103,7 +144,7 @@ pub struct Encoder {
 impl Encoder {
     fn new(p: &nn::Path, cfg: &ModelConfig) -> Self {
         let mut convs = Vec::new();
-        let mut c_in = 3;
+        let mut c_in = if cfg.coordconv { 5 } else { 3 };
         for (i, &c) in cfg.widths.iter().enumerate() {
             let conv = nn::conv2d(
                 p / format!("conv{i}"),
@@ -125,6 +166,7 @@ impl Encoder {
         let flat = c_in * 16;
         Encoder {
             convs,
+            coordconv: cfg.coordconv,
             mu: linear(p / "mu", flat, cfg.latent),
             logvar: cfg.vae.then(|| linear(p / "logvar", flat, cfg.latent)),
         }
@@ -133,7 +175,11 @@ impl Encoder {
     /// `x`: `[B, 3, 64, 64]` in `[0,1]` → (μ, log σ²) `[B, latent]`
     /// (log σ² is `None` without VAE).
     pub fn forward_t(&self, x: &Tensor, train: bool) -> (Tensor, Option<Tensor>) {
-        let mut h = x.shallow_clone();
+        let mut h = if self.coordconv {
+            add_coord_channels(x)
+        } else {
+            x.shallow_clone()
+        };
         for (c, bn) in &self.convs {
             h = bn.forward_t(&h.apply(c), train).leaky_relu();
         }
@@ -207,8 +253,12 @@ pub struct Forward {
     pub mu: Tensor,
     /// log σ² `[M, latent]` (VAE only).
     pub logvar: Option<Tensor>,
-    /// Reconstructions `[M, 3, 64, 64]` (VAE only).
+    /// Reconstructions `[R, 3, 64, 64]` (VAE only) of the rows
+    /// `recon_rows` of the encoded images (all M rows when `None`).
     pub recon: Option<Tensor>,
+    /// Indices (into the M encoded images) of the reconstructed rows, when
+    /// only a subset was decoded.
+    pub recon_rows: Option<Tensor>,
     /// Control points, normalised `[B, n_cp, 3]`.
     pub cp: Tensor,
     /// Trajectory, normalised `[B, n_tp, 3]`.
@@ -310,7 +360,23 @@ impl Generator {
         extra: Option<&Tensor>,
         train: bool,
     ) -> Forward {
+        self.forward_sub(a, b, extra, train, a.size()[0])
+    }
+
+    /// As [`Self::forward_t`], but the decoder reconstructs only the first
+    /// `recon_per_view` samples of each view (plus all `extra` images); the
+    /// KL term still covers every encoded image. With a shuffled batch the
+    /// first rows are a random subset.
+    pub fn forward_sub(
+        &self,
+        a: &Tensor,
+        b: &Tensor,
+        extra: Option<&Tensor>,
+        train: bool,
+        recon_per_view: i64,
+    ) -> Forward {
         let bsz = a.size()[0];
+        let r = recon_per_view.clamp(0, bsz);
         let x = match extra {
             Some(e) => Tensor::cat(&[a, b, e], 0),
             None => Tensor::cat(&[a, b], 0),
@@ -320,7 +386,23 @@ impl Generator {
             (Some(lv), true) => &mu + (lv * 0.5).exp() * mu.randn_like(),
             _ => mu.shallow_clone(),
         };
-        let recon = self.decoder.as_ref().map(|d| d.forward_t(&z, train));
+        let m = z.size()[0];
+        let recon_rows = (r < bsz).then(|| {
+            let i64opt = (Kind::Int64, z.device());
+            Tensor::cat(
+                &[
+                    Tensor::arange(r, i64opt),
+                    Tensor::arange_start(bsz, bsz + r, i64opt),
+                    Tensor::arange_start(2 * bsz, m, i64opt),
+                ],
+                0,
+            )
+        });
+        let recon = self.decoder.as_ref().and_then(|d| match &recon_rows {
+            Some(rows) if rows.size()[0] == 0 => None,
+            Some(rows) => Some(d.forward_t(&z.index_select(0, rows), train)),
+            None => Some(d.forward_t(&z, train)),
+        });
         let za = z.narrow(0, 0, bsz);
         let zb = z.narrow(0, bsz, bsz);
         let (cp, traj) = self.decode_traj(&Tensor::cat(&[za, zb], 1));
@@ -328,6 +410,7 @@ impl Generator {
             mu,
             logvar,
             recon,
+            recon_rows,
             cp,
             traj,
         }
@@ -510,6 +593,130 @@ mod tests {
         let want = tch::no_grad(|| g.generate_with_eps(&a, &b, &eps));
         let got = m.forward_ts(&[a, b, eps]).unwrap();
         assert_eq!(got.size(), [3, 100, 3]);
+        let d = (got - want).abs().max().double_value(&[]);
+        assert!(d < 1e-5, "traced module differs by {d}");
+    }
+
+    #[test]
+    fn coord_channels_are_normalised_coordinates() {
+        let x = Tensor::rand([2, 3, 4, 5], (Kind::Float, Device::Cpu));
+        let y = add_coord_channels(&x);
+        assert_eq!(y.size(), [2, 5, 4, 5]);
+        // the RGB channels are untouched
+        let d = (y.narrow(1, 0, 3) - &x).abs().max().double_value(&[]);
+        assert_eq!(d, 0.0);
+        for n in 0..2 {
+            for r in 0..4 {
+                for c in 0..5 {
+                    let cx = y.double_value(&[n, 3, r, c]);
+                    let cy = y.double_value(&[n, 4, r, c]);
+                    assert!(
+                        (cx - (-1.0 + 2.0 * c as f64 / 4.0)).abs() < 1e-6,
+                        "x at {r},{c}: {cx}"
+                    );
+                    assert!(
+                        (cy - (-1.0 + 2.0 * r as f64 / 3.0)).abs() < 1e-6,
+                        "y at {r},{c}: {cy}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn widths_and_coordconv_shape_the_variables() {
+        let _rng = crate::torch_rng_lock();
+        let vs = nn::VarStore::new(Device::Cpu);
+        let cfg = ModelConfig {
+            widths: [16, 32, 64, 128],
+            coordconv: true,
+            ..Default::default()
+        };
+        let g = Generator::new(&vs, cfg.clone());
+        let v = vs.variables();
+        assert_eq!(v["enc.conv0.weight"].size(), [16, 5, 4, 4]);
+        assert_eq!(v["enc.conv3.weight"].size(), [128, 64, 4, 4]);
+        assert_eq!(v["enc.mu.weight"].size(), [32, 128 * 16]);
+        assert_eq!(v["dec.fc.weight"].size(), [128 * 16, 32]);
+        assert_eq!(v["dec.deconv3.weight"].size(), [16, 3, 4, 4]);
+        let a = Tensor::rand([2, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let f = g.forward_t(&a, &a, None, true);
+        assert_eq!(f.traj.size(), [2, 100, 3]);
+        // the configuration round-trips through model.json; an old file
+        // without `coordconv` reads as false
+        let dir = tempfile::tempdir().unwrap();
+        g.save(&vs, dir.path()).unwrap();
+        let (_vs2, g2) = Generator::load(dir.path()).unwrap();
+        assert_eq!(g2.cfg, cfg);
+        let mut j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("model.json")).unwrap())
+                .unwrap();
+        j.as_object_mut().unwrap().remove("coordconv");
+        let old: ModelConfig = serde_json::from_value(j).unwrap();
+        assert!(!old.coordconv);
+        assert_eq!(old.widths, [16, 32, 64, 128]);
+        // width parsing
+        assert_eq!(parse_widths("16,32,64,128").unwrap(), [16, 32, 64, 128]);
+        assert_eq!(parse_widths("32-64-128-256").unwrap(), DEFAULT_WIDTHS);
+        assert!(parse_widths("16,32,64").is_err());
+        assert!(parse_widths("16,0,64,128").is_err());
+        assert!(parse_widths("a,b,c,d").is_err());
+    }
+
+    #[test]
+    fn decoder_subset_reconstructs_the_chosen_rows() {
+        let _rng = crate::torch_rng_lock();
+        let vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(
+            &vs,
+            ModelConfig {
+                widths: [8, 8, 8, 8],
+                ..Default::default()
+            },
+        );
+        let a = Tensor::rand([4, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let b = Tensor::rand([4, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let e = Tensor::rand([3, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let f = tch::no_grad(|| g.forward_sub(&a, &b, Some(&e), false, 1));
+        assert_eq!(f.mu.size(), [11, 32]);
+        let rows = Vec::<i64>::try_from(f.recon_rows.as_ref().unwrap()).unwrap();
+        assert_eq!(rows, [0, 4, 8, 9, 10]);
+        let full = tch::no_grad(|| g.forward_t(&a, &b, Some(&e), false));
+        assert!(full.recon_rows.is_none());
+        // eval mode, z = μ: the subset equals the same rows of the full pass
+        let want = full
+            .recon
+            .unwrap()
+            .index_select(0, f.recon_rows.as_ref().unwrap());
+        let d = (f.recon.unwrap() - want).abs().max().double_value(&[]);
+        assert!(d < 1e-6, "{d}");
+        // nothing to reconstruct: no decoder pass at all
+        let none = tch::no_grad(|| g.forward_sub(&a, &b, None, false, 0));
+        assert!(none.recon.is_none() && none.logvar.is_some());
+    }
+
+    #[test]
+    fn coordconv_export_loads_back_and_matches() {
+        let _rng = crate::torch_rng_lock();
+        let dir = tempfile::tempdir().unwrap();
+        let mut vs = nn::VarStore::new(Device::Cpu);
+        let g = Generator::new(
+            &vs,
+            ModelConfig {
+                widths: [16, 32, 64, 128],
+                coordconv: true,
+                ..Default::default()
+            },
+        );
+        let p = dir.path().join("gen.pt");
+        g.export_torchscript(&mut vs, &p).unwrap();
+        let m = tch::CModule::load(&p).unwrap();
+        let a = Tensor::rand([1, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let b = Tensor::rand([1, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let eps = Tensor::randn([5, 64], (Kind::Float, Device::Cpu));
+        let want = tch::no_grad(|| g.generate_with_eps(&a, &b, &eps));
+        let got = m.forward_ts(&[a, b, eps]).unwrap();
+        assert_eq!(got.size(), [5, 100, 3]);
         let d = (got - want).abs().max().double_value(&[]);
         assert!(d < 1e-5, "traced module differs by {d}");
     }

@@ -83,6 +83,26 @@ pub struct TrainConfig {
     /// Weight of the sketch reconstruction term (1: the issue's loss).
     #[serde(default = "default_recon_weight")]
     pub recon_weight: f64,
+    /// Encoder widths (decoder mirrors them; absent in older files: the
+    /// issue's 32-64-128-256).
+    #[serde(default = "default_widths")]
+    pub widths: [i64; 4],
+    /// CoordConv input channels (see [`ModelConfig::coordconv`]).
+    #[serde(default)]
+    pub coordconv: bool,
+    /// Fraction of each view's main-batch images the decoder reconstructs in
+    /// a training step (1: all; the augmentation-(a) images are always
+    /// reconstructed; KL covers every image). Saves decoder compute.
+    #[serde(default = "default_recon_frac")]
+    pub recon_frac: f64,
+}
+
+fn default_widths() -> [i64; 4] {
+    crate::model::DEFAULT_WIDTHS
+}
+
+fn default_recon_frac() -> f64 {
+    1.0
 }
 
 fn default_recon_weight() -> f64 {
@@ -137,6 +157,9 @@ impl Default for TrainConfig {
             cp_weight: 0.0,
             eucl_weight: 0.0,
             recon_weight: default_recon_weight(),
+            widths: default_widths(),
+            coordconv: false,
+            recon_frac: default_recon_frac(),
         }
     }
 }
@@ -339,14 +362,20 @@ pub fn loss(
     if w.eucl > 0.0 {
         total = &total + eucl * w.eucl;
     }
-    if let (Some(recon), Some(lv), Some(tg)) = (&f.recon, &f.logvar, targets) {
-        let rec = recon.mse_loss(tg, tch::Reduction::Mean) * 2.0;
+    if let (Some(lv), Some(tg)) = (&f.logvar, targets) {
         let n_img = f.mu.size()[0] as f64;
         let kl = ((lv + 1.0 - f.mu.pow_tensor_scalar(2) - lv.exp()).sum(Kind::Float) * (-0.5))
             * (2.0 / n_img);
-        l.recon = rec.double_value(&[]);
         l.kl = kl.double_value(&[]);
-        total = total + rec * w.recon + kl * kl_weight;
+        total = total + kl * kl_weight;
+        if let Some(recon) = &f.recon {
+            let rec = match &f.recon_rows {
+                Some(rows) => recon.mse_loss(&tg.index_select(0, rows), tch::Reduction::Mean),
+                None => recon.mse_loss(tg, tch::Reduction::Mean),
+            } * 2.0;
+            l.recon = rec.double_value(&[]);
+            total = total + rec * w.recon;
+        }
     }
     let _ = g;
     l.total = total.double_value(&[]);
@@ -571,6 +600,11 @@ pub struct RunOptions {
     pub progress: bool,
     /// Override the epoch count of a resumed run.
     pub epochs: Option<usize>,
+    /// Stop (after a validation, a checkpoint and writing `model/`) once
+    /// this many training seconds (summed over sessions) are spent — for
+    /// equal-compute A/B runs; the learning-rate schedule still refers to
+    /// the full step count.
+    pub max_train_seconds: Option<f64>,
 }
 
 /// What a training session ended with.
@@ -654,13 +688,13 @@ fn append_metrics(
         .open(path)
         .map_err(io_err(path))?;
     if new {
-        writeln!(f, "step,epoch,samples,train_total,train_recon,train_kl,train_traj,val_total,val_recon,val_kl,val_traj,val_mean_mm,val_max_mm,lr,train_cp,train_eucl,val_cp,val_eucl")
+        writeln!(f, "step,epoch,samples,train_total,train_recon,train_kl,train_traj,val_total,val_recon,val_kl,val_traj,val_mean_mm,val_max_mm,lr,train_cp,train_eucl,val_cp,val_eucl,train_s")
             .map_err(io_err(path))?;
     }
     let l = &val.losses;
     writeln!(
         f,
-        "{},{},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.6},{:.4},{:.6},{:.3},{:.3},{:.3e},{:.6},{:.6},{:.6},{:.6}",
+        "{},{},{},{:.6},{:.6},{:.4},{:.6},{:.6},{:.6},{:.4},{:.6},{:.3},{:.3},{:.3e},{:.6},{:.6},{:.6},{:.6},{:.1}",
         state.step,
         epoch,
         state.samples,
@@ -678,7 +712,8 @@ fn append_metrics(
         train.cp,
         train.eucl,
         l.cp,
-        l.eucl
+        l.eucl,
+        state.train_seconds
     )
     .map_err(io_err(path))
 }
@@ -738,6 +773,8 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
     }
     let mcfg = ModelConfig {
         vae: cfg.vae,
+        widths: cfg.widths,
+        coordconv: cfg.coordconv,
         gradient: ds.meta.style.gradient,
         workspace: ds.meta.workspace,
         ..Default::default()
@@ -804,7 +841,8 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         );
         let batch = make_batch(&ds, &idx, &train_idx, &cfg, &mut rng);
         adam.set_lr(cfg.lr_at(state.step, total));
-        let f = g.forward_t(&batch.a, &batch.b, batch.extra.as_ref(), true);
+        let recon_n = (cfg.recon_frac.clamp(0.0, 1.0) * idx.len() as f64).round() as i64;
+        let f = g.forward_sub(&batch.a, &batch.b, batch.extra.as_ref(), true, recon_n);
         let (total_loss, l) = loss(
             &g,
             &f,
@@ -831,8 +869,14 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         run_n += 1;
         bar.set_position(state.step as u64);
         bar.set_message(format!("loss {:.4} traj {:.5}", l.total, l.traj));
-        let end = state.step == total || opts.stop_at_step.is_some_and(|s| state.step >= s);
-        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total) && !val_idx.is_empty()
+        let out_of_time = opts
+            .max_train_seconds
+            .is_some_and(|m| state.train_seconds >= m);
+        let end = state.step == total
+            || opts.stop_at_step.is_some_and(|s| state.step >= s)
+            || out_of_time;
+        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total || out_of_time)
+            && !val_idx.is_empty()
         {
             let v = evaluate_dataset(&g, &ds, &val_idx, LossWeights::of(&cfg));
             let m = run_n.max(1) as f64;
@@ -863,9 +907,15 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         if state.step.is_multiple_of(cfg.ckpt_every) || end {
             save_checkpoint(out, &vs, &adam, &state)?;
         }
+        if out_of_time {
+            break;
+        }
     }
     bar.finish_and_clear();
-    if state.step >= total {
+    let timed_out = opts
+        .max_train_seconds
+        .is_some_and(|m| state.train_seconds >= m);
+    if state.step >= total || timed_out {
         g.save(&vs, &out.join("model"))?;
     }
     let _ = t_session;
@@ -912,8 +962,51 @@ mod tests {
             cosine: true,
             cp_weight: 1.0,
             eucl_weight: 0.2,
+            // and the architecture options and the decoder subset
+            widths: [8, 16, 16, 32],
+            coordconv: true,
+            recon_frac: 0.5,
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn old_train_json_reads_with_the_issue_defaults() {
+        let c = TrainConfig::default();
+        let mut j = serde_json::to_value(&c).unwrap();
+        for k in ["widths", "coordconv", "recon_frac"] {
+            j.as_object_mut().unwrap().remove(k);
+        }
+        let old: TrainConfig = serde_json::from_value(j).unwrap();
+        assert_eq!(old.widths, [32, 64, 128, 256]);
+        assert!(!old.coordconv);
+        assert_eq!(old.recon_frac, 1.0);
+    }
+
+    #[test]
+    fn time_budget_stops_early_and_writes_the_model() {
+        let _rng = crate::torch_rng_lock();
+        let dir = tempfile::tempdir().unwrap();
+        let ds = tiny_dataset(dir.path());
+        tch::set_num_threads(1);
+        let out = dir.path().join("t");
+        let o = train(
+            &out,
+            Some(cfg(ds)),
+            &RunOptions {
+                max_train_seconds: Some(0.0),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(o.state.step, 1);
+        assert!(o.val.is_some(), "validated at the stop");
+        let (_vs, g) = Generator::load(&out.join("model")).unwrap();
+        assert_eq!(g.cfg.widths, [8, 16, 16, 32]);
+        assert!(g.cfg.coordconv);
+        let m = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+        assert!(m.lines().next().unwrap().ends_with(",train_s"));
+        assert_eq!(m.lines().count(), 2);
     }
 
     #[test]
