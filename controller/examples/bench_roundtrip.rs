@@ -1,31 +1,139 @@
 //! Observation → action round trip over iceoryx2 in the wait mode the
-//! controller uses in production (publish + notify; `ppoll` on the action
-//! event listener's fd, no busy polling; the learner side blocks in
-//! `Listener::timed_wait`), beside a loopback-TCP request/response of the
-//! same bytes (368-byte Observation → 48-byte Action, TCP_NODELAY). Both
-//! peers are separate processes (this example re-executed).
+//! controller uses in production, beside a loopback-TCP request/response of
+//! the same bytes and a bare futex ping-pong (the cross-process wake-up
+//! floor), under several CPU placements. Every peer is a separate process
+//! (this example re-executed). No row busy-polls.
+//!
+//! Rows, per placement:
+//! - `iceoryx2 ipc (ShmBus)`: production. The controller side is `ShmBus`
+//!   itself (publish the 368-byte Observation + notify `<ns>/observation`;
+//!   `ppoll` the `<ns>/action` listener's fd until the deadline, drain); the
+//!   learner blocks in `Listener::timed_wait` and answers with a 48-byte
+//!   Action + notify. Event backend: a Unix datagram socket per listener.
+//! - `iceoryx2 sem`: the same ports on `sem::Service` (event backend
+//!   a shared-memory POSIX semaphore, i.e. a futex); both sides in
+//!   `Listener::blocking_wait` (its `timed_wait` polls, see `mod sem`, so it is
+//!   not measured; the controller could not use `blocking_wait`, it has a
+//!   deadline: this row is the best case of that backend).
+//! - `loopback TCP`: 368 bytes → 48 bytes, TCP_NODELAY, blocking read/write.
+//! - `futex ping-pong`: two u32 words in a shared mapping, `FUTEX_WAIT` /
+//!   `FUTEX_WAKE`, no payload: two wake-ups and nothing else.
+//!
+//! Placements: `default` (scheduler's choice), `same` (both processes
+//! pinned to CPU 0), `split` (controller side CPU 0, peer CPU 1).
+//! `--fifo P` runs both sides SCHED_FIFO at priority P.
 //!
 //! ```text
-//! cargo run -p s2s-controller --example bench_roundtrip -- [--n 10000] [--gap-us 500]
+//! cargo run -p s2s-controller --example bench_roundtrip -- [--n 10000] [--gap-us 500] \
+//!     [--placements default,same,split] [--rows ipc,sem,tcp,futex] [--fifo 80]
 //! ```
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use s2s_controller::clock::monotonic_ns;
 use s2s_controller::hist::Histogram;
 use s2s_controller::io::Bus;
 use s2s_controller::shm_bus::ShmBus;
 use s2s_shm::{Action, Observation, services};
 
-fn child_learner(ns: &str) {
+const WARM: usize = 200;
+
+mod sem {
+    //! `sem::Service`: iceoryx2's `ipc::Service` with one difference, the event
+    //! backend: a POSIX semaphore in shared memory (`SemaphoreShmCountingBitSet`,
+    //! futex-based) instead of a Unix datagram socket per listener
+    //! (`UnixDatagramShmCountingBitSet`, `event::recommended::Ipc`).
+    //!
+    //! Measured in `controller/BENCHMARKS.md` §3; not adopted (see there). Caveat found here: with this
+    //! backend `Listener::timed_wait` is not a futex wait but iceoryx2's
+    //! `AdaptiveWait` (yield, then 10 ms-class nanosleeps, polling `sem_trywait`)
+    //! because the semaphore uses the monotonic clock; only `blocking_wait` is a
+    //! real sleep, and the listener has no file descriptor to `ppoll`.
+    use core::fmt::Debug;
+    use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
+    use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+    use iceoryx2_cal::shm_allocator::bump_allocator::BumpAllocator;
+    use iceoryx2_cal::shm_allocator::pool_allocator::PoolAllocator;
+    use iceoryx2_cal::*;
+
+    /// `ipc::Service` with a shared-memory semaphore as the event backend.
+    #[derive(Debug, Clone)]
+    pub struct Service {}
+
+    impl iceoryx2::service::Service for Service {
+        type StaticStorage = static_storage::recommended::Ipc;
+        type ConfigSerializer = serialize::recommended::Recommended;
+        type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+            dynamic_storage::recommended::PersistentIpc<T>;
+        type Bag = bag::recommended::Recommended;
+        type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+            dynamic_storage::recommended::Ipc<T>;
+        type ServiceNameHasher = hash::recommended::Recommended;
+        type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
+        type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
+        type Connection = zero_copy_connection::recommended::Ipc;
+        type Event = event::SemaphoreShmCountingBitSet;
+        type Monitoring = monitoring::recommended::Ipc;
+        type Reactor = reactor::recommended::Ipc;
+        type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+            arc_sync_policy::single_threaded::SingleThreaded<T>;
+        type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
+            dynamic_storage::recommended::Ipc<KeyType>;
+        type BlackboardPayload = shared_memory::recommended::Ipc<BumpAllocator>;
+        type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
+    }
+
+    impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
+}
+
+/// Pins the calling thread to `cpu` (`None`: all CPUs) and optionally makes
+/// it SCHED_FIFO.
+fn place(cpu: Option<usize>, fifo: i32) {
+    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET stays in bounds (< 1024).
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        match cpu {
+            Some(c) => libc::CPU_SET(c, &mut set),
+            None => {
+                for c in 0..num_cpus() {
+                    libc::CPU_SET(c, &mut set);
+                }
+            }
+        }
+        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+            eprintln!("sched_setaffinity failed: {}", std::io::Error::last_os_error());
+        }
+        let (pol, prio) = if fifo > 0 {
+            (libc::SCHED_FIFO, fifo)
+        } else {
+            (libc::SCHED_OTHER, 0)
+        };
+        let p = libc::sched_param {
+            sched_priority: prio,
+        };
+        if libc::sched_setscheduler(0, pol, &p) != 0 {
+            eprintln!("sched_setscheduler failed: {}", std::io::Error::last_os_error());
+        }
+    }
+}
+
+fn num_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+fn ready() {
+    println!("ready");
+    let _ = std::io::stdout().flush();
+}
+
+fn ice_learner<S: Service>(ns: &str, blocking: bool) {
     let cfg = services::config(None);
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = NodeBuilder::new().config(&cfg).create::<S>().unwrap();
     let sub = services::observation(&node, ns)
         .unwrap()
         .subscriber_builder()
@@ -47,25 +155,14 @@ fn child_learner(ns: &str) {
         .notifier_builder()
         .create()
         .unwrap();
-    println!("ready");
-    let poll = std::env::var_os("LEARNER_PPOLL").is_some();
+    ready();
     loop {
-        if poll {
-            // SAFETY: the listener's fd, polled only.
-            let fd = unsafe { lis.file_descriptor().native_handle() };
-            let mut p = libc::pollfd {
-                fd,
-                events: libc::POLLIN,
-                revents: 0,
-            };
-            let ts = libc::timespec {
-                tv_sec: 5,
-                tv_nsec: 0,
-            };
-            // SAFETY: one valid pollfd and timespec.
-            unsafe { libc::ppoll(&mut p, 1, &ts, std::ptr::null()) };
-            let _ = lis.try_wait(|_| {});
-        } else if lis.timed_wait(|_| {}, Duration::from_secs(5)).is_err() {
+        let r = if blocking {
+            lis.blocking_wait(|_| {})
+        } else {
+            lis.timed_wait(|_| {}, Duration::from_secs(5))
+        };
+        if r.is_err() {
             return;
         }
         let mut last = None;
@@ -89,7 +186,7 @@ fn child_learner(ns: &str) {
 
 fn child_tcp(port: u16) {
     let l = TcpListener::bind(("127.0.0.1", port)).unwrap();
-    println!("ready");
+    ready();
     let (mut s, _) = l.accept().unwrap();
     s.set_nodelay(true).unwrap();
     let mut req = [0u8; 368];
@@ -101,7 +198,78 @@ fn child_tcp(port: u16) {
     }
 }
 
-fn spawn_child(args: &[&str]) -> std::process::Child {
+/// Two futex words in a shared file mapping: [request, response].
+struct FutexPair {
+    ptr: *mut AtomicU32,
+}
+
+impl FutexPair {
+    fn open(path: &str, create: bool) -> Self {
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(create)
+            .truncate(false)
+            .open(path)
+            .unwrap();
+        f.set_len(4096).unwrap();
+        use std::os::fd::AsRawFd;
+        // SAFETY: mapping a 4 KiB file we just sized, shared, read/write.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                4096,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                f.as_raw_fd(),
+                0,
+            )
+        };
+        assert_ne!(p, libc::MAP_FAILED);
+        FutexPair { ptr: p.cast() }
+    }
+    fn word(&self, i: usize) -> &AtomicU32 {
+        // SAFETY: the mapping is 4 KiB, i < 2, alive as long as self.
+        unsafe { &*self.ptr.add(i * 16) }
+    }
+    fn wait(&self, i: usize, val: u32) {
+        // SAFETY: a valid aligned u32 in shared memory; no timeout.
+        unsafe {
+            libc::syscall(
+                libc::SYS_futex,
+                self.word(i).as_ptr(),
+                libc::FUTEX_WAIT,
+                val,
+                std::ptr::null::<libc::timespec>(),
+            )
+        };
+    }
+    fn wake(&self, i: usize) {
+        // SAFETY: a valid aligned u32 in shared memory.
+        unsafe { libc::syscall(libc::SYS_futex, self.word(i).as_ptr(), libc::FUTEX_WAKE, 1) };
+    }
+}
+
+fn child_futex(path: &str) {
+    let f = FutexPair::open(path, false);
+    ready();
+    let mut last = 0;
+    loop {
+        let mut v = f.word(0).load(Ordering::Acquire);
+        while v == last {
+            f.wait(0, last);
+            v = f.word(0).load(Ordering::Acquire);
+        }
+        last = v;
+        f.word(1).store(v, Ordering::Release);
+        f.wake(1);
+        if v == u32::MAX {
+            return;
+        }
+    }
+}
+
+fn spawn_child(args: &[String]) -> std::process::Child {
     let mut c = Command::new(std::env::current_exe().unwrap())
         .args(args)
         .stdout(Stdio::piped())
@@ -113,49 +281,58 @@ fn spawn_child(args: &[&str]) -> std::process::Child {
     c
 }
 
-fn report(name: &str, h: &Histogram) -> u64 {
+fn report(placement: &str, name: &str, h: &Histogram, missed: usize) -> u64 {
     println!(
-        "{name:<34} n {:>6}  p50 {:>7.1} µs  p99 {:>7.1} µs  p99.9 {:>7.1} µs  max {:>8.1} µs",
+        "{placement:<8} {name:<24} n {:>6}  p50 {:>6.1} µs  p99 {:>6.1} µs  p99.9 {:>7.1} µs  max {:>8.1} µs{}",
         h.count(),
         h.percentile(50.0) as f64 / 1e3,
         h.percentile(99.0) as f64 / 1e3,
         h.percentile(99.9) as f64 / 1e3,
-        h.max() as f64 / 1e3
+        h.max() as f64 / 1e3,
+        if missed > 0 {
+            format!("  ({missed} unanswered within 100 ms)")
+        } else {
+            String::new()
+        }
     );
     h.percentile(99.0)
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    if args.get(1).map(String::as_str) == Some("--child-learner") {
-        return child_learner(&args[2]);
-    }
-    if args.get(1).map(String::as_str) == Some("--child-tcp") {
-        return child_tcp(args[2].parse().unwrap());
-    }
-    let mut n = 10_000usize;
-    let mut gap_us = 500u64;
-    let mut a = args.iter().skip(1);
-    while let Some(x) = a.next() {
-        let v = a.next().expect("value");
-        match x.as_str() {
-            "--n" => n = v.parse().unwrap(),
-            "--gap-us" => gap_us = v.parse().unwrap(),
-            _ => panic!("unknown {x}"),
-        }
-    }
-    set_log_level_from_env_or(LogLevel::Warn);
-    let warm = 200;
+/// Steal ticks (USER_HZ) summed over CPUs, from /proc/stat.
+fn steal_ticks() -> u64 {
+    let s = std::fs::read_to_string("/proc/stat").unwrap_or_default();
+    s.lines()
+        .next()
+        .and_then(|l| l.split_whitespace().nth(8))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
 
-    // iceoryx2, production wait mode.
-    let ns = format!("s2s-bench-rt-{}", std::process::id());
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .unwrap_or_default()
+        .split_whitespace()
+        .take(3)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+struct Run {
+    n: usize,
+    gap: Duration,
+}
+
+fn row_ipc(r: &Run, child_args: &[String]) -> (Histogram, usize) {
+    let ns = format!("s2s-bench-rt-ipc-{}-{}", std::process::id(), monotonic_ns());
     let cfg = services::config(None);
     let mut bus = ShmBus::open(&cfg, &ns).unwrap();
-    let mut child = spawn_child(&["--child-learner", &ns]);
+    let mut a = vec!["--child".into(), "ipc".into(), ns.clone()];
+    a.extend_from_slice(child_args);
+    let mut child = spawn_child(&a);
     std::thread::sleep(Duration::from_millis(100));
     let mut h = Histogram::new();
     let mut missed = 0;
-    for i in 0..(n + warm) {
+    for i in 0..(r.n + WARM) {
         let obs = Observation {
             seq: i as u64 + 1,
             ..Default::default()
@@ -166,48 +343,225 @@ fn main() {
         let t1 = monotonic_ns();
         if w.fresh.is_none() {
             missed += 1;
-        } else if i >= warm {
+        } else if i >= WARM {
             h.record(t1 - t0);
         }
-        std::thread::sleep(Duration::from_micros(gap_us));
+        std::thread::sleep(r.gap);
     }
     bus.publish_observation(&Observation {
         seq: u64::MAX,
         ..Default::default()
     });
     let _ = child.wait();
-    let p_ice = report("iceoryx2 obs→action (event, ppoll)", &h);
-    if missed > 0 {
-        println!("  ({missed} round trips had no answer within 100 ms)");
-    }
+    (h, missed)
+}
 
-    // Loopback TCP, same bytes.
+fn row_sem(r: &Run, child_args: &[String]) -> (Histogram, usize) {
+    type S = sem::Service;
+    let ns = format!("s2s-bench-rt-sem-{}-{}", std::process::id(), monotonic_ns());
+    let cfg = services::config(None);
+    let node = NodeBuilder::new().config(&cfg).create::<S>().unwrap();
+    let publ = services::observation(&node, &ns)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let noti = services::observation_event(&node, &ns)
+        .unwrap()
+        .notifier_builder()
+        .create()
+        .unwrap();
+    let sub = services::action(&node, &ns)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let lis = services::action_event(&node, &ns)
+        .unwrap()
+        .listener_builder()
+        .create()
+        .unwrap();
+    let mut a = vec!["--child".into(), "sem".into(), ns.clone()];
+    a.extend_from_slice(child_args);
+    let mut child = spawn_child(&a);
+    std::thread::sleep(Duration::from_millis(100));
+    let mut h = Histogram::new();
+    for i in 0..(r.n + WARM) {
+        let seq = i as u64 + 1;
+        let t0 = monotonic_ns();
+        let _ = publ.send_copy(Observation {
+            seq,
+            ..Default::default()
+        });
+        let _ = noti.notify();
+        'wait: loop {
+            while let Ok(Some(s)) = sub.receive() {
+                if s.obs_seq == seq {
+                    break 'wait;
+                }
+            }
+            let _ = lis.blocking_wait(|_| {});
+        }
+        let t1 = monotonic_ns();
+        if i >= WARM {
+            h.record(t1 - t0);
+        }
+        std::thread::sleep(r.gap);
+    }
+    let _ = publ.send_copy(Observation {
+        seq: u64::MAX,
+        ..Default::default()
+    });
+    let _ = noti.notify();
+    let _ = child.wait();
+    (h, 0)
+}
+
+fn row_tcp(r: &Run, child_args: &[String]) -> (Histogram, usize) {
     let port = TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
         .unwrap()
         .port();
-    let mut child = spawn_child(&["--child-tcp", &port.to_string()]);
+    let mut a = vec!["--child".into(), "tcp".into(), port.to_string()];
+    a.extend_from_slice(child_args);
+    let mut child = spawn_child(&a);
     let mut s = TcpStream::connect(("127.0.0.1", port)).unwrap();
     s.set_nodelay(true).unwrap();
     let req = [1u8; 368];
     let mut resp = [0u8; 48];
     let mut h = Histogram::new();
-    for i in 0..(n + warm) {
+    for i in 0..(r.n + WARM) {
         let t0 = monotonic_ns();
         s.write_all(&req).unwrap();
         s.read_exact(&mut resp).unwrap();
         let t1 = monotonic_ns();
-        if i >= warm {
+        if i >= WARM {
             h.record(t1 - t0);
         }
-        std::thread::sleep(Duration::from_micros(gap_us));
+        std::thread::sleep(r.gap);
     }
     drop(s);
     let _ = child.wait();
-    let p_tcp = report("loopback TCP request/response", &h);
+    (h, 0)
+}
+
+fn row_futex(r: &Run, child_args: &[String]) -> (Histogram, usize) {
+    let path = format!("/dev/shm/s2s-bench-futex-{}", std::process::id());
+    let _ = std::fs::remove_file(&path);
+    let f = FutexPair::open(&path, true);
+    let mut a = vec!["--child".into(), "futex".into(), path.clone()];
+    a.extend_from_slice(child_args);
+    let mut child = spawn_child(&a);
+    let mut h = Histogram::new();
+    let total = r.n + WARM;
+    for i in 0..=total {
+        let v = if i == total { u32::MAX } else { i as u32 + 1 };
+        let t0 = monotonic_ns();
+        f.word(0).store(v, Ordering::Release);
+        f.wake(0);
+        loop {
+            let got = f.word(1).load(Ordering::Acquire);
+            if got == v {
+                break;
+            }
+            f.wait(1, got);
+        }
+        let t1 = monotonic_ns();
+        if i >= WARM && i < total {
+            h.record(t1 - t0);
+        }
+        std::thread::sleep(r.gap);
+    }
+    let _ = child.wait();
+    let _ = std::fs::remove_file(&path);
+    (h, 0)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    set_log_level_from_env_or(LogLevel::Warn);
+    if args.get(1).map(String::as_str) == Some("--child") {
+        // --child KIND ARG CPU FIFO
+        let cpu: i64 = args[4].parse().unwrap();
+        let fifo: i32 = args[5].parse().unwrap();
+        place((cpu >= 0).then_some(cpu as usize), fifo);
+        match args[2].as_str() {
+            "ipc" => ice_learner::<ipc::Service>(&args[3], false),
+            "sem" => ice_learner::<sem::Service>(&args[3], true),
+            "tcp" => child_tcp(args[3].parse().unwrap()),
+            "futex" => child_futex(&args[3]),
+            k => panic!("unknown child {k}"),
+        }
+        return;
+    }
+    let mut n = 10_000usize;
+    let mut gap_us = 500u64;
+    let mut placements = "default,same,split".to_string();
+    let mut rows = "ipc,sem,tcp,futex".to_string();
+    let mut fifo = 0i32;
+    let mut a = args.iter().skip(1);
+    while let Some(x) = a.next() {
+        let v = a.next().expect("value");
+        match x.as_str() {
+            "--n" => n = v.parse().unwrap(),
+            "--gap-us" => gap_us = v.parse().unwrap(),
+            "--placements" => placements = v.clone(),
+            "--rows" => rows = v.clone(),
+            "--fifo" => fifo = v.parse().unwrap(),
+            _ => panic!("unknown {x}"),
+        }
+    }
+    let run = Run {
+        n,
+        gap: Duration::from_micros(gap_us),
+    };
+    let split_cpu = if num_cpus() > 1 { 1 } else { 0 };
     println!(
-        "p99 ratio iceoryx2/TCP = {:.3} (target ≤ 0.2, and p99 ≤ 50 µs)",
-        p_ice as f64 / p_tcp.max(1) as f64
+        "n {n}, gap {gap_us} µs, {} CPUs, fifo {fifo}, load at start {}",
+        num_cpus(),
+        loadavg()
     );
+    for p in placements.split(',') {
+        let (me, peer): (Option<usize>, i64) = match p {
+            "default" => (None, -1),
+            "same" => (Some(0), 0),
+            "split" => (Some(0), split_cpu as i64),
+            _ => panic!("unknown placement {p}"),
+        };
+        place(me, fifo);
+        let child_args = [peer.to_string(), fifo.to_string()];
+        let steal0 = steal_ticks();
+        let t0 = monotonic_ns();
+        let mut p99 = std::collections::BTreeMap::new();
+        for r in rows.split(',') {
+            let (h, missed) = match r {
+                "ipc" => row_ipc(&run, &child_args),
+                "sem" => row_sem(&run, &child_args),
+                "tcp" => row_tcp(&run, &child_args),
+                "futex" => row_futex(&run, &child_args),
+                _ => panic!("unknown row {r}"),
+            };
+            let name = match r {
+                "ipc" => "iceoryx2 ipc (ShmBus)",
+                "sem" => "iceoryx2 sem (blocking)",
+                "tcp" => "loopback TCP",
+                _ => "futex ping-pong",
+            };
+            p99.insert(r, report(p, name, &h, missed));
+        }
+        let secs = (monotonic_ns() - t0) as f64 / 1e9;
+        let steal_ms = (steal_ticks() - steal0) * 10;
+        let ratio = |a: &str| match (p99.get(a), p99.get("tcp")) {
+            (Some(&x), Some(&t)) => format!("{:.2}", x as f64 / t.max(1) as f64),
+            _ => "-".into(),
+        };
+        println!(
+            "{p:<8} p99/TCP: ipc {} sem {} futex {}  (target ipc ≤ 0.2 and ≤ 50 µs) | {secs:.1} s, steal {steal_ms} ms, load {}",
+            ratio("ipc"),
+            ratio("sem"),
+            ratio("futex"),
+            loadavg()
+        );
+    }
 }
