@@ -51,7 +51,8 @@ mod sem {
     //!
     //! Measured in `controller/BENCHMARKS.md` §3; not adopted (see there). Caveat found here: with this
     //! backend `Listener::timed_wait` is not a futex wait but iceoryx2's
-    //! `AdaptiveWait` (yield, then 10 ms-class nanosleeps, polling `sem_trywait`)
+    //! `AdaptiveWait` (10,000 `sched_yield`s, then 100 µs and later 10 ms
+    //! nanosleeps, polling `sem_trywait`)
     //! because the semaphore uses the monotonic clock; only `blocking_wait` is a
     //! real sleep, and the listener has no file descriptor to `ppoll`.
     use core::fmt::Debug;
@@ -106,7 +107,10 @@ fn place(cpu: Option<usize>, fifo: i32) {
             }
         }
         if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            eprintln!("sched_setaffinity failed: {}", std::io::Error::last_os_error());
+            eprintln!(
+                "sched_setaffinity failed: {}",
+                std::io::Error::last_os_error()
+            );
         }
         let (pol, prio) = if fifo > 0 {
             (libc::SCHED_FIFO, fifo)
@@ -117,7 +121,10 @@ fn place(cpu: Option<usize>, fifo: i32) {
             sched_priority: prio,
         };
         if libc::sched_setscheduler(0, pol, &p) != 0 {
-            eprintln!("sched_setscheduler failed: {}", std::io::Error::last_os_error());
+            eprintln!(
+                "sched_setscheduler failed: {}",
+                std::io::Error::last_os_error()
+            );
         }
     }
 }

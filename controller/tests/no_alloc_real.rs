@@ -1,0 +1,343 @@
+//! The steady-state tick with the **real** I/O: the real [`ShmBus`]
+//! (iceoryx2, a learner answering from its own thread with its own node) and
+//! the real [`RtdeRobot`] (s2s-rtde client, heartbeat thread) against a real
+//! `s2s_rtde::server::Server` in-process, which a small robot emulation
+//! thread updates at 500 Hz (program heartbeat, modes, the pose following
+//! the servo target).
+//!
+//! The counting allocator counts per thread role (a thread-local set on the
+//! loop thread and on the learner thread), so the RTDE server's and the
+//! test's own threads do not blur the answer.
+//!
+//! Finding: iceoryx2 0.10 allocates once per *send*. `Publisher::send_copy`
+//! → `loan_uninit` → `ChunkMutSharedState::new` (iceoryx2
+//! `src/port/details/chunk_mut_shared_state.rs`) →
+//! `ArcThreadSafetyPolicy::new`, which for `ipc::Service`
+//! (`SingleThreaded`, iceoryx2-cal `src/arc_sync_policy/single_threaded.rs`)
+//! is an `Rc::new` of the sample's shared state, freed when the sample is
+//! sent. Receiving (an `Rc` clone), notifying, the listener wait, the
+//! RTDE read and write allocate nothing. The tick sends three messages
+//! (Observation, StepRecord, ControllerStatus), so it makes exactly three
+//! allocations, each a same-size malloc/free pair (glibc's per-thread cache
+//! serves it without locks). Asserted: the RTDE and receive/wait paths make
+//! zero; each send exactly one; the whole tick exactly three, i.e. nothing
+//! of ours allocates. With `S2S_ALLOC_BACKTRACE=1` the first counted
+//! allocation prints its backtrace.
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use s2s_controller::clock::MonotonicClock;
+use s2s_controller::config::Config;
+use s2s_controller::core::CoreParams;
+use s2s_controller::io::{Bus, RobotIo, RobotSnapshot};
+use s2s_controller::rtde_io::RtdeRobot;
+use s2s_controller::runner::{Runner, RunnerParams};
+use s2s_controller::shm_bus::ShmBus;
+use s2s_rtde::RobotState;
+use s2s_rtde::server::{Server, ServerConfig, WallClock};
+use s2s_rtde::servo_contract as sc;
+use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord, services};
+
+const NONE: u8 = 0;
+const LOOP: u8 = 1;
+const LEARNER: u8 = 2;
+
+thread_local! {
+    static ROLE: Cell<u8> = const { Cell::new(NONE) };
+}
+static COUNTS: [AtomicU64; 3] = [AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)];
+static BACKTRACE: AtomicBool = AtomicBool::new(false);
+
+fn count() {
+    let role = ROLE.try_with(|r| r.get()).unwrap_or(NONE);
+    if role == NONE {
+        return;
+    }
+    COUNTS[role as usize].fetch_add(1, Ordering::Relaxed);
+    if BACKTRACE.swap(false, Ordering::Relaxed) {
+        // Stop counting on this thread while the backtrace allocates.
+        let _ = ROLE.try_with(|r| r.set(NONE));
+        eprintln!(
+            "first counted allocation (role {role}):\n{}",
+            std::backtrace::Backtrace::force_capture()
+        );
+        let _ = ROLE.try_with(|r| r.set(role));
+    }
+}
+
+struct Counting;
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        count();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        count();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn counts() -> [u64; 3] {
+    [0, 1, 2].map(|i| COUNTS[i].load(Ordering::Relaxed))
+}
+
+/// Emulates the robot program and controller box at 500 Hz: healthy modes,
+/// a moving program heartbeat, the TCP following the servo target.
+fn robot_emulation(server: Arc<Server>, stop: Arc<AtomicBool>, start_pose: [f64; 6]) {
+    let mut s = RobotState::default();
+    s.robot_mode = 7;
+    s.safety_mode = 1;
+    s.runtime_state = 2;
+    s.actual_TCP_pose = start_pose;
+    s.actual_q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0];
+    let mut hb = 0i32;
+    while !stop.load(Ordering::Relaxed) {
+        let io = server.io();
+        let mode = sc::MODE.get(&io.inputs);
+        let state = if mode == sc::Mode::Servo as i32 {
+            for k in 0..6 {
+                s.actual_TCP_pose[k] = sc::TARGET_POSE[k].get(&io.inputs);
+            }
+            sc::ProgramState::Servoing
+        } else {
+            sc::ProgramState::Holding
+        };
+        hb = hb.wrapping_add(1);
+        s.timestamp += 0.002;
+        sc::PROGRAM_HEARTBEAT.set(&mut s, hb);
+        sc::PROGRAM_STATE.set(&mut s, state as i32);
+        sc::ACCEPTED_SEQ.set(&mut s, sc::COMMAND_SEQ.get(&io.inputs));
+        sc::GRIPPER_MEASURED.set(&mut s, sc::GRIPPER_TARGET.get(&io.inputs));
+        server.update(|st| *st = s);
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// The learner: answers each observation with a small oscillating step,
+/// skipping every 7th (so the loop holds), from its own node.
+fn learner(
+    cfg: iceoryx2::config::Config,
+    ns: String,
+    stop: Arc<AtomicBool>,
+    ready: Arc<AtomicBool>,
+) {
+    let node = NodeBuilder::new()
+        .config(&cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let sub = services::observation(&node, &ns)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let lis = services::observation_event(&node, &ns)
+        .unwrap()
+        .listener_builder()
+        .create()
+        .unwrap();
+    let publ = services::action(&node, &ns)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let noti = services::action_event(&node, &ns)
+        .unwrap()
+        .notifier_builder()
+        .create()
+        .unwrap();
+    ready.store(true, Ordering::SeqCst);
+    ROLE.with(|r| r.set(LEARNER));
+    let mut k = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        let _ = lis.timed_wait(|_| {}, Duration::from_millis(20));
+        let mut last = None;
+        while let Ok(Some(s)) = sub.receive() {
+            last = Some(s.seq);
+        }
+        let Some(seq) = last else { continue };
+        k += 1;
+        if k.is_multiple_of(7) {
+            continue;
+        }
+        let dx = 0.002 * ((k % 5) as f64 - 2.0);
+        let _ = publ.send_copy(Action {
+            obs_seq: seq,
+            policy_version: 1,
+            delta_xyz: [dx, 0.0, 0.0],
+            gripper: 0.02,
+        });
+        let _ = noti.notify();
+    }
+    ROLE.with(|r| r.set(NONE));
+}
+
+#[test]
+fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
+    set_log_level_from_env_or(LogLevel::Warn);
+    BACKTRACE.store(
+        std::env::var_os("S2S_ALLOC_BACKTRACE").is_some(),
+        Ordering::Relaxed,
+    );
+    let root = std::env::temp_dir().join(format!("s2s-no-alloc-real-{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let shm_cfg = services::config(Some(&root));
+    let ns = format!("noalloc{}", std::process::id());
+
+    let mut scfg = ServerConfig::default();
+    scfg.bind = "127.0.0.1:0".parse().unwrap();
+    let server = Arc::new(Server::bind(scfg, Arc::new(WallClock::default())).unwrap());
+    let stop = Arc::new(AtomicBool::new(false));
+    let start_pose = [0.0, -0.25, 0.2, 0.0, std::f64::consts::PI, 0.0];
+    let emu = {
+        let (s, st) = (server.clone(), stop.clone());
+        std::thread::spawn(move || robot_emulation(s, st, start_pose))
+    };
+
+    let mut c = Config::default();
+    c.namespace = ns.clone();
+    c.robot.host = "127.0.0.1".into();
+    c.robot.rtde_port = server.local_addr().port();
+    c.timing.rate_hz = 100.0;
+    c.timing.action_deadline = 0.005;
+    c.timing.spin = 0.0;
+    c.episode.max_steps = 0;
+    c.validate().unwrap();
+
+    let bus = ShmBus::open(&shm_cfg, &ns).unwrap();
+    let ready = Arc::new(AtomicBool::new(false));
+    let peer = {
+        let (cfg, ns, st, rd) = (shm_cfg.clone(), ns.clone(), stop.clone(), ready.clone());
+        std::thread::spawn(move || learner(cfg, ns, st, rd))
+    };
+    while !ready.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let robot = RtdeRobot::connect(&c).unwrap();
+    let mut r = Runner::new(
+        CoreParams::from_config(&c),
+        RunnerParams::from_config(&c),
+        robot,
+        bus,
+        MonotonicClock { spin_ns: 0 },
+    );
+
+    // Warm-up: Starting → Hold → Servo, every path touched once.
+    let mut servo_ticks_warm = 0;
+    for _ in 0..200 {
+        r.tick();
+        if r.core.state() == ControllerState::Servo {
+            servo_ticks_warm += 1;
+        }
+    }
+    assert!(
+        servo_ticks_warm > 0,
+        "never reached Servo in warm-up (state {:?}, fault {:?})",
+        r.core.state(),
+        r.core.fault()
+    );
+
+    let holds0 = r.core.counters().holds;
+    let before = counts();
+    ROLE.with(|x| x.set(LOOP));
+    let mut servo = 0;
+    for _ in 0..TICKS {
+        r.tick();
+        if r.core.state() == ControllerState::Servo {
+            servo += 1;
+        }
+    }
+    ROLE.with(|x| x.set(NONE));
+    let after = counts();
+    let holds = r.core.counters().holds - holds0;
+    let faults = r.core.counters().faults;
+    let loop_allocs = after[LOOP as usize] - before[LOOP as usize];
+    let learner_allocs = after[LEARNER as usize] - before[LEARNER as usize];
+
+    // Attribution: allocations per call of each I/O operation of the tick.
+    let mut snap = RobotSnapshot::default();
+    let cmd = r.last_cmd;
+    let obs = Observation::default();
+    let rec = StepRecord::default();
+    let st = ControllerStatus::default();
+    let robot_read = per_call(|| r.robot.read(&mut snap));
+    let robot_write = per_call(|| {
+        let _ = r.robot.write(&cmd);
+    });
+    let wait = per_call(|| {
+        let _ = r.bus.wait_action(u64::MAX, 0);
+    });
+    let poll_cmd = per_call(|| {
+        let _ = r.bus.poll_command();
+    });
+    let drain = per_call(|| r.bus.drain_actions());
+    let pub_obs = per_call(|| r.bus.publish_observation(&obs));
+    let pub_step = per_call(|| r.bus.publish_step(&rec));
+    let pub_status = per_call(|| r.bus.publish_status(&st));
+
+    stop.store(true, Ordering::SeqCst);
+    drop(r);
+    let _ = peer.join();
+    let _ = emu.join();
+    let _ = std::fs::remove_dir_all(&root);
+
+    eprintln!(
+        "{TICKS} ticks: {servo} servo, {holds} held, {faults} faults; allocations: loop {loop_allocs} \
+         ({:.2}/tick), learner {learner_allocs}; per call: robot read {robot_read}, write {robot_write}, \
+         wait_action {wait}, poll_command {poll_cmd}, drain_actions {drain}, publish observation \
+         {pub_obs}, step {pub_step}, status {pub_status}",
+        loop_allocs as f64 / TICKS as f64
+    );
+    assert!(servo > 0, "no servo ticks in the measured window");
+    assert!(holds > 0, "no held ticks in the measured window");
+    assert_eq!(
+        (robot_read, robot_write),
+        (0.0, 0.0),
+        "the RTDE read/write allocated"
+    );
+    assert_eq!(
+        (wait, poll_cmd, drain),
+        (0.0, 0.0, 0.0),
+        "an iceoryx2 receive or wait allocated"
+    );
+    // One Rc per iceoryx2 loan (see the crate doc above); the observation's
+    // notify adds nothing.
+    assert_eq!(
+        (pub_obs, pub_step, pub_status),
+        (1.0, 1.0, 1.0),
+        "iceoryx2 0.10's per-send allocation changed: update this test and BENCHMARKS.md"
+    );
+    assert_eq!(
+        loop_allocs,
+        3 * TICKS,
+        "the tick allocated beyond iceoryx2's one per send (3 sends per tick)"
+    );
+}
+
+const TICKS: u64 = 500;
+
+/// Allocations per call of `f` on the loop role, over 100 calls.
+fn per_call(mut f: impl FnMut()) -> f64 {
+    let b = counts()[LOOP as usize];
+    ROLE.with(|x| x.set(LOOP));
+    for _ in 0..100 {
+        f();
+    }
+    ROLE.with(|x| x.set(NONE));
+    (counts()[LOOP as usize] - b) as f64 / 100.0
+}
