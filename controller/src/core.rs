@@ -692,12 +692,29 @@ impl Core {
     /// retried after the next tick (the state's timeout still runs).
     pub fn request_retry(&mut self, req: IoRequest) {
         self.request_in_flight = false;
-        self.request = req;
+        if self.expects(req) {
+            self.request = req;
+        }
     }
 
-    /// The runner finished a request.
+    /// Whether the state still waits for `req` (it may have timed out into
+    /// a fault while the request ran on the worker thread).
+    fn expects(&self, req: IoRequest) -> bool {
+        match req {
+            IoRequest::Recover { .. } => self.state == ControllerState::Recovering,
+            IoRequest::ResetScene => self.state == ControllerState::SceneReset,
+            IoRequest::None => true,
+        }
+    }
+
+    /// The runner finished a request. A result that comes back after the
+    /// state has moved on (its timeout fired while the request ran on the
+    /// worker thread) changes nothing but the in-flight mark.
     pub fn request_done(&mut self, req: IoRequest, ok: bool, now_ns: u64) {
         self.request_in_flight = false;
+        if !self.expects(req) {
+            return;
+        }
         if ok {
             if matches!(req, IoRequest::Recover { .. }) {
                 // Wait for health from now on.
@@ -751,6 +768,9 @@ impl Core {
             late_max_ns,
             commands_accepted: self.counters.commands_accepted,
             commands_refused: self.counters.commands_refused,
+            // The runner fills these (it knows the worker thread).
+            status_flags: 0,
+            pending_request: 0,
         }
     }
 }

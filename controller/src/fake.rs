@@ -4,7 +4,8 @@
 use crate::clock::{Clock, FakeClock};
 use crate::core::codes::*;
 use crate::io::{
-    ActionWait, Bus, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot, RobotWriteError,
+    ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot,
+    RobotWriteError,
 };
 use s2s_shm::{Action, Command, ControllerStatus, Observation, StepRecord};
 
@@ -161,7 +162,9 @@ impl RobotIo for FakeRobot {
         }
         true
     }
+}
 
+impl ColdIo for FakeRobot {
     fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError> {
         self.unlocks += 1;
         if self.refuse_unlocks > 0 {

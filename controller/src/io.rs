@@ -82,8 +82,23 @@ pub struct RobotRequestError {
     pub reason: String,
 }
 
+/// The robot side's cold-path requests (dashboard, script port). They may
+/// block for seconds (3 s timeouts), so the runner carries them out on a
+/// worker thread when the robot offers a handle ([`RobotIo::cold_io`]).
+pub trait ColdIo {
+    /// One attempt to unlock a protective stop through the dashboard.
+    /// `Ok(false)`: refused for now (UR refuses within 5 s of the stop) —
+    /// the loop keeps ticking and retries, so robot time moves on even in
+    /// lockstep.
+    fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError>;
+    /// (Re-)upload the servo program over the script port.
+    fn upload_program(&mut self) -> Result<(), RobotRequestError>;
+    /// Reset the simulated scene (dashboard).
+    fn reset_scene(&mut self) -> Result<(), RobotRequestError>;
+}
+
 /// The robot side.
-pub trait RobotIo {
+pub trait RobotIo: ColdIo {
     /// Copies the latest state into `out` (hot; no allocation, no blocking).
     fn read(&mut self, out: &mut RobotSnapshot);
     /// Sends the command (hot; no allocation).
@@ -91,15 +106,14 @@ pub trait RobotIo {
     /// Robot-clock modes: blocks until a state with `timestamp ≥ t_s` arrived
     /// or `wall_timeout_ns` passed; true if reached.
     fn wait_robot_time(&mut self, t_s: f64, wall_timeout_ns: u64) -> bool;
-    /// Cold: one attempt to unlock a protective stop through the dashboard.
-    /// `Ok(false)`: refused for now (UR refuses within 5 s of the stop) —
-    /// the loop keeps ticking and retries on the next tick, so robot time
-    /// moves on even in lockstep.
-    fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError>;
-    /// Cold: (re-)upload the servo program over the script port.
-    fn upload_program(&mut self) -> Result<(), RobotRequestError>;
-    /// Cold: reset the simulated scene (dashboard).
-    fn reset_scene(&mut self) -> Result<(), RobotRequestError>;
+    /// Cold, once at start: a handle that carries out the [`ColdIo`]
+    /// requests from another thread, so that the tick keeps its period while
+    /// one is outstanding. `None` (the default, the fakes): the runner calls
+    /// this robot's [`ColdIo`] methods inline after the tick (deterministic
+    /// with a fake clock).
+    fn cold_io(&self) -> Option<Box<dyn ColdIo + Send>> {
+        None
+    }
 }
 
 /// Result of waiting for the action answering an observation.

@@ -11,12 +11,15 @@ use iceoryx2::prelude::*;
 use s2s_controller::clock::MonotonicClock;
 use s2s_controller::config::Config;
 use s2s_controller::core::CoreParams;
-use s2s_controller::io::{RobotCommand, RobotIo};
+use s2s_controller::io::{ColdIo, RobotCommand, RobotIo};
 use s2s_controller::rt;
 use s2s_controller::rtde_io::RtdeRobot;
 use s2s_controller::runner::{Runner, RunnerParams};
 use s2s_controller::shm_bus::ShmBus;
-use s2s_shm::{Command, CommandKind, CommandSource, ControllerState, ControllerStatus, services};
+use s2s_shm::{
+    Command, CommandKind, CommandSource, ControllerState, ControllerStatus, PendingRequest,
+    StatusFlags, services,
+};
 
 #[derive(Parser)]
 #[command(
@@ -273,6 +276,17 @@ fn print_status(s: &ControllerStatus) {
         .and_then(ControllerState::from_u8);
     println!("state:            {state:?}");
     println!("faults:           {:?}", s.faults());
+    println!(
+        "pending request:  {}",
+        match s.pending() {
+            Some(PendingRequest::None) if s.status().contains(StatusFlags::REQUEST_PENDING) => {
+                "handed to the worker thread".to_string()
+            }
+            Some(PendingRequest::None) => "none".to_string(),
+            Some(p) => format!("{p:?} (running on the worker thread; ticks continue)"),
+            None => format!("unknown ({})", s.pending_request),
+        }
+    );
     println!(
         "episode:          {} step {} / {}",
         s.episode_id, s.episode_step, s.max_episode_steps

@@ -18,7 +18,7 @@ use s2s_rtde::servo_contract as sc;
 use s2s_rtde::{InputState, RobotState};
 
 use crate::config::Config;
-use crate::io::{RobotCommand, RobotIo, RobotRequestError, RobotSnapshot, RobotWriteError};
+use crate::io::{ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot, RobotWriteError};
 
 /// Connecting failed.
 #[derive(Debug, thiserror::Error)]
@@ -76,6 +76,14 @@ pub struct RtdeRobot {
     shared: Arc<Shared>,
     hb_thread: Option<JoinHandle<()>>,
     raw: RobotState,
+    cold: RtdeColdIo,
+}
+
+/// The cold-path requests of the real robot (dashboard, script port): plain
+/// addresses and strings, so a clone can run them on the runner's worker
+/// thread ([`RobotIo::cold_io`]).
+#[derive(Debug, Clone)]
+pub struct RtdeColdIo {
     script: String,
     script_addr: SocketAddr,
     dashboard_addr: SocketAddr,
@@ -167,19 +175,28 @@ impl RtdeRobot {
             shared,
             hb_thread: Some(hb_thread),
             raw: RobotState::default(),
-            script,
-            script_addr: addr(&r.host, r.script_port).map_err(rtde_err)?,
-            dashboard_addr: addr(&r.host, r.dashboard_port).map_err(rtde_err)?,
-            scene_reset_command: c.episode.scene_reset_command.clone(),
-            io_timeout: Duration::from_secs(3),
+            cold: RtdeColdIo {
+                script,
+                script_addr: addr(&r.host, r.script_port).map_err(rtde_err)?,
+                dashboard_addr: addr(&r.host, r.dashboard_port).map_err(rtde_err)?,
+                scene_reset_command: c.episode.scene_reset_command.clone(),
+                io_timeout: Duration::from_secs(3),
+            },
         })
     }
 
     /// The rendered servo program.
     pub fn script(&self) -> &str {
-        &self.script
+        &self.cold.script
     }
 
+    /// Sends one line to the dashboard and returns the reply line (cold).
+    pub fn dashboard(&self, line: &str) -> Result<String, RobotRequestError> {
+        self.cold.dashboard(line)
+    }
+}
+
+impl RtdeColdIo {
     /// Sends one line to the dashboard and returns the reply line (cold).
     pub fn dashboard(&self, line: &str) -> Result<String, RobotRequestError> {
         dashboard_request(self.dashboard_addr, line, self.io_timeout)
@@ -303,6 +320,26 @@ impl RobotIo for RtdeRobot {
         }
     }
 
+    fn cold_io(&self) -> Option<Box<dyn ColdIo + Send>> {
+        Some(Box::new(self.cold.clone()))
+    }
+}
+
+impl ColdIo for RtdeRobot {
+    fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError> {
+        self.cold.unlock_protective_stop()
+    }
+
+    fn upload_program(&mut self) -> Result<(), RobotRequestError> {
+        self.cold.upload_program()
+    }
+
+    fn reset_scene(&mut self) -> Result<(), RobotRequestError> {
+        self.cold.reset_scene()
+    }
+}
+
+impl ColdIo for RtdeColdIo {
     fn unlock_protective_stop(&mut self) -> Result<bool, RobotRequestError> {
         let reply = self.dashboard("unlock protective stop")?;
         let l = reply.to_ascii_lowercase();

@@ -8,14 +8,26 @@
 //! write the registers → publish StepRecord and ControllerStatus → cold-path
 //! requests (fault clearing, scene reset) → next deadline, skipping whole
 //! periods on overrun.
+//!
+//! Cold-path requests (dashboard unlock, program upload, scene reset; up to
+//! 3 s each) run on a worker thread when the robot offers a handle for one
+//! ([`RobotIo::cold_io`], the real robot does): the tick hands the request
+//! over and keeps its period; a later tick collects the result. While one is
+//! outstanding every Observation carries `StatusFlags::REQUEST_PENDING` and
+//! every ControllerStatus names it (`pending_request`). Robots without a
+//! handle (the fakes) run them inline after the tick, deterministically.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+
+use s2s_shm::{PendingRequest, StatusFlags};
 
 use crate::clock::{Clock, Schedule, monotonic_ns};
 use crate::config::{ClockMode, Config};
 use crate::core::{Core, CoreParams, IoRequest};
 use crate::hist::Histogram;
-use crate::io::{ActionWait, Bus, RobotIo, RobotSnapshot};
+use crate::io::{ActionWait, Bus, ColdIo, RobotIo, RobotSnapshot};
 
 /// Loop parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,6 +97,99 @@ pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
     /// The last command written.
     pub last_cmd: crate::io::RobotCommand,
     last_lockstep_ns: Option<u64>,
+    worker: Option<ColdWorker>,
+}
+
+/// The cold-path worker thread: one request at a time, handed over and
+/// collected through two bounded channels (no allocation per request).
+struct ColdWorker {
+    tx: SyncSender<IoRequest>,
+    rx: Receiver<(IoRequest, Option<bool>)>,
+    /// The [`PendingRequest`] being carried out (0 none).
+    current: Arc<AtomicU32>,
+    busy: bool,
+}
+
+impl ColdWorker {
+    fn spawn(mut cold: Box<dyn ColdIo + Send>) -> std::io::Result<Self> {
+        let (tx, req_rx) = sync_channel::<IoRequest>(1);
+        let (done_tx, rx) = sync_channel(1);
+        let current = Arc::new(AtomicU32::new(0));
+        let cur = current.clone();
+        std::thread::Builder::new()
+            .name("cold-io".into())
+            .spawn(move || {
+                // Ends when the runner (the sender) is dropped.
+                while let Ok(req) = req_rx.recv() {
+                    let mark = |p: PendingRequest| cur.store(p as u32, Ordering::Relaxed);
+                    let r = execute(&mut *cold, req, &mark);
+                    mark(PendingRequest::None);
+                    if done_tx.send((req, r)).is_err() {
+                        break;
+                    }
+                }
+            })?;
+        Ok(ColdWorker {
+            tx,
+            rx,
+            current,
+            busy: false,
+        })
+    }
+}
+
+/// The first thing a request does (what the status shows once submitted).
+fn first_step(req: IoRequest) -> PendingRequest {
+    match req {
+        IoRequest::None => PendingRequest::None,
+        IoRequest::ResetScene => PendingRequest::SceneReset,
+        IoRequest::Recover { unlock: true, .. } => PendingRequest::UnlockProtectiveStop,
+        IoRequest::Recover { .. } => PendingRequest::UploadProgram,
+    }
+}
+
+/// Carries out a cold-path request, reporting each step to `mark`. `None`:
+/// not done yet, retry on a later tick.
+fn execute(cold: &mut dyn ColdIo, req: IoRequest, mark: &dyn Fn(PendingRequest)) -> Option<bool> {
+    match req {
+        IoRequest::None => Some(true),
+        IoRequest::ResetScene => {
+            mark(PendingRequest::SceneReset);
+            match cold.reset_scene() {
+                Ok(()) => Some(true),
+                Err(e) => {
+                    tracing::error!("scene reset failed: {e}");
+                    Some(false)
+                }
+            }
+        }
+        IoRequest::Recover { unlock, upload } => {
+            if unlock {
+                mark(PendingRequest::UnlockProtectiveStop);
+                match cold.unlock_protective_stop() {
+                    Ok(true) => {}
+                    Ok(false) => return None,
+                    Err(e) => {
+                        tracing::error!("clear-fault: {e}");
+                        return Some(false);
+                    }
+                }
+            }
+            if upload {
+                mark(PendingRequest::UploadProgram);
+                if let Err(e) = cold.upload_program() {
+                    tracing::error!("clear-fault: {e}");
+                    return Some(false);
+                }
+            }
+            tracing::info!(
+                unlock,
+                upload,
+                "clear-fault: recovery done, waiting for health"
+            );
+            Some(true)
+        }
+    }
 }
 
 /// Lockstep: the simulator rounds period boundaries up to whole 2 ms
@@ -92,9 +197,17 @@ pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
 pub const LOCKSTEP_ROUNDING_NS: u64 = 3_000_000;
 
 impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
-    /// A runner; allocates everything it will use.
+    /// A runner; allocates everything it will use, and starts the
+    /// cold-path worker thread if the robot offers a handle for one.
     pub fn new(core_params: CoreParams, p: RunnerParams, robot: R, bus: B, clock: C) -> Self {
         let now = clock.now_ns();
+        let worker = robot.cold_io().and_then(|c| match ColdWorker::spawn(c) {
+            Ok(w) => Some(w),
+            Err(e) => {
+                tracing::warn!("cold-path worker thread: {e}; running dashboard calls inline");
+                None
+            }
+        });
         Runner {
             core: Core::new(core_params, now),
             robot,
@@ -108,7 +221,15 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             action_wait: Histogram::new(),
             last_cmd: crate::io::RobotCommand::default(),
             last_lockstep_ns: None,
+            worker,
         }
+    }
+
+    /// The cold-path request running on the worker thread, if any
+    /// (`Some(PendingRequest::None)`: handed over, not yet started).
+    pub fn pending_request(&self) -> Option<PendingRequest> {
+        let w = self.worker.as_ref().filter(|w| w.busy)?;
+        Some(PendingRequest::from_u32(w.current.load(Ordering::Relaxed)).unwrap_or_default())
     }
 
     fn robot_now_ns(&self) -> u64 {
@@ -208,6 +329,10 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
         }
         let mut obs = self.core.begin_tick(now, &self.snap);
         obs.mono_ns = monotonic_ns();
+        let pending = self.pending_request();
+        if pending.is_some() {
+            obs.status_flags |= StatusFlags::REQUEST_PENDING.0;
+        }
         self.bus.publish_observation(&obs);
 
         // 3. The action.
@@ -249,18 +374,48 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
         };
         rec.cycle_ns = cycle;
         self.bus.publish_step(&rec);
-        let st = self
+        let mut st = self
             .core
             .status(monotonic_ns(), self.late.percentile(99.0), self.late.max());
+        st.status_flags = obs.status_flags;
+        st.pending_request = pending.unwrap_or_default() as u32;
         self.bus.publish_status(&st);
 
-        // 6. Cold-path requests (only in states that stream no motion).
-        let req = self.core.take_request();
-        if req != IoRequest::None {
-            let now = self.ctl_now();
-            match self.execute(req) {
-                Some(ok) => self.core.request_done(req, ok, now),
-                None => self.core.request_retry(req),
+        // 6. Cold-path requests (only in states that stream no motion): on
+        // the worker thread if there is one (collect a finished one, hand
+        // over the next), else inline.
+        let now = self.ctl_now();
+        match self.worker.as_mut() {
+            Some(w) => {
+                if w.busy
+                    && let Ok((req, r)) = w.rx.try_recv()
+                {
+                    w.busy = false;
+                    match r {
+                        Some(ok) => self.core.request_done(req, ok, now),
+                        None => self.core.request_retry(req),
+                    }
+                }
+                if !w.busy {
+                    let req = self.core.take_request();
+                    if req != IoRequest::None {
+                        w.current.store(first_step(req) as u32, Ordering::Relaxed);
+                        if w.tx.try_send(req).is_ok() {
+                            w.busy = true;
+                        } else {
+                            self.core.request_retry(req);
+                        }
+                    }
+                }
+            }
+            None => {
+                let req = self.core.take_request();
+                if req != IoRequest::None {
+                    match execute(&mut self.robot, req, &|_| {}) {
+                        Some(ok) => self.core.request_done(req, ok, now),
+                        None => self.core.request_retry(req),
+                    }
+                }
             }
         }
 
@@ -283,43 +438,6 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             record: rec,
             observation: obs,
             command: cmd,
-        }
-    }
-
-    /// Carries out a cold-path request. `None`: not done yet, retry on
-    /// the next tick.
-    fn execute(&mut self, req: IoRequest) -> Option<bool> {
-        match req {
-            IoRequest::None => Some(true),
-            IoRequest::ResetScene => match self.robot.reset_scene() {
-                Ok(()) => Some(true),
-                Err(e) => {
-                    tracing::error!("scene reset failed: {e}");
-                    Some(false)
-                }
-            },
-            IoRequest::Recover { unlock, upload } => {
-                if unlock {
-                    match self.robot.unlock_protective_stop() {
-                        Ok(true) => {}
-                        Ok(false) => return None,
-                        Err(e) => {
-                            tracing::error!("clear-fault: {e}");
-                            return Some(false);
-                        }
-                    }
-                }
-                if upload && let Err(e) = self.robot.upload_program() {
-                    tracing::error!("clear-fault: {e}");
-                    return Some(false);
-                }
-                tracing::info!(
-                    unlock,
-                    upload,
-                    "clear-fault: recovery done, waiting for health"
-                );
-                Some(true)
-            }
         }
     }
 

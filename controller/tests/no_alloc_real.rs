@@ -37,9 +37,8 @@ use s2s_controller::io::{Bus, RobotIo, RobotSnapshot};
 use s2s_controller::rtde_io::RtdeRobot;
 use s2s_controller::runner::{Runner, RunnerParams};
 use s2s_controller::shm_bus::ShmBus;
-use s2s_rtde::RobotState;
-use s2s_rtde::server::{Server, ServerConfig, WallClock};
-use s2s_rtde::servo_contract as sc;
+mod common;
+
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord, services};
 
 const NONE: u8 = 0;
@@ -94,38 +93,6 @@ static GLOBAL: Counting = Counting;
 
 fn counts() -> [u64; 3] {
     [0, 1, 2].map(|i| COUNTS[i].load(Ordering::Relaxed))
-}
-
-/// Emulates the robot program and controller box at 500 Hz: healthy modes,
-/// a moving program heartbeat, the TCP following the servo target.
-fn robot_emulation(server: Arc<Server>, stop: Arc<AtomicBool>, start_pose: [f64; 6]) {
-    let mut s = RobotState::default();
-    s.robot_mode = 7;
-    s.safety_mode = 1;
-    s.runtime_state = 2;
-    s.actual_TCP_pose = start_pose;
-    s.actual_q = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0];
-    let mut hb = 0i32;
-    while !stop.load(Ordering::Relaxed) {
-        let io = server.io();
-        let mode = sc::MODE.get(&io.inputs);
-        let state = if mode == sc::Mode::Servo as i32 {
-            for k in 0..6 {
-                s.actual_TCP_pose[k] = sc::TARGET_POSE[k].get(&io.inputs);
-            }
-            sc::ProgramState::Servoing
-        } else {
-            sc::ProgramState::Holding
-        };
-        hb = hb.wrapping_add(1);
-        s.timestamp += 0.002;
-        sc::PROGRAM_HEARTBEAT.set(&mut s, hb);
-        sc::PROGRAM_STATE.set(&mut s, state as i32);
-        sc::ACCEPTED_SEQ.set(&mut s, sc::COMMAND_SEQ.get(&io.inputs));
-        sc::GRIPPER_MEASURED.set(&mut s, sc::GRIPPER_TARGET.get(&io.inputs));
-        server.update(|st| *st = s);
-        std::thread::sleep(Duration::from_millis(2));
-    }
 }
 
 /// The learner: answers each observation with a small oscillating step,
@@ -199,18 +166,17 @@ fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
     let shm_cfg = services::config(Some(&root));
     let ns = format!("noalloc{}", std::process::id());
 
-    let mut scfg = ServerConfig::default();
-    scfg.bind = "127.0.0.1:0".parse().unwrap();
-    let server = Arc::new(Server::bind(scfg, Arc::new(WallClock::default())).unwrap());
+    let server = common::server();
     let stop = Arc::new(AtomicBool::new(false));
-    let start_pose = [0.0, -0.25, 0.2, 0.0, std::f64::consts::PI, 0.0];
     let emu = {
         let (s, st) = (server.clone(), stop.clone());
-        std::thread::spawn(move || robot_emulation(s, st, start_pose))
+        std::thread::spawn(move || common::robot_emulation(s, st))
     };
 
-    let mut c = Config::default();
-    c.namespace = ns.clone();
+    let mut c = Config {
+        namespace: ns.clone(),
+        ..Default::default()
+    };
     c.robot.host = "127.0.0.1".into();
     c.robot.rtde_port = server.local_addr().port();
     c.timing.rate_hz = 100.0;

@@ -125,6 +125,10 @@ bitset! {
         STOPPED = 6,
         /// The controller ticks on robot time (accelerated or lockstep simulation).
         ROBOT_CLOCK = 7,
+        /// A cold-path robot request (dashboard / script port) is running on
+        /// the controller's worker thread; `ControllerStatus::pending_request`
+        /// says which.
+        REQUEST_PENDING = 8,
     }
 }
 

@@ -39,7 +39,7 @@ pub mod services;
 pub use flags::{FaultFlags, LimitFlags, StatusFlags};
 pub use msg::{
     Action, Command, CommandKind, CommandSource, ControllerState, ControllerStatus, Observation,
-    StepMode, StepRecord,
+    PendingRequest, StepMode, StepRecord,
 };
 
 /// Version of the message schema; part of every iceoryx2 type name.

@@ -134,7 +134,7 @@ impl StepRecord {
 /// Published every tick (history 1, so late subscribers get the latest):
 /// state, the limits and rate in force, counters.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("s2s::ControllerStatus/v1")]
+#[type_name("s2s::ControllerStatus/v2")]
 #[repr(C)]
 pub struct ControllerStatus {
     /// CLOCK_MONOTONIC at publish, ns.
@@ -195,12 +195,25 @@ pub struct ControllerStatus {
     pub commands_accepted: u64,
     /// Commands refused (e.g. a learner clear without `allow_learner_clear`).
     pub commands_refused: u64,
+    /// [`StatusFlags`] bits of the tick (as in that tick's [`Observation`]).
+    pub status_flags: u32,
+    /// [`PendingRequest`]: the cold-path robot request running on the
+    /// controller's worker thread right now (0 none).
+    pub pending_request: u32,
 }
 
 impl ControllerStatus {
     /// The fault bits.
     pub fn faults(&self) -> FaultFlags {
         FaultFlags(self.fault_flags)
+    }
+    /// The status bits.
+    pub fn status(&self) -> StatusFlags {
+        StatusFlags(self.status_flags)
+    }
+    /// The pending cold-path request (`None`: an unknown value).
+    pub fn pending(&self) -> Option<PendingRequest> {
+        PendingRequest::from_u32(self.pending_request)
     }
 }
 
@@ -312,6 +325,36 @@ impl ControllerState {
             5 => Self::Fault,
             6 => Self::Stopped,
             7 => Self::Recovering,
+            _ => return None,
+        })
+    }
+}
+
+/// A cold-path robot request (dashboard or script port, up to 3 s each)
+/// that the controller runs on a worker thread while its loop keeps ticking
+/// ([`ControllerStatus::pending_request`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u32)]
+pub enum PendingRequest {
+    /// Nothing outstanding.
+    #[default]
+    None = 0,
+    /// Dashboard `unlock protective stop` (clear-fault).
+    UnlockProtectiveStop = 1,
+    /// Servo program upload over the script port (clear-fault).
+    UploadProgram = 2,
+    /// Dashboard scene reset (episode reset in simulation).
+    SceneReset = 3,
+}
+
+impl PendingRequest {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => Self::None,
+            1 => Self::UnlockProtectiveStop,
+            2 => Self::UploadProgram,
+            3 => Self::SceneReset,
             _ => return None,
         })
     }

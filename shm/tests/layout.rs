@@ -167,12 +167,14 @@ fn controller_status_layout() {
         late_max_ns: "u64" = 272, 8;
         commands_accepted: "u64" = 280, 8;
         commands_refused: "u64" = 288, 8;
+        status_flags: "u32" = 296, 4;
+        pending_request: "u32" = 300, 4;
     );
     check(
         "ControllerStatus",
         size_of::<ControllerStatus>(),
         align_of::<ControllerStatus>(),
-        296,
+        304,
         &rows,
     );
 }
@@ -200,7 +202,7 @@ fn type_names_are_explicit_and_versioned() {
         assert_eq!(Observation::type_name(), "s2s::Observation/v1");
         assert_eq!(Action::type_name(), "s2s::Action/v1");
         assert_eq!(StepRecord::type_name(), "s2s::StepRecord/v1");
-        assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v1");
+        assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v2");
         assert_eq!(Command::type_name(), "s2s::Command/v1");
     }
 }
