@@ -141,8 +141,11 @@ pub struct TimingConfig {
     /// Clock source.
     pub clock: ClockMode,
     /// Robot time per wall time of the simulator (clock = robot): wall
-    /// timeouts are robot timeouts / time_scale.
-    pub time_scale: f64,
+    /// timeouts are robot timeouts / time_scale. Unset (the default):
+    /// measured at start from the rate of the robot's `timestamp`; set: that
+    /// rate must agree within [`TIME_SCALE_TOLERANCE`] or the controller
+    /// refuses to start ([`resolve_time_scale`]).
+    pub time_scale: Option<f64>,
     /// Lockstep: wall-clock wait for the action, s (robot time stands still).
     pub lockstep_action_timeout: f64,
     /// Robot state older than this (wall, s) is stale → fault.
@@ -263,7 +266,7 @@ impl Default for TimingConfig {
             rate_hz: 7.5,
             action_deadline: 0.08,
             clock: ClockMode::Wall,
-            time_scale: 1.0,
+            time_scale: None,
             lockstep_action_timeout: 2.0,
             stale_after: 0.05,
             heartbeat_timeout: 0.1,
@@ -309,6 +312,70 @@ impl Default for RealtimeConfig {
             mlockall: false,
             cpu: None,
             timer_slack_ns: 1,
+        }
+    }
+}
+
+/// Largest relative difference between the time scale the config implies
+/// (`timing.time_scale`, or 1 for `clock = "wall"`) and the rate at which the
+/// robot's `timestamp` is observed to advance against the wall clock.
+pub const TIME_SCALE_TOLERANCE: f64 = 0.2;
+
+/// The configured clock does not match the robot's observed time base.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TimeScaleError {
+    /// No robot timestamps, or they did not advance.
+    #[error(
+        "timing: the robot's timestamp did not advance while measuring its rate (is the simulator paused, or in lockstep? then use clock = \"lockstep\")"
+    )]
+    NoProgress,
+    /// `clock = "wall"` but the robot runs accelerated (or slowed).
+    #[error(
+        "timing.clock = \"wall\" but the robot's timestamp advances {observed:.2}× as fast as the wall clock: an accelerated simulator needs clock = \"robot\" (time_scale then follows the measured rate)"
+    )]
+    WallButScaled {
+        /// Measured robot s per wall s.
+        observed: f64,
+    },
+    /// `timing.time_scale` disagrees with the measured rate.
+    #[error(
+        "timing.time_scale = {configured} but the robot's timestamp advances {observed:.2}× as fast as the wall clock: set time_scale to the simulator's --time-scale, or leave it out to use the measured rate"
+    )]
+    Mismatch {
+        /// From the config.
+        configured: f64,
+        /// Measured robot s per wall s.
+        observed: f64,
+    },
+}
+
+/// The time scale to run with, given the rate at which the robot's
+/// `timestamp` was observed to advance (robot s per wall s; `None`: it did
+/// not advance). Lockstep: robot time moves only with our ticks, nothing to
+/// check (`time_scale` or 1). Wall: the rate must be 1. Robot: the
+/// configured `time_scale` if it agrees with the rate, else the rate.
+pub fn resolve_time_scale(t: &TimingConfig, observed: Option<f64>) -> Result<f64, TimeScaleError> {
+    let near = |a: f64, b: f64| (a / b - 1.0).abs() <= TIME_SCALE_TOLERANCE;
+    match t.clock {
+        ClockMode::Lockstep => Ok(t.time_scale.unwrap_or(1.0)),
+        ClockMode::Wall => {
+            let o = observed.ok_or(TimeScaleError::NoProgress)?;
+            if near(o, 1.0) {
+                Ok(1.0)
+            } else {
+                Err(TimeScaleError::WallButScaled { observed: o })
+            }
+        }
+        ClockMode::Robot => {
+            let o = observed.ok_or(TimeScaleError::NoProgress)?;
+            match t.time_scale {
+                Some(k) if near(o, k) => Ok(k),
+                Some(k) => Err(TimeScaleError::Mismatch {
+                    configured: k,
+                    observed: o,
+                }),
+                None => Ok(o),
+            }
         }
     }
 }
@@ -452,7 +519,9 @@ impl Config {
                 "must be < 0.9 × the period (1/rate_hz)",
             ));
         }
-        positive("timing.time_scale", t.time_scale)?;
+        if let Some(k) = t.time_scale {
+            positive("timing.time_scale", k)?;
+        }
         positive("timing.lockstep_action_timeout", t.lockstep_action_timeout)?;
         positive("timing.stale_after", t.stale_after)?;
         positive("timing.heartbeat_timeout", t.heartbeat_timeout)?;
@@ -556,6 +625,34 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn time_scale_is_derived_or_checked_against_the_robot_timestamp_rate() {
+        let t = |clock, time_scale| TimingConfig {
+            clock,
+            time_scale,
+            ..Default::default()
+        };
+        use ClockMode::*;
+        // Derived when unset; the configured value when it agrees.
+        assert_eq!(resolve_time_scale(&t(Robot, None), Some(3.97)), Ok(3.97));
+        assert_eq!(resolve_time_scale(&t(Robot, Some(4.0)), Some(3.9)), Ok(4.0));
+        // A wrong value is refused, naming the field and the measured rate.
+        let e = resolve_time_scale(&t(Robot, Some(1.0)), Some(4.0)).unwrap_err();
+        assert!(matches!(e, TimeScaleError::Mismatch { .. }));
+        assert!(e.to_string().contains("timing.time_scale = 1"), "{e}");
+        assert!(e.to_string().contains("4.00×"), "{e}");
+        // Wall clock against an accelerated robot.
+        assert_eq!(resolve_time_scale(&t(Wall, None), Some(1.01)), Ok(1.0));
+        let e = resolve_time_scale(&t(Wall, None), Some(10.0)).unwrap_err();
+        assert!(e.to_string().contains("clock = \"robot\""), "{e}");
+        // No progress is an error outside lockstep; lockstep checks nothing.
+        assert_eq!(
+            resolve_time_scale(&t(Robot, None), None),
+            Err(TimeScaleError::NoProgress)
+        );
+        assert_eq!(resolve_time_scale(&t(Lockstep, None), None), Ok(1.0));
+    }
 
     #[test]
     fn example_configs_validate() {

@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 
 use s2s_controller::clock::MonotonicClock;
-use s2s_controller::config::Config;
+use s2s_controller::config::{self, ClockMode, Config};
 use s2s_controller::core::CoreParams;
 use s2s_controller::io::{ColdIo, RobotCommand, RobotIo};
 use s2s_controller::rt;
@@ -157,7 +157,7 @@ fn main() -> anyhow::Result<()> {
     }
 }
 
-fn run(c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
+fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
     install_signal_handlers();
     let shm_cfg = services::config(None);
     let bus = ShmBus::open(&shm_cfg, &c.namespace).context("open iceoryx2 services")?;
@@ -176,6 +176,26 @@ fn run(c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
         }
     };
     tracing::info!(host = %c.robot.host, "RTDE connected");
+    // The time base: derived from (or checked against) the rate of the
+    // robot's timestamp; lockstep robot time only moves with our ticks.
+    let observed = if c.timing.clock == ClockMode::Lockstep {
+        None
+    } else {
+        robot.measure_time_scale(
+            Duration::from_millis(500),
+            Duration::from_secs_f64(c.robot.startup_timeout),
+        )
+    };
+    let k = config::resolve_time_scale(&c.timing, observed)?;
+    tracing::info!(
+        clock = ?c.timing.clock,
+        time_scale = k,
+        observed = ?observed,
+        configured = ?c.timing.time_scale,
+        "time base"
+    );
+    c.timing.time_scale = Some(k);
+    robot.set_time_scale(k);
     if c.robot.upload_program {
         robot.upload_program().context("upload the servo program")?;
         tracing::info!(port = c.robot.script_port, "servo program uploaded");

@@ -8,7 +8,7 @@
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -63,6 +63,12 @@ pub fn output_names() -> Vec<String> {
 struct Shared {
     inputs: Mutex<InputState>,
     stop: AtomicBool,
+    /// Heartbeat period, wall ns (1 / (heartbeat_hz × time_scale)).
+    hb_period_ns: AtomicU64,
+}
+
+fn heartbeat_period_ns(heartbeat_hz: f64, time_scale: f64) -> u64 {
+    (1e9 / (heartbeat_hz * time_scale.max(1.0))) as u64
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -76,6 +82,7 @@ pub struct RtdeRobot {
     shared: Arc<Shared>,
     hb_thread: Option<JoinHandle<()>>,
     raw: RobotState,
+    heartbeat_hz: f64,
     cold: RtdeColdIo,
 }
 
@@ -143,10 +150,12 @@ impl RtdeRobot {
         let shared = Arc::new(Shared {
             inputs: Mutex::new(inputs),
             stop: AtomicBool::new(false),
+            hb_period_ns: AtomicU64::new(heartbeat_period_ns(
+                r.heartbeat_hz,
+                c.timing.time_scale.unwrap_or(1.0),
+            )),
         });
         let client = Arc::new(client);
-        let hb_period =
-            Duration::from_secs_f64(1.0 / (r.heartbeat_hz * c.timing.time_scale.max(1.0)));
         let (cl, sh) = (client.clone(), shared.clone());
         let hb_thread = std::thread::Builder::new()
             .name("rtde-heartbeat".into())
@@ -159,7 +168,7 @@ impl RtdeRobot {
                         sc::PC_HEARTBEAT.set(&mut i, hb);
                         let _ = cl.send(input, &i);
                     }
-                    next += hb_period;
+                    next += Duration::from_nanos(sh.hb_period_ns.load(Ordering::Relaxed));
                     let now = Instant::now();
                     if next > now {
                         std::thread::sleep(next - now);
@@ -175,6 +184,7 @@ impl RtdeRobot {
             shared,
             hb_thread: Some(hb_thread),
             raw: RobotState::default(),
+            heartbeat_hz: r.heartbeat_hz,
             cold: RtdeColdIo {
                 script,
                 script_addr: addr(&r.host, r.script_port).map_err(rtde_err)?,
@@ -183,6 +193,31 @@ impl RtdeRobot {
                 io_timeout: Duration::from_secs(3),
             },
         })
+    }
+
+    /// Rate at which the robot's `timestamp` advances against the wall
+    /// clock (robot s per wall s), from the receive times of the packets
+    /// over `window` (the first one awaited up to `first_timeout`). `None`:
+    /// no packets, or the timestamp did not advance (a paused or lockstep
+    /// simulator). Cold: blocks for `window`.
+    pub fn measure_time_scale(&mut self, window: Duration, first_timeout: Duration) -> Option<f64> {
+        let first = self.client.wait_newer(0, &mut self.raw, first_timeout)?;
+        let (ts0, rx0) = (self.raw.timestamp, first.received);
+        std::thread::sleep(window);
+        let last = self.client.latest(&mut self.raw)?;
+        let (ts1, rx1) = (self.raw.timestamp, last.received);
+        let wall = rx1.duration_since(rx0).as_secs_f64();
+        let robot = ts1 - ts0;
+        (wall > 0.0 && robot.is_finite() && robot > 0.0).then(|| robot / wall)
+    }
+
+    /// Sets the time scale the heartbeat thread refreshes at
+    /// (`heartbeat_hz` × `time_scale` in wall time).
+    pub fn set_time_scale(&self, time_scale: f64) {
+        self.shared.hb_period_ns.store(
+            heartbeat_period_ns(self.heartbeat_hz, time_scale),
+            Ordering::Relaxed,
+        );
     }
 
     /// The rendered servo program.

@@ -38,7 +38,8 @@ pub struct RunnerParams {
     pub action_deadline_ns: u64,
     /// Clock source.
     pub clock: ClockMode,
-    /// Robot time per wall time (clock = robot).
+    /// Robot time per wall time (clock = robot; resolved at start, see
+    /// [`crate::config::resolve_time_scale`]).
     pub time_scale: f64,
     /// Lockstep wall timeout for the action, ns.
     pub lockstep_action_timeout_ns: u64,
@@ -56,7 +57,7 @@ impl RunnerParams {
             period_ns: c.period_ns(),
             action_deadline_ns: ns(c.timing.action_deadline),
             clock: c.timing.clock,
-            time_scale: c.timing.time_scale,
+            time_scale: c.timing.time_scale.unwrap_or(1.0),
             lockstep_action_timeout_ns: ns(c.timing.lockstep_action_timeout),
             robot_clock_timeout_ns: ns(c.timing.robot_clock_timeout),
             max_commands_per_tick: 8,

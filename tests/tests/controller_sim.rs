@@ -313,17 +313,31 @@ fn libc_kill(pid: i32) {
 
 #[test]
 fn controller_follows_robot_time_in_accelerated_simulation() {
-    // --time-scale 4: ticks on the robot's timestamp, timeouts scaled.
+    // --time-scale 4: ticks on the robot's timestamp, timeouts scaled; the
+    // config gives no time_scale, the controller measures it from the
+    // rate of the robot's timestamp.
     let config = CONFIG
-        .replace(
-            "clock = \"lockstep\"",
-            "clock = \"robot\"\ntime_scale = 4.0",
-        )
+        .replace("clock = \"lockstep\"", "clock = \"robot\"")
         .replace("stale_after = 2.0", "stale_after = 0.5");
     let mut st = spawn_stack_with("scaled", &["--time-scale", "4"], &config);
     let (_, first) = st.wait_until("controller healthy", 60.0, |s, _| {
         state(s) == ControllerState::Hold
     });
+    let log = strip_ansi(&st.log());
+    let line = log
+        .lines()
+        .find(|l| l.contains("time base"))
+        .unwrap_or_else(|| panic!("no time base line in the log:\n{log}"));
+    let k: f64 = line
+        .split("time_scale=")
+        .nth(1)
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no time_scale in {line:?}"));
+    assert!(
+        (k / 4.0 - 1.0).abs() <= 0.2,
+        "derived time scale {k}, simulator runs at 4"
+    );
     let p = first.measured_xyz;
     let goal = [p[0] + 0.03, p[1], p[2] - 0.03];
     let _learner = st.learner(&["--goal", &format!("{},{},{}", goal[0], goal[1], goal[2])]);
@@ -339,4 +353,46 @@ fn controller_follows_robot_time_in_accelerated_simulation() {
         (k - k.round()).abs() < 1e-3,
         "deadlines off the robot-time grid: {k}"
     );
+}
+
+#[test]
+fn a_time_scale_that_contradicts_the_simulator_is_refused_with_a_clear_error() {
+    // The simulator runs 4× but the config claims 1×: the controller must
+    // not start (its wall timeouts would be 4× too long), and say why.
+    let config = CONFIG.replace(
+        "clock = \"lockstep\"",
+        "clock = \"robot\"\ntime_scale = 1.0",
+    );
+    let mut st = spawn_stack_with("scale-mismatch", &["--time-scale", "4"], &config);
+    let until = Instant::now() + Duration::from_secs(60);
+    while st.controller.is_running() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let log = st.log();
+    assert!(
+        !st.controller.is_running(),
+        "controller still running:\n{log}"
+    );
+    assert!(
+        log.contains("timing.time_scale = 1") && log.contains("--time-scale"),
+        "no clear error in the log:\n{log}"
+    );
+}
+
+/// The log without terminal colour escapes (`ESC [ … m`).
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut it = s.chars();
+    while let Some(c) = it.next() {
+        if c == '\u{1b}' {
+            for d in it.by_ref() {
+                if d == 'm' {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
