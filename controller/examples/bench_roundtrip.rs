@@ -26,7 +26,11 @@
 //! ```text
 //! cargo run -p s2s-controller --example bench_roundtrip -- [--n 10000] [--gap-us 500] \
 //!     [--placements default,same,split] [--rows ipc,sem,tcp,futex] [--fifo 80]
+//! cargo run -p s2s-controller --example bench_roundtrip -- --timed-wait-check
 //! ```
+//!
+//! `--timed-wait-check`: `Listener::timed_wait` with nothing notified, both
+//! backends, 1 ms and 20 ms timeouts: overshoot and the CPU it burns.
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::process::{Command, Stdio};
@@ -485,8 +489,58 @@ fn row_futex(r: &Run, child_args: &[String]) -> (Histogram, usize) {
     (h, 0)
 }
 
+/// CPU time of this thread, ns.
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// `Listener::timed_wait(timeout)` with nothing notified: how late it
+/// returns, and how much CPU it burns meanwhile (≈ 100 %: it polls).
+fn timed_wait_check<S: Service>(name: &str, timeout: Duration, n: usize) {
+    let ns = format!("s2s-bench-tw-{}-{}", std::process::id(), monotonic_ns());
+    let cfg = services::config(None);
+    let node = NodeBuilder::new().config(&cfg).create::<S>().unwrap();
+    let lis = services::action_event(&node, &ns)
+        .unwrap()
+        .listener_builder()
+        .create()
+        .unwrap();
+    let mut h = Histogram::new();
+    let (cpu0, t0) = (thread_cpu_ns(), monotonic_ns());
+    for _ in 0..n {
+        let a = monotonic_ns();
+        let _ = lis.timed_wait(|_| {}, timeout);
+        h.record((monotonic_ns() - a).saturating_sub(timeout.as_nanos() as u64));
+    }
+    let cpu = (thread_cpu_ns() - cpu0) as f64 / (monotonic_ns() - t0) as f64;
+    println!(
+        "timed_wait({} µs) {name:<10} n {n}  overshoot p50 {:>7.1} µs  p99 {:>7.1} µs  max {:>8.1} µs  CPU {:>5.1} % of wall",
+        timeout.as_micros(),
+        h.percentile(50.0) as f64 / 1e3,
+        h.percentile(99.0) as f64 / 1e3,
+        h.max() as f64 / 1e3,
+        cpu * 100.0
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("--timed-wait-check") {
+        set_log_level_from_env_or(LogLevel::Warn);
+        println!("load {}", loadavg());
+        for us in [1000u64, 20_000] {
+            let t = Duration::from_micros(us);
+            timed_wait_check::<ipc::Service>("ipc", t, 200);
+            timed_wait_check::<sem::Service>("sem", t, 200);
+        }
+        return;
+    }
     set_log_level_from_env_or(LogLevel::Warn);
     if args.get(1).map(String::as_str) == Some("--child") {
         // --child KIND ARG CPU FIFO
