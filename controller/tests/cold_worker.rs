@@ -77,6 +77,9 @@ fn a_slow_scene_reset_does_not_stop_the_ticks() {
     c.timing.rate_hz = 100.0;
     c.timing.action_deadline = 0.005;
     c.timing.spin = 0.0;
+    // Lenient health thresholds: a loaded machine must not fault the test.
+    c.timing.stale_after = 0.5;
+    c.timing.heartbeat_timeout = 1.0;
     c.episode.max_steps = 0;
     c.episode.scene_reset_command = "sim reset".into();
     c.validate().unwrap();

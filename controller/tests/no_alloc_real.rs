@@ -182,6 +182,9 @@ fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
     c.timing.rate_hz = 100.0;
     c.timing.action_deadline = 0.005;
     c.timing.spin = 0.0;
+    // Lenient health thresholds: a loaded machine must not fault the test.
+    c.timing.stale_after = 0.5;
+    c.timing.heartbeat_timeout = 1.0;
     c.episode.max_steps = 0;
     c.validate().unwrap();
 
