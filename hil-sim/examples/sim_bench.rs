@@ -9,6 +9,13 @@
 //! target/debug/examples/sim_bench jitter     # RTDE period jitter in real time
 //! target/debug/examples/sim_bench jitter-rt  # the same with --rt-priority 50
 //! ```
+//!
+//! Options after the benchmark's name: `--sim PATH` (simulator binary;
+//! default `target/debug/s2s-hil-sim`), `--csv PATH` (jitter: one arrival
+//! interval per line, µs), `--svg PATH` (jitter: a histogram), `--n N`
+//! (jitter packets, default 15 000), and after `--` extra simulator
+//! arguments (e.g. `-- --spin-us 0`). Each jitter line ends with the load
+//! average and the CPU steal time over the run (from /proc).
 
 use s2s_hil_sim::model::Task;
 use s2s_hil_sim::program::ServoProgram;
@@ -88,9 +95,65 @@ impl Drop for Proc {
     }
 }
 
+/// Command-line options (see the crate doc).
+#[derive(Default)]
+struct Opts {
+    sim: Option<std::path::PathBuf>,
+    csv: Option<std::path::PathBuf>,
+    svg: Option<std::path::PathBuf>,
+    n: Option<usize>,
+    sim_args: Vec<String>,
+}
+
+fn opts() -> &'static Opts {
+    static O: std::sync::OnceLock<Opts> = std::sync::OnceLock::new();
+    O.get_or_init(|| {
+        let mut o = Opts::default();
+        let mut it = std::env::args().skip(2);
+        while let Some(a) = it.next() {
+            match a.as_str() {
+                "--sim" => o.sim = it.next().map(Into::into),
+                "--csv" => o.csv = it.next().map(Into::into),
+                "--svg" => o.svg = it.next().map(Into::into),
+                "--n" => o.n = it.next().and_then(|v| v.parse().ok()),
+                "--" => o.sim_args = it.by_ref().collect(),
+                other => panic!("unknown option {other}"),
+            }
+        }
+        o
+    })
+}
+
+/// CPU time counters of /proc/stat's first line: (total, steal), in ticks.
+fn cpu_ticks() -> (u64, u64) {
+    let s = std::fs::read_to_string("/proc/stat").unwrap_or_default();
+    let v: Vec<u64> = s
+        .lines()
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .skip(1)
+        .take(8)
+        .filter_map(|x| x.parse().ok())
+        .collect();
+    (v.iter().sum(), v.get(7).copied().unwrap_or(0))
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .unwrap_or_default()
+        .split_whitespace()
+        .take(3)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn spawn(args: &[&str]) -> (Proc, SocketAddr) {
     let exe = std::env::current_exe().unwrap();
-    let bin = exe.parent().unwrap().parent().unwrap().join("s2s-hil-sim");
+    let bin = opts()
+        .sim
+        .clone()
+        .unwrap_or_else(|| exe.parent().unwrap().parent().unwrap().join("s2s-hil-sim"));
     let mut child = Command::new(&bin)
         .args([
             "--rtde-port",
@@ -106,6 +169,7 @@ fn spawn(args: &[&str]) -> (Proc, SocketAddr) {
         ])
         .arg(std::env::temp_dir().join("s2s-hil-sim-bench"))
         .args(args)
+        .args(&opts().sim_args)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -235,29 +299,117 @@ fn bench_jitter(extra: &[&str]) {
     for _ in 0..250 {
         c.recv_data(&out, &mut s).unwrap();
     }
-    let n = 15_000; // 30 s at 500 Hz
+    let n = opts().n.unwrap_or(15_000); // 30 s at 500 Hz
     let mut arrivals = Vec::with_capacity(n);
     let mut stamps = Vec::with_capacity(n);
+    let (load0, (tot0, steal0)) = (loadavg(), cpu_ticks());
     for _ in 0..n {
         c.recv_data(&out, &mut s).unwrap();
         arrivals.push(Instant::now());
         stamps.push(s.timestamp);
     }
-    let mut dev: Vec<f64> = arrivals
+    let (tot1, steal1) = cpu_ticks();
+    let steal = 100.0 * (steal1 - steal0) as f64 / (tot1 - tot0).max(1) as f64;
+    let intervals: Vec<f64> = arrivals
         .windows(2)
-        .map(|w| ((w[1] - w[0]).as_secs_f64() - 0.002).abs() * 1e6)
+        .map(|w| (w[1] - w[0]).as_secs_f64() * 1e6)
         .collect();
+    let mut dev: Vec<f64> = intervals.iter().map(|i| (i - 2000.0).abs()).collect();
     let gaps = stamps
         .windows(2)
         .filter(|w| ((w[1] - w[0]) / 0.002).round() as i64 != 1)
         .count();
     println!(
-        "real time {extra:?}, one client at 500 Hz, {n} packets: |period − 2 ms| p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {gaps} timestamp gaps ≠ 2 ms",
+        "real time {extra:?} {:?}, one client at 500 Hz, {n} packets: |period − 2 ms| p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {gaps} timestamp gaps ≠ 2 ms; load {load0} → {}, steal {steal:.1} %",
+        opts().sim_args,
         pct(&mut dev, 0.5),
         pct(&mut dev, 0.99),
         pct(&mut dev, 0.999),
         pct(&mut dev, 1.0),
+        loadavg(),
     );
+    if let Some(p) = &opts().csv {
+        let text: String = intervals.iter().map(|i| format!("{i:.2}\n")).collect();
+        std::fs::write(p, text).unwrap();
+    }
+    if let Some(p) = &opts().svg {
+        std::fs::write(
+            p,
+            histogram_svg(&dev, &format!("{extra:?} {:?}", opts().sim_args)),
+        )
+        .unwrap();
+    }
+}
+
+/// A log-count histogram of |interval − 2 ms| (µs), 10 µs bins to 1 ms and
+/// one overflow bin, as a small standalone SVG.
+fn histogram_svg(dev: &[f64], title: &str) -> String {
+    const BINS: usize = 100;
+    let mut counts = [0usize; BINS + 1];
+    for d in dev {
+        counts[((d / 10.0) as usize).min(BINS)] += 1;
+    }
+    let (w, h, left, bottom) = (640.0, 300.0, 50.0, 40.0);
+    let top = 30.0;
+    let max_log = (dev.len().max(1) as f64).log10();
+    let bw = (w - left - 10.0) / (BINS + 1) as f64;
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{left}\" y=\"18\">RTDE |arrival interval − 2 ms|, {} intervals, {}</text>\n",
+        dev.len(),
+        title.replace('"', "'")
+    );
+    let y_of = |c: usize| {
+        let l = if c == 0 {
+            0.0
+        } else {
+            (c as f64).log10() + 0.3
+        };
+        h - bottom - (h - bottom - top) * l / (max_log + 0.3)
+    };
+    for (i, &c) in counts.iter().enumerate() {
+        if c == 0 {
+            continue;
+        }
+        let x = left + i as f64 * bw;
+        let y = y_of(c);
+        let fill = if i == BINS { "#c33" } else { "#36c" };
+        svg += &format!(
+            "<rect x=\"{x:.1}\" y=\"{y:.1}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"{fill}\"/>\n",
+            bw.max(1.0) - 0.5,
+            h - bottom - y
+        );
+    }
+    for us in [0, 100, 200, 500, 1000] {
+        let x = left + us as f64 / 10.0 * bw;
+        let label = if us == 1000 {
+            "≥1000".to_string()
+        } else {
+            us.to_string()
+        };
+        svg += &format!(
+            "<line x1=\"{x:.1}\" y1=\"{:.1}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"#999\"/><text x=\"{:.1}\" y=\"{:.1}\">{label}</text>\n",
+            h - bottom,
+            h - bottom + 5.0,
+            x - 8.0,
+            h - bottom + 18.0
+        );
+    }
+    let mut c = 1usize;
+    while c <= dev.len().max(1) {
+        let y = y_of(c);
+        svg += &format!(
+            "<line x1=\"{:.1}\" y1=\"{y:.1}\" x2=\"{left}\" y2=\"{y:.1}\" stroke=\"#999\"/><text x=\"4\" y=\"{:.1}\">{c}</text>\n",
+            left - 5.0,
+            y + 4.0
+        );
+        c *= 10;
+    }
+    svg += &format!(
+        "<text x=\"{:.1}\" y=\"{:.1}\">µs (10 µs bins; red: ≥ 1 ms)</text>\n<text x=\"4\" y=\"{top}\">count</text>\n</svg>\n",
+        left + 200.0,
+        h - 6.0
+    );
+    svg
 }
 
 fn main() {

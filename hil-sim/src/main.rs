@@ -63,6 +63,11 @@ struct Args {
     /// SCHED_FIFO priority for the physics thread in real time (0: off).
     #[arg(long, default_value_t = 0)]
     rt_priority: i32,
+    /// Real time only: sleep until this many µs before each 2 ms cycle
+    /// boundary, then spin to it (RTDE send instants to ~1 µs instead of
+    /// the timer's wake-up lateness; costs that much CPU per cycle). 0: off.
+    #[arg(long, default_value_t = 200)]
+    spin_us: u64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -111,6 +116,7 @@ fn main() -> anyhow::Result<()> {
         snapshots: !a.no_snapshots,
         duration: a.duration,
         rt_priority: a.rt_priority,
+        spin: std::time::Duration::from_micros(a.spin_us.min(2000)),
     };
     runtime::run(cfg)?;
     Ok(())

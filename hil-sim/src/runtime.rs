@@ -72,6 +72,9 @@ pub struct RunConfig {
     pub duration: Option<f64>,
     /// SCHED_FIFO priority of the physics thread in real time (0: off).
     pub rt_priority: i32,
+    /// Real time only: sleep until this long before each cycle boundary,
+    /// then spin to it (0: sleep all the way).
+    pub spin: Duration,
 }
 
 /// Cycles of input/output history kept for `sim latency` (≥ 1 s).
@@ -126,6 +129,8 @@ pub struct LoopStats {
     pub step_time: f64,
     /// Wall time spent waiting for the controller in lockstep (s).
     pub lockstep_wait: f64,
+    /// Wall time spent spinning before cycle boundaries in real time.
+    pub spin: Duration,
 }
 
 /// Sim-only network effects set from the dashboard.
@@ -301,6 +306,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         out_dir: &cfg.out_dir,
         lockstep: matches!(cfg.time, TimeMode::Lockstep { .. }),
     };
+    let realtime = matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0);
     loop {
         // Requests from the sockets.
         while let Ok(env) = rx.try_recv() {
@@ -395,35 +401,36 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             // The timestamp says when the packet is sent.
             state.timestamp = ts;
         }
-        let stalled = ctx.effects.stall_until.is_some_and(|u| Instant::now() < u);
-        if !stalled {
-            ctx.effects.stall_until = None;
-            fill_rtde(&mut rtde_state, &state, state.outputs.bits);
-            // Clock and state change in one critical section, so a streamer
-            // that sees the new time also sees the new state (otherwise the
-            // last sample of a lockstep period could be lost).
-            let io = rtde.io();
-            let ns = sim.cycles() * (DT * 1e9) as u64;
-            rtde.update(|s| {
-                *s = rtde_state;
-                io.apply_to(s);
-                clock.set_ns(ns);
-            });
+        fill_rtde(&mut rtde_state, &state, state.outputs.bits);
+        let ns = sim.cycles() * (DT * 1e9) as u64;
+
+        if !realtime {
+            publish(&mut ctx, &clock, &rtde_state, ns);
         }
 
-        // Pacing.
+        // Pacing. In real time this step's state is published after the
+        // sleep, at the wall instant of its timestamp (the end of its
+        // cycle, as a UR sends the state it computed during a cycle): how
+        // long the step took (contacts, IK) then never moves the send
+        // instant. Accelerated and lockstep runs publish at once, as soon
+        // as the step is done.
         if let TimeMode::Scaled { scale } = cfg.time {
             let (a_t, a_n) = anchor;
             let due = a_t + Duration::from_secs_f64((stats.steps - a_n) as f64 * DT / scale);
             let now = Instant::now();
             if due > now {
-                if scale <= 1.0 || due - now > Duration::from_micros(500) {
+                if realtime {
+                    stats.spin += sleep_until_precise(due, cfg.spin);
+                } else if due - now > Duration::from_micros(500) {
                     sleep_until(due);
                 }
             } else if now - due > Duration::from_millis(50) {
                 stats.overruns += 1;
                 anchor = (now, stats.steps);
             }
+        }
+        if realtime {
+            publish(&mut ctx, &clock, &rtde_state, ns);
         }
     }
     tracing::info!(?stats, rtde = ?rtde.stats(), "s2s-hil-sim stopping");
@@ -483,6 +490,39 @@ fn sleep_until(due: Instant) {
             std::ptr::null_mut(),
         )
     };
+}
+
+/// Publishes one cycle's RTDE state at robot time `ns` (unless RTDE is
+/// stalled by `sim stall_rtde`).
+fn publish(ctx: &mut Ctx<'_>, clock: &ManualClock, state: &s2s_rtde::RobotState, ns: u64) {
+    if ctx.effects.stall_until.is_some_and(|u| Instant::now() < u) {
+        return;
+    }
+    ctx.effects.stall_until = None;
+    // Clock and state change in one critical section, so a streamer that
+    // sees the new time also sees the new state (otherwise the last sample
+    // of a lockstep period could be lost).
+    let io = ctx.rtde.io();
+    ctx.rtde.update(|s| {
+        *s = *state;
+        io.apply_to(s);
+        clock.set_ns(ns);
+    });
+}
+
+/// Sleeps until `spin` before `due`, then spins (re-reading the monotonic
+/// clock) until `due`: a timer wake-up is late by tens of µs (more on a
+/// virtual machine whose idle vCPU halts), a spin is not. Costs `spin` of
+/// CPU per cycle (`spin` / 2 ms of one core). Returns the time spun.
+fn sleep_until_precise(due: Instant, spin: Duration) -> Duration {
+    if let Some(early) = due.checked_sub(spin) {
+        sleep_until(early);
+    }
+    let s0 = Instant::now();
+    while Instant::now() < due {
+        std::hint::spin_loop();
+    }
+    s0.elapsed()
 }
 
 /// What request handlers may touch besides the simulation.
