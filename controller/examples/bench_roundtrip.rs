@@ -15,6 +15,11 @@
 //!   `Listener::blocking_wait` (its `timed_wait` polls, see `mod sem`, so it is
 //!   not measured; the controller could not use `blocking_wait`, it has a
 //!   deadline: this row is the best case of that backend).
+//! - `iceoryx2 futex (timed)`: the same ports on `futex::Service`, an
+//!   event trigger of our own (a futex word in the event's shared memory,
+//!   `FUTEX_WAIT` with the remaining time); both sides in
+//!   `Listener::timed_wait`, the controller side with its deadline: what a
+//!   production-capable futex backend would give. Bench-only.
 //! - `loopback TCP`: 368 bytes → 48 bytes, TCP_NODELAY, blocking read/write.
 //! - `futex ping-pong`: two u32 words in a shared mapping, `FUTEX_WAIT` /
 //!   `FUTEX_WAKE`, no payload: two wake-ups and nothing else.
@@ -25,7 +30,7 @@
 //!
 //! ```text
 //! cargo run -p s2s-controller --example bench_roundtrip -- [--n 10000] [--gap-us 500] \
-//!     [--placements default,same,split] [--rows ipc,sem,tcp,futex] [--fifo 80]
+//!     [--placements default,same,split] [--rows ipc,sem,futex-ice,tcp,futex] [--fifo 80]
 //! cargo run -p s2s-controller --example bench_roundtrip -- --timed-wait-check
 //! ```
 //!
@@ -83,6 +88,213 @@ mod sem {
         type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
         type Connection = zero_copy_connection::recommended::Ipc;
         type Event = event::SemaphoreShmCountingBitSet;
+        type Monitoring = monitoring::recommended::Ipc;
+        type Reactor = reactor::recommended::Ipc;
+        type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+            arc_sync_policy::single_threaded::SingleThreaded<T>;
+        type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
+            dynamic_storage::recommended::Ipc<KeyType>;
+        type BlackboardPayload = shared_memory::recommended::Ipc<BumpAllocator>;
+        type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
+    }
+
+    impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
+}
+
+mod futex {
+    //! `futex::Service`: `ipc::Service` with an event trigger of our own, a
+    //! futex word in the event's shared memory: `notify` = increment +
+    //! `FUTEX_WAKE`; `timed_wait` = `FUTEX_WAIT` with the remaining time
+    //! (a real sleep with a deadline, unlike the semaphore backend's
+    //! polling `timed_wait`). Bench-only: it measures what a
+    //! production-capable futex backend would give (see BENCHMARKS.md §3).
+    use core::fmt::Debug;
+    use core::mem::MaybeUninit;
+    use core::ptr::NonNull;
+    use core::time::Duration;
+    use std::sync::atomic::{AtomicU32, Ordering};
+
+    use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
+    use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+    use iceoryx2_cal::dynamic_storage::DynamicStorage;
+    use iceoryx2_cal::event::common::EventImpl;
+    use iceoryx2_cal::event::event_state::EventState;
+    use iceoryx2_cal::event::event_state::counting_bit_set::RelocatableCountingBitSet;
+    use iceoryx2_cal::event::trigger::{Configuration, HandlerInterface, State, WaiterInterface};
+    use iceoryx2_cal::event::{
+        FileName, ListenerCreateError, ListenerWaitError, NotifierNotifyError, NotifierOpenError,
+        Path,
+    };
+    use iceoryx2_cal::named_concept::{NamedConceptPathHintRemoveError, NamedConceptRemoveError};
+    use iceoryx2_cal::shm_allocator::bump_allocator::BumpAllocator;
+    use iceoryx2_cal::shm_allocator::pool_allocator::PoolAllocator;
+    use iceoryx2_cal::*;
+
+    /// The futex word, in the event's shared memory.
+    #[derive(Debug)]
+    #[repr(C)]
+    pub struct FutexMgmt {
+        word: AtomicU32,
+    }
+    // SAFETY: a plain atomic u32, position independent.
+    unsafe impl ZeroCopySend for FutexMgmt {}
+
+    fn futex(word: &AtomicU32, op: libc::c_int, val: u32, ts: Option<&libc::timespec>) -> i64 {
+        // SAFETY: a valid aligned u32 in shared memory (non-private futex);
+        // ts is a valid relative timeout or null.
+        unsafe {
+            libc::syscall(
+                libc::SYS_futex,
+                word.as_ptr(),
+                op,
+                val,
+                ts.map_or(std::ptr::null(), |t| t as *const libc::timespec),
+            )
+        }
+    }
+
+    /// Notifier side.
+    #[derive(Debug)]
+    pub struct FutexHandle {
+        word: *const AtomicU32,
+    }
+    // SAFETY: points into the shared event storage, which outlives the handle.
+    unsafe impl Send for FutexHandle {}
+    // SAFETY: as above; only atomics are touched.
+    unsafe impl Sync for FutexHandle {}
+    impl Abandonable for FutexHandle {
+        unsafe fn abandon_in_place(_this: NonNull<Self>) {}
+    }
+
+    impl<E: EventState, S: DynamicStorage<State<E, FutexMgmt>>> HandlerInterface<E, FutexMgmt, S>
+        for FutexHandle
+    {
+        fn open(
+            _name: &FileName,
+            _config: &Configuration,
+            mgmt: &FutexMgmt,
+        ) -> Result<Self, NotifierOpenError> {
+            Ok(FutexHandle { word: &mgmt.word })
+        }
+        fn notify(&self) -> Result<(), NotifierNotifyError> {
+            // SAFETY: see the Send impl.
+            let w = unsafe { &*self.word };
+            w.fetch_add(1, Ordering::AcqRel);
+            futex(w, libc::FUTEX_WAKE, i32::MAX as u32, None);
+            Ok(())
+        }
+    }
+
+    /// Listener side.
+    #[derive(Debug)]
+    pub struct FutexWaiter {
+        word: *const AtomicU32,
+    }
+    // SAFETY: points into the shared event storage, which outlives the waiter.
+    unsafe impl Send for FutexWaiter {}
+    // SAFETY: as above; only atomics are touched.
+    unsafe impl Sync for FutexWaiter {}
+    impl Abandonable for FutexWaiter {
+        unsafe fn abandon_in_place(_this: NonNull<Self>) {}
+    }
+
+    impl FutexWaiter {
+        fn word(&self) -> &AtomicU32 {
+            // SAFETY: see the Send impl.
+            unsafe { &*self.word }
+        }
+        fn wait(&self, timeout: Option<Duration>) -> Result<(), ListenerWaitError> {
+            let deadline = timeout.map(|t| std::time::Instant::now() + t);
+            loop {
+                if self.word().swap(0, Ordering::AcqRel) != 0 {
+                    return Ok(());
+                }
+                let ts = match deadline {
+                    None => None,
+                    Some(d) => {
+                        let now = std::time::Instant::now();
+                        if now >= d {
+                            return Ok(());
+                        }
+                        let r = d - now;
+                        Some(libc::timespec {
+                            tv_sec: r.as_secs() as libc::time_t,
+                            tv_nsec: r.subsec_nanos() as libc::c_long,
+                        })
+                    }
+                };
+                if futex(self.word(), libc::FUTEX_WAIT, 0, ts.as_ref()) != 0
+                    && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR)
+                {
+                    return Err(ListenerWaitError::InterruptSignal);
+                }
+            }
+        }
+    }
+
+    impl<E: EventState, S: DynamicStorage<State<E, FutexMgmt>>> WaiterInterface<E, FutexMgmt, S>
+        for FutexWaiter
+    {
+        const IS_FILE_DESCRIPTOR_BASED: bool = false;
+        unsafe fn remove(
+            _name: &FileName,
+            _config: &Configuration,
+        ) -> Result<bool, NamedConceptRemoveError> {
+            Ok(true)
+        }
+        fn remove_path_hint(_value: &Path) -> Result<(), NamedConceptPathHintRemoveError> {
+            Ok(())
+        }
+        fn create(
+            _name: &FileName,
+            _config: &Configuration,
+            mgmt: &mut MaybeUninit<FutexMgmt>,
+        ) -> Result<Self, ListenerCreateError> {
+            let m = mgmt.write(FutexMgmt {
+                word: AtomicU32::new(0),
+            });
+            Ok(FutexWaiter { word: &m.word })
+        }
+        fn try_wait(&self) -> Result<(), ListenerWaitError> {
+            self.word().swap(0, Ordering::AcqRel);
+            Ok(())
+        }
+        fn timed_wait(&self, timeout: Duration) -> Result<(), ListenerWaitError> {
+            self.wait(Some(timeout))
+        }
+        fn blocking_wait(&self) -> Result<(), ListenerWaitError> {
+            self.wait(None)
+        }
+        fn empty_buffer(&self) -> Result<(), ListenerWaitError> {
+            self.word().store(0, Ordering::Release);
+            Ok(())
+        }
+    }
+
+    type Storage =
+        dynamic_storage::posix_shared_memory::Storage<State<RelocatableCountingBitSet, FutexMgmt>>;
+
+    /// The event concept: iceoryx2's generic event over our trigger.
+    pub type FutexEvent =
+        EventImpl<RelocatableCountingBitSet, FutexMgmt, Storage, FutexHandle, FutexWaiter>;
+
+    /// `ipc::Service` with [`FutexEvent`].
+    #[derive(Debug, Clone)]
+    pub struct Service {}
+
+    impl iceoryx2::service::Service for Service {
+        type StaticStorage = static_storage::recommended::Ipc;
+        type ConfigSerializer = serialize::recommended::Recommended;
+        type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+            dynamic_storage::recommended::PersistentIpc<T>;
+        type Bag = bag::recommended::Recommended;
+        type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+            dynamic_storage::recommended::Ipc<T>;
+        type ServiceNameHasher = hash::recommended::Recommended;
+        type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
+        type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
+        type Connection = zero_copy_connection::recommended::Ipc;
+        type Event = FutexEvent;
         type Monitoring = monitoring::recommended::Ipc;
         type Reactor = reactor::recommended::Ipc;
         type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
@@ -367,9 +579,20 @@ fn row_ipc(r: &Run, child_args: &[String]) -> (Histogram, usize) {
     (h, missed)
 }
 
-fn row_sem(r: &Run, child_args: &[String]) -> (Histogram, usize) {
-    type S = sem::Service;
-    let ns = format!("s2s-bench-rt-sem-{}-{}", std::process::id(), monotonic_ns());
+/// The iceoryx2 round trip on service type `S` with the ports opened
+/// directly: `timed`: the controller side waits in `Listener::timed_wait`
+/// with the time left to a 100 ms deadline, else in `blocking_wait`.
+fn row_generic<S: Service>(
+    r: &Run,
+    child_args: &[String],
+    kind: &str,
+    timed: bool,
+) -> (Histogram, usize) {
+    let ns = format!(
+        "s2s-bench-rt-{kind}-{}-{}",
+        std::process::id(),
+        monotonic_ns()
+    );
     let cfg = services::config(None);
     let node = NodeBuilder::new().config(&cfg).create::<S>().unwrap();
     let publ = services::observation(&node, &ns)
@@ -392,29 +615,43 @@ fn row_sem(r: &Run, child_args: &[String]) -> (Histogram, usize) {
         .listener_builder()
         .create()
         .unwrap();
-    let mut a = vec!["--child".into(), "sem".into(), ns.clone()];
+    let mut a = vec!["--child".into(), kind.into(), ns.clone()];
     a.extend_from_slice(child_args);
     let mut child = spawn_child(&a);
     std::thread::sleep(Duration::from_millis(100));
     let mut h = Histogram::new();
+    let mut missed = 0;
     for i in 0..(r.n + WARM) {
         let seq = i as u64 + 1;
         let t0 = monotonic_ns();
+        let deadline = t0 + 100_000_000;
         let _ = publ.send_copy(Observation {
             seq,
             ..Default::default()
         });
         let _ = noti.notify();
+        let mut ok = false;
         'wait: loop {
             while let Ok(Some(s)) = sub.receive() {
                 if s.obs_seq == seq {
+                    ok = true;
                     break 'wait;
                 }
             }
-            let _ = lis.blocking_wait(|_| {});
+            if timed {
+                let now = monotonic_ns();
+                if now >= deadline {
+                    break;
+                }
+                let _ = lis.timed_wait(|_| {}, Duration::from_nanos(deadline - now));
+            } else {
+                let _ = lis.blocking_wait(|_| {});
+            }
         }
         let t1 = monotonic_ns();
-        if i >= WARM {
+        if !ok {
+            missed += 1;
+        } else if i >= WARM {
             h.record(t1 - t0);
         }
         std::thread::sleep(r.gap);
@@ -425,7 +662,7 @@ fn row_sem(r: &Run, child_args: &[String]) -> (Histogram, usize) {
     });
     let _ = noti.notify();
     let _ = child.wait();
-    (h, 0)
+    (h, missed)
 }
 
 fn row_tcp(r: &Run, child_args: &[String]) -> (Histogram, usize) {
@@ -538,6 +775,7 @@ fn main() {
             let t = Duration::from_micros(us);
             timed_wait_check::<ipc::Service>("ipc", t, 200);
             timed_wait_check::<sem::Service>("sem", t, 200);
+            timed_wait_check::<futex::Service>("futex", t, 200);
         }
         return;
     }
@@ -550,6 +788,7 @@ fn main() {
         match args[2].as_str() {
             "ipc" => ice_learner::<ipc::Service>(&args[3], false),
             "sem" => ice_learner::<sem::Service>(&args[3], true),
+            "futex-ice" => ice_learner::<futex::Service>(&args[3], false),
             "tcp" => child_tcp(args[3].parse().unwrap()),
             "futex" => child_futex(&args[3]),
             k => panic!("unknown child {k}"),
@@ -559,7 +798,7 @@ fn main() {
     let mut n = 10_000usize;
     let mut gap_us = 500u64;
     let mut placements = "default,same,split".to_string();
-    let mut rows = "ipc,sem,tcp,futex".to_string();
+    let mut rows = "ipc,sem,futex-ice,tcp,futex".to_string();
     let mut fifo = 0i32;
     let mut a = args.iter().skip(1);
     while let Some(x) = a.next() {
@@ -598,7 +837,8 @@ fn main() {
         for r in rows.split(',') {
             let (h, missed) = match r {
                 "ipc" => row_ipc(&run, &child_args),
-                "sem" => row_sem(&run, &child_args),
+                "sem" => row_generic::<sem::Service>(&run, &child_args, "sem", false),
+                "futex-ice" => row_generic::<futex::Service>(&run, &child_args, "futex-ice", true),
                 "tcp" => row_tcp(&run, &child_args),
                 "futex" => row_futex(&run, &child_args),
                 _ => panic!("unknown row {r}"),
@@ -606,6 +846,7 @@ fn main() {
             let name = match r {
                 "ipc" => "iceoryx2 ipc (ShmBus)",
                 "sem" => "iceoryx2 sem (blocking)",
+                "futex-ice" => "iceoryx2 futex (timed)",
                 "tcp" => "loopback TCP",
                 _ => "futex ping-pong",
             };
@@ -618,9 +859,10 @@ fn main() {
             _ => "-".into(),
         };
         println!(
-            "{p:<8} p99/TCP: ipc {} sem {} futex {}  (target ipc ≤ 0.2 and ≤ 50 µs) | {secs:.1} s, steal {steal_ms} ms, load {}",
+            "{p:<8} p99/TCP: ipc {} sem {} futex-ice {} futex {}  (target ipc ≤ 0.2 and ≤ 50 µs) | {secs:.1} s, steal {steal_ms} ms, load {}",
             ratio("ipc"),
             ratio("sem"),
+            ratio("futex-ice"),
             ratio("futex"),
             loadavg()
         );
