@@ -68,6 +68,10 @@ struct Args {
     /// the timer's wake-up lateness; costs that much CPU per cycle). 0: off.
     #[arg(long, default_value_t = 200)]
     spin_us: u64,
+    /// Real time only: RTDE packages leave from the streamer threads (woken
+    /// by each publish) instead of from the physics thread.
+    #[arg(long)]
+    no_direct_send: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -117,6 +121,7 @@ fn main() -> anyhow::Result<()> {
         duration: a.duration,
         rt_priority: a.rt_priority,
         spin: std::time::Duration::from_micros(a.spin_us.min(2000)),
+        direct_send: !a.no_direct_send,
     };
     runtime::run(cfg)?;
     Ok(())

@@ -75,6 +75,9 @@ pub struct RunConfig {
     /// Real time only: sleep until this long before each cycle boundary,
     /// then spin to it (0: sleep all the way).
     pub spin: Duration,
+    /// Real time only: send the RTDE packages from the physics thread at
+    /// the cycle boundary (no hop to the streamer threads).
+    pub direct_send: bool,
 }
 
 /// Cycles of input/output history kept for `sim latency` (≥ 1 s).
@@ -405,7 +408,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         let ns = sim.cycles() * (DT * 1e9) as u64;
 
         if !realtime {
-            publish(&mut ctx, &clock, &rtde_state, ns);
+            publish(&mut ctx, &clock, &rtde_state, ns, false);
         }
 
         // Pacing. In real time this step's state is published after the
@@ -430,7 +433,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             }
         }
         if realtime {
-            publish(&mut ctx, &clock, &rtde_state, ns);
+            publish(&mut ctx, &clock, &rtde_state, ns, cfg.direct_send);
         }
     }
     tracing::info!(?stats, rtde = ?rtde.stats(), "s2s-hil-sim stopping");
@@ -493,8 +496,15 @@ fn sleep_until(due: Instant) {
 }
 
 /// Publishes one cycle's RTDE state at robot time `ns` (unless RTDE is
-/// stalled by `sim stall_rtde`).
-fn publish(ctx: &mut Ctx<'_>, clock: &ManualClock, state: &s2s_rtde::RobotState, ns: u64) {
+/// stalled by `sim stall_rtde`). `send`: the packages due go out from this
+/// thread, now (real time), instead of from the streamer threads.
+fn publish(
+    ctx: &mut Ctx<'_>,
+    clock: &ManualClock,
+    state: &s2s_rtde::RobotState,
+    ns: u64,
+    send: bool,
+) {
     if ctx.effects.stall_until.is_some_and(|u| Instant::now() < u) {
         return;
     }
@@ -503,11 +513,16 @@ fn publish(ctx: &mut Ctx<'_>, clock: &ManualClock, state: &s2s_rtde::RobotState,
     // sees the new time also sees the new state (otherwise the last sample
     // of a lockstep period could be lost).
     let io = ctx.rtde.io();
-    ctx.rtde.update(|s| {
+    let f = |s: &mut s2s_rtde::RobotState| {
         *s = *state;
         io.apply_to(s);
         clock.set_ns(ns);
-    });
+    };
+    if send {
+        ctx.rtde.update_and_send(f);
+    } else {
+        ctx.rtde.update(f);
+    }
 }
 
 /// Sleeps until `spin` before `due`, then spins (re-reading the monotonic

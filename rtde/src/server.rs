@@ -22,6 +22,10 @@
 //!   simulator sets the clock, then publishes; each publish wakes the
 //!   streamers, which send whatever is due, skipping whole periods when late,
 //!   never bursting);
+//! - [`Server::update_and_send`] sends what is due from the publishing
+//!   thread itself, without blocking (a real-time simulator at its cycle
+//!   boundary: no wake-up of another thread between the publish and the
+//!   send), and wakes the streamers only for what it could not send;
 //! - malformed input closes only the offending connection.
 //!
 //! ```
@@ -309,6 +313,8 @@ struct Inner {
     io_cv: Condvar,
     owners: Mutex<HashMap<InputVar, u64>>,
     conns: Mutex<HashMap<u64, TcpStream>>,
+    /// The open connections, for [`Server::update_and_send`].
+    live: Mutex<Vec<Arc<Conn>>>,
     stop: AtomicBool,
     next_conn: AtomicU64,
     accepted: AtomicU64,
@@ -361,6 +367,7 @@ impl Server {
             io_cv: Condvar::new(),
             owners: Mutex::new(HashMap::new()),
             conns: Mutex::new(HashMap::new()),
+            live: Mutex::new(Vec::new()),
             stop: AtomicBool::new(false),
             next_conn: AtomicU64::new(1),
             accepted: AtomicU64::new(0),
@@ -402,6 +409,30 @@ impl Server {
             r
         };
         self.inner.robot_cv.notify_all();
+        r
+    }
+
+    /// Like [`Server::update`], then sends every data package now due from
+    /// the calling thread instead of waking the streamer threads: for a
+    /// simulator in real time, so that a package leaves at the instant the
+    /// caller publishes (a precise cycle boundary) rather than after another
+    /// thread's wake-up (tens of µs, more on a virtual machine). Returns the
+    /// closure's result.
+    ///
+    /// Never blocks on a client: a connection whose writer is busy (a reply
+    /// being written, its streamer sending) or whose send buffer is full is
+    /// left to its streamer, which is woken only then. On Linux only (the
+    /// non-blocking send); elsewhere it is [`Server::update`].
+    pub fn update_and_send<R>(&self, f: impl FnOnce(&mut RobotState) -> R) -> R {
+        let r = {
+            let mut g = lock(&self.inner.robot);
+            let r = f(&mut g.state);
+            g.generation += 1;
+            r
+        };
+        if !send_due_now(&self.inner) {
+            self.inner.robot_cv.notify_all();
+        }
         r
     }
 
@@ -629,6 +660,7 @@ fn serve_connection(inner: Arc<Inner>, stream: TcpStream, peer: SocketAddr, id: 
         }),
         closed: AtomicBool::new(false),
     });
+    lock(&inner.live).push(conn.clone());
     let streamer = {
         let inner = inner.clone();
         let conn = conn.clone();
@@ -661,6 +693,7 @@ fn serve_connection(inner: Arc<Inner>, stream: TcpStream, peer: SocketAddr, id: 
         let _ = h.join();
     }
     lock(&inner.conns).remove(&id);
+    lock(&inner.live).retain(|c| c.id != id);
     inner.active.fetch_sub(1, Ordering::SeqCst);
 }
 
@@ -905,6 +938,88 @@ fn handle_request(
     Ok(())
 }
 
+/// `send(2)` flag: do not block (the value is the same on every Linux
+/// architecture; socket2 takes raw flags).
+#[cfg(target_os = "linux")]
+const MSG_DONTWAIT: std::ffi::c_int = 0x40;
+
+/// Sends what is due on every connection from the calling thread (see
+/// [`Server::update_and_send`]); `false` if a streamer must be woken for
+/// what it could not send.
+#[cfg(target_os = "linux")]
+fn send_due_now(inner: &Inner) -> bool {
+    let now = inner.clock.now_ns();
+    let mut all = true;
+    for conn in lock(&inner.live).iter() {
+        let Ok(mut w) = conn.writer.try_lock() else {
+            all = false;
+            continue;
+        };
+        if !w.started || w.closed || conn.closed.load(Ordering::SeqCst) {
+            continue;
+        }
+        let ConnWriter {
+            stream,
+            buf,
+            outputs,
+            closed,
+            ..
+        } = &mut *w;
+        for o in outputs.iter_mut() {
+            if o.next_due_ns > now {
+                continue;
+            }
+            let n = {
+                let g = lock(&inner.robot);
+                let io = lock(&inner.io);
+                o.recipe.encode(&g.state, &io.inputs, buf)
+            };
+            let Ok(n) = n else {
+                // The streamer logs it.
+                all = false;
+                continue;
+            };
+            match SockRef::from(&*stream).send_with_flags(&buf[..n], MSG_DONTWAIT) {
+                Ok(sent) if sent == n => {
+                    let late = (now - o.next_due_ns) / o.period_ns;
+                    o.next_due_ns += (late + 1) * o.period_ns;
+                    if late > 0 {
+                        inner.periods_skipped.fetch_add(late, Ordering::Relaxed);
+                    }
+                    inner.packets_sent.fetch_add(1, Ordering::Relaxed);
+                }
+                Ok(_) => {
+                    // Part of a frame is out and the buffer is full: the
+                    // client has not read for seconds; the stream cannot
+                    // be resumed mid-frame without blocking here.
+                    tracing::warn!(target: "s2s_rtde::server", peer = %conn.peer, "send buffer full (client not reading); closing");
+                    let _ = stream.shutdown(Shutdown::Both);
+                    *closed = true;
+                    all = false;
+                    break;
+                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                    all = false;
+                    break;
+                }
+                Err(e) => {
+                    tracing::debug!(target: "s2s_rtde::server", peer = %conn.peer, error = %e, "send failed");
+                    let _ = stream.shutdown(Shutdown::Both);
+                    *closed = true;
+                    all = false;
+                    break;
+                }
+            }
+        }
+    }
+    all
+}
+
+#[cfg(not(target_os = "linux"))]
+fn send_due_now(_inner: &Inner) -> bool {
+    false
+}
+
 fn stream_loop(inner: Arc<Inner>, conn: Arc<Conn>) {
     let clock = inner.clock.clone();
     let mut seen_gen = 0u64;
@@ -999,5 +1114,95 @@ fn stream_loop(inner: Arc<Inner>, conn: Arc<Conn>) {
             w.closed = true;
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::client::{ConnectOptions, Connection};
+
+    fn server(clock: Arc<ManualClock>) -> Server {
+        let cfg = ServerConfig {
+            bind: "127.0.0.1:0".parse().unwrap(),
+            ..Default::default()
+        };
+        Server::bind(cfg, clock).unwrap()
+    }
+
+    #[test]
+    fn update_and_send_sends_each_due_package_once_with_its_state() {
+        let clock = Arc::new(ManualClock::new(0));
+        let s = server(clock.clone());
+        let mut c = Connection::connect(s.local_addr(), &ConnectOptions::default()).unwrap();
+        c.negotiate_protocol_version().unwrap();
+        let out = c.setup_outputs(500.0, &["timestamp"]).unwrap();
+        c.start().unwrap();
+        let mut st = RobotState::default();
+        // The package due at start (clock 0), sent by the streamer.
+        c.recv_data(&out, &mut st).unwrap();
+        for k in 1..=200u64 {
+            s.update_and_send(|st| {
+                st.timestamp = k as f64 * 0.002;
+                clock.set_ns(k * 2_000_000);
+            });
+            c.recv_data(&out, &mut st).unwrap();
+            assert!(
+                (st.timestamp - k as f64 * 0.002).abs() < 1e-12,
+                "{k}: {}",
+                st.timestamp
+            );
+            // Half-way through a period nothing is due.
+            s.update_and_send(|_| clock.set_ns(k * 2_000_000 + 1_000_000));
+        }
+        assert_eq!(s.stats().packets_sent, 1 + 200);
+        assert_eq!(s.stats().periods_skipped, 0);
+    }
+
+    #[test]
+    fn update_and_send_never_blocks_on_a_client_that_does_not_read() {
+        let clock = Arc::new(ManualClock::new(0));
+        let s = server(clock.clone());
+        let mut c = Connection::connect(s.local_addr(), &ConnectOptions::default()).unwrap();
+        c.negotiate_protocol_version().unwrap();
+        let names = [
+            "actual_q",
+            "actual_qd",
+            "target_q",
+            "target_qd",
+            "target_qdd",
+            "target_moment",
+            "actual_current",
+            "actual_TCP_pose",
+            "actual_TCP_speed",
+            "actual_TCP_force",
+        ];
+        let _out = c.setup_outputs(500.0, &names).unwrap();
+        c.start().unwrap();
+        // ~500 bytes a package: enough to fill both socket buffers many
+        // times over. A blocking send would stall for its 1 s timeout on
+        // each package once they are full.
+        let (done_tx, done_rx) = std::sync::mpsc::channel();
+        std::thread::scope(|sc| {
+            sc.spawn(|| {
+                for k in 1..=100_000u64 {
+                    s.update_and_send(|_| clock.set_ns(k * 2_000_000));
+                }
+                done_tx.send(()).unwrap();
+            });
+            // A hang guard, not a timing claim.
+            done_rx
+                .recv_timeout(Duration::from_secs(120))
+                .expect("update_and_send blocked on a client that does not read");
+        });
+        // Once a package cannot go out whole (or, from the streamer, within
+        // its write timeout) the client is dropped; the publisher goes on.
+        let t0 = Instant::now();
+        while s.clients() > 0 && t0.elapsed() < Duration::from_secs(30) {
+            s.update_and_send(|st| st.timestamp += 0.002);
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert_eq!(s.clients(), 0);
+        drop(c);
     }
 }
