@@ -1,48 +1,71 @@
 #!/usr/bin/env bash
-# Reproduces learner/BENCHMARKS.md (dev profile, 1 libtorch thread per run).
-# Runs go to runs/gen2 (git-ignored). Two training streams run side by side,
-# one per core: the main model (846 steps), and the four Table I/II runs
-# (203 steps each) one after the other. About 35-40 min of wall time on the
-# shared 2-core machine (more when other builds run).
+# Reproduces learner/BENCHMARKS.md (dev profile, 1 libtorch thread per run,
+# everything under `nice -n 19` because the 2-core machine is shared).
+# Runs go to runs/gen3 (git-ignored). Two training streams run side by side,
+# one per core: the main model, and the four Table I/II runs one after the
+# other. About an hour of wall time on the shared 2-core machine (more when
+# other builds run); the main run stops at MAIN_MAX_S training seconds even
+# if its schedule is not finished (then model/ holds the weights reached and
+# the numbers are partial — BENCHMARKS.md says which).
+#
+# The A/B runs that chose the recipe are not rerun here; BENCHMARKS.md §2
+# gives their commands (runs/gen3/ab.sh style: equal training seconds,
+# side by side).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build -p s2s-learner --bins --examples
-B=target/debug/s2s-learner
-R=runs/gen2
+B="nice -n 19 target/debug/s2s-learner"
+R=${S2S_BENCH_DIR:-runs/gen3}
+MAIN_EPOCHS=${MAIN_EPOCHS:-12}
+MAIN_MAX_S=${MAIN_MAX_S:-3500}
+TABLE_EPOCHS=${TABLE_EPOCHS:-100}
 mkdir -p $R/eval $R/logs
+uptime | tee $R/logs/load_start.txt
 
 # 1. datasets (stand-in calibration, default workspace box)
-$B build-dataset --out $R/ds1000 --n 1000 --seed 1                   # Table I
-$B build-dataset --out $R/test500 --n 500 --seed 2                   # held-out test set
-$B build-dataset --out $R/cross1000_plain --n 1000 --seed 3 --self-crossing             # Table II
-$B build-dataset --out $R/cross1000_grad  --n 1000 --seed 3 --self-crossing --gradient  # Table II
-$B build-dataset --out $R/ds12600 --n 12600 --seed 11                # main model (95:5)
+[ -d $R/ds1000 ]          || $B build-dataset --out $R/ds1000 --n 1000 --seed 1     # Table I
+[ -d $R/test500 ]         || $B build-dataset --out $R/test500 --n 500 --seed 2     # held-out test set
+[ -d $R/cross1000_plain ] || $B build-dataset --out $R/cross1000_plain --n 1000 --seed 3 --self-crossing             # Table II
+[ -d $R/cross1000_grad ]  || $B build-dataset --out $R/cross1000_grad  --n 1000 --seed 3 --self-crossing --gradient  # Table II
+[ -d $R/ds40000 ]         || $B build-dataset --out $R/ds40000 --n 40000 --seed 12  # main model (98:2)
 
-# 2. profile of one training step (batch 128 + 64 augmentation images)
-target/debug/examples/profile_step $R/ds1000 1 | tee $R/logs/profile_1thread.txt
-target/debug/examples/profile_step $R/ds1000 2 | tee $R/logs/profile_2threads.txt
-
-# 3. trainings: batch 128, Adam 1e-3, KL 1e-4, both augmentations; the
-#    recipe of BENCHMARKS.md: constant lr, cosine decay over the last 20 %
-#    of the steps to 1e-5, the authors' control-point MSE (weight 1) and
-#    Euclidean distance (weight 0.2) added to the issue's loss
-RECIPE="--cosine --decay-frac 0.2 --cp-weight 1 --eucl-weight 0.2"
-$B train --out $R/main --dataset $R/ds12600 --val-frac 0.05 --epochs 9 --eval-every 94 --ckpt-every 677 --quiet $RECIPE > $R/logs/main.log 2>&1 &
+# 2. trainings. The recipe (BENCHMARKS.md §2): conv widths 16-32-64-128,
+#    batch 32, Adam 1e-3 constant then a cosine decay to 1e-5 over the last
+#    20 % of the steps, the decoder on 1/8 of each view's batch plus 4
+#    image-only augmentation images (1/8 of the batch) per step, KL 1e-4, the
+#    authors' control-point MSE (1) and Euclidean distance (0.2) terms.
+RECIPE="--widths 16,32,64,128 --batch 32 --recon-frac 0.125 --image-aug-frac 0.125 --cosine --decay-frac 0.2 --cp-weight 1 --eucl-weight 0.2"
+# main: 39 200 train / 800 val, 1 225 steps per epoch; checkpoints every 1/5 of
+# the steps (the two newest are kept: at 80 % = just before the decay, and the end)
+total=$(( MAIN_EPOCHS * 1225 ))
+$B train --out $R/main --dataset $R/ds40000 --val-frac 0.02 --epochs $MAIN_EPOCHS \
+  --eval-every 1225 --ckpt-every $(( total / 5 )) --max-train-seconds $MAIN_MAX_S --quiet $RECIPE > $R/logs/main.log 2>&1 &
+# Tables I/II: 800 train / 200 val, 25 steps per epoch
+T="--epochs $TABLE_EPOCHS --eval-every 250 --ckpt-every 250 --quiet $RECIPE"
 (
-$B train --out $R/t1_novae --dataset $R/ds1000 --epochs 29 --eval-every 29 --ckpt-every 50 --quiet --no-vae $RECIPE
-$B train --out $R/t1_vae   --dataset $R/ds1000 --epochs 29 --eval-every 29 --ckpt-every 50 --quiet $RECIPE
-$B train --out $R/t2_grad  --dataset $R/cross1000_grad  --epochs 29 --eval-every 29 --ckpt-every 50 --quiet $RECIPE
-$B train --out $R/t2_plain --dataset $R/cross1000_plain --epochs 29 --eval-every 29 --ckpt-every 50 --quiet $RECIPE
+# profile of one training step with the recipe's widths and decoder subset
+# (batch 128 + 64 augmentation images, as last session's profile, so the rows
+# compare), on the second core while the main run starts
+nice -n 19 target/debug/examples/profile_step $R/ds1000 1 16,32,64,128 recon=0.125 > $R/logs/profile_1thread.txt
+nice -n 19 target/debug/examples/profile_step $R/ds1000 2 16,32,64,128 recon=0.125 > $R/logs/profile_2threads.txt
+$B train --out $R/t1_novae --dataset $R/ds1000 --no-vae $T
+$B train --out $R/t1_vae   --dataset $R/ds1000 $T
+$B train --out $R/t2_grad  --dataset $R/cross1000_grad $T
+$B train --out $R/t2_plain --dataset $R/cross1000_plain $T
 ) > $R/logs/tables.log 2>&1 &
 wait
+uptime | tee $R/logs/load_end.txt
 
-# 4. evaluation (validation split = last 20 % of each dataset; test500 = all)
+# 3. evaluation (validation split = last 20 % of each table dataset; test500 = all)
 for r in t1_vae t1_novae; do $B evaluate --model $R/$r/model --dataset $R/ds1000 --out $R/eval/$r.json; done
 for s in plain grad; do $B evaluate --model $R/t2_$s/model --dataset $R/cross1000_$s --out $R/eval/t2_$s.json --plots $R/plots_t2_$s; done
-$B evaluate --model $R/main/model --dataset $R/ds12600 --val-frac 0.05 --out $R/eval/main_val.json
+$B evaluate --model $R/main/model --dataset $R/ds40000 --val-frac 0.02 --out $R/eval/main_val.json
 $B evaluate --model $R/main/model --dataset $R/test500 --split all --out $R/eval/main_test500.json --plots $R/plots_main
 $B --threads 2 evaluate --model $R/main/model --dataset $R/test500 --split all --out $R/eval/main_test500_2threads.json
-# the main model just before the learning-rate decay (step 677 checkpoint)
-mkdir -p $R/main_step677 && cp $R/main/model/model.json $R/main_step677/ \
-  && cp $R/main/ckpt-0000677/model.safetensors $R/main_step677/
-$B evaluate --model $R/main_step677 --dataset $R/test500 --split all --out $R/eval/main_step677_test500.json
+# the main model just before the learning-rate decay (the checkpoint at 80 % of the steps)
+pre=$(( total / 5 * 4 ))
+if [ -d $R/main/ckpt-$(printf %07d $pre) ]; then
+  mkdir -p $R/main_pre_decay && cp $R/main/model/model.json $R/main_pre_decay/ \
+    && cp $R/main/ckpt-$(printf %07d $pre)/model.safetensors $R/main_pre_decay/
+  $B evaluate --model $R/main_pre_decay --dataset $R/test500 --split all --out $R/eval/main_pre_decay_test500.json
+fi
