@@ -367,14 +367,14 @@ pub fn loss(
         let kl = ((lv + 1.0 - f.mu.pow_tensor_scalar(2) - lv.exp()).sum(Kind::Float) * (-0.5))
             * (2.0 / n_img);
         l.kl = kl.double_value(&[]);
-        total = total + kl * kl_weight;
+        total = &total + kl * kl_weight;
         if let Some(recon) = &f.recon {
             let rec = match &f.recon_rows {
                 Some(rows) => recon.mse_loss(&tg.index_select(0, rows), tch::Reduction::Mean),
                 None => recon.mse_loss(tg, tch::Reduction::Mean),
             } * 2.0;
             l.recon = rec.double_value(&[]);
-            total = total + rec * w.recon;
+            total = &total + rec * w.recon;
         }
     }
     let _ = g;
