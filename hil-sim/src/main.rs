@@ -64,10 +64,11 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     rt_priority: i32,
     /// Real time only: sleep until this many µs before each 2 ms cycle
-    /// boundary, then spin to it (RTDE send instants to ~1 µs instead of
-    /// the timer's wake-up lateness; costs that much CPU per cycle). 0: off.
-    #[arg(long, default_value_t = 200)]
-    spin_us: u64,
+    /// boundary, then spin to it (the boundary to ~1 µs instead of the
+    /// timer's wake-up lateness; costs that much CPU per cycle). Default:
+    /// 200 with a granted --rt-priority, else 0.
+    #[arg(long)]
+    spin_us: Option<u64>,
     /// Real time only: RTDE packages leave from the streamer threads (woken
     /// by each publish) instead of from the physics thread.
     #[arg(long)]
@@ -120,7 +121,9 @@ fn main() -> anyhow::Result<()> {
         snapshots: !a.no_snapshots,
         duration: a.duration,
         rt_priority: a.rt_priority,
-        spin: std::time::Duration::from_micros(a.spin_us.min(2000)),
+        spin: a
+            .spin_us
+            .map(|us| std::time::Duration::from_micros(us.min(2000))),
         direct_send: !a.no_direct_send,
     };
     runtime::run(cfg)?;

@@ -73,12 +73,18 @@ pub struct RunConfig {
     /// SCHED_FIFO priority of the physics thread in real time (0: off).
     pub rt_priority: i32,
     /// Real time only: sleep until this long before each cycle boundary,
-    /// then spin to it (0: sleep all the way).
-    pub spin: Duration,
+    /// then spin to it (0: sleep all the way). `None`: [`DEFAULT_SPIN`]
+    /// when SCHED_FIFO was granted, else 0 (a spinning normal-priority
+    /// thread uses up its time slice and is preempted right at the
+    /// boundary: measured worse, see BENCHMARKS.md).
+    pub spin: Option<Duration>,
     /// Real time only: send the RTDE packages from the physics thread at
     /// the cycle boundary (no hop to the streamer threads).
     pub direct_send: bool,
 }
+
+/// Spin before each cycle boundary under SCHED_FIFO (10 % of one core).
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
 
 /// Cycles of input/output history kept for `sim latency` (≥ 1 s).
 const HISTORY: usize = 520;
@@ -236,9 +242,10 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         s.request(&sim, &cfg.out_dir);
     }
     // Before any thread is spawned, so the RTDE streamers inherit it.
+    let mut fifo = false;
     if cfg.rt_priority > 0 {
         if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
-            set_realtime(cfg.rt_priority);
+            fifo = set_realtime(cfg.rt_priority);
         } else {
             tracing::warn!(
                 "--rt-priority applies to real time only (an accelerated or lockstep loop never sleeps); ignored"
@@ -310,6 +317,20 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         lockstep: matches!(cfg.time, TimeMode::Lockstep { .. }),
     };
     let realtime = matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0);
+    let spin = cfg
+        .spin
+        .unwrap_or(if fifo { DEFAULT_SPIN } else { Duration::ZERO });
+    if realtime {
+        // A normal-priority thread's timer wake-ups are otherwise deferred
+        // by up to 50 µs to be coalesced (SCHED_FIFO threads have no slack).
+        // SAFETY: prctl with an integer argument, on the calling thread.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+        tracing::info!(
+            spin_us = spin.as_micros() as u64,
+            direct_send = cfg.direct_send,
+            "real-time cycle"
+        );
+    }
     loop {
         // Requests from the sockets.
         while let Ok(env) = rx.try_recv() {
@@ -423,7 +444,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             let now = Instant::now();
             if due > now {
                 if realtime {
-                    stats.spin += sleep_until_precise(due, cfg.spin);
+                    stats.spin += sleep_until_precise(due, spin);
                 } else if due - now > Duration::from_micros(500) {
                     sleep_until(due);
                 }
@@ -441,9 +462,10 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     Ok(stats)
 }
 
-/// SCHED_FIFO for the calling thread (and the threads it spawns later) and
-/// mlockall; warns when not permitted.
-fn set_realtime(priority: i32) {
+/// SCHED_FIFO for the calling thread (and the threads it spawns later: the
+/// RTDE acceptor, its connection and streamer threads) and mlockall; warns
+/// when not permitted. Returns whether SCHED_FIFO was granted.
+fn set_realtime(priority: i32) -> bool {
     let param = libc::sched_param {
         sched_priority: priority,
     };
@@ -464,6 +486,7 @@ fn set_realtime(priority: i32) {
             std::io::Error::last_os_error()
         );
     }
+    rc == 0
 }
 
 /// Sleeps until `due` on the monotonic clock (absolute deadline).
