@@ -16,7 +16,7 @@ cd "$(dirname "$0")/../.."
 cargo build -p s2s-learner --bins --examples
 B="nice -n 19 target/debug/s2s-learner"
 R=${S2S_BENCH_DIR:-runs/gen3}
-MAIN_EPOCHS=${MAIN_EPOCHS:-12}
+MAIN_EPOCHS=${MAIN_EPOCHS:-18}
 MAIN_MAX_S=${MAIN_MAX_S:-3500}
 TABLE_EPOCHS=${TABLE_EPOCHS:-100}
 mkdir -p $R/eval $R/logs
