@@ -9,6 +9,10 @@
 //! - real time (`--time-scale 1`, default): cycle `n` starts at wall time
 //!   `t0 + n · 2 ms` (absolute deadlines; after a hiccup of more than 50 ms
 //!   the schedule is re-anchored and the overrun counted, never burst);
+//!   the state a cycle computed is published at the cycle's end (the wall
+//!   instant of its timestamp, after the sleep and, under SCHED_FIFO, a
+//!   short spin) and its RTDE packages are sent from this thread, so the
+//!   step's cost never moves the stream's send instants;
 //! - accelerated (`--time-scale K`): the same schedule K times faster;
 //!   RTDE timestamps are simulated time;
 //! - lockstep (`--lockstep`): advance one control period (`1/--lockstep-rate`
@@ -543,6 +547,9 @@ fn publish(
     };
     if send {
         ctx.rtde.update_and_send(f);
+        // A client woken on this CPU reads its package now rather than
+        // after the next step (measured: lower median under CFS).
+        std::thread::yield_now();
     } else {
         ctx.rtde.update(f);
     }
