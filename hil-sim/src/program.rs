@@ -106,6 +106,8 @@ pub struct ServoProgram {
     last_pc_heartbeat: i32,
     last_pc_heartbeat_t: f64,
     tick_heartbeat: i32,
+    /// The speed slider in effect (0…1): scales the home move's speed.
+    speed_fraction: f64,
 }
 
 /// Value of a `  global NAME = value` parameter line.
@@ -151,7 +153,14 @@ impl ServoProgram {
             last_pc_heartbeat: 0,
             last_pc_heartbeat_t: 0.0,
             tick_heartbeat: 0,
+            speed_fraction: 1.0,
         })
+    }
+
+    /// The speed slider fraction (0…1) the next cycles run at: on a UR
+    /// it scales the program's motion speed.
+    pub fn set_speed_fraction(&mut self, f: f64) {
+        self.speed_fraction = f;
     }
 
     /// Whether the program runs.
@@ -259,7 +268,7 @@ impl ServoProgram {
                 },
             )
         } else if self.mode == Mode::MoveHome as i32 {
-            let step = self.home_speed * sc::SERVO_T;
+            let step = self.home_speed * self.speed_fraction * sc::SERVO_T;
             let mut err: f64 = 0.0;
             let mut qn = [0.0; 6];
             for i in 0..6 {

@@ -264,6 +264,19 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         },
         clock.clone(),
     )?;
+    // The state at robot time 0, before any client can connect: a client
+    // that starts streaming before the first cycle is published must not
+    // get an all-zero package (in real time that publish comes 2 ms later).
+    {
+        let st = sim.state(0.0);
+        let mut d = s2s_rtde::RobotState::default();
+        fill_rtde(&mut d, &st, st.outputs.bits);
+        let io = rtde.io();
+        rtde.update(|s| {
+            *s = d;
+            io.apply_to(s);
+        });
+    }
     let shared = Arc::new(Shared::default());
     let (tx, rx) = mpsc::channel::<Envelope>();
     let listen = |port: u16| TcpListener::bind(SocketAddr::new(cfg.host, port));
@@ -312,6 +325,8 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     let mut packages_seen = 0u64;
     let mut period = 1u64;
     let mut latched = registers_of(&rtde.io().inputs);
+    let mut latched_slider = rtde.io().speed_slider;
+    sim.set_speed_slider(latched_slider);
     let mut ctx = Ctx {
         rtde: &rtde,
         shared: &shared,
@@ -363,6 +378,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
                         if tick != last_tick {
                             last_tick = tick;
                             latched = registers_of(&io.inputs);
+                            latched_slider = io.speed_slider;
                             break;
                         }
                         while let Ok(env) = rx.try_recv() {
@@ -376,11 +392,16 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
                     stats.lockstep_wait += w0.elapsed().as_secs_f64();
                     period += 1;
                     sim.set_inputs(&latched);
+                    sim.set_speed_slider(latched_slider);
                     sim.feed_tick();
                 }
                 latched
             }
-            TimeMode::Scaled { .. } => registers_of(&rtde.io().inputs),
+            TimeMode::Scaled { .. } => {
+                let io = rtde.io();
+                sim.set_speed_slider(io.speed_slider);
+                registers_of(&io.inputs)
+            }
         };
         // Latency: history of the last second of inputs, always kept, so
         // switching latency on delays without freezing the inputs.

@@ -200,6 +200,8 @@ pub struct Sim {
     program: Option<ServoProgram>,
     inputs: Registers,
     outputs: Registers,
+    /// The RTDE speed slider fraction in effect (0…1).
+    speed_slider: f64,
     success: bool,
     contact_force: f64,
     tcp_force: [f64; 6],
@@ -277,6 +279,7 @@ impl Sim {
             program: None,
             inputs: Registers::default(),
             outputs: Registers::default(),
+            speed_slider: 1.0,
             success: false,
             contact_force: 0.0,
             tcp_force: [0.0; 6],
@@ -433,6 +436,22 @@ impl Sim {
     /// Sets the input registers the next cycle reads (RTDE inputs).
     pub fn set_inputs(&mut self, inputs: &Registers) {
         self.inputs = *inputs;
+    }
+
+    /// Sets the speed slider fraction (RTDE `speed_slider_fraction` with
+    /// mask bit 0): as on a UR it scales the motion speed of the running
+    /// program — servoj tracking and the home move — and shows as
+    /// `speed_scaling`; stops (stopj, protective stops) and the gripper
+    /// are not slowed. Clamped to 0…1; a non-finite value is ignored.
+    pub fn set_speed_slider(&mut self, fraction: f64) {
+        if fraction.is_finite() {
+            self.speed_slider = fraction.clamp(0.0, 1.0);
+        }
+    }
+
+    /// The speed slider fraction in effect.
+    pub fn speed_slider(&self) -> f64 {
+        self.speed_slider
     }
 
     /// Input registers as last set.
@@ -717,6 +736,7 @@ impl Sim {
             return;
         }
         let decel = p.hold_decel;
+        p.set_speed_fraction(self.speed_slider);
         // get_target_joint_positions(): the last servoj command.
         let cmd = p.cycle(t, &self.inputs, &mut self.outputs, &self.q_cmd_last);
         // The program's gripper thread: input_double 30 → SET POS, GET POS →
@@ -793,9 +813,11 @@ impl Sim {
                     .map(|p| p.lookahead)
                     .unwrap_or(0.1)
                     .max(DT);
+                // The speed slider scales the tracking speed and its limit.
+                let k = self.speed_slider;
                 for i in 0..6 {
-                    let v_des =
-                        ((q_cmd[i] - self.q_ref[i]) / lookahead).clamp(-QD_LIMIT[i], QD_LIMIT[i]);
+                    let v_des = (k * (q_cmd[i] - self.q_ref[i]) / lookahead)
+                        .clamp(-k * QD_LIMIT[i], k * QD_LIMIT[i]);
                     let a = ((v_des - self.qd_ref[i]) / DT).clamp(-QDD_LIMIT, QDD_LIMIT);
                     self.qdd_ref[i] = a;
                     self.qd_ref[i] += a * DT;
@@ -924,7 +946,7 @@ impl Sim {
             speed_scaling: if self.robot_mode == RobotMode::Running
                 && self.safety == SafetyMode::Normal
             {
-                1.0
+                self.speed_slider
             } else {
                 0.0
             },

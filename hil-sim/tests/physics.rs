@@ -278,6 +278,71 @@ fn nan_target_is_ignored_and_raises_a_protective_stop() {
     assert_eq!(s.stop_cause(), Some(StopCause::BadTarget));
 }
 
+/// Distance the TCP travels in `seconds` towards a target 10 cm away.
+fn travel_with_slider(slider: f64, seconds: f64) -> (f64, f64) {
+    let mut s = sim(Task::Empty);
+    s.set_speed_slider(slider);
+    let mut pc = start(&mut s);
+    let p0 = s.tcp_pose().translation.vector;
+    pc.set_mode(1);
+    pc.set_target([p0.x + 0.10, p0.y, p0.z]);
+    pc.run(&mut s, seconds);
+    let d = (s.tcp_pose().translation.vector - p0).norm();
+    (d, s.state(0.0).speed_scaling)
+}
+
+#[test]
+fn speed_slider_scales_servo_speed_and_shows_as_speed_scaling() {
+    let (full, k1) = travel_with_slider(1.0, 0.2);
+    let (half, k05) = travel_with_slider(0.5, 0.2);
+    let (none, k0) = travel_with_slider(0.0, 0.2);
+    assert_eq!((k1, k05, k0), (1.0, 0.5, 0.0));
+    assert!(full > 0.01, "moved {full} m at full speed");
+    let ratio = half / full;
+    assert!(
+        (0.4..0.6).contains(&ratio),
+        "half speed moved {ratio} of full"
+    );
+    assert!(none < 5e-4, "moved {none} m with the slider at 0");
+    // Slower, not stopped short: at half speed it still gets there.
+    let (late, _) = travel_with_slider(0.5, 3.0);
+    assert!((late - 0.10).abs() < 0.003, "reached {late} m of 0.10");
+}
+
+#[test]
+fn speed_slider_slows_the_home_move_like_slower_time() {
+    // On a UR the slider scales program time: at 0.5 the arm is after
+    // 0.4 s where it is after 0.2 s at full speed, and still gets home.
+    let run = |slider: f64, seconds: f64| {
+        let mut s = sim(Task::Empty);
+        let mut pc = start(&mut s);
+        pc.set_mode(1);
+        pc.set_target([-0.22, -0.02, 0.22]);
+        pc.run(&mut s, 2.0);
+        s.set_speed_slider(slider);
+        let q0 = s.q();
+        pc.set_mode(2);
+        pc.run(&mut s, seconds);
+        let moved = s
+            .q()
+            .iter()
+            .zip(q0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        pc.run(&mut s, 8.0);
+        (moved, s.outputs().int[reg::OUT_STATE])
+    };
+    let (full, st1) = run(1.0, 0.2);
+    let (half, st05) = run(0.5, 0.4);
+    assert_eq!(st1, ProgramState::AtHome as i32);
+    assert_eq!(st05, ProgramState::AtHome as i32);
+    assert!(full > 0.01, "moved {full} rad at full speed");
+    assert!(
+        (half - full).abs() < 0.1 * full,
+        "0.4 s at half speed: {half} rad; 0.2 s at full: {full} rad"
+    );
+}
+
 #[test]
 fn home_move_reaches_home() {
     let mut s = sim(Task::Empty);
