@@ -1,8 +1,10 @@
 //! The dashboard server (29999): UR's line protocol plus sim-only commands.
 //!
 //! UR commands: `power on`, `power off`, `brake release`, `play`, `stop`,
-//! `pause` (refused), `unlock protective stop` (refused within 5 s of the
-//! stop), `close safety popup`, `close popup`, `robotmode`, `safetystatus`,
+//! `pause` (`play` resumes), `load <program>` / `get loaded program` (the
+//! one program is the servo script last uploaded on the script port, named
+//! `s2s_servo.script`; any other name is "File not found"), `unlock
+//! protective stop` (refused within 5 s of the stop), `close safety popup`, `close popup`, `robotmode`, `safetystatus`,
 //! `safetymode`, `programState`, `running`, `is in remote control`,
 //! `PolyscopeVersion`, `get robot model`, `get serial number`,
 //! `restart safety`, `quit`.
@@ -51,6 +53,24 @@ pub fn spawn(listener: TcpListener, tx: mpsc::Sender<Envelope>, shared: Arc<Shar
     });
 }
 
+/// The name the dashboard gives the uploaded servo program.
+pub const PROGRAM_NAME: &str = "s2s_servo.script";
+
+/// `load <program>`: programs come from the script port, so the only one
+/// there is to load is the servo program last uploaded (stopped first if
+/// it runs, as loading replaces the running program on a UR).
+fn load(sim: &mut Sim, name: &str) -> String {
+    if name.is_empty() {
+        return "File not found: ".into();
+    }
+    let base = name.rsplit('/').next().unwrap_or(name);
+    if sim.program().is_none() || !base.eq_ignore_ascii_case(PROGRAM_NAME) {
+        return format!("File not found: {name}");
+    }
+    sim.stop_program();
+    format!("Loading program: {name}")
+}
+
 const SIM_HELP: &str = "sim commands: reset [seed] | randomise [seed] | reset_robot | protective_stop | estop | estop release | stall_rtde <ms> | drop_connections | latency <ms> | snapshot | status | success | quit";
 
 /// Executes one dashboard line on the physics thread.
@@ -60,7 +80,15 @@ pub fn execute(sim: &mut Sim, ctx: &mut Ctx<'_>, line: &str) -> String {
     if words.first() == Some(&"sim") {
         return execute_sim(sim, ctx, &words[1..]);
     }
+    if words.first() == Some(&"load") {
+        let name = line.trim()[4..].trim();
+        return load(sim, name);
+    }
     match lower.as_str() {
+        "get loaded program" => match sim.program() {
+            Some(_) => format!("Loaded program: {PROGRAM_NAME}"),
+            None => "No program loaded".into(),
+        },
         "power on" => {
             if sim.power_on() {
                 "Powering on".into()
@@ -93,7 +121,13 @@ pub fn execute(sim: &mut Sim, ctx: &mut Ctx<'_>, line: &str) -> String {
                 "Failed to execute: stop".into()
             }
         }
-        "pause" => "Failed to execute: pause (not emulated by s2s-hil-sim)".into(),
+        "pause" => {
+            if sim.pause_program() {
+                "Pausing program".into()
+            } else {
+                "Failed to execute: pause".into()
+            }
+        }
         "unlock protective stop" => match sim.unlock_protective_stop() {
             Ok(()) => "Protective stop releasing".into(),
             Err(e) => e.to_string(),
@@ -105,14 +139,14 @@ pub fn execute(sim: &mut Sim, ctx: &mut Ctx<'_>, line: &str) -> String {
         "safetymode" => format!("Safetymode: {}", sim.safety_mode().dashboard_name()),
         "programstate" => {
             let name = if sim.program().is_some() {
-                "s2s_servo.script"
+                PROGRAM_NAME
             } else {
                 "<unnamed>"
             };
-            if sim.runtime_state() == runtime_state::PLAYING {
-                format!("PLAYING {name}")
-            } else {
-                format!("STOPPED {name}")
+            match sim.runtime_state() {
+                runtime_state::PLAYING => format!("PLAYING {name}"),
+                runtime_state::PAUSING | runtime_state::PAUSED => format!("PAUSED {name}"),
+                _ => format!("STOPPED {name}"),
             }
         }
         "running" => format!(
@@ -216,5 +250,35 @@ fn execute_sim(sim: &mut Sim, ctx: &mut Ctx<'_>, args: &[&str]) -> String {
             "Simulator shutting down".into()
         }
         _ => SIM_HELP.into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::program::ServoProgram;
+    use crate::sim::SimConfig;
+
+    #[test]
+    fn load_knows_only_the_uploaded_servo_program() {
+        let mut sim = Sim::new(SimConfig::default()).unwrap();
+        assert_eq!(
+            load(&mut sim, "s2s_servo.script"),
+            "File not found: s2s_servo.script"
+        );
+        sim.start_program(ServoProgram::parse(s2s_rtde::servo_contract::SCRIPT).unwrap())
+            .unwrap();
+        assert_eq!(sim.runtime_state(), runtime_state::PLAYING);
+        assert_eq!(load(&mut sim, "other.urp"), "File not found: other.urp");
+        assert_eq!(sim.runtime_state(), runtime_state::PLAYING);
+        assert_eq!(
+            load(&mut sim, "/programs/S2S_SERVO.script"),
+            "Loading program: /programs/S2S_SERVO.script"
+        );
+        assert_eq!(sim.runtime_state(), runtime_state::STOPPED);
+        // play starts the loaded program again.
+        sim.play().unwrap();
+        assert_eq!(sim.runtime_state(), runtime_state::PLAYING);
+        assert_eq!(load(&mut sim, ""), "File not found: ");
     }
 }

@@ -163,6 +163,12 @@ impl ServoProgram {
         self.speed_fraction = f;
     }
 
+    /// Resumes after a pause at robot time `t`: the watchdog, suspended
+    /// with the program, counts from now.
+    pub fn resume(&mut self, t: f64) {
+        self.last_pc_heartbeat_t = t;
+    }
+
     /// Whether the program runs.
     pub fn running(&self) -> bool {
         self.running

@@ -202,6 +202,8 @@ pub struct Sim {
     outputs: Registers,
     /// The RTDE speed slider fraction in effect (0…1).
     speed_slider: f64,
+    /// The running program is paused (dashboard `pause`).
+    paused: bool,
     success: bool,
     contact_force: f64,
     tcp_force: [f64; 6],
@@ -280,6 +282,7 @@ impl Sim {
             inputs: Registers::default(),
             outputs: Registers::default(),
             speed_slider: 1.0,
+            paused: false,
             success: false,
             contact_force: 0.0,
             tcp_force: [0.0; 6],
@@ -423,6 +426,13 @@ impl Sim {
     /// Runtime state of the program.
     pub fn runtime_state(&self) -> u32 {
         match &self.program {
+            Some(p) if p.running() && self.paused => {
+                if matches!(self.motion, Motion::Stopping { .. }) {
+                    runtime_state::PAUSING
+                } else {
+                    runtime_state::PAUSED
+                }
+            }
             Some(p) if p.running() => runtime_state::PLAYING,
             _ => runtime_state::STOPPED,
         }
@@ -462,6 +472,9 @@ impl Sim {
     /// Lockstep: the controller's tick moved on. The watchdog then requires
     /// that input_int 24 changed since the previous tick.
     pub fn feed_tick(&mut self) {
+        if self.paused {
+            return;
+        }
         if let Some(p) = &mut self.program
             && !p.feed_tick(&self.inputs, &mut self.outputs)
         {
@@ -631,6 +644,7 @@ impl Sim {
             return Err("robot is in a safety stop");
         }
         program.start(self.time(), &self.inputs, &mut self.outputs);
+        self.paused = false;
         self.tcp_length = program.tcp_length;
         // The program's gripper thread: SET ACT 1, GTO 1, SPE 255, FOR 50.
         self.gripper.activated = true;
@@ -642,20 +656,49 @@ impl Sim {
         Ok(())
     }
 
-    /// Dashboard `play`: restarts the last loaded program.
+    /// Dashboard `play`: resumes a paused program, else restarts the last
+    /// loaded program.
     pub fn play(&mut self) -> Result<(), &'static str> {
         let Some(p) = self.program.take() else {
             return Err("no program loaded");
         };
         if p.running() {
-            self.program = Some(p);
+            let t = self.time();
+            let p = self.program.insert(p);
+            if self.paused {
+                if self.robot_mode != RobotMode::Running || self.safety != SafetyMode::Normal {
+                    return Err("robot is not running or in a safety stop");
+                }
+                // The program goes on where it was: a servo target that
+                // moved meanwhile is approached within track_max.
+                p.resume(t);
+                self.paused = false;
+            }
             return Ok(());
         }
         self.start_program(p)
     }
 
+    /// Dashboard `pause`: the running program is suspended (no program
+    /// cycles, no heartbeat) and the arm decelerates at the program's hold
+    /// deceleration; runtime_state PAUSING, then PAUSED once still.
+    /// `false` when no program is playing.
+    pub fn pause_program(&mut self) -> bool {
+        match &self.program {
+            Some(p) if p.running() && !self.paused => {
+                self.paused = true;
+                self.motion = Motion::Stopping {
+                    decel: p.hold_decel,
+                };
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// Dashboard `stop`.
     pub fn stop_program(&mut self) -> bool {
+        self.paused = false;
         match &mut self.program {
             Some(p) if p.running() => {
                 p.stop(ProgramState::Idle, &mut self.outputs);
@@ -732,7 +775,7 @@ impl Sim {
         let Some(p) = &mut self.program else {
             return;
         };
-        if !p.running() {
+        if !p.running() || self.paused {
             return;
         }
         let decel = p.hold_decel;

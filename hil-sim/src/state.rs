@@ -63,6 +63,10 @@ pub mod runtime_state {
     pub const STOPPED: u32 = 1;
     /// Playing.
     pub const PLAYING: u32 = 2;
+    /// Pausing (dashboard `pause`: the arm decelerates).
+    pub const PAUSING: u32 = 3;
+    /// Paused (the arm is still; `play` resumes).
+    pub const PAUSED: u32 = 4;
 }
 
 /// Joint modes (`joint_mode`).

@@ -344,6 +344,48 @@ fn speed_slider_slows_the_home_move_like_slower_time() {
 }
 
 #[test]
+fn dashboard_pause_stops_the_program_and_play_resumes_it() {
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    let p0 = s.tcp_pose().translation.vector;
+    let goal = Vector3::new(p0.x + 0.10, p0.y, p0.z);
+    pc.set_mode(1);
+    pc.set_target([goal.x, goal.y, goal.z]);
+    pc.run(&mut s, 0.3);
+    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+    assert!(s.pause_program());
+    assert!(!s.pause_program(), "pausing twice");
+    assert_eq!(s.runtime_state(), runtime_state::PAUSING);
+    pc.run(&mut s, 1.0);
+    assert_eq!(s.runtime_state(), runtime_state::PAUSED);
+    // Suspended: no program heartbeat, the arm still short of the goal.
+    let hb = s.outputs().int[reg::OUT_HEARTBEAT];
+    let held = s.tcp_pose().translation.vector;
+    pc.run(&mut s, 0.5);
+    assert_eq!(s.outputs().int[reg::OUT_HEARTBEAT], hb);
+    assert!((s.tcp_pose().translation.vector - held).norm() < 5e-4);
+    assert!((held - goal).norm() > 0.01);
+    // A PC that stopped its heartbeat during the pause: the watchdog,
+    // suspended with the program, counts from the resume.
+    let n = (1.0 / 0.002) as usize;
+    for _ in 0..n {
+        s.set_inputs(&pc.regs);
+        s.step();
+    }
+    // play resumes where it was and gets there.
+    s.play().unwrap();
+    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+    pc.run(&mut s, 3.0);
+    assert!(s.outputs().int[reg::OUT_HEARTBEAT] > hb);
+    assert!((s.tcp_pose().translation.vector - goal).norm() < 0.003);
+    // stop ends a paused program.
+    assert!(s.pause_program());
+    assert!(s.stop_program());
+    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert!(!s.pause_program(), "nothing to pause");
+}
+
+#[test]
 fn home_move_reaches_home() {
     let mut s = sim(Task::Empty);
     let mut pc = start(&mut s);
