@@ -325,7 +325,15 @@ pub fn plan_waypoints(start: [f64; 3], path: &[[f64; 3]], step: f64) -> Vec<[f64
     out
 }
 
-/// Scales `d` down so that it passes `lim` (keeps the direction).
+/// Relative margin kept below the controller's step limits when a Δ has to
+/// be scaled down: scaling exactly to the limit can land one ulp above it
+/// (`d · (a/|d|)` rounds either way, and the controller computes the norm
+/// its own overflow-safe way), which the controller's filter then flags as
+/// STEP_CLAMPED. Seen after a held tick, when the base is re-seeded from the
+/// measured pose and the next waypoint is further than one step away.
+const CLAMP_MARGIN: f64 = 1e-9;
+
+/// Scales `d` down so that it passes `lim` strictly (keeps the direction).
 pub fn clamp_step(d: [f64; 3], lim: &StepLimits) -> [f64; 3] {
     let mut k: f64 = 1.0;
     for (di, ai) in d.iter().zip(lim.axis) {
@@ -336,6 +344,9 @@ pub fn clamp_step(d: [f64; 3], lim: &StepLimits) -> [f64; 3] {
     let n = norm(d);
     if lim.norm > 0.0 && n > lim.norm {
         k = k.min(lim.norm / n);
+    }
+    if k < 1.0 {
+        k *= 1.0 - CLAMP_MARGIN;
     }
     [d[0] * k, d[1] * k, d[2] * k]
 }
@@ -1699,13 +1710,34 @@ mod tests {
     fn collect_clamp_keeps_direction_within_every_limit() {
         let d = clamp_step([0.05, -0.002, 0.03], &LIM);
         assert!(LIM.admits(d, 1e-12));
-        assert!((d[0] - 0.01).abs() < 1e-12);
+        assert!((d[0] - 0.01).abs() < 1e-10);
         assert!((d[2] / d[0] - 0.6).abs() < 1e-12);
         let small = [0.001, 0.002, -0.003];
         assert_eq!(clamp_step(small, &LIM), small);
+        // A scaled Δ is strictly inside every limit, as the controller's
+        // filter checks it (`|d_i| > axis_i`, overflow-safe norm), for many
+        // directions and sizes: no STEP_CLAMPED from rounding.
+        let mut x = 0.123_456_789f64;
+        for _ in 0..20_000 {
+            let mut r = [0.0; 3];
+            for v in r.iter_mut() {
+                x = (x * 9301.0 + 0.497_31).fract();
+                *v = (x - 0.5) * 0.2;
+            }
+            let d = clamp_step(r, &LIM);
+            for (di, ai) in d.iter().zip(LIM.axis) {
+                assert!(di.abs() <= ai, "{d:?} over axis {ai}");
+            }
+            let m = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if m > 0.0 {
+                let (a, b, c) = (d[0] / m, d[1] / m, d[2] / m);
+                let n = m * (a * a + b * b + c * c).sqrt();
+                assert!(n <= LIM.norm, "{d:?} norm {n} over {}", LIM.norm);
+            }
+        }
         // A target far from the waypoint (after a re-seed) is approached in limited steps.
         let acts = action_sequence([0.0; 3], &[[0.1, 0.0, 0.0]], &LIM);
-        assert!((acts[0][0] - 0.01).abs() < 1e-12);
+        assert!((acts[0][0] - 0.01).abs() < 1e-10);
     }
 
     #[test]
