@@ -6,7 +6,7 @@
 //! target/debug/examples/sim_bench step       # physics step cost only
 //! target/debug/examples/sim_bench scaled     # RTF, --time-scale 1000, one 500 Hz client
 //! target/debug/examples/sim_bench lockstep   # RTF, --lockstep, one client ticking
-//! target/debug/examples/sim_bench jitter     # RTDE period jitter in real time
+//! target/debug/examples/sim_bench jitter     # RTDE period jitter in real time (client arrival + on the wire)
 //! target/debug/examples/sim_bench jitter-rt  # the same with --rt-priority 50
 //! ```
 //!
@@ -300,6 +300,10 @@ fn bench_jitter(extra: &[&str]) {
         c.recv_data(&out, &mut s).unwrap();
     }
     let n = opts().n.unwrap_or(15_000); // 30 s at 500 Hz
+    // The stream itself, as a capture on the wire sees it: kernel transmit
+    // timestamps of the simulator's data segments on lo. This leaves out
+    // the measuring client's own wake-up, which the arrival numbers carry.
+    let wire = WireCapture::start(addr.port(), n);
     let mut arrivals = Vec::with_capacity(n);
     let mut stamps = Vec::with_capacity(n);
     let (load0, (tot0, steal0)) = (loadavg(), cpu_ticks());
@@ -328,6 +332,40 @@ fn bench_jitter(extra: &[&str]) {
         pct(&mut dev, 1.0),
         loadavg(),
     );
+    match wire.map(WireCapture::finish) {
+        Some(Ok(t)) if t.len() > 2 => {
+            let mut wdev: Vec<f64> = t
+                .windows(2)
+                .map(|w| ((w[1] - w[0]) as f64 / 1e3 - 2000.0).abs())
+                .collect();
+            println!(
+                "  on the wire (AF_PACKET transmit timestamps on lo, {} data segments): |period − 2 ms| p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
+                t.len(),
+                pct(&mut wdev, 0.5),
+                pct(&mut wdev, 0.99),
+                pct(&mut wdev, 0.999),
+                pct(&mut wdev, 1.0),
+            );
+            if let Some(p) = &opts().csv {
+                let text: String = t
+                    .windows(2)
+                    .map(|w| format!("{:.2}\n", (w[1] - w[0]) as f64 / 1e3))
+                    .collect();
+                std::fs::write(p.with_extension("wire.csv"), text).unwrap();
+            }
+            if let Some(p) = &opts().svg {
+                std::fs::write(
+                    p.with_extension("wire.svg"),
+                    histogram_svg(&wdev, &format!("on the wire, {extra:?}"))
+                        .replace("RTDE |arrival interval", "RTDE |send interval"),
+                )
+                .unwrap();
+            }
+        }
+        Some(Ok(t)) => println!("  on the wire: only {} segments captured", t.len()),
+        Some(Err(e)) => println!("  on the wire: capture failed: {e}"),
+        None => {}
+    }
     if let Some(p) = &opts().csv {
         let text: String = intervals.iter().map(|i| format!("{i:.2}\n")).collect();
         std::fs::write(p, text).unwrap();
@@ -339,6 +377,141 @@ fn bench_jitter(extra: &[&str]) {
         )
         .unwrap();
     }
+}
+
+/// A passive capture of the simulator's outgoing RTDE data segments on the
+/// loopback interface (an `AF_PACKET` socket, kernel timestamps), on its own
+/// thread. Needs CAP_NET_RAW; without it the bench says so and goes on.
+struct WireCapture {
+    thread: std::thread::JoinHandle<std::io::Result<Vec<u64>>>,
+}
+
+impl WireCapture {
+    fn start(port: u16, n: usize) -> Option<WireCapture> {
+        // SAFETY: plain socket syscall.
+        let fd = unsafe {
+            libc::socket(
+                libc::AF_PACKET,
+                libc::SOCK_DGRAM,
+                (libc::ETH_P_ALL as u16).to_be() as i32,
+            )
+        };
+        if fd < 0 {
+            println!(
+                "  (on-the-wire capture not permitted: {}; arrival numbers only)",
+                std::io::Error::last_os_error()
+            );
+            return None;
+        }
+        // SAFETY: fd is ours; valid pointers and lengths throughout.
+        unsafe {
+            let lo = libc::if_nametoindex(c"lo".as_ptr());
+            let mut sll: libc::sockaddr_ll = std::mem::zeroed();
+            sll.sll_family = libc::AF_PACKET as u16;
+            sll.sll_protocol = (libc::ETH_P_ALL as u16).to_be();
+            sll.sll_ifindex = lo as i32;
+            libc::bind(
+                fd,
+                &sll as *const _ as *const libc::sockaddr,
+                std::mem::size_of::<libc::sockaddr_ll>() as u32,
+            );
+            let on: libc::c_int = 1;
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_TIMESTAMPNS,
+                &on as *const _ as *const libc::c_void,
+                4,
+            );
+            let tv = libc::timeval {
+                tv_sec: 1,
+                tv_usec: 0,
+            };
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_RCVTIMEO,
+                &tv as *const _ as *const libc::c_void,
+                std::mem::size_of::<libc::timeval>() as u32,
+            );
+        }
+        let thread = std::thread::spawn(move || {
+            let r = capture(fd, port, n);
+            // SAFETY: fd is ours and closed once.
+            unsafe { libc::close(fd) };
+            r
+        });
+        Some(WireCapture { thread })
+    }
+
+    fn finish(self) -> std::io::Result<Vec<u64>> {
+        self.thread
+            .join()
+            .unwrap_or_else(|_| Err(std::io::Error::other("capture thread panicked")))
+    }
+}
+
+/// Kernel timestamps (ns, CLOCK_REALTIME) of `n` outgoing TCP segments from
+/// `port` on lo whose payload starts an RTDE data package ('U').
+fn capture(fd: i32, port: u16, n: usize) -> std::io::Result<Vec<u64>> {
+    let mut out = Vec::with_capacity(n);
+    let mut buf = vec![0u8; 65_536];
+    let mut ctrl = [0u8; 256];
+    while out.len() < n {
+        // SAFETY: sockaddr_ll is plain data; all-zero is a valid value.
+        let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
+        let mut iov = libc::iovec {
+            iov_base: buf.as_mut_ptr() as *mut libc::c_void,
+            iov_len: buf.len(),
+        };
+        // SAFETY: zeroed msghdr filled with valid pointers below.
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_name = &mut from as *mut _ as *mut libc::c_void;
+        msg.msg_namelen = std::mem::size_of::<libc::sockaddr_ll>() as u32;
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = ctrl.as_mut_ptr() as *mut libc::c_void;
+        msg.msg_controllen = ctrl.len();
+        // SAFETY: msg points at live buffers.
+        let len = unsafe { libc::recvmsg(fd, &mut msg, 0) };
+        if len < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // Each loopback packet is seen going out and coming in; keep one.
+        if from.sll_pkttype != libc::PACKET_OUTGOING {
+            continue;
+        }
+        let b = &buf[..len as usize];
+        if b.len() < 20 || b[0] >> 4 != 4 || b[9] != 6 {
+            continue;
+        }
+        let ihl = (b[0] & 0xf) as usize * 4;
+        let total = u16::from_be_bytes([b[2], b[3]]) as usize;
+        if b.len() < ihl + 20 || u16::from_be_bytes([b[ihl], b[ihl + 1]]) != port {
+            continue;
+        }
+        let doff = (b[ihl + 12] >> 4) as usize * 4;
+        let payload = &b[(ihl + doff).min(b.len())..total.min(b.len())];
+        if payload.len() < 3 || payload[2] != b'U' {
+            continue;
+        }
+        // SAFETY: walking the control messages recvmsg filled in.
+        let mut ts = None;
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(&msg);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                    let t = std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const libc::timespec);
+                    ts = Some(t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64);
+                }
+                c = libc::CMSG_NXTHDR(&msg, c);
+            }
+        }
+        if let Some(t) = ts {
+            out.push(t);
+        }
+    }
+    Ok(out)
 }
 
 /// A log-count histogram of |interval − 2 ms| (µs), 10 µs bins to 1 ms and
