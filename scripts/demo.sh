@@ -143,8 +143,9 @@ else
   "$bin/s2s-learner" build-dataset "${ds_args[@]}" --box-min=-0.42,-0.26,0.02 --box-max=-0.16,0.06,0.22 \
     >"$out/dataset.log" 2>&1 || die "build-dataset: $(tail -3 "$out/dataset.log")"
   sed 's/^/    /' "$out/dataset.log"
-  # The recipe of learner/BENCHMARKS.md (narrow conv widths, decoder on a
-  # quarter of each batch, fewer image-only augmentation images), short.
+  # Near the recipe of learner/BENCHMARKS.md, short: narrow conv widths,
+  # batch 32, the decoder on 1/4 of each batch and 8 image-only augmentation
+  # images per step (the bench uses 1/8 and 4).
   "$bin/s2s-learner" --threads "$threads" train --out "$out/train" --dataset "$out/dataset" \
     --epochs "$epochs" --batch 32 --widths 16,32,64,128 --recon-frac 0.25 --image-aug-frac 0.25 \
     --quiet | sed 's/^/    /'
