@@ -608,6 +608,25 @@ struct Scheduled {
     next_due_ns: u64,
 }
 
+impl Scheduled {
+    /// Encodes the current robot state and inputs into `buf`.
+    fn encode(&self, inner: &Inner, buf: &mut [u8]) -> Result<usize, crate::codec::EncodeError> {
+        let g = lock(&inner.robot);
+        let io = lock(&inner.io);
+        self.recipe.encode(&g.state, &io.inputs, buf)
+    }
+
+    /// Moves the schedule past `now` (whole periods), counting the skipped
+    /// ones.
+    fn advance(&mut self, now: u64, inner: &Inner) {
+        let late = (now - self.next_due_ns) / self.period_ns;
+        self.next_due_ns += (late + 1) * self.period_ns;
+        if late > 0 {
+            inner.periods_skipped.fetch_add(late, Ordering::Relaxed);
+        }
+    }
+}
+
 struct ConnWriter {
     stream: TcpStream,
     buf: Box<[u8]>,
@@ -969,23 +988,14 @@ fn send_due_now(inner: &Inner) -> bool {
             if o.next_due_ns > now {
                 continue;
             }
-            let n = {
-                let g = lock(&inner.robot);
-                let io = lock(&inner.io);
-                o.recipe.encode(&g.state, &io.inputs, buf)
-            };
-            let Ok(n) = n else {
+            let Ok(n) = o.encode(inner, buf) else {
                 // The streamer logs it.
                 all = false;
                 continue;
             };
             match SockRef::from(&*stream).send_with_flags(&buf[..n], MSG_DONTWAIT) {
                 Ok(sent) if sent == n => {
-                    let late = (now - o.next_due_ns) / o.period_ns;
-                    o.next_due_ns += (late + 1) * o.period_ns;
-                    if late > 0 {
-                        inner.periods_skipped.fetch_add(late, Ordering::Relaxed);
-                    }
+                    o.advance(now, inner);
                     inner.packets_sent.fetch_add(1, Ordering::Relaxed);
                 }
                 Ok(_) => {
@@ -1085,16 +1095,8 @@ fn stream_loop(inner: Arc<Inner>, conn: Arc<Conn>) {
             if o.next_due_ns > now {
                 continue;
             }
-            let n = {
-                let g = lock(&inner.robot);
-                let io = lock(&inner.io);
-                o.recipe.encode(&g.state, &io.inputs, buf)
-            };
-            let late = (now - o.next_due_ns) / o.period_ns;
-            o.next_due_ns += (late + 1) * o.period_ns;
-            if late > 0 {
-                inner.periods_skipped.fetch_add(late, Ordering::Relaxed);
-            }
+            let n = o.encode(&inner, buf);
+            o.advance(now, &inner);
             match n {
                 Ok(n) => {
                     if let Err(e) = stream.write_all(&buf[..n]) {
