@@ -52,6 +52,43 @@ use s2s_shm::{Action, Observation, services};
 
 const WARM: usize = 200;
 
+/// A service type identical to iceoryx2's `ipc::Service` but for its event
+/// backend (`$event`); `$doc` documents it. Must be expanded where the names
+/// `Debug`, `Abandonable`, `ZeroCopySend`, `BumpAllocator`, `PoolAllocator`
+/// and iceoryx2_cal's concept modules are in scope.
+macro_rules! ipc_service_with_event {
+    ($doc:literal, $event:ty) => {
+        #[doc = $doc]
+        #[derive(Debug, Clone)]
+        pub struct Service {}
+
+        impl iceoryx2::service::Service for Service {
+            type StaticStorage = static_storage::recommended::Ipc;
+            type ConfigSerializer = serialize::recommended::Recommended;
+            type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+                dynamic_storage::recommended::PersistentIpc<T>;
+            type Bag = bag::recommended::Recommended;
+            type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
+                dynamic_storage::recommended::Ipc<T>;
+            type ServiceNameHasher = hash::recommended::Recommended;
+            type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
+            type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
+            type Connection = zero_copy_connection::recommended::Ipc;
+            type Event = $event;
+            type Monitoring = monitoring::recommended::Ipc;
+            type Reactor = reactor::recommended::Ipc;
+            type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
+                arc_sync_policy::single_threaded::SingleThreaded<T>;
+            type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
+                dynamic_storage::recommended::Ipc<KeyType>;
+            type BlackboardPayload = shared_memory::recommended::Ipc<BumpAllocator>;
+            type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
+        }
+
+        impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
+    };
+}
+
 mod sem {
     //! `sem::Service`: iceoryx2's `ipc::Service` with one difference, the event
     //! backend: a POSIX semaphore in shared memory (`SemaphoreShmCountingBitSet`,
@@ -71,34 +108,10 @@ mod sem {
     use iceoryx2_cal::shm_allocator::pool_allocator::PoolAllocator;
     use iceoryx2_cal::*;
 
-    /// `ipc::Service` with a shared-memory semaphore as the event backend.
-    #[derive(Debug, Clone)]
-    pub struct Service {}
-
-    impl iceoryx2::service::Service for Service {
-        type StaticStorage = static_storage::recommended::Ipc;
-        type ConfigSerializer = serialize::recommended::Recommended;
-        type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
-            dynamic_storage::recommended::PersistentIpc<T>;
-        type Bag = bag::recommended::Recommended;
-        type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
-            dynamic_storage::recommended::Ipc<T>;
-        type ServiceNameHasher = hash::recommended::Recommended;
-        type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
-        type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
-        type Connection = zero_copy_connection::recommended::Ipc;
-        type Event = event::SemaphoreShmCountingBitSet;
-        type Monitoring = monitoring::recommended::Ipc;
-        type Reactor = reactor::recommended::Ipc;
-        type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
-            arc_sync_policy::single_threaded::SingleThreaded<T>;
-        type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
-            dynamic_storage::recommended::Ipc<KeyType>;
-        type BlackboardPayload = shared_memory::recommended::Ipc<BumpAllocator>;
-        type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
-    }
-
-    impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
+    ipc_service_with_event!(
+        "`ipc::Service` with a shared-memory semaphore as the event backend.",
+        event::SemaphoreShmCountingBitSet
+    );
 }
 
 mod futex {
@@ -278,34 +291,7 @@ mod futex {
     pub type FutexEvent =
         EventImpl<RelocatableCountingBitSet, FutexMgmt, Storage, FutexHandle, FutexWaiter>;
 
-    /// `ipc::Service` with [`FutexEvent`].
-    #[derive(Debug, Clone)]
-    pub struct Service {}
-
-    impl iceoryx2::service::Service for Service {
-        type StaticStorage = static_storage::recommended::Ipc;
-        type ConfigSerializer = serialize::recommended::Recommended;
-        type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
-            dynamic_storage::recommended::PersistentIpc<T>;
-        type Bag = bag::recommended::Recommended;
-        type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
-            dynamic_storage::recommended::Ipc<T>;
-        type ServiceNameHasher = hash::recommended::Recommended;
-        type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
-        type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
-        type Connection = zero_copy_connection::recommended::Ipc;
-        type Event = FutexEvent;
-        type Monitoring = monitoring::recommended::Ipc;
-        type Reactor = reactor::recommended::Ipc;
-        type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =
-            arc_sync_policy::single_threaded::SingleThreaded<T>;
-        type BlackboardMgmt<KeyType: Send + Sync + Debug + ZeroCopySend + 'static> =
-            dynamic_storage::recommended::Ipc<KeyType>;
-        type BlackboardPayload = shared_memory::recommended::Ipc<BumpAllocator>;
-        type UniqueId = iceoryx2::unique_id_generator::unique_system_id::UniqueSystemId;
-    }
-
-    impl iceoryx2::service::internal::ServiceInternal<Service> for Service {}
+    ipc_service_with_event!("`ipc::Service` with [`FutexEvent`].", FutexEvent);
 }
 
 /// Pins the calling thread to `cpu` (`None`: all CPUs) and optionally makes
