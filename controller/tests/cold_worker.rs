@@ -16,7 +16,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use s2s_controller::clock::MonotonicClock;
-use s2s_controller::config::Config;
 use s2s_controller::core::CoreParams;
 use s2s_controller::fake::FakeBus;
 use s2s_controller::rtde_io::RtdeRobot;
@@ -70,19 +69,10 @@ fn a_slow_scene_reset_does_not_stop_the_ticks() {
     let lines = Arc::new(Mutex::new(Vec::new()));
     let dash_port = slow_dashboard("sim reset", release.clone(), lines.clone());
 
-    let mut c = Config::default();
-    c.robot.host = "127.0.0.1".into();
-    c.robot.rtde_port = server.local_addr().port();
-    c.robot.dashboard_port = dash_port;
-    c.timing.rate_hz = 100.0;
-    c.timing.action_deadline = 0.005;
-    c.timing.spin = 0.0;
-    // Lenient health thresholds: a loaded machine must not fault the test.
-    c.timing.stale_after = 0.5;
-    c.timing.heartbeat_timeout = 1.0;
-    c.episode.max_steps = 0;
-    c.episode.scene_reset_command = "sim reset".into();
-    c.validate().unwrap();
+    let c = common::fast_config(&server, |c| {
+        c.robot.dashboard_port = dash_port;
+        c.episode.scene_reset_command = "sim reset".into();
+    });
 
     let bus = FakeBus::with_policy(|o| {
         Some(Action {

@@ -31,7 +31,6 @@ use std::time::Duration;
 
 use iceoryx2::prelude::*;
 use s2s_controller::clock::MonotonicClock;
-use s2s_controller::config::Config;
 use s2s_controller::core::CoreParams;
 use s2s_controller::io::{Bus, RobotIo, RobotSnapshot};
 use s2s_controller::rtde_io::RtdeRobot;
@@ -173,20 +172,7 @@ fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
         std::thread::spawn(move || common::robot_emulation(s, st))
     };
 
-    let mut c = Config {
-        namespace: ns.clone(),
-        ..Default::default()
-    };
-    c.robot.host = "127.0.0.1".into();
-    c.robot.rtde_port = server.local_addr().port();
-    c.timing.rate_hz = 100.0;
-    c.timing.action_deadline = 0.005;
-    c.timing.spin = 0.0;
-    // Lenient health thresholds: a loaded machine must not fault the test.
-    c.timing.stale_after = 0.5;
-    c.timing.heartbeat_timeout = 1.0;
-    c.episode.max_steps = 0;
-    c.validate().unwrap();
+    let c = common::fast_config(&server, |c| c.namespace = ns.clone());
 
     let bus = ShmBus::open(&shm_cfg, &ns).unwrap();
     let ready = Arc::new(AtomicBool::new(false));

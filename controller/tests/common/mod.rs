@@ -7,12 +7,31 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use s2s_controller::config::Config;
 use s2s_rtde::RobotState;
 use s2s_rtde::server::{Server, ServerConfig, WallClock};
 use s2s_rtde::servo_contract as sc;
 
 /// TCP pose the emulation starts at (inside the default box).
 pub const START_POSE: [f64; 6] = [0.0, -0.25, 0.2, 0.0, std::f64::consts::PI, 0.0];
+
+/// A validated 100 Hz config against `server`, with lenient health
+/// thresholds (a loaded machine must not fault the test) and no step limit;
+/// `edit` sets what a test needs on top before validation.
+pub fn fast_config(server: &Server, edit: impl FnOnce(&mut Config)) -> Config {
+    let mut c = Config::default();
+    c.robot.host = "127.0.0.1".into();
+    c.robot.rtde_port = server.local_addr().port();
+    c.timing.rate_hz = 100.0;
+    c.timing.action_deadline = 0.005;
+    c.timing.spin = 0.0;
+    c.timing.stale_after = 0.5;
+    c.timing.heartbeat_timeout = 1.0;
+    c.episode.max_steps = 0;
+    edit(&mut c);
+    c.validate().unwrap();
+    c
+}
 
 /// An RTDE server on a free loopback port.
 pub fn server() -> Arc<Server> {
