@@ -169,3 +169,37 @@ impl Sim {
         ChildGuard::spawn("s2s-controller", &mut cmd).expect("spawn s2s-controller")
     }
 }
+
+/// A controller config for the cross-process tests: the simulator on
+/// loopback in lockstep at 7.5 Hz, lenient stale/clock thresholds, a ±1 cm
+/// step limit and a large box. `episode` is the body of the `[episode]`
+/// table (e.g. `max_steps = 0`).
+pub fn lockstep_config(
+    allow_learner_clear: bool,
+    lockstep_action_timeout: f64,
+    episode: &str,
+) -> String {
+    format!(
+        r#"
+allow_learner_clear = {allow_learner_clear}
+[robot]
+host = "127.0.0.1"
+startup_timeout = 20.0
+[timing]
+rate_hz = 7.5
+action_deadline = 0.08
+clock = "lockstep"
+lockstep_action_timeout = {lockstep_action_timeout:?}
+stale_after = 2.0
+robot_clock_timeout = 3.0
+[limits]
+step_max_axis = [0.01, 0.01, 0.01]
+step_max_norm = 0.015
+box_min = [-0.6, -0.6, 0.0]
+box_max = [0.6, 0.6, 0.7]
+z_min = 0.02
+[episode]
+{episode}
+"#
+    )
+}

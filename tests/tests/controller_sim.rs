@@ -28,30 +28,13 @@ struct Stack {
     last_step: Option<StepRecord>,
 }
 
-const CONFIG: &str = r#"
-allow_learner_clear = false
-[robot]
-host = "127.0.0.1"
-startup_timeout = 20.0
-[timing]
-rate_hz = 7.5
-action_deadline = 0.08
-clock = "lockstep"
-lockstep_action_timeout = 0.3
-stale_after = 2.0
-robot_clock_timeout = 3.0
-[limits]
-step_max_axis = [0.01, 0.01, 0.01]
-step_max_norm = 0.015
-box_min = [-0.6, -0.6, 0.0]
-box_max = [0.6, 0.6, 0.7]
-z_min = 0.02
-[episode]
-max_steps = 0
-"#;
+/// The stack's config: no learner clear, no step limit per episode.
+fn config() -> String {
+    s2s_tests::lockstep_config(false, 0.3, "max_steps = 0")
+}
 
 fn spawn_stack(test: &str) -> Stack {
-    spawn_stack_with(test, &["--lockstep", "--lockstep-rate", "7.5"], CONFIG)
+    spawn_stack_with(test, &["--lockstep", "--lockstep-rate", "7.5"], &config())
 }
 
 fn spawn_stack_with(test: &str, sim_args: &[&str], config: &str) -> Stack {
@@ -316,7 +299,7 @@ fn controller_follows_robot_time_in_accelerated_simulation() {
     // --time-scale 4: ticks on the robot's timestamp, timeouts scaled; the
     // config gives no time_scale, the controller measures it from the
     // rate of the robot's timestamp.
-    let config = CONFIG
+    let config = config()
         .replace("clock = \"lockstep\"", "clock = \"robot\"")
         .replace("stale_after = 2.0", "stale_after = 0.5");
     let mut st = spawn_stack_with("scaled", &["--time-scale", "4"], &config);
@@ -359,7 +342,7 @@ fn controller_follows_robot_time_in_accelerated_simulation() {
 fn a_time_scale_that_contradicts_the_simulator_is_refused_with_a_clear_error() {
     // The simulator runs 4× but the config claims 1×: the controller must
     // not start (its wall timeouts would be 4× too long), and say why.
-    let config = CONFIG.replace(
+    let config = config().replace(
         "clock = \"lockstep\"",
         "clock = \"robot\"\ntime_scale = 1.0",
     );

@@ -10,29 +10,15 @@ use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-const CONFIG: &str = r#"
-allow_learner_clear = true
-[robot]
-host = "127.0.0.1"
-startup_timeout = 20.0
-[timing]
-rate_hz = 7.5
-action_deadline = 0.08
-clock = "lockstep"
-lockstep_action_timeout = 1.0
-stale_after = 2.0
-robot_clock_timeout = 3.0
-[limits]
-step_max_axis = [0.01, 0.01, 0.01]
-step_max_norm = 0.015
-box_min = [-0.6, -0.6, 0.0]
-box_max = [0.6, 0.6, 0.7]
-z_min = 0.02
-[episode]
-max_steps = 200
-scene_reset = "dashboard"
-scene_reset_command = "sim reset 3"
-"#;
+/// Learner clear allowed, a generous lockstep answer timeout, episodes of
+/// 200 steps with the scene reset by the simulator's dashboard.
+fn config() -> String {
+    s2s_tests::lockstep_config(
+        true,
+        1.0,
+        "max_steps = 200\nscene_reset = \"dashboard\"\nscene_reset_command = \"sim reset 3\"",
+    )
+}
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
@@ -77,7 +63,7 @@ fn collect_executes_a_straight_trajectory_and_records_every_step() {
             "7.5",
         ],
     );
-    let mut controller = sim.spawn_controller(&dir, CONFIG, &ns);
+    let mut controller = sim.spawn_controller(&dir, &config(), &ns);
     let controller_log = || std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
 
     // A straight line 6 cm in x, -4 cm in y, -5 cm in z from the home TCP.
