@@ -9,16 +9,27 @@ use s2s_rtde::client::{
     Backoff, Client, ClientConfig, ClientConnectError, ClientSetupError, ConnectOptions,
     Connection, LinkState,
 };
-use s2s_rtde::server::{ManualClock, Server, ServerConfig, WallClock};
+use s2s_rtde::server::{Clock, ManualClock, Server, ServerConfig, WallClock};
 use s2s_rtde::servo_contract as sc;
 use s2s_rtde::{InputState, RobotState, Value};
 
 fn server() -> Server {
+    server_with(Arc::new(WallClock::default()))
+}
+
+/// A server on a free loopback port on `clock`.
+fn server_with(clock: Arc<dyn Clock>) -> Server {
     let cfg = ServerConfig {
         bind: "127.0.0.1:0".parse().unwrap(),
         ..Default::default()
     };
-    Server::bind(cfg, Arc::new(WallClock::default())).unwrap()
+    Server::bind(cfg, clock).unwrap()
+}
+
+/// A server on a simulated clock starting at `t0_ns`, and the clock.
+fn manual_server(t0_ns: u64) -> (Arc<ManualClock>, Server) {
+    let clock = Arc::new(ManualClock::new(t0_ns));
+    (clock.clone(), server_with(clock))
 }
 
 fn config(server: &Server) -> ClientConfig {
@@ -326,12 +337,7 @@ fn a_paused_client_stays_paused_across_a_reconnect() {
 
 #[test]
 fn manual_clock_streams_in_simulated_time() {
-    let clock = Arc::new(ManualClock::new(0));
-    let cfg = ServerConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..Default::default()
-    };
-    let s = Server::bind(cfg, clock.clone()).unwrap();
+    let (clock, s) = manual_server(0);
     let mut cc = config(&s);
     cc.outputs = vec!["timestamp".into()];
     cc.frequency = Some(100.0);
@@ -370,12 +376,7 @@ fn manual_clock_streams_in_simulated_time() {
 #[test]
 fn a_silent_stream_counts_as_a_lost_link() {
     // a simulated clock that never moves: after the first package, silence
-    let clock = Arc::new(ManualClock::new(0));
-    let cfg = ServerConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..Default::default()
-    };
-    let s = Server::bind(cfg, clock).unwrap();
+    let (_clock, s) = manual_server(0);
     let mut cc = config(&s);
     cc.data_timeout = Some(Duration::from_millis(200));
     let client = Client::connect(cc).unwrap();
@@ -411,12 +412,7 @@ fn an_input_only_client_works() {
 
 #[test]
 fn each_client_streams_at_its_own_frequency_in_simulated_time() {
-    let clock = Arc::new(ManualClock::new(0));
-    let cfg = ServerConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..Default::default()
-    };
-    let s = Server::bind(cfg, clock.clone()).unwrap();
+    let (clock, s) = manual_server(0);
     let client_at = |hz: f64| {
         let mut cc = config(&s);
         cc.outputs = vec!["timestamp".into()];
@@ -466,12 +462,7 @@ fn each_client_streams_at_its_own_frequency_in_simulated_time() {
 
 #[test]
 fn streaming_survives_the_simulated_clock_going_back() {
-    let clock = Arc::new(ManualClock::new(5_000_000_000));
-    let cfg = ServerConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..Default::default()
-    };
-    let s = Server::bind(cfg, clock.clone()).unwrap();
+    let (clock, s) = manual_server(5_000_000_000);
     let mut cc = config(&s);
     cc.frequency = Some(100.0);
     cc.data_timeout = None;
