@@ -31,13 +31,14 @@ fn main() {
     time("64 paired_aug (3D deform, refit, 2 rasters)", 3, || {
         for _ in 0..64 {
             let i = rng.random_range(0..ds.len());
-            let _ = augment::paired_aug(&ds.trajectory(i), &ds.calibration, &style, &mut rng);
+            let _ =
+                augment::paired_aug(&ds.trajectory(i), &ds.calibration, &style, false, &mut rng);
         }
     });
     time("64 image_aug (affine + raster + noise)", 3, || {
         for _ in 0..64 {
             let i = rng.random_range(0..ds.len());
-            let _ = augment::image_aug(&ds.polyline(i, 0), &style, &mut rng);
+            let _ = augment::image_aug(&ds.polyline(i, 0), &style, false, &mut rng);
         }
     });
     let vs = nn::VarStore::new(Device::Cpu);

@@ -46,15 +46,31 @@ fn add_noise<R: Rng>(img: &mut [f32], sigma: f32, rng: &mut R) {
     }
 }
 
+fn render(poly: &[[f32; 2]], style: &Style, normalize: bool) -> Vec<f32> {
+    let img = raster::rasterize_f32(poly, style, SKETCH_SIZE);
+    if normalize {
+        raster::normalize_sketch(&img, SKETCH_SIZE)
+    } else {
+        img
+    }
+}
+
 /// Augmentation (a): returns (noisy input, clean target), HWC f32.
-pub fn image_aug<R: Rng>(poly: &[[f32; 2]], style: &Style, rng: &mut R) -> (Vec<f32>, Vec<f32>) {
+/// With `normalize`, the rendering goes through [`raster::normalize_sketch`]
+/// before the noise (as every sketch of a model trained that way).
+pub fn image_aug<R: Rng>(
+    poly: &[[f32; 2]],
+    style: &Style,
+    normalize: bool,
+    rng: &mut R,
+) -> (Vec<f32>, Vec<f32>) {
     let th = rng.random_range(-15f32..15.0).to_radians();
     let s = rng.random_range(0.85f32..1.15);
     let sh = rng.random_range(-0.15f32..0.15);
     let (c, si) = (th.cos(), th.sin());
     let a = [[s * c, s * (c * sh - si)], [s * si, s * (si * sh + c)]];
     let t = [rng.random_range(-4f32..4.0), rng.random_range(-4f32..4.0)];
-    let target = raster::rasterize_f32(&affine(poly, a, t), style, SKETCH_SIZE);
+    let target = render(&affine(poly, a, t), style, normalize);
     let mut input = target.clone();
     add_noise(&mut input, 0.05, rng);
     (input, target)
@@ -65,10 +81,12 @@ pub type PairedSample = (Vec<[f64; 3]>, [Vec<f32>; 2]);
 
 /// Augmentation (b): a deformed, refitted trajectory and its two sketches
 /// (HWC f32, with pixel noise). `None` when the deformed path leaves a view.
+/// `normalize` as in [`image_aug`].
 pub fn paired_aug<R: Rng>(
     traj: &[[f64; 3]],
     cal: &Calibration,
     style: &Style,
+    normalize: bool,
     rng: &mut R,
 ) -> Option<PairedSample> {
     let n = traj.len();
@@ -103,13 +121,86 @@ pub fn paired_aug<R: Rng>(
     let new = bspline::resample_uniform(&dense, N_TP);
     let views = traj::project_views(&new, cal, 0.0)?;
     let mut imgs = [
-        raster::rasterize_f32(&views[0], style, SKETCH_SIZE),
-        raster::rasterize_f32(&views[1], style, SKETCH_SIZE),
+        render(&views[0], style, normalize),
+        render(&views[1], style, normalize),
     ];
     for im in imgs.iter_mut() {
         add_noise(im, 0.03, rng);
     }
     Some((new, imgs))
+}
+
+/// Which parts of the hand-drawn-like family to apply. The random draws are
+/// the same whichever parts are on, so each part alone deforms a sketch
+/// exactly as it does inside the full family (for the per-part breakdown).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HandDrawnParts {
+    /// Uneven drawing speed (time warp).
+    pub speed: bool,
+    /// Hand tremor (wobble and jitter).
+    pub tremor: bool,
+    /// Stroke width.
+    pub line: bool,
+    /// Start/end dot size.
+    pub dots: bool,
+    /// Global rotation and shift of the whole sketch.
+    pub rigid: bool,
+}
+
+impl HandDrawnParts {
+    /// The whole family.
+    pub const ALL: Self = Self {
+        speed: true,
+        tremor: true,
+        line: true,
+        dots: true,
+        rigid: true,
+    };
+    const NONE: Self = Self {
+        speed: false,
+        tremor: false,
+        line: false,
+        dots: false,
+        rigid: false,
+    };
+    /// Each part alone, with its name (the breakdown in the evaluation report).
+    pub const EACH: [(&'static str, Self); 5] = [
+        (
+            "speed",
+            Self {
+                speed: true,
+                ..Self::NONE
+            },
+        ),
+        (
+            "tremor",
+            Self {
+                tremor: true,
+                ..Self::NONE
+            },
+        ),
+        (
+            "line",
+            Self {
+                line: true,
+                ..Self::NONE
+            },
+        ),
+        (
+            "dots",
+            Self {
+                dots: true,
+                ..Self::NONE
+            },
+        ),
+        (
+            "rigid",
+            Self {
+                rigid: true,
+                ..Self::NONE
+            },
+        ),
+    ];
 }
 
 /// The hand-drawn-like deformation of one view's polyline: returns the
@@ -119,10 +210,21 @@ pub fn hand_drawn<R: Rng>(
     gradient: bool,
     rng: &mut R,
 ) -> (Vec<[f32; 2]>, Style) {
+    hand_drawn_parts(poly, gradient, HandDrawnParts::ALL, rng)
+}
+
+/// [`hand_drawn`] with only `parts` applied (the same random draws).
+pub fn hand_drawn_parts<R: Rng>(
+    poly: &[[f32; 2]],
+    gradient: bool,
+    parts: HandDrawnParts,
+    rng: &mut R,
+) -> (Vec<[f32; 2]>, Style) {
     let n = poly.len();
     // uneven speed: time warp w(s) = s + A sin(2π f s)/(2π f), f ∈ {1, 2}
     let f = rng.random_range(1..=2) as f64;
     let amp = rng.random_range(0.3..0.5) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let amp = if parts.speed { amp } else { 0.0 };
     let dense: Vec<[f64; 2]> = poly.iter().map(|p| [p[0] as f64, p[1] as f64]).collect();
     let uni = bspline::resample_uniform(&dense, 400);
     let warped: Vec<[f64; 2]> = (0..n)
@@ -152,14 +254,16 @@ pub fn hand_drawn<R: Rng>(
             )
         })
         .collect();
+    let tremor = if parts.tremor { 1.0 } else { 0.0 };
     for (i, p) in out.iter_mut().enumerate() {
         let s = i as f32 / (n - 1) as f32;
         for &(fr, px, py, a) in &modes {
+            let a = a * tremor;
             p[0] += a * (std::f32::consts::TAU * fr * s + px).sin();
             p[1] += a * (std::f32::consts::TAU * fr * s + py).sin();
         }
-        p[0] += jitter.sample(rng);
-        p[1] += jitter.sample(rng);
+        p[0] += tremor * jitter.sample(rng);
+        p[1] += tremor * jitter.sample(rng);
     }
     // small global rotation and shift
     let th = rng.random_range(-3f32..3.0).to_radians();
@@ -168,11 +272,17 @@ pub fn hand_drawn<R: Rng>(
         rng.random_range(-1.5f32..1.5),
         rng.random_range(-1.5f32..1.5),
     ];
-    let out = affine(&out, a, t);
+    let out = if parts.rigid { affine(&out, a, t) } else { out };
+    let (line_radius, dot_radius) = (rng.random_range(0.5..1.5), rng.random_range(1.5..2.8));
+    let d = Style::default();
     let style = Style {
         gradient,
-        line_radius: rng.random_range(0.5..1.5),
-        dot_radius: rng.random_range(1.5..2.8),
+        line_radius: if parts.line {
+            line_radius
+        } else {
+            d.line_radius
+        },
+        dot_radius: if parts.dots { dot_radius } else { d.dot_radius },
     };
     (out, style)
 }
@@ -188,7 +298,8 @@ mod tests {
         let cal = Calibration::default_ur3e();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let t = random_trajectory(&mut rng, &RandomTrajConfig::default(), &cal);
-        let (new, _imgs) = paired_aug(&t, &cal, &Style::default(), &mut rng).expect("inside");
+        let (new, _imgs) =
+            paired_aug(&t, &cal, &Style::default(), false, &mut rng).expect("inside");
         let d: Vec<f64> = t
             .iter()
             .zip(&new)
@@ -204,12 +315,50 @@ mod tests {
         let poly: Vec<[f32; 2]> = (0..50)
             .map(|i| [10.0 + i as f32, 20.0 + 0.3 * i as f32])
             .collect();
-        let (inp, tgt) = image_aug(&poly, &Style::default(), &mut rng);
+        let (inp, tgt) = image_aug(&poly, &Style::default(), false, &mut rng);
         let clean = raster::rasterize_f32(&poly, &Style::default(), SKETCH_SIZE);
         assert_ne!(tgt, clean);
         assert_ne!(inp, tgt);
         let q: Vec<u8> = tgt.iter().map(|v| (v * 255.0) as u8).collect();
         raster::check_colour_convention(&q, "aug").unwrap();
+    }
+
+    #[test]
+    fn hand_drawn_parts_use_the_same_draws_as_the_family() {
+        let poly: Vec<[f32; 2]> = (0..100)
+            .map(|i| [10.0 + 0.4 * i as f32, 20.0 + 0.2 * i as f32])
+            .collect();
+        let run = |parts| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+            hand_drawn_parts(&poly, false, parts, &mut rng)
+        };
+        let (full, full_style) = run(HandDrawnParts::ALL);
+        let each: Vec<_> = HandDrawnParts::EACH.iter().map(|&(_, p)| run(p)).collect();
+        // line / dots alone: the family's stroke / dots, the original path (resampled)
+        let (w_pts, w_style) = &each[2];
+        assert_eq!(w_style.line_radius, full_style.line_radius);
+        assert_eq!(w_style.dot_radius, Style::default().dot_radius);
+        assert!((w_pts[50][0] - poly[50][0]).abs() < 0.05, "{:?}", w_pts[50]);
+        assert_eq!(each[3].1.dot_radius, full_style.dot_radius);
+        assert_eq!(each[3].1.line_radius, Style::default().line_radius);
+        // the other parts keep the default stroke and each moves the path
+        for (k, (pts, style)) in each.iter().enumerate() {
+            if k != 2 && k != 3 {
+                assert_eq!(style.line_radius, Style::default().line_radius);
+                let moved = pts
+                    .iter()
+                    .zip(&poly)
+                    .any(|(a, b)| (a[0] - b[0]).abs() > 0.05);
+                assert!(moved, "part {k} moved nothing");
+            }
+        }
+        // rigid alone: an exact rotation + shift of the undeformed path, i.e.
+        // the family's rigid motion (its end point differs from the full
+        // family's by the tremor and warp only, a fraction of a pixel at the end)
+        let (r_pts, _) = &each[4];
+        let e = r_pts.last().unwrap();
+        let f = full.last().unwrap();
+        assert!(((e[0] - f[0]).powi(2) + (e[1] - f[1]).powi(2)).sqrt() < 1.0);
     }
 
     #[test]

@@ -179,6 +179,26 @@ impl Dataset {
         &self.images[o..o + IMG_BYTES]
     }
 
+    /// Passes every stored sketch through [`raster::normalize_sketch_u8`]
+    /// (for a model with `normalize_sketches`).
+    pub fn normalize_sketches(&mut self) {
+        for img in self.images.chunks_exact_mut(IMG_BYTES) {
+            let n = raster::normalize_sketch_u8(img, SKETCH_SIZE);
+            img.copy_from_slice(&n);
+        }
+    }
+
+    /// A copy with normalised sketches when `normalize`, else borrowed.
+    pub fn normalized_if(&self, normalize: bool) -> std::borrow::Cow<'_, Dataset> {
+        if normalize {
+            let mut d = self.clone();
+            d.normalize_sketches();
+            std::borrow::Cow::Owned(d)
+        } else {
+            std::borrow::Cow::Borrowed(self)
+        }
+    }
+
     /// Writes the dataset folder.
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(io_err(dir))?;

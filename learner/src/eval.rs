@@ -9,7 +9,7 @@
 use crate::augment;
 use crate::dataset::{Dataset, IMG_BYTES};
 use crate::error::{LearnerError, Result, io_err, write_json};
-use crate::model::{Generator, images_f32_to_tensor, images_to_tensor};
+use crate::model::{Generator, images_f32_to_tensor};
 use crate::raster::{self, SKETCH_SIZE};
 use crate::train::{self, Errors};
 use crate::traj::N_TP;
@@ -65,8 +65,8 @@ pub fn generate_file(
     noise: f64,
     include_mean: bool,
 ) -> GeneratedFile {
-    let a = images_to_tensor(&imgs[0], 1);
-    let b = images_to_tensor(&imgs[1], 1);
+    let a = g.sketch_tensor(&imgs[0], 1);
+    let b = g.sketch_tensor(&imgs[1], 1);
     let t = g.generate(&a, &b, m, noise, include_mean);
     GeneratedFile {
         frame: "base".into(),
@@ -103,12 +103,34 @@ pub struct EvalReport {
     pub synthetic: Errors,
     /// Errors on hand-drawn-like deformations of the same sketches.
     pub hand_drawn: Errors,
+    /// Errors with one part of the hand-drawn-like family at a time (speed,
+    /// tremor, width, rigid), the same draws as in `hand_drawn`.
+    #[serde(default)]
+    pub hand_drawn_parts: Vec<(String, Errors)>,
     /// Generation timing.
     pub timing: Timing,
 }
 
 /// The hand-drawn-like versions of samples `idx` (views 0, 1 as `[N,3,64,64]`).
-pub fn hand_drawn_tensors(ds: &Dataset, idx: &[usize], seed: u64) -> (Tensor, Tensor) {
+pub fn hand_drawn_tensors(
+    ds: &Dataset,
+    idx: &[usize],
+    seed: u64,
+    normalize: bool,
+) -> (Tensor, Tensor) {
+    hand_drawn_parts_tensors(ds, idx, seed, augment::HandDrawnParts::ALL, normalize)
+}
+
+/// [`hand_drawn_tensors`] with only `parts` of the family applied, the
+/// sketches normalised when `normalize` (the model's
+/// `normalize_sketches`).
+pub fn hand_drawn_parts_tensors(
+    ds: &Dataset,
+    idx: &[usize],
+    seed: u64,
+    parts: augment::HandDrawnParts,
+    normalize: bool,
+) -> (Tensor, Tensor) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut v = [
         Vec::with_capacity(idx.len() * IMG_BYTES),
@@ -116,9 +138,18 @@ pub fn hand_drawn_tensors(ds: &Dataset, idx: &[usize], seed: u64) -> (Tensor, Te
     ];
     for &i in idx {
         for (k, out) in v.iter_mut().enumerate() {
-            let (pts, style) =
-                augment::hand_drawn(&ds.polyline(i, k), ds.meta.style.gradient, &mut rng);
-            out.extend(raster::rasterize_f32(&pts, &style, SKETCH_SIZE));
+            let (pts, style) = augment::hand_drawn_parts(
+                &ds.polyline(i, k),
+                ds.meta.style.gradient,
+                parts,
+                &mut rng,
+            );
+            let img = raster::rasterize_f32(&pts, &style, SKETCH_SIZE);
+            if normalize {
+                out.extend(raster::normalize_sketch(&img, SKETCH_SIZE));
+            } else {
+                out.extend(img);
+            }
         }
     }
     (
@@ -133,8 +164,8 @@ pub fn time_generation(g: &Generator, ds: &Dataset, i: usize, reps: usize) -> Ti
     let mut ms = Vec::with_capacity(reps);
     for r in 0..reps + 5 {
         let t0 = Instant::now();
-        let a = images_to_tensor(&ia, 1);
-        let b = images_to_tensor(&ib, 1);
+        let a = g.sketch_tensor(&ia, 1);
+        let b = g.sketch_tensor(&ib, 1);
         let t = g.generate(&a, &b, 3, 1.0, false);
         let _ = t.double_value(&[0, 0, 0]);
         if r >= 5 {
@@ -154,14 +185,26 @@ pub fn time_generation(g: &Generator, ds: &Dataset, i: usize, reps: usize) -> Ti
 pub fn evaluate(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64) -> EvalReport {
     let kl = train::LossWeights::plain(1e-4);
     let synthetic = train::evaluate_dataset(g, ds, idx, kl);
-    let (a, b) = hand_drawn_tensors(ds, idx, seed);
+    let norm = g.cfg.normalize_sketches;
+    let (a, b) = hand_drawn_tensors(ds, idx, seed, norm);
     let (_, _, gt) = train::batch_tensors(ds, idx);
     let hand_drawn = train::evaluate_tensors(g, &a, &b, &gt, kl);
+    let hand_drawn_parts = augment::HandDrawnParts::EACH
+        .iter()
+        .map(|&(name, parts)| {
+            let (a, b) = hand_drawn_parts_tensors(ds, idx, seed, parts, norm);
+            (
+                name.to_string(),
+                train::evaluate_tensors(g, &a, &b, &gt, kl),
+            )
+        })
+        .collect();
     EvalReport {
         vae: g.cfg.vae,
         gradient: g.cfg.gradient,
         synthetic,
         hand_drawn,
+        hand_drawn_parts,
         timing: time_generation(g, ds, idx[0], 200),
     }
 }
@@ -286,8 +329,9 @@ fn tensor_images_u8(t: &Tensor) -> Vec<Vec<u8>> {
 pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let pick: Vec<usize> = idx.iter().copied().take(6).collect();
-    let (a, b, gt) = train::batch_tensors(ds, &pick);
-    let (ha, hb) = hand_drawn_tensors(ds, &pick, seed);
+    let norm = g.cfg.normalize_sketches;
+    let (a, b, gt) = train::batch_tensors(&ds.normalized_if(norm), &pick);
+    let (ha, hb) = hand_drawn_tensors(ds, &pick, seed, norm);
     let colours = [
         RED,
         BLUE,

@@ -103,6 +103,10 @@ enum Cmd {
         /// CoordConv: append normalised x/y coordinate channels to the encoder input.
         #[arg(long)]
         coordconv: bool,
+        /// Redraw every sketch's stroke and dots at the default sizes before
+        /// encoding (training and use; recorded in model.json).
+        #[arg(long)]
+        normalize_sketches: bool,
         /// Fraction of each view's batch images the decoder reconstructs per
         /// step (augmentation-(a) images always).
         #[arg(long, default_value_t = 1.0)]
@@ -160,6 +164,10 @@ enum Cmd {
         /// Write PNG plots into this folder.
         #[arg(long)]
         plots: Option<PathBuf>,
+        /// Sketch normalisation before encoding: as the model was trained
+        /// (`model`), or forced `on`/`off` (to measure what it does).
+        #[arg(long, default_value = "model")]
+        normalize_sketches: String,
     },
     /// Generate m trajectories for one sketch pair (JSON polylines or two PNGs).
     Generate {
@@ -316,6 +324,7 @@ fn main() -> anyhow::Result<()> {
             no_vae,
             widths,
             coordconv,
+            normalize_sketches,
             recon_frac,
             max_train_seconds,
             val_frac,
@@ -352,6 +361,7 @@ fn main() -> anyhow::Result<()> {
                     recon_weight: sched.recon_weight,
                     widths,
                     coordconv,
+                    normalize_sketches,
                     recon_frac,
                 })
             };
@@ -382,8 +392,15 @@ fn main() -> anyhow::Result<()> {
             seed,
             out,
             plots,
+            normalize_sketches,
         } => {
-            let (_vs, g) = Generator::load(&model)?;
+            let (_vs, mut g) = Generator::load(&model)?;
+            match normalize_sketches.as_str() {
+                "model" => {}
+                "on" => g.cfg.normalize_sketches = true,
+                "off" => g.cfg.normalize_sketches = false,
+                other => bail!("--normalize-sketches {other}: use model, on or off"),
+            }
             let ds = Dataset::load(&dataset)?;
             let idx: Vec<usize> = match split.as_str() {
                 "val" => s2s_learner::train::split(ds.len(), val_frac).1,

@@ -80,6 +80,11 @@ pub struct ModelConfig {
     pub vae: bool,
     /// Sketch style the model was trained on (gradient or plain).
     pub gradient: bool,
+    /// Every sketch is passed through [`crate::raster::normalize_sketch`]
+    /// (stroke and dots redrawn at the default sizes) before it is encoded,
+    /// in training and at use alike (absent in older files: false).
+    #[serde(default)]
+    pub normalize_sketches: bool,
     /// Normalisation box.
     pub workspace: Workspace,
 }
@@ -96,6 +101,7 @@ impl Default for ModelConfig {
             degree: 3,
             vae: true,
             gradient: false,
+            normalize_sketches: false,
             workspace: Workspace::default(),
         }
     }
@@ -512,6 +518,23 @@ pub fn images_to_tensor(hwc: &[u8], n: usize) -> Tensor {
         .permute([0, 3, 1, 2])
         .to_kind(Kind::Float)
         / 255.0
+}
+
+impl Generator {
+    /// `n` HWC `u8` sketches as the model's input `[N, 3, 64, 64]`:
+    /// normalised first ([`crate::raster::normalize_sketch_u8`]) when the
+    /// model was trained with `normalize_sketches`.
+    pub fn sketch_tensor(&self, hwc: &[u8], n: usize) -> Tensor {
+        if self.cfg.normalize_sketches {
+            let v: Vec<u8> = hwc
+                .chunks_exact(SKETCH_SIZE * SKETCH_SIZE * 3)
+                .flat_map(|img| crate::raster::normalize_sketch_u8(img, SKETCH_SIZE))
+                .collect();
+            images_to_tensor(&v, n)
+        } else {
+            images_to_tensor(hwc, n)
+        }
+    }
 }
 
 /// Converts HWC f32 images (flat) to `[N, 3, 64, 64]`.

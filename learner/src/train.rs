@@ -90,6 +90,10 @@ pub struct TrainConfig {
     /// CoordConv input channels (see [`ModelConfig::coordconv`]).
     #[serde(default)]
     pub coordconv: bool,
+    /// Normalise every sketch's stroke and dots before encoding (see
+    /// [`ModelConfig::normalize_sketches`]; absent in older files: false).
+    #[serde(default)]
+    pub normalize_sketches: bool,
     /// Fraction of each view's main-batch images the decoder reconstructs in
     /// a training step (1: all; the augmentation-(a) images are always
     /// reconstructed; KL covers every image). Saves decoder compute.
@@ -159,6 +163,7 @@ impl Default for TrainConfig {
             recon_weight: default_recon_weight(),
             widths: default_widths(),
             coordconv: false,
+            normalize_sketches: false,
             recon_frac: default_recon_frac(),
         }
     }
@@ -468,8 +473,9 @@ pub fn evaluate_tensors(
 }
 
 /// Evaluates on samples `idx` of a dataset (stored sketches, no augmentation).
+/// The sketches are normalised first when the model says so.
 pub fn evaluate_dataset(g: &Generator, ds: &Dataset, idx: &[usize], w: LossWeights) -> Errors {
-    let (a, b, gt) = batch_tensors(ds, idx);
+    let (a, b, gt) = batch_tensors(&ds.normalized_if(g.cfg.normalize_sketches), idx);
     evaluate_tensors(g, &a, &b, &gt, w)
 }
 
@@ -526,7 +532,9 @@ fn make_batch(
         let mut done = false;
         if cfg.paired_aug_p > 0.0 && rng.random_bool(cfg.paired_aug_p.min(1.0)) {
             let t = ds.trajectory(i);
-            if let Some((new, imgs)) = augment::paired_aug(&t, &ds.calibration, &style, rng) {
+            if let Some((new, imgs)) =
+                augment::paired_aug(&t, &ds.calibration, &style, cfg.normalize_sketches, rng)
+            {
                 ia[o.clone()].copy_from_slice(&imgs[0]);
                 ib[o.clone()].copy_from_slice(&imgs[1]);
                 tr.extend(new.iter().flat_map(|p| p.map(|v| v as f32)));
@@ -561,7 +569,8 @@ fn make_batch(
         for _ in 0..n_extra {
             let i = train_idx[rng.random_range(0..train_idx.len())];
             let v = rng.random_range(0..2);
-            let (x, y) = augment::image_aug(&ds.polyline(i, v), &style, rng);
+            let (x, y) =
+                augment::image_aug(&ds.polyline(i, v), &style, cfg.normalize_sketches, rng);
             inp.extend(x);
             tgt.extend(y);
         }
@@ -763,7 +772,10 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
             msg: "must be positive".into(),
         });
     }
-    let ds = Dataset::load(&cfg.dataset)?;
+    let mut ds = Dataset::load(&cfg.dataset)?;
+    if cfg.normalize_sketches {
+        ds.normalize_sketches();
+    }
     let (train_idx, val_idx) = split(ds.len(), cfg.val_frac);
     if train_idx.is_empty() {
         return Err(LearnerError::Invalid {
@@ -775,6 +787,7 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         vae: cfg.vae,
         widths: cfg.widths,
         coordconv: cfg.coordconv,
+        normalize_sketches: cfg.normalize_sketches,
         gradient: ds.meta.style.gradient,
         workspace: ds.meta.workspace,
         ..Default::default()
