@@ -224,23 +224,33 @@ pub fn hand_drawn_parts<R: Rng>(
     // uneven speed: time warp w(s) = s + A sin(2π f s)/(2π f), f ∈ {1, 2}
     let f = rng.random_range(1..=2) as f64;
     let amp = rng.random_range(0.3..0.5) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-    let amp = if parts.speed { amp } else { 0.0 };
     let dense: Vec<[f64; 2]> = poly.iter().map(|p| [p[0] as f64, p[1] as f64]).collect();
-    let uni = bspline::resample_uniform(&dense, 400);
-    let warped: Vec<[f64; 2]> = (0..n)
-        .map(|i| {
-            let s = i as f64 / (n - 1) as f64;
-            let w = (s + amp * (std::f64::consts::TAU * f * s).sin() / (std::f64::consts::TAU * f))
-                .clamp(0.0, 1.0);
-            let x = w * 399.0;
-            let (i0, a) = (x.floor() as usize, x - x.floor());
-            let i1 = (i0 + 1).min(399);
-            [
-                uni[i0][0] * (1.0 - a) + uni[i1][0] * a,
-                uni[i0][1] * (1.0 - a) + uni[i1][1] * a,
-            ]
-        })
-        .collect();
+    // without the speed part the points keep their own timing (index i is
+    // still the trajectory's point i, which the error floor relies on)
+    let uni = if parts.speed {
+        bspline::resample_uniform(&dense, 400)
+    } else {
+        Vec::new()
+    };
+    let warped: Vec<[f64; 2]> = if !parts.speed {
+        dense
+    } else {
+        (0..n)
+            .map(|i| {
+                let s = i as f64 / (n - 1) as f64;
+                let w = (s + amp * (std::f64::consts::TAU * f * s).sin()
+                    / (std::f64::consts::TAU * f))
+                    .clamp(0.0, 1.0);
+                let x = w * 399.0;
+                let (i0, a) = (x.floor() as usize, x - x.floor());
+                let i1 = (i0 + 1).min(399);
+                [
+                    uni[i0][0] * (1.0 - a) + uni[i1][0] * a,
+                    uni[i0][1] * (1.0 - a) + uni[i1][1] * a,
+                ]
+            })
+            .collect()
+    };
     // tremor: a few high-frequency modes along the path plus jitter
     let mut out: Vec<[f32; 2]> = warped.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
     let jitter = Normal::new(0.0f32, 0.15).expect("sigma");

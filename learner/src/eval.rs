@@ -7,6 +7,7 @@
 //! trajectories of `n_points` TCP positions, base frame, metres, evenly spaced
 //! in the spline parameter, start first.
 use crate::augment;
+use crate::camera::Camera;
 use crate::dataset::{Dataset, IMG_BYTES};
 use crate::error::{LearnerError, Result, io_err, write_json};
 use crate::model::{Generator, images_f32_to_tensor};
@@ -107,6 +108,10 @@ pub struct EvalReport {
     /// tremor, width, rigid), the same draws as in `hand_drawn`.
     #[serde(default)]
     pub hand_drawn_parts: Vec<(String, Errors)>,
+    /// The same parts' geometric error floor: what a model that follows
+    /// the deformed sketches exactly would score (mm; [`faithful_floor_mm`]).
+    #[serde(default)]
+    pub hand_drawn_floor_mm: Vec<(String, f64)>,
     /// Generation timing.
     pub timing: Timing,
 }
@@ -158,6 +163,125 @@ pub fn hand_drawn_parts_tensors(
     )
 }
 
+/// The 3D point that best explains two sketch-pixel positions (least
+/// squares reprojection error over both views, Gauss–Newton from `x0`).
+fn triangulate(cams: [&Camera; 2], uv: [[f32; 2]; 2], x0: [f64; 3]) -> [f64; 3] {
+    let res = |x: [f64; 3]| -> Option<[f64; 4]> {
+        let a = cams[0].project_sketch(x, SKETCH_SIZE)?;
+        let b = cams[1].project_sketch(x, SKETCH_SIZE)?;
+        Some([
+            (a[0] - uv[0][0]) as f64,
+            (a[1] - uv[0][1]) as f64,
+            (b[0] - uv[1][0]) as f64,
+            (b[1] - uv[1][1]) as f64,
+        ])
+    };
+    let mut x = x0;
+    for _ in 0..6 {
+        let Some(r) = res(x) else { return x };
+        let h = 1e-5;
+        let mut j = [[0f64; 3]; 4];
+        for k in 0..3 {
+            let mut xk = x;
+            xk[k] += h;
+            let Some(rk) = res(xk) else { return x };
+            for i in 0..4 {
+                j[i][k] = (rk[i] - r[i]) / h;
+            }
+        }
+        // normal equations (JᵀJ) d = −Jᵀr, solved by Cramer's rule
+        let mut a = [[0f64; 3]; 3];
+        let mut g = [0f64; 3];
+        for i in 0..4 {
+            for p in 0..3 {
+                g[p] -= j[i][p] * r[i];
+                for q in 0..3 {
+                    a[p][q] += j[i][p] * j[i][q];
+                }
+            }
+        }
+        let det = |m: &[[f64; 3]; 3]| {
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        };
+        let d0 = det(&a);
+        if d0.abs() < 1e-30 {
+            return x;
+        }
+        for k in 0..3 {
+            let mut m = a;
+            for i in 0..3 {
+                m[i][k] = g[i];
+            }
+            x[k] += det(&m) / d0;
+        }
+    }
+    x
+}
+
+/// What a perfectly faithful model would score on the geometric parts of
+/// the hand-drawn-like family: each view's stored polyline is deformed (the
+/// same draws as [`hand_drawn_parts_tensors`]), every point is triangulated
+/// back from the two deformed views, and the mean point distance to the
+/// ground truth is returned in mm, per part (`tremor`, `rigid`, and both
+/// `tremor+rigid`). Speed and stroke width are left out: on plain sketches
+/// they change the image but not the drawn geometry.
+pub fn faithful_floor_mm(ds: &Dataset, idx: &[usize], seed: u64) -> Vec<(String, f64)> {
+    let none = augment::HandDrawnParts {
+        speed: false,
+        tremor: false,
+        line: false,
+        dots: false,
+        rigid: false,
+    };
+    let parts = [
+        (
+            "tremor",
+            augment::HandDrawnParts {
+                tremor: true,
+                ..none
+            },
+        ),
+        (
+            "rigid",
+            augment::HandDrawnParts {
+                rigid: true,
+                ..none
+            },
+        ),
+        (
+            "tremor+rigid",
+            augment::HandDrawnParts {
+                tremor: true,
+                rigid: true,
+                ..none
+            },
+        ),
+    ];
+    let cams = ds.calibration.sketch_views();
+    parts
+        .iter()
+        .map(|&(name, p)| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut sum = 0.0;
+            for &i in idx {
+                let v: Vec<Vec<[f32; 2]>> = (0..2)
+                    .map(|k| augment::hand_drawn_parts(&ds.polyline(i, k), false, p, &mut rng).0)
+                    .collect();
+                let gt = ds.trajectory(i);
+                let mut e = 0.0;
+                for (t, g) in gt.iter().enumerate() {
+                    let x = triangulate(cams, [v[0][t], v[1][t]], *g);
+                    e += (0..3).map(|k| (x[k] - g[k]).powi(2)).sum::<f64>().sqrt();
+                }
+                sum += e / gt.len() as f64;
+            }
+            (name.to_string(), 1000.0 * sum / idx.len().max(1) as f64)
+        })
+        .collect()
+}
+
 /// Measures pair → m = 3 generation on the first sample of `idx`.
 pub fn time_generation(g: &Generator, ds: &Dataset, i: usize, reps: usize) -> Timing {
     let (ia, ib) = (ds.image(i, 0).to_vec(), ds.image(i, 1).to_vec());
@@ -205,6 +329,7 @@ pub fn evaluate(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64) -> EvalRe
         synthetic,
         hand_drawn,
         hand_drawn_parts,
+        hand_drawn_floor_mm: faithful_floor_mm(ds, idx, seed),
         timing: time_generation(g, ds, idx[0], 200),
     }
 }
@@ -463,4 +588,49 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
     plot_panels(&dir.join("spread.png"), ds, &panels, (2, 2), (840, 760))?;
     let _ = N_TP;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Calibration;
+    use crate::traj::RandomTrajConfig;
+
+    #[test]
+    fn triangulation_recovers_a_point_from_its_two_projections() {
+        let cal = Calibration::default_ur3e();
+        let cams = cal.sketch_views();
+        let x = [-0.30, -0.05, 0.12];
+        let uv = [
+            cams[0].project_sketch(x, SKETCH_SIZE).unwrap(),
+            cams[1].project_sketch(x, SKETCH_SIZE).unwrap(),
+        ];
+        let got = triangulate(cams, uv, [x[0] + 0.02, x[1] - 0.03, x[2] + 0.01]);
+        let d = (0..3).map(|k| (got[k] - x[k]).powi(2)).sum::<f64>().sqrt();
+        assert!(d < 1e-4, "{got:?} vs {x:?}");
+        // one view shifted by a pixel moves the answer by millimetres, not 0
+        let shifted = [[uv[0][0] + 1.0, uv[0][1]], uv[1]];
+        let got = triangulate(cams, shifted, x);
+        let d = (0..3).map(|k| (got[k] - x[k]).powi(2)).sum::<f64>().sqrt();
+        assert!(d > 1e-3 && d < 2e-2, "1 px moved the point by {d} m");
+    }
+
+    #[test]
+    fn the_faithful_floor_grows_with_the_rigid_part_and_is_small_for_tremor() {
+        let cal = Calibration::default_ur3e();
+        let ds = Dataset::random(
+            12,
+            &RandomTrajConfig::default(),
+            &cal,
+            raster::Style::default(),
+            9,
+        )
+        .expect("dataset");
+        let idx: Vec<usize> = (0..ds.len()).collect();
+        let f: std::collections::HashMap<String, f64> =
+            faithful_floor_mm(&ds, &idx, 1).into_iter().collect();
+        assert!(f["tremor"] > 0.5 && f["tremor"] < 8.0, "{f:?}");
+        assert!(f["rigid"] > f["tremor"], "{f:?}");
+        assert!(f["tremor+rigid"] >= f["rigid"] * 0.9, "{f:?}");
+    }
 }
