@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces learner/BENCHMARKS.md (dev profile, 1 libtorch thread per run,
 # everything under `nice -n 19` because the 2-core machine is shared).
-# Runs go to runs/gen3 (git-ignored). Two training streams run side by side,
+# Runs go to runs/gen4 (git-ignored). Two training streams run side by side,
 # one per core: the main model, and the four Table I/II runs one after the
 # other. About an hour of wall time on the shared 2-core machine (more when
 # other builds run); the main run stops at MAIN_MAX_S training seconds even
@@ -15,9 +15,9 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build -p s2s-learner --bins --examples
 B="nice -n 19 target/debug/s2s-learner"
-R=${S2S_BENCH_DIR:-runs/gen3}
-MAIN_EPOCHS=${MAIN_EPOCHS:-18}
-MAIN_MAX_S=${MAIN_MAX_S:-3500}
+R=${S2S_BENCH_DIR:-runs/gen4}
+MAIN_EPOCHS=${MAIN_EPOCHS:-20}
+MAIN_MAX_S=${MAIN_MAX_S:-4000}
 TABLE_EPOCHS=${TABLE_EPOCHS:-100}
 mkdir -p $R/eval $R/logs
 uptime | tee $R/logs/load_start.txt
@@ -35,11 +35,16 @@ uptime | tee $R/logs/load_start.txt
 #    image-only augmentation images (1/8 of the batch) per step, KL 1e-4, the
 #    authors' control-point MSE (1) and Euclidean distance (0.2) terms.
 RECIPE="--widths 16,32,64,128 --batch 32 --recon-frac 0.125 --image-aug-frac 0.125 --cosine --decay-frac 0.2 --cp-weight 1 --eucl-weight 0.2"
+# The main model (this session): sketch normalisation (stroke width and dot
+# size redrawn at the rasteriser's defaults before encoding) and the cosine
+# decay over the last 35 % of its 20 epochs. The Table I/II runs keep RECIPE
+# (last session's), so their numbers compare with the earlier ones.
+MAIN_RECIPE="--widths 16,32,64,128 --batch 32 --recon-frac 0.125 --image-aug-frac 0.125 --cosine --decay-frac 0.35 --cp-weight 1 --eucl-weight 0.2 --normalize-sketches"
 # main: 39 200 train / 800 val, 1 225 steps per epoch; checkpoints every 1/5 of
-# the steps (the two newest are kept: at 80 % = just before the decay, and the end)
+# the steps (the two newest are kept)
 total=$(( MAIN_EPOCHS * 1225 ))
 $B train --out $R/main --dataset $R/ds40000 --val-frac 0.02 --epochs $MAIN_EPOCHS \
-  --eval-every 1225 --ckpt-every $(( total / 5 )) --max-train-seconds $MAIN_MAX_S --quiet $RECIPE > $R/logs/main.log 2>&1 &
+  --eval-every 1225 --ckpt-every $(( total / 5 )) --max-train-seconds $MAIN_MAX_S --quiet $MAIN_RECIPE > $R/logs/main.log 2>&1 &
 # Tables I/II: 800 train / 200 val, 25 steps per epoch
 T="--epochs $TABLE_EPOCHS --eval-every 250 --ckpt-every 250 --quiet $RECIPE"
 (
@@ -61,11 +66,6 @@ for r in t1_vae t1_novae; do $B evaluate --model $R/$r/model --dataset $R/ds1000
 for s in plain grad; do $B evaluate --model $R/t2_$s/model --dataset $R/cross1000_$s --out $R/eval/t2_$s.json --plots $R/plots_t2_$s; done
 $B evaluate --model $R/main/model --dataset $R/ds40000 --val-frac 0.02 --out $R/eval/main_val.json
 $B evaluate --model $R/main/model --dataset $R/test500 --split all --out $R/eval/main_test500.json --plots $R/plots_main
+# what the normalisation does: the same model with it switched off
+$B evaluate --model $R/main/model --dataset $R/test500 --split all --normalize-sketches off --out $R/eval/main_test500_no_normalize.json
 $B --threads 2 evaluate --model $R/main/model --dataset $R/test500 --split all --out $R/eval/main_test500_2threads.json
-# the main model just before the learning-rate decay (the checkpoint at 80 % of the steps)
-pre=$(( total / 5 * 4 ))
-if [ -d $R/main/ckpt-$(printf %07d $pre) ]; then
-  mkdir -p $R/main_pre_decay && cp $R/main/model/model.json $R/main_pre_decay/ \
-    && cp $R/main/ckpt-$(printf %07d $pre)/model.safetensors $R/main_pre_decay/
-  $B evaluate --model $R/main_pre_decay --dataset $R/test500 --split all --out $R/eval/main_pre_decay_test500.json
-fi
