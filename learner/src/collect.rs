@@ -715,7 +715,7 @@ pub fn demo_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-fn write_atomic(path: &Path, text: &str) -> Result<()> {
+pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<()> {
     let tmp = path.with_extension("json.part");
     std::fs::write(&tmp, text).map_err(io(&tmp))?;
     std::fs::rename(&tmp, path).map_err(io(path))
@@ -751,7 +751,9 @@ pub struct CollectSummary {
     pub demos: Vec<DemoSummary>,
 }
 
-struct Ports {
+/// The learner's iceoryx2 ports to one controller (observations, actions,
+/// step records, status, commands); shared with the RL loop (`crate::rl`).
+pub(crate) struct Ports {
     node: Node<ipc::Service>,
     obs: Subscriber<ipc::Service, Observation, ()>,
     obs_listener: Listener<ipc::Service>,
@@ -765,7 +767,7 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(ns: &str) -> Result<Self> {
+    pub(crate) fn open(ns: &str) -> Result<Self> {
         services::validate_namespace(ns)
             .map_err(|e| CollectError::Invalid(format!("--namespace {ns:?}: {e}")))?;
         let cfg = services::config(None);
@@ -825,7 +827,7 @@ impl Ports {
         })
     }
 
-    fn check_signal(&self) -> Result<()> {
+    pub(crate) fn check_signal(&self) -> Result<()> {
         match self.node.wait(Duration::ZERO) {
             Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) => {
                 Err(CollectError::Interrupted)
@@ -834,14 +836,14 @@ impl Ports {
         }
     }
 
-    fn poll_status(&mut self) -> Option<ControllerStatus> {
+    pub(crate) fn poll_status(&mut self) -> Option<ControllerStatus> {
         while let Ok(Some(s)) = self.status.receive() {
             self.last_status = Some(*s);
         }
         self.last_status
     }
 
-    fn wait_status(&mut self, ns: &str, timeout: f64) -> Result<ControllerStatus> {
+    pub(crate) fn wait_status(&mut self, ns: &str, timeout: f64) -> Result<ControllerStatus> {
         let until = Instant::now() + Duration::from_secs_f64(timeout);
         loop {
             self.check_signal()?;
@@ -858,7 +860,7 @@ impl Ports {
         }
     }
 
-    fn command(&mut self, kind: CommandKind) -> Result<()> {
+    pub(crate) fn command(&mut self, kind: CommandKind) -> Result<()> {
         self.cmd_seq += 1;
         self.cmd
             .send_copy(Command::new(self.cmd_seq, kind, CommandSource::Learner))
@@ -867,7 +869,7 @@ impl Ports {
     }
 
     /// Latest observation, waiting at most `timeout` (wall) for one newer than `after_seq`.
-    fn next_obs(&mut self, after_seq: u64, timeout: f64) -> Result<Observation> {
+    pub(crate) fn next_obs(&mut self, after_seq: u64, timeout: f64) -> Result<Observation> {
         let until = Instant::now() + Duration::from_secs_f64(timeout);
         loop {
             self.check_signal()?;
@@ -896,14 +898,14 @@ impl Ports {
         }
     }
 
-    fn send(&mut self, a: Action) -> Result<()> {
+    pub(crate) fn send(&mut self, a: Action) -> Result<()> {
         self.act.send_copy(a).map_err(shm("send action"))?;
         self.act_notifier.notify().map_err(shm("notify action"))?;
         Ok(())
     }
 }
 
-fn state_of(o: &Observation) -> Option<ControllerState> {
+pub(crate) fn state_of(o: &Observation) -> Option<ControllerState> {
     ControllerState::from_u8(o.state)
 }
 
@@ -935,8 +937,19 @@ fn load_trajectories(path: &Path) -> Result<Vec<Vec<[f64; 3]>>> {
     Ok(f.trajectories)
 }
 
+/// Wall-clock bounds of talking to the controller.
+#[derive(Debug, Clone)]
+pub(crate) struct Waits {
+    /// Controller namespace.
+    pub namespace: String,
+    /// Wall seconds to wait for the controller's status or next observation.
+    pub timeout: f64,
+    /// Wall seconds an episode reset (home + scene reset) may take.
+    pub reset_timeout: f64,
+}
+
 /// Resets the episode and waits until a new one is running (Hold/Servo).
-fn reset_episode(p: &mut Ports, a: &RunArgs) -> Result<u64> {
+fn reset_episode(p: &mut Ports, a: &Waits) -> Result<u64> {
     let mut st = p.wait_status(&a.namespace, a.timeout)?;
     let state = ControllerState::from_u8(st.state as u8);
     if matches!(
@@ -1024,24 +1037,11 @@ fn reset_episode(p: &mut Ports, a: &RunArgs) -> Result<u64> {
     }
 }
 
-fn drain_records(p: &mut Ports, into: &mut BTreeMap<u64, StepRecord>) {
-    while let Ok(Some(r)) = p.steps.receive() {
-        into.insert(r.obs_seq, *r);
-    }
-}
-
-/// Executes one trajectory as one episode and records it.
-fn run_demo(
-    p: &mut Ports,
-    a: &RunArgs,
-    demo: usize,
-    traj: &[[f64; 3]],
-    status: &ControllerStatus,
-    step: f64,
-) -> Result<DemoSummary> {
-    let lim = StepLimits::of(status);
+/// Resets the episode and returns its id and first observation (clearing a
+/// fault first where the controller allows the learner to).
+pub(crate) fn start_episode(p: &mut Ports, a: &Waits) -> Result<(u64, Observation)> {
     let mut tries = 0;
-    let (episode, first) = loop {
+    loop {
         let episode = reset_episode(p, a)?;
         // First observation of the new episode.
         let mut seq = 0;
@@ -1066,8 +1066,34 @@ fn run_demo(
                 continue;
             }
         }
-        break (episode, first);
-    };
+        return Ok((episode, first));
+    }
+}
+
+fn drain_records(p: &mut Ports, into: &mut BTreeMap<u64, StepRecord>) {
+    while let Ok(Some(r)) = p.steps.receive() {
+        into.insert(r.obs_seq, *r);
+    }
+}
+
+/// Executes one trajectory as one episode and records it.
+fn run_demo(
+    p: &mut Ports,
+    a: &RunArgs,
+    demo: usize,
+    traj: &[[f64; 3]],
+    status: &ControllerStatus,
+    step: f64,
+) -> Result<DemoSummary> {
+    let lim = StepLimits::of(status);
+    let (episode, first) = start_episode(
+        p,
+        &Waits {
+            namespace: a.namespace.clone(),
+            timeout: a.timeout,
+            reset_timeout: a.reset_timeout,
+        },
+    )?;
     // Records of earlier ticks are of no interest.
     let mut records = BTreeMap::new();
     drain_records(p, &mut records);
