@@ -21,6 +21,9 @@
 //!   TorchScript export.
 //! * [`train`] — loss, Adam, checkpoints, resumption, metrics.
 //! * [`eval`] — error metrics, timing, generated-trajectory files, plots.
+//! * [`collect`] — demo collection through the controller.
+//! * [`rl`] — behaviour cloning, IBRL (TD3) and the discriminator reward,
+//!   online against the controller; persisted replay, checkpoints, resume.
 //!
 //! File formats are described in `learner/FORMATS.md`, measured results in
 //! `learner/BENCHMARKS.md`. The binary `s2s-learner` wraps all of it
@@ -64,6 +67,7 @@ pub mod error;
 pub mod eval;
 pub mod model;
 pub mod raster;
+pub mod rl;
 pub mod sketch;
 pub mod train;
 pub mod traj;

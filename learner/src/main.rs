@@ -201,6 +201,10 @@ enum Cmd {
     },
     /// Demo collection: execute generated trajectories through the controller and record them.
     Collect(s2s_learner::collect::CollectArgs),
+    /// Behaviour cloning on demos: train π_IL, evaluate a policy through the controller.
+    Bc(s2s_learner::rl::run::BcArgs),
+    /// IBRL (TD3 + π_IL + discriminator reward) online through the controller.
+    Rl(s2s_learner::rl::run::RlArgs),
     /// Export the generator as TorchScript (inputs a, b [1,3,64,64], eps [m,64]).
     Export {
         /// Model folder.
@@ -456,6 +460,8 @@ fn main() -> anyhow::Result<()> {
             println!("wrote {} trajectories to {}", m, out.display());
         }
         Cmd::Collect(a) => s2s_learner::collect::main(a)?,
+        Cmd::Bc(a) => s2s_learner::rl::run::bc_main(a)?,
+        Cmd::Rl(a) => s2s_learner::rl::run::rl_main(a)?,
         Cmd::Export { model, out } => {
             let (mut vs, g) = Generator::load(&model)?;
             g.export_torchscript(&mut vs, &out)?;

@@ -1,0 +1,622 @@
+//! IBRL (Hu et al. 2023) with the Sketch-to-Skill discriminator reward:
+//! TD3 actor and critic ensemble, the frozen BC policy π_IL as a second
+//! actor, action selection by the target critic, n-step TD targets with
+//! r̂ = r + λ·log D(p, Δp, g).
+use super::features::{ACT_DIM, DISC_DIM, OBS_DIM, Spaces};
+use super::nets::{Critic, Discriminator, Policy, PolicyConfig, scalar, soft_update, tensor2};
+use super::replay::{NStep, Transition, n_step};
+use crate::train::Adam;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use tch::{Kind, Tensor};
+
+/// How the IL and RL proposals are chosen between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectMode {
+    /// argmax over the two target-critic values (`ibrl`).
+    #[value(name = "ibrl")]
+    Ibrl,
+    /// sample from softmax(β·Q) (`ibrl_soft`).
+    #[value(name = "ibrl_soft")]
+    IbrlSoft,
+}
+
+/// IBRL hyper-parameters (defaults: the paper's, except where noted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IbrlConfig {
+    /// Selection rule.
+    pub mode: SelectMode,
+    /// Soft-selection temperature β.
+    pub beta: f64,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Exploration noise σ (normalised action units).
+    pub sigma: f64,
+    /// Target-policy noise clip c.
+    pub noise_clip: f64,
+    /// Target EMA rate τ.
+    pub tau: f64,
+    /// Adam learning rate (actor, critic, discriminator).
+    pub lr: f64,
+    /// Batch size.
+    pub batch: usize,
+    /// n of the n-step return.
+    pub n_step: usize,
+    /// One update every this many env steps.
+    pub update_every: u64,
+    /// Episodes acted by π_IL + noise before any update.
+    pub warmup_episodes: u32,
+    /// Critic heads E.
+    pub critic_heads: usize,
+    /// Heads the TD target takes the min over (random subset).
+    pub critic_subset: usize,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<i64>,
+    /// Actor shape.
+    pub actor: PolicyConfig,
+    /// λ of r̂ = r + λ·log D; 0 switches the discriminator off.
+    pub disc_weight: f64,
+}
+
+impl Default for IbrlConfig {
+    fn default() -> Self {
+        Self {
+            mode: SelectMode::Ibrl,
+            beta: 10.0,
+            gamma: 0.99,
+            sigma: 0.1,
+            noise_clip: 0.3,
+            tau: 0.01,
+            lr: 1e-4,
+            batch: 256,
+            n_step: 3,
+            update_every: 2,
+            warmup_episodes: 2,
+            critic_heads: 2,
+            critic_subset: 2,
+            critic_hidden: vec![256, 256],
+            actor: PolicyConfig::default(),
+            disc_weight: 0.1,
+        }
+    }
+}
+
+/// `true` (as a bool tensor `[B]`) where the IL proposal is taken.
+/// Greedy: `q_il > q_rl`; soft: `u < softmax(β·[q_rl, q_il])_il`, with `u`
+/// uniform in [0, 1) per row.
+pub fn choose_il(q_rl: &Tensor, q_il: &Tensor, mode: SelectMode, beta: f64, u: &Tensor) -> Tensor {
+    match mode {
+        SelectMode::Ibrl => q_il.gt_tensor(q_rl),
+        SelectMode::IbrlSoft => {
+            let p_il = ((q_il - q_rl) * beta).sigmoid();
+            u.lt_tensor(&p_il)
+        }
+    }
+}
+
+/// TD3's target action: `clip(a + clip(ε, −c, c), −1, 1)`.
+pub fn target_action(a: &Tensor, noise: &Tensor, c: f64) -> Tensor {
+    (a + noise.clamp(-c, c)).clamp(-1.0, 1.0)
+}
+
+/// The TD target `R + γ^m · Q(s', a')` where `a'` is chosen between the
+/// (noisy) RL proposal and the IL proposal by the same rule as when acting,
+/// with `q` the target critic's min over its subset. `boot_discount` is 0
+/// where the n-step return reached a terminal state. Returns the target and
+/// where the IL proposal was bootstrapped from.
+#[allow(clippy::too_many_arguments)]
+pub fn td_target(
+    ret: &Tensor,
+    boot_discount: &Tensor,
+    next_obs: &Tensor,
+    a_rl: &Tensor,
+    a_il: &Tensor,
+    q: impl Fn(&Tensor, &Tensor) -> Tensor,
+    mode: SelectMode,
+    beta: f64,
+    u: &Tensor,
+) -> (Tensor, Tensor) {
+    let q_rl = q(next_obs, a_rl);
+    let q_il = q(next_obs, a_il);
+    let il = choose_il(&q_rl, &q_il, mode, beta, u);
+    let q_next = q_il.where_self(&il, &q_rl);
+    (ret + boot_discount * q_next, il)
+}
+
+/// One training batch (CPU tensors).
+pub struct Batch {
+    /// `[B, OBS_DIM]`.
+    pub obs: Tensor,
+    /// `[B, ACT_DIM]`.
+    pub act: Tensor,
+    /// n-step environment return `[B]`.
+    pub env_ret: Tensor,
+    /// Discriminator features of every step used `[B·n, DISC_DIM]`.
+    pub disc_f: Tensor,
+    /// γ^k of each of those steps, 0 where unused `[B, n]`.
+    pub disc_w: Tensor,
+    /// Bootstrap observation `[B, OBS_DIM]`.
+    pub boot_obs: Tensor,
+    /// γ^m or 0 `[B]`.
+    pub boot_discount: Tensor,
+    /// Demo features (discriminator positives) `[B, DISC_DIM]`.
+    pub pos: Tensor,
+    /// Policy features (negatives) `[B, DISC_DIM]`; empty without online data.
+    pub neg: Option<Tensor>,
+}
+
+/// Demos and online transitions, each in episode order.
+#[derive(Default)]
+pub struct Replay {
+    /// The demo transitions (replay initialised with them).
+    pub demos: Vec<Transition>,
+    /// The online transitions (persisted in `replay.bin`).
+    pub online: Vec<Transition>,
+}
+
+impl Replay {
+    /// Transitions in all.
+    pub fn len(&self) -> usize {
+        self.demos.len() + self.online.len()
+    }
+
+    /// No transitions.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Uniform sample over demos ∪ online, n-step, with the discriminator
+    /// positives from the demos and negatives from the online data.
+    pub fn sample(&self, sp: &Spaces, cfg: &IbrlConfig, rng: &mut impl Rng) -> Option<Batch> {
+        if self.is_empty() || self.demos.is_empty() {
+            return None;
+        }
+        let b = cfg.batch;
+        let n = cfg.n_step.max(1);
+        let mut obs = Vec::with_capacity(b * OBS_DIM);
+        let mut act = Vec::with_capacity(b * ACT_DIM);
+        let mut ret = Vec::with_capacity(b);
+        let mut df = Vec::with_capacity(b * n * DISC_DIM);
+        let mut dw = Vec::with_capacity(b * n);
+        let mut bo = Vec::with_capacity(b * OBS_DIM);
+        let mut bd = Vec::with_capacity(b);
+        for _ in 0..b {
+            let k = rng.random_range(0..self.len());
+            let (v, i) = if k < self.demos.len() {
+                (&self.demos, k)
+            } else {
+                (&self.online, k - self.demos.len())
+            };
+            let t = &v[i];
+            let s: NStep = n_step(v, i, n, cfg.gamma);
+            obs.extend_from_slice(&sp.obs(&t.prop, &t.goal));
+            act.extend_from_slice(&t.action);
+            ret.push(s.env_return as f32);
+            for j in 0..n {
+                match s.steps.get(j) {
+                    Some(&(idx, w)) => {
+                        let u = &v[idx];
+                        df.extend_from_slice(&sp.disc_features(&u.prop, &u.next_prop, &u.goal));
+                        dw.push(w as f32);
+                    }
+                    None => {
+                        df.extend_from_slice(&[0.0; DISC_DIM]);
+                        dw.push(0.0);
+                    }
+                }
+            }
+            let e = &v[s.boot_from];
+            bo.extend_from_slice(&sp.obs(&e.next_prop, &e.goal));
+            bd.push(s.boot_discount as f32);
+        }
+        let feats = |v: &[Transition], rng: &mut dyn rand::RngCore| {
+            let mut f = Vec::with_capacity(b * DISC_DIM);
+            for _ in 0..b {
+                let t = &v[rng.random_range(0..v.len())];
+                f.extend_from_slice(&sp.disc_features(&t.prop, &t.next_prop, &t.goal));
+            }
+            tensor2(&f, DISC_DIM)
+        };
+        let pos = feats(&self.demos, rng);
+        let neg = if self.online.is_empty() {
+            None
+        } else {
+            Some(feats(&self.online, rng))
+        };
+        Some(Batch {
+            obs: tensor2(&obs, OBS_DIM),
+            act: tensor2(&act, ACT_DIM),
+            env_ret: Tensor::from_slice(&ret),
+            disc_f: tensor2(&df, DISC_DIM),
+            disc_w: tensor2(&dw, n),
+            boot_obs: tensor2(&bo, OBS_DIM),
+            boot_discount: Tensor::from_slice(&bd),
+            pos,
+            neg,
+        })
+    }
+}
+
+/// Losses of one update.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Critic loss (sum over heads of the MSE).
+    pub critic_loss: f64,
+    /// Actor loss (−min_e Q).
+    pub actor_loss: f64,
+    /// Discriminator BCE (NaN when not trained).
+    pub disc_loss: f64,
+    /// Mean λ·Σγ^k log D over the batch.
+    pub disc_reward: f64,
+    /// Fraction of TD targets that bootstrapped from the IL action.
+    pub il_target_frac: f64,
+}
+
+/// What `act` decided.
+#[derive(Debug, Clone, Copy)]
+pub struct Decision {
+    /// The action sent.
+    pub action: [f32; ACT_DIM],
+    /// π_IL's proposal was taken.
+    pub il: bool,
+}
+
+/// The learner state: actor, critics, their targets, π_IL, the discriminator
+/// and the optimisers.
+pub struct Agent {
+    /// Hyper-parameters.
+    pub cfg: IbrlConfig,
+    /// RL actor.
+    pub actor: Policy,
+    /// Target actor.
+    pub actor_t: Policy,
+    /// Critic ensemble.
+    pub critic: Critic,
+    /// Target critic.
+    pub critic_t: Critic,
+    /// Frozen BC policy π_IL.
+    pub bc: Policy,
+    /// Discriminator.
+    pub disc: Discriminator,
+    /// Adam of the actor.
+    pub opt_actor: Adam,
+    /// Adam of the critic.
+    pub opt_critic: Adam,
+    /// Adam of the discriminator.
+    pub opt_disc: Adam,
+}
+
+fn to_arr(t: &Tensor) -> [f32; ACT_DIM] {
+    let v: Vec<f32> = Vec::try_from(t.view([-1]).to_kind(Kind::Float)).unwrap_or_default();
+    let mut a = [f32::NAN; ACT_DIM];
+    for (d, s) in a.iter_mut().zip(v) {
+        *d = s;
+    }
+    a
+}
+
+impl Agent {
+    /// Fresh networks (the actor is NOT initialised from π_IL), targets as copies.
+    pub fn new(cfg: IbrlConfig, mut bc: Policy) -> Self {
+        bc.vs.freeze();
+        let actor = Policy::new(&cfg.actor);
+        let actor_t = Policy::new(&cfg.actor);
+        soft_update(&actor_t.vs, &actor.vs, 1.0);
+        let critic = Critic::new(cfg.critic_heads, &cfg.critic_hidden);
+        let critic_t = Critic::new(cfg.critic_heads, &cfg.critic_hidden);
+        soft_update(&critic_t.vs, &critic.vs, 1.0);
+        let disc = Discriminator::new();
+        let opt_actor = Adam::new(&actor.vs, cfg.lr);
+        let opt_critic = Adam::new(&critic.vs, cfg.lr);
+        let opt_disc = Adam::new(&disc.vs, cfg.lr);
+        Self {
+            cfg,
+            actor,
+            actor_t,
+            critic,
+            critic_t,
+            bc,
+            disc,
+            opt_actor,
+            opt_critic,
+            opt_disc,
+        }
+    }
+
+    /// The action for one observation. `explore` adds N(0, σ²) to the RL
+    /// proposal; `warmup` acts with π_IL (+ noise when exploring).
+    pub fn act(
+        &self,
+        obs: &[f32; OBS_DIM],
+        explore: bool,
+        warmup: bool,
+        rng: &mut impl Rng,
+    ) -> Decision {
+        tch::no_grad(|| {
+            let o = Tensor::from_slice(obs).view([1, -1]);
+            let noise = |a: Tensor| {
+                if explore {
+                    (a + Tensor::randn([1, ACT_DIM as i64], tch::kind::FLOAT_CPU) * self.cfg.sigma)
+                        .clamp(-1.0, 1.0)
+                } else {
+                    a
+                }
+            };
+            let a_il = self.bc.forward(&o, false);
+            if warmup {
+                return Decision {
+                    action: to_arr(&noise(a_il)),
+                    il: true,
+                };
+            }
+            let a_rl = noise(self.actor.forward(&o, false));
+            let q_rl = self.critic_t.forward(&o, &a_rl).min_dim(0, false).0;
+            let q_il = self.critic_t.forward(&o, &a_il).min_dim(0, false).0;
+            let u = Tensor::from_slice(&[rng.random::<f32>()]);
+            let il =
+                choose_il(&q_rl, &q_il, self.cfg.mode, self.cfg.beta, &u).int64_value(&[0]) != 0;
+            Decision {
+                action: to_arr(if il { &a_il } else { &a_rl }),
+                il,
+            }
+        })
+    }
+
+    /// One update: critic (n-step TD with the discriminator reward), actor
+    /// (−min over all heads), targets (EMA), discriminator (BCE).
+    pub fn update(&mut self, b: &Batch, rng: &mut impl Rng) -> UpdateStats {
+        let cfg = self.cfg.clone();
+        let bsz = b.obs.size()[0];
+        let n = b.disc_w.size()[1];
+        // Discriminator reward of the sampled steps.
+        let disc_ret = if cfg.disc_weight > 0.0 {
+            (self.disc.log_d(&b.disc_f).view([bsz, n]) * &b.disc_w).sum_dim_intlist(
+                [1i64].as_slice(),
+                false,
+                Kind::Float,
+            ) * cfg.disc_weight
+        } else {
+            b.env_ret.zeros_like()
+        };
+        let ret = &b.env_ret + &disc_ret;
+        // Random subset of the target heads.
+        let mut heads: Vec<usize> = (0..self.critic_t.len()).collect();
+        for i in (1..heads.len()).rev() {
+            heads.swap(i, rng.random_range(0..=i));
+        }
+        heads.truncate(cfg.critic_subset.clamp(1, self.critic_t.len()));
+        let (y, il_frac) = tch::no_grad(|| {
+            let a_t = self.actor_t.forward(&b.boot_obs, false);
+            let noise = Tensor::randn([bsz, ACT_DIM as i64], tch::kind::FLOAT_CPU) * cfg.sigma;
+            let a_rl = target_action(&a_t, &noise, cfg.noise_clip);
+            let a_il = self.bc.forward(&b.boot_obs, false);
+            let u = Tensor::rand([bsz], tch::kind::FLOAT_CPU);
+            let q = |o: &Tensor, a: &Tensor| {
+                self.critic_t
+                    .forward_heads(o, a, &heads)
+                    .min_dim(0, false)
+                    .0
+            };
+            let (y, il) = td_target(
+                &ret,
+                &b.boot_discount,
+                &b.boot_obs,
+                &a_rl,
+                &a_il,
+                q,
+                cfg.mode,
+                cfg.beta,
+                &u,
+            );
+            (y, scalar(&il.to_kind(Kind::Float).mean(Kind::Float)))
+        });
+        // Critic.
+        self.opt_critic.zero_grad();
+        let q = self.critic.forward(&b.obs, &b.act);
+        let critic_loss = (q - y.unsqueeze(0))
+            .square()
+            .mean_dim([1i64].as_slice(), false, Kind::Float)
+            .sum(Kind::Float);
+        critic_loss.backward();
+        self.opt_critic.step();
+        // Actor: maximise the min over all heads.
+        self.opt_actor.zero_grad();
+        let a = self.actor.forward(&b.obs, true);
+        let qa = self.critic.forward(&b.obs, &a).min_dim(0, false).0;
+        let actor_loss = -qa.mean(Kind::Float);
+        actor_loss.backward();
+        self.opt_actor.step();
+        self.opt_critic.zero_grad();
+        soft_update(&self.critic_t.vs, &self.critic.vs, cfg.tau);
+        soft_update(&self.actor_t.vs, &self.actor.vs, cfg.tau);
+        // Discriminator: demos vs the current policy's data.
+        let mut disc_loss = f64::NAN;
+        if cfg.disc_weight > 0.0
+            && let Some(neg) = &b.neg
+        {
+            self.opt_disc.zero_grad();
+            let l = self.disc.loss(&b.pos, neg);
+            l.backward();
+            self.opt_disc.step();
+            disc_loss = scalar(&l);
+        }
+        UpdateStats {
+            critic_loss: scalar(&critic_loss),
+            actor_loss: scalar(&actor_loss),
+            disc_loss,
+            disc_reward: scalar(&disc_ret.mean(Kind::Float)),
+            il_target_frac: il_frac,
+        }
+    }
+
+    /// Writes every network and optimiser moment into `dir` (which exists).
+    pub fn save(&self, dir: &Path) -> crate::Result<AdamSteps> {
+        self.actor.vs.save(dir.join("actor.safetensors"))?;
+        self.actor_t.vs.save(dir.join("actor_target.safetensors"))?;
+        self.critic.vs.save(dir.join("critic.safetensors"))?;
+        self.critic_t
+            .vs
+            .save(dir.join("critic_target.safetensors"))?;
+        self.disc.vs.save(dir.join("disc.safetensors"))?;
+        self.opt_actor.save(&dir.join("adam_actor.safetensors"))?;
+        self.opt_critic.save(&dir.join("adam_critic.safetensors"))?;
+        self.opt_disc.save(&dir.join("adam_disc.safetensors"))?;
+        Ok(AdamSteps {
+            actor: self.opt_actor.t,
+            critic: self.opt_critic.t,
+            disc: self.opt_disc.t,
+        })
+    }
+
+    /// Loads what [`Agent::save`] wrote; every file must be there.
+    pub fn load(&mut self, dir: &Path, t: &AdamSteps) -> crate::Result<()> {
+        let need = |name: &str| -> crate::Result<std::path::PathBuf> {
+            let p = dir.join(name);
+            if p.is_file() {
+                Ok(p)
+            } else {
+                Err(crate::LearnerError::Checkpoint {
+                    path: dir.to_path_buf(),
+                    msg: format!("{name} is missing"),
+                })
+            }
+        };
+        let ck = |name: &str, e: tch::TchError| crate::LearnerError::Checkpoint {
+            path: dir.join(name),
+            msg: e.to_string(),
+        };
+        for (name, vs) in [
+            ("actor.safetensors", &mut self.actor.vs),
+            ("actor_target.safetensors", &mut self.actor_t.vs),
+            ("critic.safetensors", &mut self.critic.vs),
+            ("critic_target.safetensors", &mut self.critic_t.vs),
+            ("disc.safetensors", &mut self.disc.vs),
+        ] {
+            vs.load(need(name)?).map_err(|e| ck(name, e))?;
+        }
+        self.opt_actor
+            .load(&need("adam_actor.safetensors")?, t.actor)?;
+        self.opt_critic
+            .load(&need("adam_critic.safetensors")?, t.critic)?;
+        self.opt_disc
+            .load(&need("adam_disc.safetensors")?, t.disc)?;
+        Ok(())
+    }
+}
+
+/// Adam step counters (bias correction) of a checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AdamSteps {
+    /// Actor.
+    pub actor: i64,
+    /// Critic.
+    pub critic: i64,
+    /// Discriminator.
+    pub disc: i64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ibrl_greedy_and_soft_selection_with_hand_set_q() {
+        let q_rl = Tensor::from_slice(&[1.0f32, 0.0, 0.5, 0.30]);
+        let q_il = Tensor::from_slice(&[0.0f32, 1.0, 0.5, 0.35]);
+        let u = Tensor::from_slice(&[0.5f32; 4]);
+        let g = choose_il(&q_rl, &q_il, SelectMode::Ibrl, 10.0, &u);
+        assert_eq!(
+            Vec::<bool>::try_from(g).unwrap(),
+            [false, true, false, true]
+        );
+        // Soft: P(il) = sigmoid(β (q_il − q_rl)) = [4.5e-5, 0.99995, 0.5, 0.62].
+        let frac = |qr: f32, qi: f32| {
+            let n = 20_000;
+            let u = Tensor::rand([n], tch::kind::FLOAT_CPU);
+            let c = choose_il(
+                &Tensor::full([n], f64::from(qr), tch::kind::FLOAT_CPU),
+                &Tensor::full([n], f64::from(qi), tch::kind::FLOAT_CPU),
+                SelectMode::IbrlSoft,
+                10.0,
+                &u,
+            );
+            scalar(&c.to_kind(Kind::Float).mean(Kind::Float))
+        };
+        let _g = crate::torch_rng_lock();
+        assert!(frac(1.0, 0.0) < 0.01);
+        assert!(frac(0.0, 1.0) > 0.99);
+        assert!((frac(0.5, 0.5) - 0.5).abs() < 0.03);
+        let p = 1.0 / (1.0 + (-0.5f64).exp());
+        assert!((frac(0.30, 0.35) - p).abs() < 0.03, "{}", frac(0.30, 0.35));
+        // Deterministic u: takes IL exactly where u < P(il).
+        let s = choose_il(
+            &Tensor::from_slice(&[0.0f32, 0.0]),
+            &Tensor::from_slice(&[0.0f32, 0.0]),
+            SelectMode::IbrlSoft,
+            10.0,
+            &Tensor::from_slice(&[0.49f32, 0.51]),
+        );
+        assert_eq!(Vec::<bool>::try_from(s).unwrap(), [true, false]);
+    }
+
+    #[test]
+    fn ibrl_td_target_clips_target_noise_and_picks_by_q() {
+        // Target noise beyond ±c is clipped, then the action to [−1, 1].
+        let a = Tensor::from_slice(&[0.0f32, 0.9, -0.5, 0.2]).view([1, 4]);
+        let noise = Tensor::from_slice(&[5.0f32, 0.2, -5.0, 0.1]).view([1, 4]);
+        let t = target_action(&a, &noise, 0.3);
+        let v: Vec<f32> = Vec::try_from(t.view([-1])).unwrap();
+        for (x, w) in v.iter().zip([0.3f32, 1.0, -0.8, 0.3]) {
+            assert!((x - w).abs() < 1e-6, "{v:?}");
+        }
+        // A hand-written Q (a fake critic): Q(s, a) = −|a − a*|², a* = 0.5·1.
+        let q = |_o: &Tensor, a: &Tensor| {
+            -(a - 0.5)
+                .square()
+                .sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+        };
+        let obs = Tensor::zeros([2, OBS_DIM as i64], tch::kind::FLOAT_CPU);
+        let a_rl =
+            Tensor::from_slice(&[0.5f32, 0.5, 0.5, 0.5, -1.0, -1.0, -1.0, -1.0]).view([2, 4]);
+        let a_il = Tensor::from_slice(&[0.0f32; 8]).view([2, 4]);
+        let ret = Tensor::from_slice(&[1.0f32, 2.0]);
+        let disc = Tensor::from_slice(&[0.5f32, 0.0]); // row 2: terminal
+        let u = Tensor::from_slice(&[0.5f32, 0.5]);
+        let (y, il) = td_target(
+            &ret,
+            &disc,
+            &obs,
+            &a_rl,
+            &a_il,
+            q,
+            SelectMode::Ibrl,
+            10.0,
+            &u,
+        );
+        let y: Vec<f32> = Vec::try_from(y).unwrap();
+        assert_eq!(Vec::<bool>::try_from(il).unwrap(), [false, true]);
+        // Row 1: RL is optimal (Q 0 > Q_il −1): 1 + 0.5·0 = 1.
+        // Row 2: terminal: the return only.
+        assert_eq!(y, [1.0, 2.0]);
+        let disc = Tensor::from_slice(&[0.5f32, 0.5]);
+        let y: Vec<f32> = Vec::try_from(
+            td_target(
+                &ret,
+                &disc,
+                &obs,
+                &a_rl,
+                &a_il,
+                q,
+                SelectMode::Ibrl,
+                10.0,
+                &u,
+            )
+            .0,
+        )
+        .unwrap();
+        // Row 2: Q_rl = −4·2.25 = −9 < Q_il = −1: bootstraps the IL value.
+        assert_eq!(y, [1.0, 2.0 - 0.5]);
+    }
+}

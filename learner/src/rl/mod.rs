@@ -1,0 +1,96 @@
+//! Behaviour cloning and IBRL with the discriminator reward, online against
+//! the running controller (`s2s-learner bc …`, `s2s-learner rl …`).
+//!
+//! State-based: the paper's policies see camera images; on this CPU-only
+//! set-up pixel RL does not fit in minutes, so the policies see the TCP
+//! position, the gripper opening and the task info g (the sketch
+//! trajectory's end point) — see [`features`].
+//!
+//! # Layout
+//! * [`features`] — observation, action and discriminator-input construction.
+//! * [`nets`] — LayerNorm MLP policy (π_IL and the actor), critic ensemble,
+//!   discriminator, soft target update.
+//! * [`replay`] — the persisted, crash-safe replay file and n-step returns.
+//! * [`ibrl`] — action selection, TD targets, the update, checkpoints of the agent.
+//! * [`bc`] — demos → transitions, BC training, policy folders, roll-outs.
+//! * [`env`] — episodes through the controller.
+//! * [`curve`] — episode log, learning-curve CSV/JSON/SVG.
+//! * [`run`] — `rl run`: the online loop with checkpoints and resume.
+//!
+//! File formats: `learner/FORMATS.md`; measurements: `learner/RL_BENCHMARKS.md`.
+use crate::LearnerError;
+use crate::collect::CollectError;
+use std::path::{Path, PathBuf};
+
+pub mod bc;
+pub mod curve;
+pub mod env;
+pub mod features;
+pub mod ibrl;
+pub mod nets;
+pub mod replay;
+pub mod run;
+
+/// Errors of BC and RL.
+#[derive(Debug, thiserror::Error)]
+pub enum RlError {
+    /// Talking to the controller (no controller, timeouts, refused commands, faults).
+    #[error(transparent)]
+    Collect(#[from] CollectError),
+    /// Learner file or libtorch error.
+    #[error(transparent)]
+    Learner(#[from] LearnerError),
+    /// libtorch.
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+    /// The replay file.
+    #[error(transparent)]
+    Replay(#[from] replay::ReplayError),
+    /// Limits or a NaN action.
+    #[error(transparent)]
+    Spaces(#[from] features::SpacesError),
+    /// I/O on a named file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A checkpoint or policy folder that cannot be used.
+    #[error("checkpoint {path}: {msg}")]
+    Checkpoint {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+    /// A network produced NaN/inf.
+    #[error("non-finite value: {0}")]
+    NonFinite(String),
+    /// Bad arguments or input.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl RlError {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        RlError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
+
+/// Parses `x,y,z`.
+pub fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|x| x.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("{s:?}: need x,y,z")),
+    }
+}

@@ -1,0 +1,933 @@
+//! The `bc` and `rl` subcommands. `rl run` is the online IBRL loop: episodes
+//! through the controller, an update every `update_every` env steps done
+//! while the simulator computes the tick, every transition appended to
+//! `replay.bin`, a checkpoint every `--ckpt-every` env steps, and `--resume`
+//! after a crash or kill from the latest checkpoint plus the replay file.
+use super::bc::{self, BcConfig, EvalEpisode, PolicyFile};
+use super::curve::{self, EpisodeLog};
+use super::env::{Env, EpisodeEnd};
+use super::features::{ACT_DIM, OBS_DIM};
+use super::ibrl::{AdamSteps, Agent, IbrlConfig, Replay, SelectMode, UpdateStats};
+use super::nets::PolicyConfig;
+use super::replay::{ReplayFile, Transition};
+use super::{RlError, parse_xyz};
+use crate::collect::{CollectError, write_atomic};
+use crate::error::{read_json, write_json};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Version of `run.json` / checkpoint `state.json`.
+pub const RUN_FORMAT_VERSION: u32 = 1;
+
+// ---------------------------------------------------------------- CLI
+
+/// `s2s-learner bc …`.
+#[derive(Debug, clap::Args)]
+pub struct BcArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub cmd: BcCmd,
+}
+
+/// The bc subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum BcCmd {
+    /// Train π_IL by MSE on demo files.
+    Train(BcTrainArgs),
+    /// Roll a policy folder out through the controller; success rate.
+    Eval(BcEvalArgs),
+}
+
+/// `bc train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BcTrainArgs {
+    /// Folder of demo files (`collect run --out`).
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// Output policy folder (policy.json, policy.safetensors, bc.json, bc.csv).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Task info g, `x,y,z` m (default: mean end point of the demos' trajectories).
+    #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+    pub goal: Option<[f64; 3]>,
+    /// Optimiser steps.
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    /// Batch size.
+    #[arg(long, default_value_t = 256)]
+    pub batch: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Dropout (paper's actor: 0.5).
+    #[arg(long, default_value_t = 0.5)]
+    pub dropout: f64,
+    /// Hidden widths.
+    #[arg(long, value_delimiter = ',', default_value = "256,256")]
+    pub hidden: Vec<i64>,
+    /// Held-out fraction.
+    #[arg(long, default_value_t = 0.2)]
+    pub val_frac: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Where the controller is and how long to wait for it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ControllerArgs {
+    /// Controller namespace.
+    #[arg(long)]
+    pub namespace: String,
+    /// Wall seconds to wait for a status or the next observation.
+    #[arg(long, default_value_t = 10.0)]
+    pub timeout: f64,
+    /// Wall seconds an episode reset may take.
+    #[arg(long, default_value_t = 120.0)]
+    pub reset_timeout: f64,
+    /// Learner-side episode step limit (0: only the controller's).
+    #[arg(long, default_value_t = 0)]
+    pub max_steps: u32,
+}
+
+/// `bc eval`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BcEvalArgs {
+    /// Policy folder (`bc train --out`, or `rl run`'s `actor/`).
+    #[arg(long)]
+    pub policy: PathBuf,
+    /// The controller.
+    #[command(flatten)]
+    pub ctl: ControllerArgs,
+    /// Episodes.
+    #[arg(long, default_value_t = 5)]
+    pub episodes: usize,
+    /// Write the result JSON here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `s2s-learner rl …`.
+#[derive(Debug, clap::Args)]
+pub struct RlArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub cmd: RlCmd,
+}
+
+/// The rl subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum RlCmd {
+    /// IBRL online against the controller (or --resume a killed run).
+    Run(Box<RlRunArgs>),
+    /// Plot learning curves of runs into one SVG.
+    Plot(PlotArgs),
+}
+
+/// `rl run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RlRunArgs {
+    /// The controller.
+    #[command(flatten)]
+    pub ctl: ControllerArgs,
+    /// Run folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Demo folder (the replay is initialised with them; discriminator positives).
+    #[arg(long)]
+    pub demos: Option<PathBuf>,
+    /// π_IL policy folder (`bc train --out`).
+    #[arg(long)]
+    pub bc: Option<PathBuf>,
+    /// Continue the run in --out from its latest checkpoint and replay file.
+    #[arg(long)]
+    pub resume: bool,
+    /// Online env-step budget of the whole run (all sessions); the last
+    /// episode finishes.
+    #[arg(long, default_value_t = 2000)]
+    pub env_steps: u64,
+    /// Checkpoint every this many env steps.
+    #[arg(long, default_value_t = 500)]
+    pub ckpt_every: u64,
+    /// Selection rule.
+    #[arg(long, value_enum, default_value = "ibrl")]
+    pub mode: SelectMode,
+    /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
+    #[arg(long, default_value_t = 0.1)]
+    pub disc_weight: f64,
+    /// Critic heads E (paper: 2; IBRL state-based: 10).
+    #[arg(long, default_value_t = 2)]
+    pub critic_heads: usize,
+    /// TD target: min over a random subset of this many heads.
+    #[arg(long, default_value_t = 2)]
+    pub critic_subset: usize,
+    /// Actor dropout (paper: 0.5).
+    #[arg(long, default_value_t = 0.5)]
+    pub actor_dropout: f64,
+    /// Warm-up episodes acted by π_IL + noise before updates (IBRL: 40–50).
+    #[arg(long, default_value_t = 2)]
+    pub warmup_episodes: u32,
+    /// Batch size.
+    #[arg(long, default_value_t = 256)]
+    pub batch: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// n-step return.
+    #[arg(long, default_value_t = 3)]
+    pub n_step: usize,
+    /// One update every this many env steps.
+    #[arg(long, default_value_t = 2)]
+    pub update_every: u64,
+    /// Exploration noise σ.
+    #[arg(long, default_value_t = 0.1)]
+    pub sigma: f64,
+    /// Greedy evaluation episodes at the end (IBRL selection, no noise).
+    #[arg(long, default_value_t = 0)]
+    pub eval_episodes: usize,
+    /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
+    #[arg(long, default_value_t = 0)]
+    pub bc_eval_episodes: usize,
+    /// Rolling window of the success-rate curve, episodes.
+    #[arg(long, default_value_t = 10)]
+    pub window: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `rl plot`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlotArgs {
+    /// `label=run-folder` (repeatable).
+    #[arg(long, required = true)]
+    pub run: Vec<String>,
+    /// `label=eval.json` of a `bc eval --out` or a run's `bc_eval.json` (repeatable).
+    #[arg(long)]
+    pub bc: Vec<String>,
+    /// Output SVG.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Rolling window, episodes.
+    #[arg(long, default_value_t = 10)]
+    pub window: usize,
+}
+
+// ---------------------------------------------------------------- bc
+
+/// The result of a policy evaluation (`bc eval --out`, `bc_eval.json`, `eval.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// What was evaluated.
+    pub policy: String,
+    /// Success rate.
+    pub success_rate: f64,
+    /// Episodes.
+    pub episodes: Vec<EvalEpisode>,
+}
+
+fn eval_report(policy: String, episodes: Vec<EvalEpisode>) -> EvalReport {
+    EvalReport {
+        policy,
+        success_rate: bc::success_rate(&episodes),
+        episodes,
+    }
+}
+
+fn print_eval(r: &EvalReport) {
+    for (i, e) in r.episodes.iter().enumerate() {
+        println!(
+            "  episode {i}: {:?} after {} steps, final TCP {:.1} mm from the goal",
+            e.end,
+            e.steps,
+            e.final_goal_dist * 1e3
+        );
+    }
+    println!(
+        "{}: success rate {:.2} ({}/{})",
+        r.policy,
+        r.success_rate,
+        r.episodes
+            .iter()
+            .filter(|e| e.end == EpisodeEnd::Success)
+            .count(),
+        r.episodes.len()
+    );
+}
+
+/// Runs a `bc` subcommand.
+pub fn bc_main(a: BcArgs) -> Result<(), RlError> {
+    match a.cmd {
+        BcCmd::Train(a) => {
+            let demos = bc::load_demos(&a.demos, a.goal)?;
+            let sp = &demos.spaces;
+            let obs: Vec<[f32; OBS_DIM]> = demos
+                .transitions
+                .iter()
+                .map(|t| sp.obs(&t.prop, &t.goal))
+                .collect();
+            let act: Vec<[f32; ACT_DIM]> = demos.transitions.iter().map(|t| t.action).collect();
+            let cfg = BcConfig {
+                policy: PolicyConfig {
+                    hidden: a.hidden.clone(),
+                    dropout: a.dropout,
+                },
+                steps: a.steps,
+                batch: a.batch,
+                lr: a.lr,
+                val_frac: a.val_frac,
+                seed: a.seed,
+            };
+            std::fs::create_dir_all(&a.out).map_err(|e| RlError::io(&a.out, e))?;
+            let mut csv = String::from("step,train_batch_loss,val_loss\n");
+            let (p, rep) = bc::train_bc(&obs, &act, &cfg, |s, l, v| {
+                csv.push_str(&format!("{s},{l:.6},{v:.6}\n"));
+            })?;
+            let csv_path = a.out.join("bc.csv");
+            std::fs::write(&csv_path, csv).map_err(|e| RlError::io(&csv_path, e))?;
+            bc::save_policy(
+                &a.out,
+                &p,
+                &PolicyFile {
+                    version: bc::POLICY_FORMAT_VERSION,
+                    kind: "bc".into(),
+                    policy: cfg.policy.clone(),
+                    spaces: demos.spaces.clone(),
+                    goal: demos.goal,
+                },
+            )?;
+            write_json(&a.out.join("bc.json"), &rep)?;
+            println!(
+                "BC on {} demos ({} successful), {} pairs ({} held out), goal g = ({:.4}, {:.4}, {:.4}) m",
+                demos.files.len(),
+                demos.successes,
+                rep.train_pairs + rep.val_pairs,
+                rep.val_pairs,
+                demos.goal[0],
+                demos.goal[1],
+                demos.goal[2]
+            );
+            println!(
+                "train MSE {:.5} (start {:.5}), val MSE {:.5}, {:.1} s; wrote {}",
+                rep.train_loss,
+                rep.train_loss_start,
+                rep.val_loss,
+                rep.seconds,
+                a.out.display()
+            );
+            Ok(())
+        }
+        BcCmd::Eval(a) => {
+            let (p, meta) = bc::load_policy(&a.policy)?;
+            let mut env = connect(&a.ctl)?;
+            check_spaces(&env, &meta, &a.policy)?;
+            let eps = bc::rollout(&mut env, &meta.goal, a.episodes, |o| p.act(o), "policy")?;
+            let r = eval_report(a.policy.display().to_string(), eps);
+            print_eval(&r);
+            if let Some(o) = &a.out {
+                write_json(o, &r)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn connect(c: &ControllerArgs) -> Result<Env, RlError> {
+    Env::connect(&c.namespace, c.timeout, c.reset_timeout, c.max_steps)
+}
+
+fn check_spaces(env: &Env, meta: &PolicyFile, dir: &Path) -> Result<(), RlError> {
+    if env.spaces != meta.spaces {
+        return Err(RlError::Invalid(format!(
+            "the controller's limits {:?} differ from those {} was trained with {:?}",
+            env.spaces,
+            dir.display(),
+            meta.spaces
+        )));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------- rl run
+
+/// `run.json`: what a run was started with (a resume uses these).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunFile {
+    /// [`RUN_FORMAT_VERSION`].
+    pub version: u32,
+    /// Hyper-parameters.
+    pub ibrl: IbrlConfig,
+    /// π_IL folder.
+    pub bc: PathBuf,
+    /// Demo folder.
+    pub demos: PathBuf,
+    /// Task info g.
+    pub goal: [f64; 3],
+    /// Seed.
+    pub seed: u64,
+}
+
+/// `state.json` of a checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CheckpointState {
+    /// [`RUN_FORMAT_VERSION`].
+    pub version: u32,
+    /// Online env steps (= replay records) at the checkpoint.
+    pub env_steps: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Next learner episode index.
+    pub next_episode: u32,
+    /// Adam step counters.
+    pub adam: AdamSteps,
+}
+
+/// `latest.json`: the checkpoint to resume from.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Latest {
+    /// Folder name inside the run folder.
+    pub dir: String,
+    /// Its env steps.
+    pub env_steps: u64,
+}
+
+/// Latency statistics, ms.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Timing {
+    /// Samples.
+    pub n: usize,
+    /// Mean.
+    pub mean_ms: f64,
+    /// Median.
+    pub p50_ms: f64,
+    /// 99th percentile.
+    pub p99_ms: f64,
+}
+
+fn timing(v: &[f64]) -> Timing {
+    if v.is_empty() {
+        return Timing::default();
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+    Timing {
+        n: s.len(),
+        mean_ms: s.iter().sum::<f64>() / s.len() as f64,
+        p50_ms: q(0.5),
+        p99_ms: q(0.99),
+    }
+}
+
+/// `summary.json` of a run session.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Online env steps (all sessions).
+    pub env_steps: u64,
+    /// Updates (all sessions).
+    pub updates: u64,
+    /// Episodes logged (all sessions).
+    pub episodes: usize,
+    /// Successful training episodes.
+    pub successes: usize,
+    /// Success rate of the last `window` training episodes.
+    pub final_success_rate: f64,
+    /// Act latency this session (policy + critics + selection, obs → action sent).
+    pub act: Timing,
+    /// Update time this session.
+    pub update: Timing,
+    /// Wall seconds this session.
+    pub wall_s: f64,
+    /// Ticks the controller held this session.
+    pub holds: u64,
+    /// Resumed from a checkpoint.
+    pub resumed_from: Option<u64>,
+    /// Last update's losses.
+    pub last_update: Option<UpdateStats>,
+    /// Greedy evaluation at the end.
+    pub eval: Option<EvalReport>,
+}
+
+fn latest_path(out: &Path) -> PathBuf {
+    out.join("latest.json")
+}
+
+struct Session {
+    out: PathBuf,
+    agent: Agent,
+    replay: Replay,
+    file: ReplayFile,
+    env: Env,
+    goal: [f64; 3],
+    env_steps: u64,
+    updates: u64,
+    next_episode: u32,
+    act_ms: Vec<f64>,
+    update_ms: Vec<f64>,
+    last: Option<UpdateStats>,
+    rng: rand_chacha::ChaCha8Rng,
+    episodes_this_run: u32,
+}
+
+impl Session {
+    fn checkpoint(&mut self) -> Result<(), RlError> {
+        self.file.sync()?;
+        let name = format!("ckpt-{:08}", self.env_steps);
+        let dir = self.out.join(&name);
+        let tmp = self.out.join(format!("{name}.part"));
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).map_err(|e| RlError::io(&tmp, e))?;
+        let adam = self.agent.save(&tmp)?;
+        write_json(
+            &tmp.join("state.json"),
+            &CheckpointState {
+                version: RUN_FORMAT_VERSION,
+                env_steps: self.env_steps,
+                updates: self.updates,
+                next_episode: self.next_episode,
+                adam,
+            },
+        )?;
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::rename(&tmp, &dir).map_err(|e| RlError::io(&dir, e))?;
+        let text = serde_json::to_string_pretty(&Latest {
+            dir: name.clone(),
+            env_steps: self.env_steps,
+        })
+        .map_err(|e| RlError::Invalid(e.to_string()))?;
+        write_atomic(&latest_path(&self.out), &text)?;
+        // Older checkpoints go once the new one is the latest.
+        if let Ok(rd) = std::fs::read_dir(&self.out) {
+            for e in rd.flatten() {
+                let n = e.file_name().to_string_lossy().to_string();
+                if n.starts_with("ckpt-") && n != name {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        tracing::info!(
+            env_steps = self.env_steps,
+            updates = self.updates,
+            "checkpoint {name}"
+        );
+        Ok(())
+    }
+
+    fn warmup(&self) -> bool {
+        self.next_episode < self.agent.cfg.warmup_episodes
+    }
+
+    /// One training episode.
+    fn episode(&mut self, ckpt_every: u64) -> Result<EpisodeLog, RlError> {
+        let warmup = self.warmup();
+        let mut prop = self.env.reset()?;
+        let episode = self.next_episode;
+        let mut steps = 0u32;
+        let mut ret = 0.0;
+        let mut il = 0u32;
+        loop {
+            let t0 = Instant::now();
+            let obs = self.env.spaces.obs(&prop, &self.goal);
+            let d = self.agent.act(&obs, true, warmup, &mut self.rng);
+            let who = if d.il { "BC policy" } else { "RL actor" };
+            self.env.send(&d.action, who)?;
+            self.act_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            il += u32::from(d.il);
+            // Learn while the simulator computes the tick.
+            if !warmup
+                && self
+                    .env_steps
+                    .is_multiple_of(self.agent.cfg.update_every.max(1))
+            {
+                let t1 = Instant::now();
+                if let Some(b) =
+                    self.replay
+                        .sample(&self.env.spaces, &self.agent.cfg, &mut self.rng)
+                {
+                    let s = self.agent.update(&b, &mut self.rng);
+                    if !(s.critic_loss.is_finite() && s.actor_loss.is_finite()) {
+                        return Err(RlError::NonFinite(format!(
+                            "update {}: critic loss {}, actor loss {}",
+                            self.updates, s.critic_loss, s.actor_loss
+                        )));
+                    }
+                    self.last = Some(s);
+                    self.updates += 1;
+                    self.update_ms.push(t1.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            let s = self.env.observe()?;
+            let t = Transition {
+                episode,
+                step: steps,
+                prop,
+                goal: self.goal,
+                action: d.action,
+                reward: s.reward as f32,
+                next_prop: s.prop,
+                terminal: s.end.is_some_and(EpisodeEnd::terminal),
+                last: s.end.is_some(),
+            };
+            self.file.append(&t)?;
+            self.replay.online.push(t);
+            self.env_steps += 1;
+            steps += 1;
+            ret += s.reward;
+            prop = s.prop;
+            let mut log = None;
+            if let Some(end) = s.end {
+                self.next_episode += 1;
+                self.episodes_this_run += 1;
+                let g = &self.goal;
+                let dist = ((prop[0] - g[0]).powi(2)
+                    + (prop[1] - g[1]).powi(2)
+                    + (prop[2] - g[2]).powi(2))
+                .sqrt();
+                let e = EpisodeLog {
+                    episode,
+                    env_steps: self.env_steps,
+                    steps,
+                    env_return: ret,
+                    end,
+                    il_frac: f64::from(il) / f64::from(steps.max(1)),
+                    updates: self.updates,
+                    warmup,
+                    final_goal_dist: dist,
+                };
+                curve::append_episode(&self.out.join("episodes.jsonl"), &e)?;
+                log = Some(e);
+            }
+            if self.env_steps.is_multiple_of(ckpt_every) {
+                self.checkpoint()?;
+            }
+            if let Some(e) = log {
+                return Ok(e);
+            }
+        }
+    }
+}
+
+fn write_curves(
+    out: &Path,
+    window: usize,
+    bc_rate: Option<f64>,
+) -> Result<Vec<EpisodeLog>, RlError> {
+    let eps = curve::read_episodes(&out.join("episodes.jsonl"))?;
+    let c = curve::curve(&eps, window);
+    curve::write_csv(&out.join("curve.csv"), &c)?;
+    write_json(&out.join("curve.json"), &c)?;
+    let bc: Vec<(String, f64)> = bc_rate
+        .map(|r| ("BC alone".to_string(), r))
+        .into_iter()
+        .collect();
+    curve::plot(&out.join("curve.svg"), &[("IBRL".into(), c)], &bc)?;
+    Ok(eps)
+}
+
+/// `rl run`.
+pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
+    let t_start = Instant::now();
+    if a.ckpt_every == 0 {
+        return Err(RlError::Invalid("--ckpt-every must be > 0".into()));
+    }
+    let out = &a.out;
+    let latest = latest_path(out);
+    let run_json = out.join("run.json");
+    let run: RunFile = if a.resume {
+        if !latest.is_file() {
+            return Err(RlError::Checkpoint {
+                path: latest,
+                msg: "missing: nothing to resume (no checkpoint was written)".into(),
+            });
+        }
+        read_json(&run_json)?
+    } else {
+        if latest.exists() || run_json.exists() {
+            return Err(RlError::Invalid(format!(
+                "{} already holds a run: pass --resume, or a new --out",
+                out.display()
+            )));
+        }
+        let (Some(bc_dir), Some(demos)) = (&a.bc, &a.demos) else {
+            return Err(RlError::Invalid("a new run needs --bc and --demos".into()));
+        };
+        let (_, meta) = bc::load_policy(bc_dir)?;
+        std::fs::create_dir_all(out).map_err(|e| RlError::io(out, e))?;
+        let r = RunFile {
+            version: RUN_FORMAT_VERSION,
+            ibrl: IbrlConfig {
+                mode: a.mode,
+                sigma: a.sigma,
+                lr: a.lr,
+                batch: a.batch,
+                n_step: a.n_step,
+                update_every: a.update_every,
+                warmup_episodes: a.warmup_episodes,
+                critic_heads: a.critic_heads,
+                critic_subset: a.critic_subset,
+                actor: PolicyConfig {
+                    hidden: vec![256, 256],
+                    dropout: a.actor_dropout,
+                },
+                disc_weight: a.disc_weight,
+                ..Default::default()
+            },
+            bc: bc_dir.clone(),
+            demos: demos.clone(),
+            goal: meta.goal,
+            seed: a.seed,
+        };
+        if r.ibrl.critic_heads == 0
+            || r.ibrl.batch == 0
+            || r.ibrl.disc_weight.is_nan()
+            || r.ibrl.disc_weight < 0.0
+        {
+            return Err(RlError::Invalid(format!(
+                "bad hyper-parameters {:?}",
+                r.ibrl
+            )));
+        }
+        write_json(&run_json, &r)?;
+        r
+    };
+    if run.version != RUN_FORMAT_VERSION {
+        return Err(RlError::Checkpoint {
+            path: run_json,
+            msg: format!("version {} (this build: {RUN_FORMAT_VERSION})", run.version),
+        });
+    }
+    let (bc_policy, meta) = bc::load_policy(&run.bc)?;
+    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
+    let env = connect(&a.ctl)?;
+    check_spaces(&env, &meta, &run.bc)?;
+    tch::manual_seed(run.seed as i64);
+    let mut agent = Agent::new(run.ibrl.clone(), bc_policy);
+    let (file, online, torn) = ReplayFile::open(&out.join("replay.bin"))?;
+    if let Some(t) = torn {
+        println!(
+            "replay {}: dropped a torn last record at byte offset {} ({} bytes)",
+            out.join("replay.bin").display(),
+            t.offset,
+            t.bytes
+        );
+    }
+    let mut updates = 0;
+    let mut next_episode = 0;
+    let mut resumed_from = None;
+    if a.resume {
+        let l: Latest = read_json(&latest)?;
+        let dir = out.join(&l.dir);
+        let st: CheckpointState = read_json(&dir.join("state.json"))?;
+        agent.load(&dir, &st.adam)?;
+        if (online.len() as u64) < st.env_steps {
+            return Err(RlError::Checkpoint {
+                path: out.join("replay.bin"),
+                msg: format!(
+                    "holds {} transitions but checkpoint {} was taken at {} env steps: the replay lost data",
+                    online.len(),
+                    l.dir,
+                    st.env_steps
+                ),
+            });
+        }
+        updates = st.updates;
+        next_episode = st.next_episode;
+        resumed_from = Some(st.env_steps);
+        println!(
+            "resumed from {} ({} env steps, {} updates); replay holds {} online transitions ({} after the checkpoint kept)",
+            l.dir,
+            st.env_steps,
+            st.updates,
+            online.len(),
+            online.len() as u64 - st.env_steps
+        );
+    }
+    if let Some(t) = online.last() {
+        next_episode = next_episode.max(t.episode + 1);
+    }
+    let env_steps = online.len() as u64;
+    let mut s = Session {
+        out: out.clone(),
+        agent,
+        replay: Replay {
+            demos: demos.transitions.clone(),
+            online,
+        },
+        file,
+        env,
+        goal: run.goal,
+        env_steps,
+        updates,
+        next_episode,
+        act_ms: Vec::new(),
+        update_ms: Vec::new(),
+        last: None,
+        rng: rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ (env_steps << 20)),
+        episodes_this_run: 0,
+    };
+    s.env.policy_version = u64::from(s.next_episode) + 1;
+    println!(
+        "IBRL ({:?}, λ = {}, E = {}) from {} demo transitions; goal g = ({:.4}, {:.4}, {:.4}); {} of {} env steps done",
+        run.ibrl.mode,
+        run.ibrl.disc_weight,
+        run.ibrl.critic_heads,
+        s.replay.demos.len(),
+        run.goal[0],
+        run.goal[1],
+        run.goal[2],
+        s.env_steps,
+        a.env_steps
+    );
+    // The BC baseline, once per run.
+    let bc_eval_path = out.join("bc_eval.json");
+    if !a.resume && a.bc_eval_episodes > 0 {
+        let bcp = &s.agent.bc;
+        let eps = bc::rollout(
+            &mut s.env,
+            &run.goal,
+            a.bc_eval_episodes,
+            |o| bcp.act(o),
+            "BC policy",
+        )?;
+        let r = eval_report("BC alone (π_IL)".into(), eps);
+        print_eval(&r);
+        write_json(&bc_eval_path, &r)?;
+    }
+    let bc_rate = read_json::<EvalReport>(&bc_eval_path)
+        .ok()
+        .map(|r| r.success_rate);
+    let result = (|| -> Result<(), RlError> {
+        while s.env_steps < a.env_steps {
+            let e = s.episode(a.ckpt_every)?;
+            println!(
+                "episode {}: {:?} after {} steps, return {:.1}, IL share {:.2}, {:.1} mm from g; env steps {}/{}, updates {}",
+                e.episode,
+                e.end,
+                e.steps,
+                e.env_return,
+                e.il_frac,
+                e.final_goal_dist * 1e3,
+                e.env_steps,
+                a.env_steps,
+                e.updates
+            );
+        }
+        Ok(())
+    })();
+    if let Err(e) = result {
+        if matches!(e, RlError::Collect(CollectError::Interrupted)) {
+            // SIGINT/SIGTERM: keep what was learned.
+            s.checkpoint()?;
+        }
+        return Err(e);
+    }
+    s.checkpoint()?;
+    // The RL actor alone, as a policy folder (`bc eval --policy DIR/actor`).
+    bc::save_policy(
+        &out.join("actor"),
+        &s.agent.actor,
+        &PolicyFile {
+            version: bc::POLICY_FORMAT_VERSION,
+            kind: "ibrl-actor".into(),
+            policy: s.agent.cfg.actor.clone(),
+            spaces: s.env.spaces.clone(),
+            goal: run.goal,
+        },
+    )?;
+    let eval = if a.eval_episodes > 0 {
+        let mut eps = Vec::new();
+        for _ in 0..a.eval_episodes {
+            let agent = &s.agent;
+            let rng = &mut s.rng;
+            let mut e = bc::rollout(
+                &mut s.env,
+                &run.goal,
+                1,
+                |o| agent.act(o, false, false, rng).action,
+                "IBRL greedy",
+            )?;
+            eps.append(&mut e);
+        }
+        let r = eval_report("IBRL (greedy selection, no noise)".into(), eps);
+        print_eval(&r);
+        write_json(&out.join("eval.json"), &r)?;
+        Some(r)
+    } else {
+        None
+    };
+    let eps = write_curves(out, a.window, bc_rate)?;
+    let last_w = &eps[eps.len().saturating_sub(a.window)..];
+    let sum = RunSummary {
+        env_steps: s.env_steps,
+        updates: s.updates,
+        episodes: eps.len(),
+        successes: eps.iter().filter(|e| e.end == EpisodeEnd::Success).count(),
+        final_success_rate: if last_w.is_empty() {
+            f64::NAN
+        } else {
+            last_w
+                .iter()
+                .filter(|e| e.end == EpisodeEnd::Success)
+                .count() as f64
+                / last_w.len() as f64
+        },
+        act: timing(&s.act_ms),
+        update: timing(&s.update_ms),
+        wall_s: t_start.elapsed().as_secs_f64(),
+        holds: s.env.holds,
+        resumed_from,
+        last_update: s.last,
+        eval,
+    };
+    write_json(&out.join("summary.json"), &sum)?;
+    println!(
+        "done: {} env steps, {} updates, {} episodes ({} successful, last {} episodes {:.2}); act {:.2} ms, update {:.1} ms (mean); {}",
+        sum.env_steps,
+        sum.updates,
+        sum.episodes,
+        sum.successes,
+        last_w.len(),
+        sum.final_success_rate,
+        sum.act.mean_ms,
+        sum.update.mean_ms,
+        out.join("curve.svg").display()
+    );
+    Ok(sum)
+}
+
+/// Runs an `rl` subcommand.
+pub fn rl_main(a: RlArgs) -> Result<(), RlError> {
+    match a.cmd {
+        RlCmd::Run(r) => rl_run(&r).map(|_| ()),
+        RlCmd::Plot(p) => {
+            let split = |s: &str| -> Result<(String, PathBuf), RlError> {
+                s.split_once('=')
+                    .map(|(l, p)| (l.to_string(), PathBuf::from(p)))
+                    .ok_or_else(|| RlError::Invalid(format!("{s:?}: need label=path")))
+            };
+            let mut runs = Vec::new();
+            for r in &p.run {
+                let (l, dir) = split(r)?;
+                let eps = curve::read_episodes(&dir.join("episodes.jsonl"))?;
+                if eps.is_empty() {
+                    return Err(RlError::Invalid(format!(
+                        "{}: no episodes.jsonl lines",
+                        dir.display()
+                    )));
+                }
+                runs.push((l, curve::curve(&eps, p.window)));
+            }
+            let mut bcs = Vec::new();
+            for b in &p.bc {
+                let (l, f) = split(b)?;
+                let r: EvalReport = read_json(&f)?;
+                bcs.push((l, r.success_rate));
+            }
+            curve::plot(&p.out, &runs, &bcs)?;
+            println!("wrote {}", p.out.display());
+            Ok(())
+        }
+    }
+}
