@@ -1,0 +1,294 @@
+//! Cross-process test of behaviour cloning and IBRL: the real simulator
+//! (`s2s-hil-sim --lockstep`), the real controller and `s2s-learner` over
+//! iceoryx2. Two demos are recorded with `collect run`, `bc train` clones
+//! them, `rl run` learns online until it has written a checkpoint and more
+//! transitions after it, is killed with SIGKILL, its replay file gets a
+//! torn half record appended (as a crash mid-write leaves it), and
+//! `rl run --resume` continues: the step counter goes on from the replay,
+//! nothing recorded before the kill is lost, the torn record is reported.
+//!
+//! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
+
+use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Replay file layout (learner/FORMATS.md): 16-byte header, fixed records.
+const REPLAY_HEADER: u64 = 16;
+const REPLAY_RECORD: u64 = 122;
+
+fn learner(args: &[&str]) -> Command {
+    let mut c = Command::new(bin("s2s-learner"));
+    c.args(["--threads", "1"]).args(args);
+    c
+}
+
+/// Runs to completion under a hang watchdog; (ok, stdout, stderr).
+fn run(mut c: Command, what: &str) -> (bool, String, String) {
+    c.stdout(Stdio::piped()).stderr(Stdio::piped());
+    let mut g = ChildGuard::spawn(what, &mut c).expect("spawn s2s-learner");
+    let until = Instant::now() + Duration::from_secs(300);
+    loop {
+        if let Ok(Some(_)) = g.child.try_wait() {
+            break;
+        }
+        assert!(Instant::now() < until, "{what} hangs");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut so = String::new();
+    let mut se = String::new();
+    use std::io::Read;
+    g.child.stdout.take().unwrap().read_to_string(&mut so).ok();
+    g.child.stderr.take().unwrap().read_to_string(&mut se).ok();
+    (g.child.wait().unwrap().success(), so, se)
+}
+
+fn replay_records(p: &Path) -> u64 {
+    let len = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    len.saturating_sub(REPLAY_HEADER) / REPLAY_RECORD
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
+    .unwrap()
+}
+
+fn episodes(p: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+#[test]
+fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
+    let ns = unique_namespace("rl");
+    let dir: PathBuf = std::env::temp_dir().join(format!(
+        "s2s-rl-test-{}-{}",
+        std::process::id(),
+        free_port()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sim = Sim::spawn(
+        &dir,
+        &[
+            "--task",
+            "button-press",
+            "--seed",
+            "3",
+            "--lockstep",
+            "--lockstep-rate",
+            "7.5",
+        ],
+    );
+    let config = s2s_tests::lockstep_config(
+        true,
+        2.0,
+        "max_steps = 200\nscene_reset = \"dashboard\"\nscene_reset_command = \"sim reset 3\"",
+    );
+    let mut controller = sim.spawn_controller(&dir, &config, &ns);
+    let controller_log = || std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
+
+    // Two demos: straight lines from (near) home down and sideways; collect
+    // plans from the measured start TCP, so the guess need not be exact.
+    let home = [-0.30, -0.13, 0.153];
+    let line = |d: [f64; 3]| -> Vec<[f64; 3]> {
+        (0..20)
+            .map(|i| {
+                let t = i as f64 / 19.0;
+                [home[0] + d[0] * t, home[1] + d[1] * t, home[2] + d[2] * t]
+            })
+            .collect()
+    };
+    let traj = dir.join("lines.json");
+    let f = serde_json::json!({
+        "frame": "base", "units": "m", "n_points": 20, "m": 2, "noise": 0.0, "gradient": false,
+        "trajectories": [line([0.03, -0.02, -0.05]), line([0.04, -0.01, -0.05])],
+    });
+    std::fs::write(&traj, f.to_string()).unwrap();
+    let demos = dir.join("demos");
+    let mut c = learner(&[
+        "collect",
+        "run",
+        "--namespace",
+        &ns,
+        "--timeout",
+        "30",
+        "--settle-ticks",
+        "3",
+    ]);
+    c.arg("--trajectories").arg(&traj).arg("--out").arg(&demos);
+    let (ok, so, se) = run(c, "collect run");
+    assert!(ok, "collect failed:\n{so}\n{se}\n{}", controller_log());
+    assert!(so.contains("collected 2 demos"), "{so}");
+
+    // BC on them.
+    let bc = dir.join("bc");
+    let mut c = learner(&["bc", "train", "--steps", "200", "--batch", "64"]);
+    c.arg("--demos").arg(&demos).arg("--out").arg(&bc);
+    let (ok, so, se) = run(c, "bc train");
+    assert!(ok, "bc train failed:\n{so}\n{se}");
+    let rep = json(&bc.join("bc.json"));
+    assert!(
+        rep["train_loss"].as_f64().unwrap() < rep["train_loss_start"].as_f64().unwrap(),
+        "{rep}"
+    );
+    assert!(bc.join("policy.safetensors").is_file());
+
+    // IBRL, killed with SIGKILL once a checkpoint exists and transitions
+    // after it are on disk.
+    let rl = dir.join("rl");
+    let rl_args = |extra: &[&str]| {
+        let mut c = learner(&[
+            "rl",
+            "run",
+            "--namespace",
+            &ns,
+            "--max-steps",
+            "15",
+            "--ckpt-every",
+            "20",
+            "--warmup-episodes",
+            "1",
+            "--batch",
+            "32",
+            "--timeout",
+            "30",
+        ]);
+        c.arg("--out").arg(&rl).args(extra);
+        c
+    };
+    let mut c = rl_args(&["--env-steps", "1000"]);
+    c.arg("--demos").arg(&demos).arg("--bc").arg(&bc);
+    c.stdout(Stdio::null()).stderr(Stdio::null());
+    let mut g = ChildGuard::spawn("rl run", &mut c).expect("spawn rl run");
+    let replay = rl.join("replay.bin");
+    let until = Instant::now() + Duration::from_secs(240);
+    let ckpt_steps = loop {
+        assert!(g.is_running(), "rl run exited early:\n{}", controller_log());
+        assert!(
+            Instant::now() < until,
+            "no checkpoint + later data from rl run"
+        );
+        if let Ok(t) = std::fs::read_to_string(rl.join("latest.json"))
+            && let Ok(l) = serde_json::from_str::<serde_json::Value>(&t)
+        {
+            let at = l["env_steps"].as_u64().unwrap();
+            if at >= 20 && replay_records(&replay) >= at + 3 {
+                break at;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    g.child.kill().unwrap(); // SIGKILL
+    g.child.wait().unwrap();
+    drop(g);
+    let before = replay_records(&replay);
+    let len_before = std::fs::metadata(&replay).unwrap().len();
+    assert!(before > ckpt_steps, "{before} vs checkpoint {ckpt_steps}");
+    let eps_before = episodes(&rl.join("episodes.jsonl"));
+    // A record torn by the crash: half of one, garbage.
+    {
+        use std::io::Write;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&replay)
+            .unwrap();
+        f.write_all(&[0xAB; (REPLAY_RECORD / 2) as usize]).unwrap();
+    }
+
+    // Resume: 30 more env steps than were on disk.
+    let target = before + 30;
+    let (ok, so, se) = run(
+        rl_args(&["--resume", "--env-steps", &target.to_string()]),
+        "rl run --resume",
+    );
+    assert!(ok, "resume failed:\n{so}\n{se}\n{}", controller_log());
+    assert!(
+        so.contains(&format!(
+            "dropped a torn last record at byte offset {len_before}"
+        )),
+        "{so}"
+    );
+    assert!(
+        so.contains(&format!("{ckpt_steps} env steps")) && so.contains("resumed from ckpt-"),
+        "{so}"
+    );
+    let sum = json(&rl.join("summary.json"));
+    assert_eq!(sum["resumed_from"].as_u64(), Some(ckpt_steps), "{sum}");
+    let steps = sum["env_steps"].as_u64().unwrap();
+    assert!(steps >= target, "{steps} < {target}");
+    // Nothing before the kill was lost; the torn bytes are gone.
+    assert_eq!(replay_records(&replay), steps);
+    assert_eq!(
+        (std::fs::metadata(&replay).unwrap().len() - REPLAY_HEADER) % REPLAY_RECORD,
+        0
+    );
+    // The episode log continues: old lines kept, indices and step counts increase.
+    let eps = episodes(&rl.join("episodes.jsonl"));
+    assert!(
+        eps.len() > eps_before.len(),
+        "{} vs {}",
+        eps.len(),
+        eps_before.len()
+    );
+    assert_eq!(&eps[..eps_before.len()], &eps_before[..]);
+    for w in eps.windows(2) {
+        assert!(w[1]["episode"].as_u64() > w[0]["episode"].as_u64(), "{w:?}");
+        assert!(
+            w[1]["env_steps"].as_u64() > w[0]["env_steps"].as_u64(),
+            "{w:?}"
+        );
+    }
+    assert!(sum["updates"].as_u64().unwrap() > 0, "{sum}");
+    for f in [
+        "curve.csv",
+        "curve.json",
+        "curve.svg",
+        "actor/policy.safetensors",
+    ] {
+        assert!(rl.join(f).is_file(), "{f}");
+    }
+    assert!(controller.is_running(), "{}", controller_log());
+
+    // Bad input: resuming a folder without a run names the missing file.
+    let (ok, _, se) = run(
+        {
+            let mut c = learner(&["rl", "run", "--namespace", &ns, "--resume"]);
+            c.arg("--out").arg(dir.join("empty"));
+            c
+        },
+        "rl run --resume (empty)",
+    );
+    assert!(!ok);
+    assert!(
+        se.contains("latest.json") && se.contains("nothing to resume"),
+        "{se}"
+    );
+
+    // A dead controller: bc eval fails with a clear error, it does not hang.
+    drop(controller);
+    let mut c = learner(&[
+        "bc",
+        "eval",
+        "--namespace",
+        &ns,
+        "--timeout",
+        "2",
+        "--episodes",
+        "1",
+    ]);
+    c.arg("--policy").arg(&bc);
+    let (ok, _, se) = run(c, "bc eval (dead controller)");
+    assert!(!ok);
+    assert!(
+        se.contains("no controller status") || se.contains("timed out"),
+        "{se}"
+    );
+    drop(sim);
+    let _ = std::fs::remove_dir_all(&dir);
+}
