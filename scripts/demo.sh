@@ -12,6 +12,10 @@
 #   S2S_DEMO_M         trajectories generated for the sketch = demos (default 3)
 #   S2S_DEMO_THREADS   libtorch threads (default 2)
 #   S2S_DEMO_MODEL     an already trained model folder: skip the training
+#   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000)
+#   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 3)
+#   S2S_DEMO_RL_STEPS  IBRL env-step budget (default 1200; 0 skips IBRL)
+#   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -22,6 +26,10 @@ samples=${S2S_DEMO_SAMPLES:-800}
 epochs=${S2S_DEMO_EPOCHS:-8}
 m=${S2S_DEMO_M:-3}
 threads=${S2S_DEMO_THREADS:-2}
+bc_steps=${S2S_DEMO_BC_STEPS:-2000}
+bc_episodes=${S2S_DEMO_BC_EPISODES:-3}
+rl_steps=${S2S_DEMO_RL_STEPS:-1200}
+max_steps=${S2S_DEMO_MAX_STEPS:-60}
 task=button-press
 press_z=0.025 # TCP height that presses the cap (cap top 0.03 m, TCP 1 cm above the finger tips)
 
@@ -78,7 +86,7 @@ ctl_status() { ctl status 2>/dev/null || true; }
 say "run folder: $out"
 
 # ---- 1. simulator -------------------------------------------------------
-say "1/8 simulator: s2s-hil-sim --lockstep --task $task --seed $seed"
+say "1/9 simulator: s2s-hil-sim --lockstep --task $task --seed $seed"
 "$bin/s2s-hil-sim" --lockstep --task "$task" --seed "$seed" \
   --rtde-port 0 --script-port 0 --dashboard-port 0 --gripper-port 0 \
   --out-dir "$out/sim" >"$out/sim.stdout" 2>"$out/sim.log" &
@@ -101,7 +109,7 @@ sed -e "s|^namespace = .*|namespace = \"$ns\"|" \
   -e "s|^scene_reset_command = .*|scene_reset_command = \"sim reset $seed\"|" \
   controller/config/sim.toml >"$out/controller.toml"
 grep -q "sim reset $seed" "$out/controller.toml" || die "could not set scene_reset_command in the demo config"
-say "2/8 controller: s2s-controller run --config $out/controller.toml (namespace $ns)"
+say "2/9 controller: s2s-controller run --config $out/controller.toml (namespace $ns)"
 "$bin/s2s-controller" run --config "$out/controller.toml" \
   --ports "$rtde_port" "$script_port" "$dash_port" >"$out/controller.stdout" 2>"$out/controller.log" &
 ctl_pid=$!
@@ -127,7 +135,7 @@ button=$(sed -E 's/.*object at \(([-0-9.]+), ([-0-9.]+)\).*/\1,\2/' <<<"$scene")
 home=$(sed -E 's/.*tcp=\[([-0-9.]+),([-0-9.]+),([-0-9.]+)\].*/\1,\2,\3/' <<<"$status")
 [[ $button =~ ^[-0-9.]+,[-0-9.]+$ ]] || die "no button position in: $scene"
 [[ $home =~ ^[-0-9.]+,[-0-9.]+,[-0-9.]+$ ]] || die "no TCP in: $status"
-say "3/8 sketch: nobody draws in a demo; scripted path from the home TCP ($home) down onto the button ($button, seed $seed)"
+say "3/9 sketch: nobody draws in a demo; scripted path from the home TCP ($home) down onto the button ($button, seed $seed)"
 "$bin/s2s-learner" collect sketch --calibration "$out/sim/calibration.json" \
   --start="$home" --end="$button,$press_z" --out "$out/sketch.json" --path-out "$out/sketch-path.json" \
   --snapshots "$out/sim" --overlay-dir "$out" | sed 's/^/    /'
@@ -135,9 +143,9 @@ say "3/8 sketch: nobody draws in a demo; scripted path from the home TCP ($home)
 # ---- 4. generator: dataset, training, generation ------------------------
 if [ -n "${S2S_DEMO_MODEL:-}" ]; then
   model=$S2S_DEMO_MODEL
-  say "4/8 generator: using the trained model $model (S2S_DEMO_MODEL)"
+  say "4/9 generator: using the trained model $model (S2S_DEMO_MODEL)"
 else
-  say "4/8 generator: dataset of $samples random trajectories on the sim's calibration, $epochs epochs (S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)"
+  say "4/9 generator: dataset of $samples random trajectories on the sim's calibration, $epochs epochs (S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)"
   # A box around the arm's home and the button's region, down to the press height.
   ds_args=(--out "$out/dataset" --calibration "$out/sim/calibration.json" --n "$samples" --seed "$seed")
   "$bin/s2s-learner" build-dataset "${ds_args[@]}" --box-min=-0.42,-0.26,0.02 --box-max=-0.16,0.06,0.22 \
@@ -155,23 +163,42 @@ fi
   --sketch "$out/sketch.json" --m "$m" --include-mean --seed "$seed" --out "$out/generated.json" | sed 's/^/    /'
 
 # ---- 5. demo collection -------------------------------------------------
-say "5/8 demo collection: s2s-learner collect run ($m generated trajectories, open loop, through the controller)"
+say "5/9 demo collection: s2s-learner collect run ($m generated trajectories, open loop, through the controller)"
 "$bin/s2s-learner" collect run --namespace "$ns" --trajectories "$out/generated.json" \
   --out "$out/demos" --gripper 0 2>"$out/collect.log" | sed 's/^/    /' \
   || die "collection failed: $(tail -3 "$out/collect.log")"
 
 # ---- 6. summary + plot --------------------------------------------------
-say "6/8 summary (errors against the scripted sketch path)"
+say "6/9 summary (errors against the scripted sketch path)"
 "$bin/s2s-learner" collect report --dir "$out/demos" --reference "$out/sketch-path.json" \
   --plot "$out/trajectories.png" --out "$out/report.json" | sed 's/^/    /'
 
-# ---- 7. what is not built yet -------------------------------------------
-say "7/8 behaviour cloning on the demos: not built yet"
-say "    IBRL (RL with the BC policy as the imitation reference): not built yet"
+# ---- 7. behaviour cloning ----------------------------------------------
+say "7/9 behaviour cloning: π_IL by MSE on the demos ($bc_steps steps), then π_IL alone for $bc_episodes episodes through the controller"
+"$bin/s2s-learner" --threads "$threads" bc train --demos "$out/demos" --out "$out/bc" --steps "$bc_steps" \
+  2>"$out/bc.log" | sed 's/^/    /' || die "bc train: $(tail -3 "$out/bc.log")"
+if [ "$bc_episodes" -gt 0 ]; then
+  "$bin/s2s-learner" --threads "$threads" bc eval --policy "$out/bc" --namespace "$ns" \
+    --episodes "$bc_episodes" --max-steps "$max_steps" --out "$out/bc/eval.json" \
+    2>>"$out/bc.log" | sed 's/^/    /' || die "bc eval: $(tail -3 "$out/bc.log")"
+fi
 
-# ---- 8. shut down -------------------------------------------------------
-say "8/8 shutting down controller and simulator"
+# ---- 8. IBRL + discriminator ---------------------------------------------
+if [ "$rl_steps" -gt 0 ]; then
+  say "8/9 IBRL (TD3 + π_IL + discriminator reward λ 0.1): $rl_steps env steps online, lockstep (S2S_DEMO_RL_STEPS)"
+  "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
+    --out "$out/rl" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes 2 \
+    2>"$out/rl.log" | sed 's/^/    /' || die "rl run: $(tail -3 "$out/rl.log")"
+  plot_args=(--run "IBRL=$out/rl" --out "$out/learning-curve.svg")
+  [ -f "$out/bc/eval.json" ] && plot_args+=(--bc "BC alone=$out/bc/eval.json")
+  "$bin/s2s-learner" rl plot "${plot_args[@]}" | sed 's/^/    /'
+else
+  say "8/9 IBRL skipped (S2S_DEMO_RL_STEPS=0)"
+fi
+
+# ---- 9. shut down -------------------------------------------------------
+say "9/9 shutting down controller and simulator"
 stop_child "$ctl_pid" s2s-controller; ctl_pid=""
 stop_child "$sim_pid" s2s-hil-sim; sim_pid=""
 say "done in $(($(date +%s) - t_start)) s; run folder $out:"
-(cd "$out" && find . -maxdepth 2 -type f ! -path './dataset/*' ! -path './train/ckpt-*' | sort | sed 's|^\./|    |')
+(cd "$out" && find . -maxdepth 2 -type f ! -path './dataset/*' ! -path './train/ckpt-*' ! -path './rl/ckpt-*' | sort | sed 's|^\./|    |')
