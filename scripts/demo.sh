@@ -16,6 +16,11 @@
 #   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 3)
 #   S2S_DEMO_RL_STEPS  IBRL env-step budget (default 1200; 0 skips IBRL)
 #   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60)
+#   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training (default 2)
+#   S2S_DEMO_RL_ABLATION  1: also run IBRL without the discriminator (λ = 0), same budget
+#   S2S_DEMO_DEMOS_FROM   generator (default) | sketch: record the demo along the
+#                      scripted 3D sketch path instead (a benchmark of BC/IBRL
+#                      from a demo that presses the button)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -30,6 +35,8 @@ bc_steps=${S2S_DEMO_BC_STEPS:-2000}
 bc_episodes=${S2S_DEMO_BC_EPISODES:-3}
 rl_steps=${S2S_DEMO_RL_STEPS:-1200}
 max_steps=${S2S_DEMO_MAX_STEPS:-60}
+rl_eval=${S2S_DEMO_RL_EVAL:-2}
+rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
 task=button-press
 press_z=0.025 # TCP height that presses the cap (cap top 0.03 m, TCP 1 cm above the finger tips)
 
@@ -163,8 +170,16 @@ fi
   --sketch "$out/sketch.json" --m "$m" --include-mean --seed "$seed" --out "$out/generated.json" | sed 's/^/    /'
 
 # ---- 5. demo collection -------------------------------------------------
-say "5/9 demo collection: s2s-learner collect run ($m generated trajectories, open loop, through the controller)"
-"$bin/s2s-learner" collect run --namespace "$ns" --trajectories "$out/generated.json" \
+demo_trajs=$out/generated.json
+if [ "${S2S_DEMO_DEMOS_FROM:-generator}" = sketch ]; then
+  # Benchmark variant: the demo follows the scripted sketch path itself (what
+  # a perfect generator would output), so BC/IBRL start from a good demo.
+  demo_trajs=$out/sketch-path.json
+  say "5/9 demo collection: s2s-learner collect run (S2S_DEMO_DEMOS_FROM=sketch: the scripted 3D sketch path, 1 demo)"
+else
+  say "5/9 demo collection: s2s-learner collect run ($m generated trajectories, open loop, through the controller)"
+fi
+"$bin/s2s-learner" collect run --namespace "$ns" --trajectories "$demo_trajs" \
   --out "$out/demos" --gripper 0 2>"$out/collect.log" | sed 's/^/    /' \
   || die "collection failed: $(tail -3 "$out/collect.log")"
 
@@ -186,10 +201,19 @@ fi
 # ---- 8. IBRL + discriminator ---------------------------------------------
 if [ "$rl_steps" -gt 0 ]; then
   say "8/9 IBRL (TD3 + π_IL + discriminator reward λ 0.1): $rl_steps env steps online, lockstep (S2S_DEMO_RL_STEPS)"
-  "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
-    --out "$out/rl" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes 2 \
-    2>"$out/rl.log" | sed 's/^/    /' || die "rl run: $(tail -3 "$out/rl.log")"
+  rl_run() { # out-dir log extra-args...
+    local dir=$1 log=$2; shift 2
+    "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
+      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" "$@" \
+      2>"$log" | sed 's/^/    /' || die "rl run: $(tail -3 "$log")"
+  }
+  rl_run "$out/rl" "$out/rl.log"
   plot_args=(--run "IBRL=$out/rl" --out "$out/learning-curve.svg")
+  if [ "$rl_ablation" = 1 ]; then
+    say "    ablation: IBRL without the discriminator (λ = 0), $rl_steps env steps"
+    rl_run "$out/rl-no-disc" "$out/rl-no-disc.log" --disc-weight 0
+    plot_args+=(--run "IBRL without discriminator=$out/rl-no-disc")
+  fi
   [ -f "$out/bc/eval.json" ] && plot_args+=(--bc "BC alone=$out/bc/eval.json")
   "$bin/s2s-learner" rl plot "${plot_args[@]}" | sed 's/^/    /'
 else
@@ -201,4 +225,4 @@ say "9/9 shutting down controller and simulator"
 stop_child "$ctl_pid" s2s-controller; ctl_pid=""
 stop_child "$sim_pid" s2s-hil-sim; sim_pid=""
 say "done in $(($(date +%s) - t_start)) s; run folder $out:"
-(cd "$out" && find . -maxdepth 2 -type f ! -path './dataset/*' ! -path './train/ckpt-*' ! -path './rl/ckpt-*' | sort | sed 's|^\./|    |')
+(cd "$out" && find . -maxdepth 2 -type f ! -path './dataset/*' ! -path './train/ckpt-*' ! -path './rl*/ckpt-*' | sort | sed 's|^\./|    |')

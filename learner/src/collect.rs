@@ -1065,6 +1065,12 @@ pub(crate) fn start_episode(p: &mut Ports, a: &Waits) -> Result<(u64, Observatio
             if tries < 3 {
                 continue;
             }
+            // Never hand out an episode that is "successful" before any
+            // action: it would be recorded as a success nobody earned.
+            return Err(CollectError::Controller(format!(
+                "episode {episode} still starts terminal (DI 0 set at step 0) after {tries} resets: \
+                 is the success input stuck on, or the scene reset not clearing it?"
+            )));
         }
         return Ok((episode, first));
     }

@@ -203,3 +203,43 @@ z_min = 0.02
 "#
     )
 }
+
+/// Runs `cmd` to its end with stdout and stderr captured, under a hang
+/// watchdog of `watchdog` (a bound on hangs, not a timing assertion):
+/// (exited successfully, stdout, stderr).
+pub fn run_to_end(
+    mut cmd: Command,
+    what: &str,
+    watchdog: std::time::Duration,
+) -> (bool, String, String) {
+    use std::io::Read;
+    cmd.stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut g = ChildGuard::spawn(what, &mut cmd).unwrap_or_else(|e| panic!("spawn {what}: {e}"));
+    // Drain both pipes on threads so a chatty child never blocks on them.
+    let mut so = g.child.stdout.take().expect("piped stdout");
+    let mut se = g.child.stderr.take().expect("piped stderr");
+    let to = std::thread::spawn(move || {
+        let mut s = String::new();
+        so.read_to_string(&mut s).ok();
+        s
+    });
+    let te = std::thread::spawn(move || {
+        let mut s = String::new();
+        se.read_to_string(&mut s).ok();
+        s
+    });
+    let until = std::time::Instant::now() + watchdog;
+    let ok = loop {
+        if let Ok(Some(st)) = g.child.try_wait() {
+            break st.success();
+        }
+        assert!(std::time::Instant::now() < until, "{what} hangs");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    (
+        ok,
+        to.join().unwrap_or_default(),
+        te.join().unwrap_or_default(),
+    )
+}

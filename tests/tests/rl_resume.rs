@@ -25,23 +25,8 @@ fn learner(args: &[&str]) -> Command {
 }
 
 /// Runs to completion under a hang watchdog; (ok, stdout, stderr).
-fn run(mut c: Command, what: &str) -> (bool, String, String) {
-    c.stdout(Stdio::piped()).stderr(Stdio::piped());
-    let mut g = ChildGuard::spawn(what, &mut c).expect("spawn s2s-learner");
-    let until = Instant::now() + Duration::from_secs(300);
-    loop {
-        if let Ok(Some(_)) = g.child.try_wait() {
-            break;
-        }
-        assert!(Instant::now() < until, "{what} hangs");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let mut so = String::new();
-    let mut se = String::new();
-    use std::io::Read;
-    g.child.stdout.take().unwrap().read_to_string(&mut so).ok();
-    g.child.stderr.take().unwrap().read_to_string(&mut se).ok();
-    (g.child.wait().unwrap().success(), so, se)
+fn run(c: Command, what: &str) -> (bool, String, String) {
+    s2s_tests::run_to_end(c, what, Duration::from_secs(300))
 }
 
 fn replay_records(p: &Path) -> u64 {
@@ -191,9 +176,15 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
     let len_before = std::fs::metadata(&replay).unwrap().len();
     assert!(before > ckpt_steps, "{before} vs checkpoint {ckpt_steps}");
     let eps_before = episodes(&rl.join("episodes.jsonl"));
-    // A record torn by the crash: half of one, garbage.
+    // A record torn by the crash: half of one, garbage; and a torn line at
+    // the end of the episode log.
     {
         use std::io::Write;
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(rl.join("episodes.jsonl"))
+            .unwrap();
+        f.write_all(b"{\"episode\":99,\"env_st").unwrap();
         let mut f = std::fs::OpenOptions::new()
             .append(true)
             .open(&replay)
@@ -209,9 +200,7 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
     );
     assert!(ok, "resume failed:\n{so}\n{se}\n{}", controller_log());
     assert!(
-        so.contains(&format!(
-            "dropped a torn last record at byte offset {len_before}"
-        )),
+        so.contains(&format!("dropped a torn tail at byte offset {len_before}")),
         "{so}"
     );
     assert!(
@@ -228,7 +217,15 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
         (std::fs::metadata(&replay).unwrap().len() - REPLAY_HEADER) % REPLAY_RECORD,
         0
     );
-    // The episode log continues: old lines kept, indices and step counts increase.
+    // The episode log continues: the torn line cut, old lines kept, every
+    // line whole, indices and step counts increase.
+    let log = std::fs::read_to_string(rl.join("episodes.jsonl")).unwrap();
+    for l in log.lines() {
+        assert!(
+            serde_json::from_str::<serde_json::Value>(l).is_ok(),
+            "bad line in episodes.jsonl: {l}"
+        );
+    }
     let eps = episodes(&rl.join("episodes.jsonl"));
     assert!(
         eps.len() > eps_before.len(),
@@ -254,6 +251,65 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
         assert!(rl.join(f).is_file(), "{f}");
     }
     assert!(controller.is_running(), "{}", controller_log());
+
+    // Killed before its first periodic checkpoint: the run still resumes
+    // (checkpoint 0 is written at the start) and keeps what it recorded.
+    let rl0 = dir.join("rl0");
+    let rl0_args = |extra: &[&str]| {
+        let mut c = learner(&[
+            "rl",
+            "run",
+            "--namespace",
+            &ns,
+            "--max-steps",
+            "15",
+            "--ckpt-every",
+            "500",
+            "--warmup-episodes",
+            "1",
+            "--bc-eval-episodes",
+            "0",
+            "--eval-episodes",
+            "0",
+            "--timeout",
+            "30",
+        ]);
+        c.arg("--out").arg(&rl0).args(extra);
+        c
+    };
+    let mut c = rl0_args(&["--env-steps", "1000"]);
+    c.arg("--demos").arg(&demos).arg("--bc").arg(&bc);
+    c.stdout(Stdio::null()).stderr(Stdio::null());
+    let mut g = ChildGuard::spawn("rl run (rl0)", &mut c).expect("spawn rl run");
+    let replay0 = rl0.join("replay.bin");
+    let until = Instant::now() + Duration::from_secs(120);
+    while replay_records(&replay0) < 5 {
+        assert!(
+            g.is_running(),
+            "rl run (rl0) exited early:\n{}",
+            controller_log()
+        );
+        assert!(Instant::now() < until, "rl run (rl0) records nothing");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    g.child.kill().unwrap();
+    g.child.wait().unwrap();
+    drop(g);
+    let before0 = replay_records(&replay0);
+    assert!(before0 < 500, "{before0}");
+    let target0 = before0 + 10;
+    let (ok, so, se) = run(
+        rl0_args(&["--resume", "--env-steps", &target0.to_string()]),
+        "rl run --resume (rl0)",
+    );
+    assert!(
+        ok,
+        "resume before the first periodic checkpoint failed:\n{so}\n{se}"
+    );
+    let sum0 = json(&rl0.join("summary.json"));
+    assert_eq!(sum0["resumed_from"].as_u64(), Some(0), "{sum0}");
+    assert!(sum0["env_steps"].as_u64().unwrap() >= target0, "{sum0}");
+    assert!(replay_records(&replay0) >= target0);
 
     // Bad input: resuming a folder without a run names the missing file.
     let (ok, _, se) = run(

@@ -31,13 +31,30 @@ pub struct EpisodeLog {
     pub final_goal_dist: f64,
 }
 
-/// Appends one line and flushes it.
+/// Appends one line and flushes it. A torn last line (a crash mid-write) is
+/// cut off first, with a warning, so the new line starts on a line of its own.
 pub fn append_episode(path: &Path, e: &EpisodeLog) -> Result<(), RlError> {
+    use std::io::{Read, Seek, SeekFrom};
     let mut f = std::fs::OpenOptions::new()
         .create(true)
-        .append(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
         .open(path)
         .map_err(|x| RlError::io(path, x))?;
+    let mut old = Vec::new();
+    f.read_to_end(&mut old).map_err(|x| RlError::io(path, x))?;
+    if old.last().is_some_and(|&b| b != b'\n') {
+        let keep = old.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        tracing::warn!(
+            file = %path.display(),
+            offset = keep,
+            bytes = old.len() - keep,
+            "cutting a torn last line before appending"
+        );
+        f.set_len(keep as u64).map_err(|x| RlError::io(path, x))?;
+    }
+    f.seek(SeekFrom::End(0)).map_err(|x| RlError::io(path, x))?;
     let mut s = serde_json::to_string(e).map_err(|x| RlError::Invalid(x.to_string()))?;
     s.push('\n');
     f.write_all(s.as_bytes()).map_err(|x| RlError::io(path, x))
@@ -259,7 +276,16 @@ mod tests {
         std::fs::write(&p, &text).unwrap();
         let eps = read_episodes(&p).unwrap();
         assert_eq!(eps.len(), 4);
-        let c = curve(&eps, 2);
+        // The next session appends after cutting the torn line off, so the
+        // file stays readable (not a bad line in the middle).
+        let mut e5 = eps[3].clone();
+        e5.episode = 5;
+        append_episode(&p, &e5).unwrap();
+        let eps = read_episodes(&p).unwrap();
+        assert_eq!(eps.len(), 5);
+        assert_eq!(eps[4], e5);
+        let eps = &eps[..4];
+        let c = curve(eps, 2);
         let r: Vec<f64> = c.iter().map(|x| x.success_rate).collect();
         assert_eq!(r, [0.0, 0.5, 1.0, 0.5]);
         let svg = dir.path().join("c.svg");

@@ -11,7 +11,7 @@
 //! reset by someone else (aborted).
 use super::RlError;
 use super::features::{ACT_DIM, Prop, Spaces};
-use crate::collect::{self, Ports, Waits};
+use crate::collect::{self, CollectError, Ports, Waits};
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation};
 use serde::{Deserialize, Serialize};
 
@@ -65,6 +65,7 @@ pub struct Env {
     pub holds: u64,
     /// `policy_version` sent with the actions.
     pub policy_version: u64,
+    last_end: Option<EpisodeEnd>,
 }
 
 fn prop_of(o: &Observation) -> Prop {
@@ -107,16 +108,50 @@ impl Env {
             max_steps,
             holds: 0,
             policy_version: 1,
+            last_end: None,
         })
     }
 
     /// Starts a new episode (home + scene reset); the first proprio.
     pub fn reset(&mut self) -> Result<Prop, RlError> {
-        let (episode, first) = collect::start_episode(&mut self.ports, &self.waits)?;
+        if self.last_end.take() == Some(EpisodeEnd::Fault) {
+            self.await_fault_status();
+        }
+        let (episode, first) = match collect::start_episode(&mut self.ports, &self.waits) {
+            // The status can lag the observation that showed the fault: the
+            // reset then meets a fault it did not clear. Once more, now that
+            // the status shows it (start_episode clears it if allowed).
+            Err(CollectError::Controller(m)) if m.contains("refused the episode reset") => {
+                tracing::warn!("{m}; retrying after the controller's status catches up");
+                self.await_fault_status();
+                collect::start_episode(&mut self.ports, &self.waits)?
+            }
+            r => r?,
+        };
         self.episode = episode;
         self.obs = first;
         self.steps = 0;
         Ok(prop_of(&first))
+    }
+
+    /// After a fault seen in an observation, waits (at most `timeout`) until
+    /// the controller's status shows it too, or shows it has moved on.
+    fn await_fault_status(&mut self) {
+        let until =
+            std::time::Instant::now() + std::time::Duration::from_secs_f64(self.waits.timeout);
+        while std::time::Instant::now() < until {
+            if let Some(st) = self.ports.poll_status() {
+                let state = ControllerState::from_u8(st.state as u8);
+                if matches!(
+                    state,
+                    Some(ControllerState::Fault | ControllerState::Stopped)
+                ) || st.ticks > self.obs.tick + 5
+                {
+                    return;
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
     }
 
     /// Sends the action answering the latest observation. NaN/inf is refused
@@ -135,6 +170,21 @@ impl Env {
     /// Waits for the next observation and classifies it.
     pub fn observe(&mut self) -> Result<StepOut, RlError> {
         let o = self.ports.next_obs(self.obs.seq, self.waits.timeout)?;
+        // A NaN in the replay would poison every later update and resume:
+        // refuse the observation (the controller holds without an action).
+        let p = prop_of(&o);
+        if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+            return Err(RlError::NonFinite(format!(
+                "observation seq {}: proprio component {i} is {} (TCP x y z, gripper)",
+                o.seq, p[i]
+            )));
+        }
+        if !o.reward.is_finite() {
+            return Err(RlError::NonFinite(format!(
+                "observation seq {}: reward is {}",
+                o.seq, o.reward
+            )));
+        }
         self.obs = o;
         self.steps += 1;
         let state = collect::state_of(&o);
@@ -167,6 +217,7 @@ impl Env {
         } else {
             None
         };
+        self.last_end = end;
         Ok(StepOut {
             prop: prop_of(&o),
             reward: o.reward,

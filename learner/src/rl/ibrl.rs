@@ -58,6 +58,14 @@ pub struct IbrlConfig {
     pub actor: PolicyConfig,
     /// λ of r̂ = r + λ·log D; 0 switches the discriminator off.
     pub disc_weight: f64,
+    /// The discriminator's negatives come from the newest this many online
+    /// transitions ("the current policy's data"; not the whole replay).
+    #[serde(default = "default_disc_recent")]
+    pub disc_recent: usize,
+}
+
+fn default_disc_recent() -> usize {
+    5000
 }
 
 impl Default for IbrlConfig {
@@ -79,6 +87,7 @@ impl Default for IbrlConfig {
             critic_hidden: vec![256, 256],
             actor: PolicyConfig::default(),
             disc_weight: 0.1,
+            disc_recent: default_disc_recent(),
         }
     }
 }
@@ -168,7 +177,8 @@ impl Replay {
     }
 
     /// Uniform sample over demos ∪ online, n-step, with the discriminator
-    /// positives from the demos and negatives from the online data.
+    /// positives from the demos and negatives from the newest
+    /// `cfg.disc_recent` online transitions.
     pub fn sample(&self, sp: &Spaces, cfg: &IbrlConfig, rng: &mut impl Rng) -> Option<Batch> {
         if self.is_empty() || self.demos.is_empty() {
             return None;
@@ -223,7 +233,8 @@ impl Replay {
         let neg = if self.online.is_empty() {
             None
         } else {
-            Some(feats(&self.online, rng))
+            let recent = self.online.len().saturating_sub(cfg.disc_recent.max(1));
+            Some(feats(&self.online[recent..], rng))
         };
         Some(Batch {
             obs: tensor2(&obs, OBS_DIM),
@@ -520,6 +531,77 @@ pub struct AdamSteps {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Fake data (a hand-made replay, not robot data): one update, a
+    /// checkpoint, a fresh agent loaded from it acts the same and continues
+    /// with the same Adam step counters; a missing file is named.
+    #[test]
+    fn ibrl_checkpoint_round_trip_and_missing_file_is_named() {
+        use super::super::features::test_spaces;
+        use rand::SeedableRng;
+        let _g = crate::torch_rng_lock();
+        let cfg = IbrlConfig {
+            batch: 16,
+            critic_hidden: vec![32],
+            actor: PolicyConfig {
+                hidden: vec![32],
+                dropout: 0.0,
+            },
+            ..Default::default()
+        };
+        let bc = || {
+            Policy::new(&PolicyConfig {
+                hidden: vec![16],
+                dropout: 0.0,
+            })
+        };
+        let tr = |e: u32, s: u32, last: bool| Transition {
+            episode: e,
+            step: s,
+            prop: [-0.3 + 0.01 * f64::from(s), -0.1, 0.1, 0.0],
+            goal: [-0.3, -0.1, 0.03],
+            action: [0.5, 0.0, -0.5, -1.0],
+            reward: f32::from(u8::from(last)),
+            next_prop: [-0.29 + 0.01 * f64::from(s), -0.1, 0.1, 0.0],
+            terminal: last,
+            last,
+        };
+        let replay = Replay {
+            demos: (0..5).map(|s| tr(0, s, s == 4)).collect(),
+            online: (0..5).map(|s| tr(1, s, false)).collect(),
+        };
+        let sp = test_spaces();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut a = Agent::new(cfg.clone(), bc());
+        let b = replay.sample(&sp, &cfg, &mut rng).unwrap();
+        let st = a.update(&b, &mut rng);
+        assert!(
+            st.critic_loss.is_finite() && st.disc_loss.is_finite(),
+            "{st:?}"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let steps = a.save(dir.path()).unwrap();
+        assert_eq!(
+            steps,
+            AdamSteps {
+                actor: 1,
+                critic: 1,
+                disc: 1
+            }
+        );
+        let mut c = Agent::new(cfg.clone(), bc());
+        c.load(dir.path(), &steps).unwrap();
+        let o = sp.obs(&[-0.28, -0.1, 0.1, 0.0], &[-0.3, -0.1, 0.03]);
+        assert_eq!(a.actor.act(&o), c.actor.act(&o));
+        assert_eq!(c.opt_critic.t, 1);
+        std::fs::remove_file(dir.path().join("critic_target.safetensors")).unwrap();
+        let e = Agent::new(cfg, bc())
+            .load(dir.path(), &steps)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("critic_target.safetensors"), "{e}");
+    }
 
     #[test]
     fn ibrl_greedy_and_soft_selection_with_hand_set_q() {

@@ -169,6 +169,18 @@ impl ReplayFile {
     /// Opens (or creates) `path` and reads every record back. A torn last
     /// record is dropped (and cut off the file) with a warning.
     pub fn open(path: &Path) -> Result<(Self, Vec<Transition>, Option<TornTail>), ReplayError> {
+        Self::open_synced(path, u64::MAX)
+    }
+
+    /// As [`ReplayFile::open`], knowing that the first `synced` records were
+    /// fsynced (at the last checkpoint): the writes after them may all be
+    /// torn by a power loss, so the first bad record at or after `synced`
+    /// cuts the file there (with a warning naming the offset). A bad record
+    /// before `synced` is an error.
+    pub fn open_synced(
+        path: &Path,
+        synced: u64,
+    ) -> Result<(Self, Vec<Transition>, Option<TornTail>), ReplayError> {
         let io = |source| ReplayError::Io {
             path: path.to_path_buf(),
             source,
@@ -221,7 +233,7 @@ impl ReplayFile {
         let body = &bytes[HEADER_BYTES..];
         let full = body.len() / RECORD_BYTES;
         let mut out = Vec::with_capacity(full);
-        let mut torn = None;
+        let mut cut = None;
         for i in 0..full {
             let off = HEADER_BYTES + i * RECORD_BYTES;
             let rec: &[u8; RECORD_BYTES] = bytes[off..off + RECORD_BYTES]
@@ -229,11 +241,17 @@ impl ReplayFile {
                 .map_err(|_| corrupt(off as u64, "short record".into()))?;
             match Transition::decode(rec) {
                 Some(t) => out.push(t),
-                None if i + 1 == full && body.len() % RECORD_BYTES == 0 => {
-                    torn = Some(TornTail {
-                        offset: off as u64,
-                        bytes: RECORD_BYTES as u64,
-                    });
+                None if i as u64 >= synced || (i + 1 == full && body.len() % RECORD_BYTES == 0) => {
+                    cut = Some(off);
+                    break;
+                }
+                None if synced != u64::MAX => {
+                    return Err(corrupt(
+                        off as u64,
+                        format!(
+                            "record {i} fails its CRC, inside the {synced} records fsynced at the last checkpoint"
+                        ),
+                    ));
                 }
                 None => {
                     return Err(corrupt(
@@ -244,13 +262,11 @@ impl ReplayFile {
             }
         }
         let rest = body.len() % RECORD_BYTES;
-        if rest != 0 {
-            let off = (HEADER_BYTES + full * RECORD_BYTES) as u64;
-            torn = Some(TornTail {
-                offset: off,
-                bytes: rest as u64,
-            });
-        }
+        let cut = cut.or((rest != 0).then_some(HEADER_BYTES + full * RECORD_BYTES));
+        let torn = cut.map(|off| TornTail {
+            offset: off as u64,
+            bytes: (bytes.len() - off) as u64,
+        });
         if let Some(t) = &torn {
             tracing::warn!(
                 file = %path.display(),
@@ -476,6 +492,47 @@ mod tests {
         std::fs::write(&path, b"{\"json\": true}\n and more bytes").unwrap();
         let e = ReplayFile::open(&path).err().unwrap().to_string();
         assert!(e.contains("bad header"), "{e}");
+    }
+
+    #[test]
+    fn replay_writes_after_the_last_fsync_may_all_be_torn_but_synced_ones_may_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("replay.bin");
+        {
+            let (mut f, _, _) = ReplayFile::open(&path).unwrap();
+            for i in 0..6 {
+                f.append(&tr(0, i, 0.0, false, i == 5)).unwrap();
+            }
+        }
+        // Power loss: record 4 is garbage, record 5 only half there (a
+        // plain open refuses this: the bad record is not the last one).
+        let mut bytes = std::fs::read(&path).unwrap();
+        let r4 = HEADER_BYTES + 4 * RECORD_BYTES;
+        bytes[r4 + 3] ^= 0xFF;
+        bytes.truncate(r4 + RECORD_BYTES + RECORD_BYTES / 2);
+        std::fs::write(&path, &bytes).unwrap();
+        let e = ReplayFile::open(&path).err().unwrap().to_string();
+        assert!(e.contains("not the last one"), "{e}");
+        // 3 records were fsynced at the checkpoint: everything from record 4
+        // on is cut, and the cut is reported.
+        let (f, got, torn) = ReplayFile::open_synced(&path, 3).unwrap();
+        assert_eq!(got.len(), 4);
+        assert_eq!(f.records(), 4);
+        assert_eq!(
+            torn,
+            Some(TornTail {
+                offset: r4 as u64,
+                bytes: (RECORD_BYTES + RECORD_BYTES / 2) as u64
+            })
+        );
+        drop(f);
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), r4 as u64);
+        // A bad record among the fsynced ones is an error naming it.
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[HEADER_BYTES + RECORD_BYTES + 5] ^= 0x11;
+        std::fs::write(&path, &bytes).unwrap();
+        let e = ReplayFile::open_synced(&path, 3).err().unwrap().to_string();
+        assert!(e.contains("record 1") && e.contains("fsynced"), "{e}");
     }
 
     #[test]

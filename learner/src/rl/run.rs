@@ -124,6 +124,22 @@ pub enum RlCmd {
     Run(Box<RlRunArgs>),
     /// Plot learning curves of runs into one SVG.
     Plot(PlotArgs),
+    /// Time act and update on a synthetic replay (fake data; no controller).
+    BenchUpdate(BenchArgs),
+}
+
+/// `rl bench-update`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BenchArgs {
+    /// Critic heads E.
+    #[arg(long, default_value_t = 2)]
+    pub critic_heads: usize,
+    /// Batch size.
+    #[arg(long, default_value_t = 256)]
+    pub batch: usize,
+    /// Updates to time (after 5 untimed).
+    #[arg(long, default_value_t = 50)]
+    pub updates: usize,
 }
 
 /// `rl run`.
@@ -157,6 +173,9 @@ pub struct RlRunArgs {
     /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
     #[arg(long, default_value_t = 0.1)]
     pub disc_weight: f64,
+    /// Discriminator negatives: the newest this many online transitions.
+    #[arg(long, default_value_t = 5000)]
+    pub disc_recent: usize,
     /// Critic heads E (paper: 2; IBRL state-based: 10).
     #[arg(long, default_value_t = 2)]
     pub critic_heads: usize,
@@ -469,11 +488,35 @@ struct Session {
     last: Option<UpdateStats>,
     rng: rand_chacha::ChaCha8Rng,
     episodes_this_run: u32,
+    /// Env steps of the checkpoint `latest.json` names.
+    last_ckpt: Option<u64>,
+}
+
+/// fsyncs every file in `dir`, then `dir` itself.
+fn sync_dir(dir: &Path) -> Result<(), RlError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| RlError::io(dir, e))?;
+    for e in rd.flatten() {
+        let p = e.path();
+        if p.is_file() {
+            std::fs::File::open(&p)
+                .and_then(|f| f.sync_all())
+                .map_err(|e| RlError::io(&p, e))?;
+        }
+    }
+    std::fs::File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(|e| RlError::io(dir, e))
 }
 
 impl Session {
     fn checkpoint(&mut self) -> Result<(), RlError> {
         self.file.sync()?;
+        // Same env steps, same state: the checkpoint `latest.json` names is
+        // never removed to be rewritten (a crash in between would leave it
+        // naming nothing).
+        if self.last_ckpt == Some(self.env_steps) {
+            return Ok(());
+        }
         let name = format!("ckpt-{:08}", self.env_steps);
         let dir = self.out.join(&name);
         let tmp = self.out.join(format!("{name}.part"));
@@ -490,14 +533,18 @@ impl Session {
                 adam,
             },
         )?;
+        sync_dir(&tmp)?;
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::rename(&tmp, &dir).map_err(|e| RlError::io(&dir, e))?;
+        sync_dir(&self.out)?;
         let text = serde_json::to_string_pretty(&Latest {
             dir: name.clone(),
             env_steps: self.env_steps,
         })
         .map_err(|e| RlError::Invalid(e.to_string()))?;
         write_atomic(&latest_path(&self.out), &text)?;
+        sync_dir(&self.out)?;
+        self.last_ckpt = Some(self.env_steps);
         // Older checkpoints go once the new one is the latest.
         if let Ok(rd) = std::fs::read_dir(&self.out) {
             for e in rd.flatten() {
@@ -559,6 +606,11 @@ impl Session {
                 }
             }
             let s = self.env.observe()?;
+            // Reset or homed by someone else: the next observation belongs to
+            // another episode or to the homing motion, not to this action.
+            // Nothing is recorded; the episode's last recorded transition
+            // bootstraps like a run cut mid-episode.
+            let aborted = s.end == Some(EpisodeEnd::Aborted);
             let t = Transition {
                 episode,
                 step: steps,
@@ -570,12 +622,14 @@ impl Session {
                 terminal: s.end.is_some_and(EpisodeEnd::terminal),
                 last: s.end.is_some(),
             };
-            self.file.append(&t)?;
-            self.replay.online.push(t);
-            self.env_steps += 1;
-            steps += 1;
-            ret += s.reward;
-            prop = s.prop;
+            if !aborted {
+                self.file.append(&t)?;
+                self.replay.online.push(t);
+                self.env_steps += 1;
+                steps += 1;
+                ret += s.reward;
+                prop = s.prop;
+            }
             let mut log = None;
             if let Some(end) = s.end {
                 self.next_episode += 1;
@@ -672,6 +726,7 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
                     dropout: a.actor_dropout,
                 },
                 disc_weight: a.disc_weight,
+                disc_recent: a.disc_recent,
                 ..Default::default()
             },
             bc: bc_dir.clone(),
@@ -704,10 +759,23 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
     check_spaces(&env, &meta, &run.bc)?;
     tch::manual_seed(run.seed as i64);
     let mut agent = Agent::new(run.ibrl.clone(), bc_policy);
-    let (file, online, torn) = ReplayFile::open(&out.join("replay.bin"))?;
+    // On resume, the checkpoint says how many records were fsynced: every
+    // write after them may be torn (power loss), not only the last.
+    let ckpt = if a.resume {
+        let l: Latest = read_json(&latest)?;
+        let st: CheckpointState = read_json(&out.join(&l.dir).join("state.json"))?;
+        Some((l, st))
+    } else {
+        None
+    };
+    let replay_path = out.join("replay.bin");
+    let (file, online, torn) = match &ckpt {
+        Some((_, st)) => ReplayFile::open_synced(&replay_path, st.env_steps)?,
+        None => ReplayFile::open(&replay_path)?,
+    };
     if let Some(t) = torn {
         println!(
-            "replay {}: dropped a torn last record at byte offset {} ({} bytes)",
+            "replay {}: dropped a torn tail at byte offset {} ({} bytes)",
             out.join("replay.bin").display(),
             t.offset,
             t.bytes
@@ -716,10 +784,8 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
     let mut updates = 0;
     let mut next_episode = 0;
     let mut resumed_from = None;
-    if a.resume {
-        let l: Latest = read_json(&latest)?;
+    if let Some((l, st)) = &ckpt {
         let dir = out.join(&l.dir);
-        let st: CheckpointState = read_json(&dir.join("state.json"))?;
         agent.load(&dir, &st.adam)?;
         if (online.len() as u64) < st.env_steps {
             return Err(RlError::Checkpoint {
@@ -766,7 +832,13 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         last: None,
         rng: rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ (env_steps << 20)),
         episodes_this_run: 0,
+        last_ckpt: resumed_from,
     };
+    if !a.resume {
+        // Checkpoint 0 at once: a crash from here on (even during the BC
+        // evaluation) leaves a run that `--resume` continues.
+        s.checkpoint()?;
+    }
     s.env.policy_version = u64::from(s.next_episode) + 1;
     println!(
         "IBRL ({:?}, λ = {}, E = {}) from {} demo transitions; goal g = ({:.4}, {:.4}, {:.4}); {} of {} env steps done",
@@ -782,7 +854,7 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
     );
     // The BC baseline, once per run.
     let bc_eval_path = out.join("bc_eval.json");
-    if !a.resume && a.bc_eval_episodes > 0 {
+    if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
         let bcp = &s.agent.bc;
         let eps = bc::rollout(
             &mut s.env,
@@ -929,5 +1001,84 @@ pub fn rl_main(a: RlArgs) -> Result<(), RlError> {
             println!("wrote {}", p.out.display());
             Ok(())
         }
+        RlCmd::BenchUpdate(b) => bench_update(&b),
     }
+}
+
+/// Times `Agent::act` and `Agent::update` on a synthetic replay (fake
+/// transitions on a line towards a goal, not robot data).
+fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
+    use super::features::{FEATURE_VERSION, Spaces};
+    let sp = Spaces {
+        feature_version: FEATURE_VERSION,
+        step_max_axis: [0.01; 3],
+        gripper_min: 0.0,
+        gripper_max: 0.05,
+        box_min: [-0.45, -0.45, 0.0],
+        box_max: [0.45, 0.45, 0.5],
+    };
+    let cfg = IbrlConfig {
+        critic_heads: b.critic_heads,
+        critic_subset: 2.min(b.critic_heads),
+        batch: b.batch,
+        ..Default::default()
+    };
+    let goal = [-0.23, -0.18, 0.03];
+    let fake = |e: u32| -> Vec<Transition> {
+        (0..60)
+            .map(|s| {
+                let z = 0.15 - 0.002 * f64::from(s);
+                Transition {
+                    episode: e,
+                    step: s,
+                    prop: [-0.3, -0.13, z, 0.0],
+                    goal,
+                    action: [0.0, 0.0, -0.2, -1.0],
+                    reward: 0.0,
+                    next_prop: [-0.3, -0.13, z - 0.002, 0.0],
+                    terminal: false,
+                    last: s == 59,
+                }
+            })
+            .collect()
+    };
+    let replay = Replay {
+        demos: (0..3).flat_map(fake).collect(),
+        online: (3..30).flat_map(fake).collect(),
+    };
+    let mut agent = Agent::new(
+        cfg.clone(),
+        super::nets::Policy::new(&PolicyConfig::default()),
+    );
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut act = Vec::new();
+    let mut upd = Vec::new();
+    for i in 0..b.updates + 5 {
+        let o = sp.obs(&[-0.3, -0.13, 0.1, 0.0], &goal);
+        let t0 = Instant::now();
+        let _ = agent.act(&o, true, false, &mut rng);
+        let t1 = Instant::now();
+        let batch = replay
+            .sample(&sp, &cfg, &mut rng)
+            .ok_or_else(|| RlError::Invalid("empty replay".into()))?;
+        let _ = agent.update(&batch, &mut rng);
+        if i >= 5 {
+            act.push((t1 - t0).as_secs_f64() * 1e3);
+            upd.push(t1.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let (a, u) = (timing(&act), timing(&upd));
+    println!(
+        "E = {}, batch {}, {} threads: act {:.2} ms (p50 {:.2}, p99 {:.2}); update incl. sampling {:.1} ms (p50 {:.1}, p99 {:.1})",
+        b.critic_heads,
+        b.batch,
+        tch::get_num_threads(),
+        a.mean_ms,
+        a.p50_ms,
+        a.p99_ms,
+        u.mean_ms,
+        u.p50_ms,
+        u.p99_ms
+    );
+    Ok(())
 }
