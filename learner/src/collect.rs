@@ -1037,6 +1037,50 @@ fn reset_episode(p: &mut Ports, a: &Waits) -> Result<u64> {
     }
 }
 
+/// How the controller ended episode `episode`, read off one observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ControllerEnd {
+    /// Reset or homed by someone else (another episode id, homing, scene reset).
+    Aborted,
+    /// Fault, stop, recovering or restarting.
+    Fault,
+    /// `terminal`: DI 0.
+    Success,
+    /// `truncated`: the controller's step limit.
+    Truncated,
+}
+
+/// The one order the collector and the RL loop both check an observation
+/// in: aborted, fault, success, truncated (a fault outranks a success seen
+/// in the same tick).
+pub(crate) fn controller_end(o: &Observation, episode: u64) -> Option<ControllerEnd> {
+    let state = state_of(o);
+    if o.episode_id != episode
+        || matches!(
+            state,
+            Some(ControllerState::Homing | ControllerState::SceneReset)
+        )
+    {
+        Some(ControllerEnd::Aborted)
+    } else if matches!(
+        state,
+        Some(
+            ControllerState::Fault
+                | ControllerState::Stopped
+                | ControllerState::Recovering
+                | ControllerState::Starting
+        )
+    ) {
+        Some(ControllerEnd::Fault)
+    } else if o.terminal == 1 {
+        Some(ControllerEnd::Success)
+    } else if o.truncated == 1 {
+        Some(ControllerEnd::Truncated)
+    } else {
+        None
+    }
+}
+
 /// Resets the episode and returns its id and first observation (clearing a
 /// fault first where the controller allows the learner to).
 pub(crate) fn start_episode(p: &mut Ports, a: &Waits) -> Result<(u64, Observation)> {
@@ -1153,30 +1197,13 @@ fn run_demo(
     };
     loop {
         let state = state_of(&obs);
-        let ended = if obs.episode_id != episode
-            || matches!(
-                state,
-                Some(ControllerState::Homing | ControllerState::SceneReset)
-            ) {
-            Some(Outcome::Aborted)
-        } else if matches!(
-            state,
-            Some(
-                ControllerState::Fault
-                    | ControllerState::Stopped
-                    | ControllerState::Recovering
-                    | ControllerState::Starting
-            )
-        ) {
-            Some(Outcome::Fault)
-        } else if obs.terminal == 1 {
-            Some(Outcome::Success)
-        } else if obs.truncated == 1 {
-            Some(Outcome::Truncated)
-        } else if k >= waypoints.len() && settle >= a.settle_ticks {
-            Some(Outcome::Completed)
-        } else {
-            None
+        let ended = match controller_end(&obs, episode) {
+            Some(ControllerEnd::Aborted) => Some(Outcome::Aborted),
+            Some(ControllerEnd::Fault) => Some(Outcome::Fault),
+            Some(ControllerEnd::Success) => Some(Outcome::Success),
+            Some(ControllerEnd::Truncated) => Some(Outcome::Truncated),
+            None if k >= waypoints.len() && settle >= a.settle_ticks => Some(Outcome::Completed),
+            None => None,
         };
         if let Some(o) = ended {
             pending.push((obs, None));

@@ -126,8 +126,9 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
 
     // IBRL, killed with SIGKILL once a checkpoint exists and transitions
     // after it are on disk.
-    let rl = dir.join("rl");
-    let rl_args = |extra: &[&str]| {
+    // `rl run` into `out`; a new run (no `--resume` in `extra`) gets the
+    // demos and the BC policy, and its output is not captured.
+    let rl_run = |out: &Path, extra: &[&str]| {
         let mut c = learner(&[
             "rl",
             "run",
@@ -135,8 +136,6 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
             &ns,
             "--max-steps",
             "15",
-            "--ckpt-every",
-            "20",
             "--warmup-episodes",
             "1",
             "--batch",
@@ -144,12 +143,20 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
             "--timeout",
             "30",
         ]);
-        c.arg("--out").arg(&rl).args(extra);
+        c.arg("--out").arg(out).args(extra);
+        if !extra.contains(&"--resume") {
+            c.arg("--demos").arg(&demos).arg("--bc").arg(&bc);
+            c.stdout(Stdio::null()).stderr(Stdio::null());
+        }
         c
     };
+    let rl = dir.join("rl");
+    let rl_args = |extra: &[&str]| {
+        let mut e = vec!["--ckpt-every", "20"];
+        e.extend_from_slice(extra);
+        rl_run(&rl, &e)
+    };
     let mut c = rl_args(&["--env-steps", "1000"]);
-    c.arg("--demos").arg(&demos).arg("--bc").arg(&bc);
-    c.stdout(Stdio::null()).stderr(Stdio::null());
     let mut g = ChildGuard::spawn("rl run", &mut c).expect("spawn rl run");
     let replay = rl.join("replay.bin");
     let until = Instant::now() + Duration::from_secs(240);
@@ -256,30 +263,18 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
     // (checkpoint 0 is written at the start) and keeps what it recorded.
     let rl0 = dir.join("rl0");
     let rl0_args = |extra: &[&str]| {
-        let mut c = learner(&[
-            "rl",
-            "run",
-            "--namespace",
-            &ns,
-            "--max-steps",
-            "15",
+        let mut e = vec![
             "--ckpt-every",
             "500",
-            "--warmup-episodes",
-            "1",
             "--bc-eval-episodes",
             "0",
             "--eval-episodes",
             "0",
-            "--timeout",
-            "30",
-        ]);
-        c.arg("--out").arg(&rl0).args(extra);
-        c
+        ];
+        e.extend_from_slice(extra);
+        rl_run(&rl0, &e)
     };
     let mut c = rl0_args(&["--env-steps", "1000"]);
-    c.arg("--demos").arg(&demos).arg("--bc").arg(&bc);
-    c.stdout(Stdio::null()).stderr(Stdio::null());
     let mut g = ChildGuard::spawn("rl run (rl0)", &mut c).expect("spawn rl run");
     let replay0 = rl0.join("replay.bin");
     let until = Instant::now() + Duration::from_secs(120);

@@ -11,7 +11,7 @@
 //! reset by someone else (aborted).
 use super::RlError;
 use super::features::{ACT_DIM, Prop, Spaces};
-use crate::collect::{self, CollectError, Ports, Waits};
+use crate::collect::{self, CollectError, ControllerEnd, Ports, Waits};
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation};
 use serde::{Deserialize, Serialize};
 
@@ -191,31 +191,18 @@ impl Env {
         if state == Some(ControllerState::Hold) {
             self.holds += 1;
         }
-        let end = if o.episode_id != self.episode
-            || matches!(
-                state,
-                Some(ControllerState::Homing | ControllerState::SceneReset)
-            ) {
-            Some(EpisodeEnd::Aborted)
-        } else if matches!(
-            state,
-            Some(
-                ControllerState::Fault
-                    | ControllerState::Stopped
-                    | ControllerState::Recovering
-                    | ControllerState::Starting
-            )
-        ) {
-            tracing::warn!(faults = ?self.ports.poll_status().map(|s| s.faults()), "controller fault: episode ends");
-            Some(EpisodeEnd::Fault)
-        } else if o.terminal == 1 {
-            Some(EpisodeEnd::Success)
-        } else if o.truncated == 1 {
-            Some(EpisodeEnd::Truncated)
-        } else if self.max_steps > 0 && self.steps >= self.max_steps {
-            Some(EpisodeEnd::StepLimit)
-        } else {
-            None
+        let end = match collect::controller_end(&o, self.episode) {
+            Some(ControllerEnd::Aborted) => Some(EpisodeEnd::Aborted),
+            Some(ControllerEnd::Fault) => {
+                tracing::warn!(faults = ?self.ports.poll_status().map(|s| s.faults()), "controller fault: episode ends");
+                Some(EpisodeEnd::Fault)
+            }
+            Some(ControllerEnd::Success) => Some(EpisodeEnd::Success),
+            Some(ControllerEnd::Truncated) => Some(EpisodeEnd::Truncated),
+            None if self.max_steps > 0 && self.steps >= self.max_steps => {
+                Some(EpisodeEnd::StepLimit)
+            }
+            None => None,
         };
         self.last_end = end;
         Ok(StepOut {
