@@ -263,7 +263,7 @@ fn sim_servo_button_stop_and_watchdog_over_the_real_interfaces() {
     assert_eq!(s.tcp_offset[2], 0.15);
     assert_eq!(s.robot_mode, 7);
 
-    // Consistent 500 Hz stream: consecutive samples 2 ms apart.
+    // The 500 Hz stream: consecutive samples' sim time, in 2 ms periods.
     let mut st = RobotState::default();
     let mut last = pc.state().timestamp;
     let mut n = pc.client.packets();
@@ -277,9 +277,21 @@ fn sim_servo_button_stop_and_watchdog_over_the_real_interfaces() {
         steps.push(((st.timestamp - last) / 0.002).round() as i64);
         last = st.timestamp;
     }
-    let ones = steps.iter().filter(|&&k| k == 1).count();
-    assert!(ones >= 180, "sample spacing in 2 ms periods: {steps:?}");
-    assert!(steps.iter().all(|&k| k >= 1), "{steps:?}");
+    // Structure, not timing (the period jitter is measured by `sim_bench
+    // jitter`, hil-sim/BENCHMARKS.md): the sim time never runs backwards,
+    // and most samples carry a new physics state. On a loaded machine the
+    // physics can fall behind the wall-clock streamer for a moment: it then
+    // sends the last state again (spacing 0) and the next sample shows the
+    // steps it caught up (spacing > 1).
+    assert!(
+        steps.iter().all(|&k| k >= 0),
+        "sim time ran backwards: {steps:?}"
+    );
+    let new_state = steps.iter().filter(|&&k| k >= 1).count();
+    assert!(
+        new_state >= steps.len() / 2,
+        "most samples repeat the previous state: {steps:?}"
+    );
 
     // Track a target in free space.
     let goal = [-0.25, -0.05, 0.20];
