@@ -74,6 +74,9 @@ pub enum CollectError {
     /// The controller refused a command or is in a state collection cannot use.
     #[error("controller: {0}")]
     Controller(String),
+    /// The controller refused the episode reset (its state, as it said).
+    #[error("controller: refused the episode reset in state {0}")]
+    ResetRefused(String),
     /// Bad input (trajectory file, limits, arguments).
     #[error("{0}")]
     Invalid(String),
@@ -993,8 +996,8 @@ fn reset_episode(p: &mut Ports, a: &Waits) -> Result<u64> {
         p.check_signal()?;
         if let Some(s) = p.poll_status() {
             if s.commands_refused > refused && s.episode_id == before {
-                return Err(CollectError::Controller(format!(
-                    "refused the episode reset in state {:?}",
+                return Err(CollectError::ResetRefused(format!(
+                    "{:?}",
                     ControllerState::from_u8(s.state as u8)
                 )));
             }

@@ -121,8 +121,8 @@ impl Env {
             // The status can lag the observation that showed the fault: the
             // reset then meets a fault it did not clear. Once more, now that
             // the status shows it (start_episode clears it if allowed).
-            Err(CollectError::Controller(m)) if m.contains("refused the episode reset") => {
-                tracing::warn!("{m}; retrying after the controller's status catches up");
+            Err(e @ CollectError::ResetRefused(_)) => {
+                tracing::warn!("{e}; retrying after the controller's status catches up");
                 self.await_fault_status();
                 collect::start_episode(&mut self.ports, &self.waits)?
             }
@@ -206,7 +206,7 @@ impl Env {
         };
         self.last_end = end;
         Ok(StepOut {
-            prop: prop_of(&o),
+            prop: p,
             reward: o.reward,
             end,
         })
