@@ -1,22 +1,35 @@
 #!/usr/bin/env bash
 # The main job: the Sketch-to-Skill pipeline on the simulator, with the real
 # processes (s2s-hil-sim --lockstep, s2s-controller, s2s-learner) talking RTDE
-# over loopback TCP and iceoryx2 shared memory. Run through `./dev demo`,
-# which installs and builds first. Runs what exists today and says what does not.
+# over loopback TCP and iceoryx2 shared memory. Run through `./dev demo
+# [--task TASK]`, which installs and builds first.
+#
+#   --task TASK        button-press (default), toast-press or pick-place
+#                      (or S2S_DEMO_TASK)
 #
 # Knobs (environment):
 #   S2S_RUN_DIR        run folder (default runs/demo; wiped at the start)
-#   S2S_DEMO_SEED      scene seed of the button (default 7)
-#   S2S_DEMO_SAMPLES   random trajectories in the generator's dataset (default 800)
-#   S2S_DEMO_EPOCHS    generator training epochs (default 8)
+#   S2S_DEMO_SEED      scene seed of the task objects and of the person's
+#                      hand (default 7)
+#   S2S_DEMO_MODEL     generator model folder (default: the shipped one,
+#                      learner/models/sim-reach-v1, trained for the
+#                      simulator's cameras)
+#   S2S_DEMO_TRAIN     1: train a generator from scratch instead (short;
+#                      S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)
+#   S2S_DEMO_SAMPLES   task-shaped trajectories in that dataset (default 800)
+#   S2S_DEMO_EPOCHS    its training epochs (default 8)
 #   S2S_DEMO_M         trajectories generated for the sketch = demos (default 3)
+#   S2S_DEMO_ANCHOR    end-point anchoring of the generated paths: ends
+#                      (default) or off (the paper's generator alone)
+#   S2S_DEMO_HAND      1 (default): the scripted sketch is drawn like a person
+#                      (hand-drawn-like family, the demo's seed); 0: the exact
+#                      projection
 #   S2S_DEMO_THREADS   libtorch threads (default 2)
-#   S2S_DEMO_MODEL     an already trained model folder: skip the training
 #   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000)
-#   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 3)
+#   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 10)
 #   S2S_DEMO_RL_STEPS  IBRL env-step budget (default 1200; 0 skips IBRL)
 #   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60)
-#   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training (default 2)
+#   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training (default 5)
 #   S2S_DEMO_RL_ABLATION  1: also run IBRL without the discriminator (λ = 0), same budget
 #   S2S_DEMO_DEMOS_FROM   generator (default) | sketch: record the demo along the
 #                      scripted 3D sketch path instead (a benchmark of BC/IBRL
@@ -25,6 +38,18 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 bin=$root/target/debug
+task=${S2S_DEMO_TASK:-button-press}
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --task) task=${2:?--task needs a value}; shift 2 ;;
+    --task=*) task=${1#--task=}; shift ;;
+    *) echo "demo: unknown argument $1 (use --task button-press|toast-press|pick-place)" >&2; exit 2 ;;
+  esac
+done
+case "$task" in
+  button-press | toast-press | pick-place) ;;
+  *) echo "demo: unknown task '$task' (button-press, toast-press or pick-place)" >&2; exit 2 ;;
+esac
 out=${S2S_RUN_DIR:-runs/demo}
 seed=${S2S_DEMO_SEED:-7}
 samples=${S2S_DEMO_SAMPLES:-800}
@@ -32,13 +57,27 @@ epochs=${S2S_DEMO_EPOCHS:-8}
 m=${S2S_DEMO_M:-3}
 threads=${S2S_DEMO_THREADS:-2}
 bc_steps=${S2S_DEMO_BC_STEPS:-2000}
-bc_episodes=${S2S_DEMO_BC_EPISODES:-3}
+bc_episodes=${S2S_DEMO_BC_EPISODES:-10}
 rl_steps=${S2S_DEMO_RL_STEPS:-1200}
 max_steps=${S2S_DEMO_MAX_STEPS:-60}
-rl_eval=${S2S_DEMO_RL_EVAL:-2}
+rl_eval=${S2S_DEMO_RL_EVAL:-5}
 rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
-task=button-press
-press_z=0.025 # TCP height that presses the cap (cap top 0.03 m, TCP 1 cm above the finger tips)
+anchor=${S2S_DEMO_ANCHOR:-ends}
+hand=${S2S_DEMO_HAND:-1}
+shipped_model=$root/learner/models/sim-reach-v1
+# The box the generator's task-shaped training paths live in (the model's
+# normalisation; its floor 3 cm below the press height) and the home TCP they
+# start near: S2S_DEMO_TRAIN and the shipped model use the same.
+gen_box_min=-0.42,-0.26,0.0
+gen_box_max=-0.18,0.10,0.28
+gen_home=-0.30,-0.10,0.25
+# Where the person's sketch ends, per task (TCP heights; the TCP is 1 cm above
+# the finger tips):
+press_z=0.030  # button: cap top 0.03 m, end stop 8 mm down; success past 6 mm
+lever_z=0.075  # toaster lever: top 0.108 m, 40 mm travel; success past 30 mm
+grasp_z=0.150  # pick-place: bread top 0.161 m (in the toaster's slot)
+place_z=0.105  # pick-place: bread resting on the plate, top at 0.111 m
+gripper_open=0.05
 
 t_start=$(date +%s)
 say() { printf '\033[1m[demo %4ss]\033[0m %s\n' "$(($(date +%s) - t_start))" "$*"; }
@@ -93,6 +132,7 @@ ctl_status() { ctl status 2>/dev/null || true; }
 say "run folder: $out"
 
 # ---- 1. simulator -------------------------------------------------------
+say "task: $task"
 say "1/9 simulator: s2s-hil-sim --lockstep --task $task --seed $seed"
 "$bin/s2s-hil-sim" --lockstep --task "$task" --seed "$seed" \
   --rtde-port 0 --script-port 0 --dashboard-port 0 --gripper-port 0 \
@@ -138,36 +178,60 @@ say "    controller healthy, arm at home"
 # ---- 3. "the person draws" ---------------------------------------------
 scene=$(dash "sim reset $seed") || die "dashboard: sim reset"
 status=$(dash "sim status") || die "dashboard: sim status"
-button=$(sed -E 's/.*object at \(([-0-9.]+), ([-0-9.]+)\).*/\1,\2/' <<<"$scene")
+obj=$(sed -E 's/.*object at \(([-0-9.]+), ([-0-9.]+)\).*/\1,\2/' <<<"$scene")
 home=$(sed -E 's/.*tcp=\[([-0-9.]+),([-0-9.]+),([-0-9.]+)\].*/\1,\2,\3/' <<<"$status")
-[[ $button =~ ^[-0-9.]+,[-0-9.]+$ ]] || die "no button position in: $scene"
+[[ $obj =~ ^[-0-9.]+,[-0-9.]+$ ]] || die "no object position in: $scene"
 [[ $home =~ ^[-0-9.]+,[-0-9.]+,[-0-9.]+$ ]] || die "no TCP in: $status"
-say "3/9 sketch: nobody draws in a demo; scripted path from the home TCP ($home) down onto the button ($button, seed $seed)"
+ox=${obj%,*}; oy=${obj#*,}
+via=()
+case "$task" in
+  button-press) end="$ox,$oy,$press_z"; what="down onto the button ($obj)" ;;
+  toast-press)
+    # the lever sits 8.5 cm along +x from the toaster's centre
+    end="$(awk -v x="$ox" 'BEGIN { printf "%.4f", x + 0.085 }'),$oy,$lever_z"
+    what="down onto the toaster's lever (toaster at $obj), pushing it down" ;;
+  pick-place)
+    plate=$(sed -E 's/.*plate at \(([-0-9.]+), ([-0-9.]+)\).*/\1,\2/' <<<"$scene")
+    [[ $plate =~ ^[-0-9.]+,[-0-9.]+$ ]] || die "no plate position in: $scene"
+    via=(--via="$ox,$oy,$grasp_z")
+    end="$plate,$place_z"
+    what="down to the bread in the toaster ($obj), up, over and down onto the plate ($plate)" ;;
+esac
+hand_args=()
+if [ "$hand" = 1 ]; then
+  hand_args=(--hand-drawn-seed "$seed")
+  drawn="drawn like a person (hand-drawn-like family, seed $seed)"
+else
+  drawn="the exact projection (S2S_DEMO_HAND=0)"
+fi
+say "3/9 sketch: nobody draws in a demo; a scripted path from the home TCP ($home) $what, $drawn"
 "$bin/s2s-learner" collect sketch --calibration "$out/sim/calibration.json" \
-  --start="$home" --end="$button,$press_z" --out "$out/sketch.json" --path-out "$out/sketch-path.json" \
+  --start="$home" "${via[@]}" --end="$end" "${hand_args[@]}" --out "$out/sketch.json" --path-out "$out/sketch-path.json" \
   --snapshots "$out/sim" --overlay-dir "$out" | sed 's/^/    /'
 
-# ---- 4. generator: dataset, training, generation ------------------------
-if [ -n "${S2S_DEMO_MODEL:-}" ]; then
-  model=$S2S_DEMO_MODEL
-  say "4/9 generator: using the trained model $model (S2S_DEMO_MODEL)"
-else
-  say "4/9 generator: dataset of $samples random trajectories on the sim's calibration, $epochs epochs (S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)"
-  # A box around the arm's home and the button's region, down to the press height.
-  ds_args=(--out "$out/dataset" --calibration "$out/sim/calibration.json" --n "$samples" --seed "$seed")
-  "$bin/s2s-learner" build-dataset "${ds_args[@]}" --box-min=-0.42,-0.26,0.02 --box-max=-0.16,0.06,0.22 \
-    >"$out/dataset.log" 2>&1 || die "build-dataset: $(tail -3 "$out/dataset.log")"
+# ---- 4. generator: the shipped model (or a short training), generation --
+if [ "${S2S_DEMO_TRAIN:-0}" = 1 ]; then
+  say "4/9 generator: S2S_DEMO_TRAIN=1: a dataset of $samples task-shaped trajectories on the sim's calibration, $epochs epochs (S2S_DEMO_SAMPLES, S2S_DEMO_EPOCHS)"
+  ds_args=(--out "$out/dataset" --calibration "$out/sim/calibration.json" --n "$samples" --seed "$seed"
+    --family mixed --home="$gen_home" --box-min="$gen_box_min" --box-max="$gen_box_max")
+  "$bin/s2s-learner" build-dataset "${ds_args[@]}" >"$out/dataset.log" 2>&1 || die "build-dataset: $(tail -3 "$out/dataset.log")"
   sed 's/^/    /' "$out/dataset.log"
   # Near the recipe of learner/BENCHMARKS.md, short: narrow conv widths,
   # batch 32, the decoder on 1/4 of each batch and 8 image-only augmentation
   # images per step (the bench uses 1/8 and 4).
   "$bin/s2s-learner" --threads "$threads" train --out "$out/train" --dataset "$out/dataset" \
     --epochs "$epochs" --batch 32 --widths 16,32,64,128 --recon-frac 0.25 --image-aug-frac 0.25 \
-    --quiet | sed 's/^/    /'
+    --normalize-sketches --quiet | sed 's/^/    /'
   model=$out/train/model
+else
+  model=${S2S_DEMO_MODEL:-$shipped_model}
+  [ -f "$model/model.json" ] || die "no generator model in $model (model.json missing)"
+  say "4/9 generator: the trained model $model (S2S_DEMO_TRAIN=1 trains one instead)"
 fi
 "$bin/s2s-learner" --threads "$threads" generate --model "$model" --calibration "$out/sim/calibration.json" \
-  --sketch "$out/sketch.json" --m "$m" --include-mean --seed "$seed" --out "$out/generated.json" | sed 's/^/    /'
+  --sketch "$out/sketch.json" --m "$m" --include-mean --seed "$seed" --anchor "$anchor" \
+  --out "$out/generated.json" 2>"$out/generate.log" | sed 's/^/    /' \
+  || die "generate: $(tail -3 "$out/generate.log")"
 
 # ---- 5. demo collection -------------------------------------------------
 demo_trajs=$out/generated.json
@@ -179,8 +243,10 @@ if [ "${S2S_DEMO_DEMOS_FROM:-generator}" = sketch ]; then
 else
   say "5/9 demo collection: s2s-learner collect run ($m generated trajectories, open loop, through the controller)"
 fi
+grip_args=(--gripper 0)
+[ "$task" = pick-place ] && grip_args=(--gripper "$gripper_open" --gripper-rule pick-place)
 "$bin/s2s-learner" collect run --namespace "$ns" --trajectories "$demo_trajs" \
-  --out "$out/demos" --gripper 0 2>"$out/collect.log" | sed 's/^/    /' \
+  --out "$out/demos" "${grip_args[@]}" 2>"$out/collect.log" | sed 's/^/    /' \
   || die "collection failed: $(tail -3 "$out/collect.log")"
 
 # ---- 6. summary + plot --------------------------------------------------
@@ -219,6 +285,13 @@ if [ "$rl_steps" -gt 0 ]; then
 else
   say "8/9 IBRL skipped (S2S_DEMO_RL_STEPS=0)"
 fi
+
+# ---- the run's report: demos, BC and IBRL in one file ---------------------
+sum_args=()
+[ -f "$out/bc/eval.json" ] && sum_args+=(--bc-eval "$out/bc/eval.json")
+[ -f "$out/rl/episodes.jsonl" ] && sum_args+=(--rl-dir "$out/rl")
+"$bin/s2s-learner" collect report --dir "$out/demos" --reference "$out/sketch-path.json" \
+  --out "$out/report.json" "${sum_args[@]}" | sed -n '/mean final/,$p' | sed 's/^/    /'
 
 # ---- 9. shut down -------------------------------------------------------
 say "9/9 shutting down controller and simulator"

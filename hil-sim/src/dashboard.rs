@@ -14,6 +14,7 @@
 //! `stall_rtde <ms>`, `drop_connections`, `latency <ms>`, `snapshot`,
 //! `status`, `success`, `quit`, `help`.
 
+use crate::model::Task;
 use crate::runtime::{Ctx, Envelope, Request, Shared, ask};
 use crate::sim::{Sim, StopCause};
 use crate::state::runtime_state;
@@ -174,7 +175,14 @@ fn execute_sim(sim: &mut Sim, ctx: &mut Ctx<'_>, args: &[&str]) -> String {
             if let Some(s) = ctx.snapshotter.as_ref() {
                 s.request(sim, ctx.out_dir);
             }
-            format!("Scene reset: seed {seed}, object at ({x:.4}, {y:.4})")
+            if sim.scene().task() == Task::PickPlace {
+                let [px, py] = sim.scene().plate_xy;
+                format!(
+                    "Scene reset: seed {seed}, object at ({x:.4}, {y:.4}), plate at ({px:.4}, {py:.4})"
+                )
+            } else {
+                format!("Scene reset: seed {seed}, object at ({x:.4}, {y:.4})")
+            }
         }
         Some("reset_robot") => {
             sim.reset_robot();

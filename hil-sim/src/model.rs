@@ -31,8 +31,12 @@ pub const GRIPPER_STROKE: f64 = 0.05;
 pub const DEFAULT_TCP_LENGTH: f64 = 0.15;
 /// Square image size of the cameras (px).
 pub const IMAGE_SIZE: usize = 480;
-/// Vertical field of view of the fixed cameras (degrees).
-pub const FIXED_FOVY_DEG: f64 = 55.0;
+/// Vertical field of view of the fixed cameras (degrees). 30° frames the
+/// task region (x −0.42…−0.18, y −0.26…0.10, z 0…0.28 m, home included) so
+/// that a 64-px sketch pixel spans ≈ 7.6 mm at its centre (55° gave
+/// 14–16 mm; learner/BENCHMARKS.md §10 measures what that costs the
+/// generator).
+pub const FIXED_FOVY_DEG: f64 = 30.0;
 /// Vertical field of view of the wrist camera (degrees).
 pub const WRIST_FOVY_DEG: f64 = 75.0;
 
@@ -78,17 +82,21 @@ pub struct FixedCamera {
     pub target: [f64; 3],
 }
 
-/// The two sketch views, roughly orthogonal, looking at the task area.
+/// Point the two sketch views look at: the centre of the task region.
+pub const VIEW_TARGET: [f64; 3] = [-0.30, -0.08, 0.14];
+
+/// The two sketch views, roughly orthogonal, looking at the task region from
+/// ≈ 0.9 m (from −y and from −x, ≈ 35° above the table).
 pub const FIXED_CAMERAS: [FixedCamera; 2] = [
     FixedCamera {
         name: "view0",
-        pos: [-0.30, -0.85, 0.55],
-        target: [-0.30, -0.10, 0.03],
+        pos: [-0.30, -0.83, 0.66],
+        target: VIEW_TARGET,
     },
     FixedCamera {
         name: "view1",
-        pos: [-1.05, -0.05, 0.55],
-        target: [-0.30, -0.10, 0.03],
+        pos: [-1.05, -0.03, 0.66],
+        target: VIEW_TARGET,
     },
 ];
 

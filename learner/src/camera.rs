@@ -199,6 +199,33 @@ impl Calibration {
         Ok(())
     }
 
+    /// A fingerprint of the two sketch views' geometry (image size,
+    /// intrinsics, distortion, pose; names left out), FNV-1a 64 over the
+    /// values printed to 6 decimals, as `fnv1a64:<16 hex digits>`: equal for
+    /// the same cameras whichever program wrote the file.
+    pub fn fingerprint(&self) -> String {
+        let mut text = String::new();
+        for c in self.sketch_views() {
+            text.push_str(&format!("{}x{};", c.width, c.height));
+            for v in [c.fx, c.fy, c.cx, c.cy].iter().chain(c.dist.iter()) {
+                text.push_str(&format!("{v:.6};"));
+            }
+            for row in &c.t_base_from_cam {
+                for v in row {
+                    // -0.000000 and 0.000000 are the same number
+                    let v = if v.abs() < 5e-7 { 0.0 } else { *v };
+                    text.push_str(&format!("{v:.6};"));
+                }
+            }
+        }
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in text.bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("fnv1a64:{h:016x}")
+    }
+
     /// The two sketch views (cameras 0 and 1).
     pub fn sketch_views(&self) -> [&Camera; 2] {
         [&self.cameras[0], &self.cameras[1]]

@@ -143,9 +143,19 @@ pub struct RunArgs {
     /// Output folder: `demo-NNN.jsonl` per trajectory, `collect.json`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Gripper opening held during the demo, m (button/toast press: 0, closed).
+    /// Gripper opening held during the demo, m (button/toast press: 0, closed);
+    /// with `--gripper-rule pick-place`, the opening while the gripper is open.
     #[arg(long, default_value_t = 0.0)]
     pub gripper: f64,
+    /// When the gripper moves during a demo (FORMATS.md, "gripper rule"):
+    /// `hold` keeps `--gripper`; `pick-place` opens it, closes it at the
+    /// path's first low point (held there `--grip-ticks` ticks while the
+    /// fingers close) and opens it again at the end.
+    #[arg(long, value_enum, default_value = "hold")]
+    pub gripper_rule: GripperRule,
+    /// Ticks the pick-place rule waits at the grasp point.
+    #[arg(long, default_value_t = 8)]
+    pub grip_ticks: usize,
     /// Waypoint spacing, m per tick (default and maximum: 0.9 × the
     /// controller's step_max).
     #[arg(long)]
@@ -164,6 +174,58 @@ pub struct RunArgs {
     pub limit: Option<usize>,
 }
 
+/// How the gripper moves during a demo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum GripperRule {
+    /// The opening `--gripper` throughout.
+    Hold,
+    /// Open; closed from the path's first low point; open at the end.
+    PickPlace,
+}
+
+/// The first low point of a path: the index of the lowest point before the
+/// path first rises 1 cm above its lowest height so far (where a grasp
+/// closes). `None` when it never rises again.
+pub fn first_low_point(path: &[[f64; 3]]) -> Option<usize> {
+    let mut low = 0usize;
+    for (i, p) in path.iter().enumerate() {
+        if p[2] < path[low][2] {
+            low = i;
+        } else if p[2] > path[low][2] + 0.01 && low > 0 {
+            return Some(low);
+        }
+    }
+    None
+}
+
+/// The per-tick plan of a demo: (target, gripper opening) for each tick
+/// before the settle ticks, and the opening while settling.
+pub fn gripper_plan(
+    waypoints: &[[f64; 3]],
+    rule: GripperRule,
+    open: f64,
+    closed: f64,
+    grip_ticks: usize,
+) -> Result<(Vec<([f64; 3], f64)>, f64)> {
+    match rule {
+        GripperRule::Hold => Ok((waypoints.iter().map(|w| (*w, open)).collect(), open)),
+        GripperRule::PickPlace => {
+            let g = first_low_point(waypoints).ok_or_else(|| {
+                CollectError::Invalid(
+                    "gripper rule pick-place: the path has no low point it rises from (no grasp)"
+                        .into(),
+                )
+            })?;
+            let mut plan: Vec<([f64; 3], f64)> =
+                waypoints[..=g].iter().map(|w| (*w, open)).collect();
+            plan.extend(std::iter::repeat_n((waypoints[g], closed), grip_ticks));
+            plan.extend(waypoints[g + 1..].iter().map(|w| (*w, closed)));
+            Ok((plan, open))
+        }
+    }
+}
+
 /// `collect sketch`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SketchArgs {
@@ -179,6 +241,16 @@ pub struct SketchArgs {
     /// Height above the press point the path comes down from, m.
     #[arg(long, default_value_t = 0.08)]
     pub approach: f64,
+    /// Points the path visits on the way, `x,y,z` m, each reached from above
+    /// and left upwards (e.g. a grasp before the place); repeatable.
+    #[arg(long = "via", allow_hyphen_values = true)]
+    pub via: Vec<String>,
+    /// Draw like a person: pass each view's projected stroke through the
+    /// hand-drawn-like family (uneven speed, tremor, a small rotation and
+    /// shift; `augment::hand_drawn`) with this seed. Without it the sketch
+    /// is the exact projection.
+    #[arg(long)]
+    pub hand_drawn_seed: Option<u64>,
     /// Output sketch JSON (user-sketch format).
     #[arg(long)]
     pub out: PathBuf,
@@ -208,6 +280,12 @@ pub struct ReportArgs {
     /// Write the summary JSON here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// A `bc eval --out` file to summarise in the report.
+    #[arg(long)]
+    pub bc_eval: Option<PathBuf>,
+    /// An `rl run --out` folder (episodes.jsonl, eval.json) to summarise.
+    #[arg(long)]
+    pub rl_dir: Option<PathBuf>,
 }
 
 /// Runs a `collect` subcommand.
@@ -435,8 +513,11 @@ pub struct DemoHeader {
     pub waypoints: Vec<[f64; 3]>,
     /// Measured TCP position at the first observation of the episode.
     pub start_tcp: [f64; 3],
-    /// Gripper opening held, m.
+    /// Gripper opening held, m (the open opening under a gripper rule).
     pub gripper: f64,
+    /// The gripper rule (absent: `hold`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper_rule: Option<GripperRule>,
     /// Waypoint spacing, m per tick.
     pub step: f64,
     /// Controller episode id.
@@ -1156,6 +1237,13 @@ fn run_demo(
     let gripper = a.gripper.clamp(status.gripper_min, status.gripper_max);
     let start = [first.tcp_pose[0], first.tcp_pose[1], first.tcp_pose[2]];
     let waypoints = plan_waypoints(start, traj, step);
+    let (plan, settle_gripper) = gripper_plan(
+        &waypoints,
+        a.gripper_rule,
+        gripper,
+        status.gripper_min,
+        a.grip_ticks,
+    )?;
     w.push(&DemoLine::Header(DemoHeader {
         version: DEMO_FORMAT_VERSION,
         demo,
@@ -1165,6 +1253,7 @@ fn run_demo(
         waypoints: waypoints.clone(),
         start_tcp: start,
         gripper,
+        gripper_rule: (a.gripper_rule != GripperRule::Hold).then_some(a.gripper_rule),
         step,
         episode_id: episode,
         controller: ControllerInfo::of(status),
@@ -1205,7 +1294,7 @@ fn run_demo(
             Some(ControllerEnd::Fault) => Some(Outcome::Fault),
             Some(ControllerEnd::Success) => Some(Outcome::Success),
             Some(ControllerEnd::Truncated) => Some(Outcome::Truncated),
-            None if k >= waypoints.len() && settle >= a.settle_ticks => Some(Outcome::Completed),
+            None if k >= plan.len() && settle >= a.settle_ticks => Some(Outcome::Completed),
             None => None,
         };
         if let Some(o) = ended {
@@ -1213,12 +1302,12 @@ fn run_demo(
             outcome = o;
             break;
         }
-        let wp = if k < waypoints.len() {
+        let (wp, gripper) = if k < plan.len() {
             k += 1;
-            waypoints[k - 1]
+            plan[k - 1]
         } else {
             settle += 1;
-            *waypoints.last().unwrap_or(&start)
+            (*waypoints.last().unwrap_or(&start), settle_gripper)
         };
         let tcp = [obs.tcp_pose[0], obs.tcp_pose[1], obs.tcp_pose[2]];
         // Servoing: the controller integrates its own target; otherwise it
@@ -1399,15 +1488,59 @@ fn vec3(v: &str, what: &str) -> Result<[f64; 3]> {
     }
 }
 
+/// The scripted path through waypoints: from `start` down onto each of
+/// `vias` in turn (reached from `approach` m above it and left upwards) and
+/// then onto `end` (arrives vertically): a clamped cubic B-spline whose
+/// control points are the start, a point above each target and each via
+/// twice (so the spline passes within millimetres of it), resampled to `n`
+/// points evenly in arc length. Without vias, [`scripted_path`].
+pub fn scripted_path_via(
+    start: [f64; 3],
+    vias: &[[f64; 3]],
+    end: [f64; 3],
+    approach: f64,
+    n: usize,
+) -> Vec<[f64; 3]> {
+    if vias.is_empty() {
+        return scripted_path(start, end, approach, n);
+    }
+    let up = |p: [f64; 3]| [p[0], p[1], p[2] + approach];
+    let mut cps = vec![start];
+    for v in vias {
+        cps.extend([up(*v), *v, *v, up(*v)]);
+    }
+    cps.extend([up(end), end]);
+    let dense = crate::bspline::evaluate(&cps, 800, 3);
+    crate::bspline::resample_uniform(&dense, n)
+}
+
+/// Full-image pixel of a sketch-raster pixel (inverse of
+/// [`crate::camera::image_to_sketch`]).
+fn sketch_to_image(q: [f32; 2], width: u32, height: u32) -> [f64; 2] {
+    let s = raster::SKETCH_SIZE as f64;
+    [
+        (q[0] as f64 + 0.5) * width as f64 / s - 0.5,
+        (q[1] as f64 + 0.5) * height as f64 / s - 0.5,
+    ]
+}
+
 /// `collect sketch`.
 pub fn sketch(a: &SketchArgs) -> Result<()> {
     let cal = Calibration::load(&a.calibration)?;
     let start = vec3(&a.start, "--start")?;
     let end = vec3(&a.end, "--end")?;
-    let path = scripted_path(start, end, a.approach, 100);
+    let vias = a
+        .via
+        .iter()
+        .map(|v| vec3(v, "--via"))
+        .collect::<Result<Vec<_>>>()?;
+    let path = scripted_path_via(start, &vias, end, a.approach, 100);
+    let mut rng = a
+        .hand_drawn_seed
+        .map(|s| <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(s));
     let mut views = Vec::new();
     for cam in cal.sketch_views() {
-        let pts: Vec<[f64; 2]> = path
+        let mut pts: Vec<[f64; 2]> = path
             .iter()
             .map(|p| {
                 cam.project(*p).ok_or_else(|| {
@@ -1415,6 +1548,26 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
                 })
             })
             .collect::<Result<_>>()?;
+        if let Some(rng) = rng.as_mut() {
+            // The family works in sketch pixels (it is the one the
+            // generator is evaluated on); back to image pixels after, kept
+            // inside the image.
+            let poly: Vec<[f32; 2]> = pts
+                .iter()
+                .map(|p| {
+                    crate::camera::image_to_sketch(*p, cam.width, cam.height, raster::SKETCH_SIZE)
+                })
+                .collect();
+            let (drawn, _style) = crate::augment::hand_drawn(&poly, false, rng);
+            let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
+            pts = drawn
+                .iter()
+                .map(|q| {
+                    let p = sketch_to_image(*q, cam.width, cam.height);
+                    [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
+                })
+                .collect();
+        }
         views.push(SketchView {
             camera: cam.name.clone(),
             width: cam.width,
@@ -1438,6 +1591,7 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
         noise: 0.0,
         gradient: false,
         trajectories: vec![path],
+        anchor: None,
     };
     g.save(&a.path_out)?;
     println!("wrote {} and {}", a.out.display(), a.path_out.display());
@@ -1483,11 +1637,115 @@ pub struct DemoReport {
     pub tracking_error_mm: f64,
 }
 
+/// Demo-level numbers of the report (so that a reader needs no log).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoTotals {
+    /// Demos recorded.
+    pub demos: usize,
+    /// Of which ended in the task's success.
+    pub successes: usize,
+    /// Mean of `final_error_mm` over the demos that have it.
+    pub mean_final_error_mm: Option<f64>,
+}
+
+/// A BC evaluation, summarised (`bc eval --out`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BcSummary {
+    /// The evaluation file.
+    pub file: String,
+    /// Evaluation episodes.
+    pub episodes: usize,
+    /// Successful episodes.
+    pub successes: usize,
+    /// successes / episodes.
+    pub success_rate: f64,
+}
+
+/// An IBRL run, summarised (`rl run --out`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RlSummary {
+    /// The run folder.
+    pub dir: String,
+    /// Training episodes (episodes.jsonl lines).
+    pub episodes: usize,
+    /// Training episodes that ended in success.
+    pub successes: usize,
+    /// Success rate of the last 10 training episodes.
+    pub last10_success_rate: Option<f64>,
+    /// Greedy evaluation episodes (eval.json), if it ran.
+    pub greedy_episodes: Option<usize>,
+    /// Greedy evaluation success rate.
+    pub greedy_success_rate: Option<f64>,
+}
+
 /// `collect report`'s result.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
     /// One per demo file.
     pub demos: Vec<DemoReport>,
+    /// Totals over `demos`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub totals: Option<DemoTotals>,
+    /// The BC evaluation (`--bc-eval`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bc: Option<BcSummary>,
+    /// The IBRL run (`--rl-dir`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rl: Option<RlSummary>,
+}
+
+fn read_value(path: &Path) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    serde_json::from_str(&text).map_err(json_err(path))
+}
+
+/// Episodes and successes of an evaluation file's `episodes` list.
+fn eval_counts(v: &serde_json::Value, path: &Path) -> Result<(usize, usize)> {
+    let eps = v["episodes"].as_array().ok_or_else(|| {
+        CollectError::Invalid(format!("{}: no \"episodes\" list", path.display()))
+    })?;
+    let ok = eps.iter().filter(|e| e["end"] == "success").count();
+    Ok((eps.len(), ok))
+}
+
+/// Summarises a `bc eval --out` file.
+pub fn bc_summary(path: &Path) -> Result<BcSummary> {
+    let v = read_value(path)?;
+    let (n, ok) = eval_counts(&v, path)?;
+    Ok(BcSummary {
+        file: path.display().to_string(),
+        episodes: n,
+        successes: ok,
+        success_rate: if n > 0 { ok as f64 / n as f64 } else { 0.0 },
+    })
+}
+
+/// Summarises an `rl run --out` folder.
+pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
+    let log = dir.join("episodes.jsonl");
+    let text = std::fs::read_to_string(&log).map_err(io(&log))?;
+    // a torn last line (a crash mid-write) is not an episode
+    let ends: Vec<bool> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .map(|v| v["end"] == "success")
+        .collect();
+    let tail = &ends[ends.len().saturating_sub(10)..];
+    let eval = dir.join("eval.json");
+    let greedy = if eval.is_file() {
+        Some(eval_counts(&read_value(&eval)?, &eval)?)
+    } else {
+        None
+    };
+    Ok(RlSummary {
+        dir: dir.display().to_string(),
+        episodes: ends.len(),
+        successes: ends.iter().filter(|s| **s).count(),
+        last10_success_rate: (!tail.is_empty())
+            .then(|| tail.iter().filter(|s| **s).count() as f64 / tail.len() as f64),
+        greedy_episodes: greedy.map(|g| g.0),
+        greedy_success_rate: greedy.map(|(n, ok)| if n > 0 { ok as f64 / n as f64 } else { 0.0 }),
+    })
 }
 
 impl Report {
@@ -1515,6 +1773,26 @@ impl Report {
                 f(d.path_error_mm),
                 d.tracking_error_mm,
                 d.final_vs_generated_mm,
+            ));
+        }
+        if let Some(e) = self.totals.as_ref().and_then(|t| t.mean_final_error_mm) {
+            s.push_str(&format!("  mean final TCP vs sketch end: {e:.1} mm\n"));
+        }
+        if let Some(b) = &self.bc {
+            s.push_str(&format!(
+                "BC alone: {}/{} successful ({:.2})\n",
+                b.successes, b.episodes, b.success_rate
+            ));
+        }
+        if let Some(r) = &self.rl {
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+            s.push_str(&format!(
+                "IBRL: {} successes in {} training episodes (last 10: {}); greedy {} over {} episodes\n",
+                r.successes,
+                r.episodes,
+                f(r.last10_success_rate),
+                f(r.greedy_success_rate),
+                r.greedy_episodes.unwrap_or(0)
             ));
         }
         s
@@ -1593,7 +1871,22 @@ pub fn report(a: &ReportArgs) -> Result<Report> {
             tracking_error_mm: mean_dist(&ex, &d.header.waypoints) * 1e3,
         });
     }
-    let rep = Report { demos: out };
+    let with_err: Vec<f64> = out.iter().filter_map(|d| d.final_error_mm).collect();
+    let totals = DemoTotals {
+        demos: out.len(),
+        successes: out
+            .iter()
+            .filter(|d| d.outcome == Some(Outcome::Success))
+            .count(),
+        mean_final_error_mm: (!with_err.is_empty())
+            .then(|| with_err.iter().sum::<f64>() / with_err.len() as f64),
+    };
+    let rep = Report {
+        demos: out,
+        totals: Some(totals),
+        bc: a.bc_eval.as_deref().map(bc_summary).transpose()?,
+        rl: a.rl_dir.as_deref().map(rl_summary).transpose()?,
+    };
     if let Some(o) = &a.out {
         let text = serde_json::to_string_pretty(&rep).map_err(json_err(o))?;
         write_atomic(o, &text)?;
@@ -1803,6 +2096,32 @@ mod tests {
     }
 
     #[test]
+    fn pick_place_rule_closes_at_the_first_low_point_and_opens_at_the_end() {
+        // down to z 0.10 (grasp), up to 0.20, across, down to 0.05 (place)
+        let mut path: Vec<[f64; 3]> = (0..=10)
+            .map(|i| [0.0, 0.0, 0.2 - 0.01 * i as f64])
+            .collect();
+        path.extend((1..=10).map(|i| [0.0, 0.0, 0.1 + 0.01 * i as f64]));
+        path.extend((1..=15).map(|i| [0.01 * i as f64, 0.0, 0.2 - 0.01 * i as f64]));
+        assert_eq!(first_low_point(&path), Some(10));
+        let (plan, settle) = gripper_plan(&path, GripperRule::PickPlace, 0.05, 0.0, 4).unwrap();
+        assert_eq!(plan.len(), path.len() + 4);
+        assert!(plan[..=10].iter().all(|p| p.1 == 0.05));
+        assert!(plan[11..].iter().all(|p| p.1 == 0.0));
+        assert!(
+            plan[10..15].iter().all(|p| p.0 == path[10]),
+            "waits at the grasp"
+        );
+        assert_eq!(settle, 0.05);
+        // a path that only goes down has no grasp: refused, with the reason
+        let down: Vec<[f64; 3]> = (0..10).map(|i| [0.0, 0.0, 0.2 - 0.01 * i as f64]).collect();
+        let e = gripper_plan(&down, GripperRule::PickPlace, 0.05, 0.0, 4).unwrap_err();
+        assert!(e.to_string().contains("no low point"), "{e}");
+        let (hold, s) = gripper_plan(&down, GripperRule::Hold, 0.0, 0.0, 4).unwrap();
+        assert_eq!((hold.len(), s), (10, 0.0));
+    }
+
+    #[test]
     fn collect_degenerate_paths() {
         assert!(plan_waypoints([0.0; 3], &[[0.0; 3], [0.0; 3]], 0.01).is_empty());
         assert!(plan_waypoints([0.0; 3], &[[0.1, 0.0, 0.0]], 0.0).is_empty());
@@ -1837,6 +2156,7 @@ mod tests {
             waypoints: vec![[0.0, 0.0, 0.05], [0.0, 0.0, 0.0]],
             start_tcp: [0.0, 0.0, 0.1],
             gripper: 0.0,
+            gripper_rule: None,
             step: 0.009,
             episode_id: 2,
             controller: ControllerInfo::of(&ControllerStatus {

@@ -38,6 +38,10 @@ pub struct DatasetMeta {
     pub seed: u64,
     /// Whether only self-crossing paths were kept.
     pub self_crossing: bool,
+    /// Shape family of random trajectories (`free` for datasets written
+    /// before it existed).
+    #[serde(default)]
+    pub family: traj::Family,
 }
 
 /// A dataset in memory.
@@ -106,7 +110,7 @@ impl Dataset {
     ) -> Result<Self> {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let trajs: Vec<_> = (0..n)
-            .map(|_| traj::random_trajectory(&mut rng, cfg, calibration))
+            .map(|_| traj::family_trajectory(&mut rng, cfg, calibration))
             .collect();
         let meta = DatasetMeta {
             version: 1,
@@ -116,6 +120,7 @@ impl Dataset {
             workspace: cfg.workspace,
             seed,
             self_crossing: cfg.self_crossing,
+            family: cfg.family,
         };
         Self::from_trajectories(&trajs, calibration, style, meta)
     }
@@ -142,6 +147,7 @@ impl Dataset {
             workspace,
             seed: 0,
             self_crossing: false,
+            family: traj::Family::Free,
         };
         Self::from_trajectories(&trajs, calibration, style, meta)
     }

@@ -38,6 +38,9 @@ pub struct GeneratedFile {
     pub gradient: bool,
     /// The trajectories.
     pub trajectories: Vec<Vec<[f64; 3]>>,
+    /// End-point anchoring, when it was applied (`generate --anchor ends`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anchor: Option<crate::anchor::AnchorInfo>,
 }
 
 impl GeneratedFile {
@@ -77,6 +80,7 @@ pub fn generate_file(
         noise,
         gradient: g.cfg.gradient,
         trajectories: tensor_to_trajs(&t),
+        anchor: None,
     }
 }
 

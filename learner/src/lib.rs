@@ -58,6 +58,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod anchor;
 pub mod augment;
 pub mod bspline;
 pub mod camera;

@@ -52,6 +52,15 @@ enum Cmd {
         /// Keep only paths that cross themselves in a sketch view.
         #[arg(long)]
         self_crossing: bool,
+        /// Shape family of the random trajectories: `free` curves, task-shaped
+        /// `reach`es (home → down onto targets, approached from above), or
+        /// `mixed` (1 free in 4).
+        #[arg(long, value_enum, default_value = "free")]
+        family: s2s_learner::traj::Family,
+        /// Home TCP x,y,z (m) task-shaped paths start near (default: the top
+        /// of the box's centre).
+        #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+        home: Option<[f64; 3]>,
         /// Workspace box min x,y,z (m), e.g. `--box-min=-0.42,-0.2,0.02`.
         #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
         box_min: Option<[f64; 3]>,
@@ -195,6 +204,14 @@ enum Cmd {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: i64,
+        /// End-point anchoring: `ends` triangulates the sketch's start and
+        /// end dots (JSON sketches) and pulls every trajectory's ends onto
+        /// them; `off` keeps the generator's output as it is (the paper).
+        #[arg(long, value_enum, default_value = "ends")]
+        anchor: AnchorMode,
+        /// Fraction of the path, from each end, the anchoring blends over.
+        #[arg(long, default_value_t = 0.3)]
+        anchor_blend: f64,
         /// Output JSON.
         #[arg(long)]
         out: PathBuf,
@@ -278,6 +295,8 @@ fn main() -> anyhow::Result<()> {
             seed,
             gradient,
             self_crossing,
+            family,
+            home,
             box_min,
             box_max,
             play,
@@ -301,6 +320,8 @@ fn main() -> anyhow::Result<()> {
                     self_crossing,
                     min_cp: if self_crossing { 6 } else { 4 },
                     max_cp: if self_crossing { 8 } else { 7 },
+                    family,
+                    home,
                     ..Default::default()
                 };
                 Dataset::random(n, &cfg, &cal, style, seed)?
@@ -434,14 +455,29 @@ fn main() -> anyhow::Result<()> {
             noise,
             include_mean,
             seed,
+            anchor,
+            anchor_blend,
             out,
         } => {
             let cal = load_cal(&calibration)?;
             let (_vs, g) = Generator::load(&model)?;
+            let cal_name = calibration
+                .as_ref()
+                .map_or("the stand-in calibration".to_string(), |p| {
+                    p.display().to_string()
+                });
+            g.cfg
+                .check_calibration(&cal, &cal_name)
+                .with_context(|| format!("model {}", model.display()))?;
+            if !(anchor_blend > 0.0 && anchor_blend <= 0.5) {
+                bail!("--anchor-blend {anchor_blend}: must lie in (0, 0.5]");
+            }
+            let mut dots: Option<[Vec<[f64; 2]>; 2]> = None;
             let imgs = match (sketch, png.as_slice()) {
                 (Some(s), _) => {
                     let f = sketch::SketchFile::load(&s)?;
                     let pair = f.validate(&cal)?;
+                    dots = Some(pair.image_px.clone());
                     if pair.gradient != g.cfg.gradient {
                         bail!(
                             "the sketch asks for gradient={} but the model was trained on gradient={}",
@@ -455,7 +491,30 @@ fn main() -> anyhow::Result<()> {
                 _ => bail!("give --sketch FILE or --png VIEW0 VIEW1"),
             };
             tch::manual_seed(seed);
-            let file = eval::generate_file(&g, &imgs, m, noise, include_mean);
+            let mut file = eval::generate_file(&g, &imgs, m, noise, include_mean);
+            match (anchor, &dots) {
+                (AnchorMode::Off, _) => {}
+                (AnchorMode::Ends, None) => println!(
+                    "end-point anchoring needs the dots of a JSON sketch; PNG sketches are generated unanchored"
+                ),
+                (AnchorMode::Ends, Some([a, b])) => {
+                    let info = s2s_learner::anchor::anchor_all(
+                        &cal,
+                        [a, b],
+                        &mut file.trajectories,
+                        anchor_blend,
+                    )
+                    .map_err(|e| anyhow::anyhow!("end-point anchoring: {e}"))?;
+                    let p = |t: &s2s_learner::anchor::Triangulated| {
+                        format!(
+                            "({:.4}, {:.4}, {:.4}) m, views agree to {:.1} px",
+                            t.point[0], t.point[1], t.point[2], t.reproj_px
+                        )
+                    };
+                    println!("anchored: start {}; end {}", p(&info.start), p(&info.end));
+                    file.anchor = Some(info);
+                }
+            }
             file.save(&out)?;
             println!("wrote {} trajectories to {}", m, out.display());
         }
@@ -469,6 +528,15 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `generate --anchor`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum AnchorMode {
+    /// The generator's trajectories as they are.
+    Off,
+    /// Start and end pulled onto the triangulated dots.
+    Ends,
 }
 
 /// Parses `x,y,z` (metres) for the workspace-box flags; negative values allowed.

@@ -87,6 +87,12 @@ pub struct ModelConfig {
     pub normalize_sketches: bool,
     /// Normalisation box.
     pub workspace: Workspace,
+    /// Fingerprint of the sketch cameras the model was trained for
+    /// ([`crate::camera::Calibration::fingerprint`]); a model is only valid
+    /// for those cameras, and `generate` refuses others. Absent in files
+    /// written before it was recorded (then nothing is checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<String>,
 }
 
 impl Default for ModelConfig {
@@ -103,6 +109,7 @@ impl Default for ModelConfig {
             gradient: false,
             normalize_sketches: false,
             workspace: Workspace::default(),
+            calibration: None,
         }
     }
 }
@@ -115,6 +122,23 @@ impl ModelConfig {
     /// Writes `model.json`.
     pub fn save(&self, path: &Path) -> Result<()> {
         write_json(path, self)
+    }
+
+    /// Refuses a calibration other than the one the model was trained for,
+    /// naming both fingerprints (`what` names the calibration's source).
+    pub fn check_calibration(&self, cal: &crate::camera::Calibration, what: &str) -> Result<()> {
+        let Some(want) = &self.calibration else {
+            return Ok(());
+        };
+        let got = cal.fingerprint();
+        if &got == want {
+            return Ok(());
+        }
+        Err(crate::error::LearnerError::Calibration(format!(
+            "the model was trained for the cameras with fingerprint {want}, but {what} has {got}: \
+             its sketches would be read through the wrong cameras (train a model on this \
+             calibration, or pass the calibration the model was trained on)"
+        )))
     }
 }
 

@@ -52,6 +52,9 @@ pub struct SketchPair {
     pub polylines: [Vec<[f32; 2]>; 2],
     /// Whether the gradient style was asked for.
     pub gradient: bool,
+    /// The same polylines in full-image pixels, as drawn (for triangulating
+    /// the start and end dots).
+    pub image_px: [Vec<[f64; 2]>; 2],
 }
 
 impl SketchFile {
@@ -65,6 +68,7 @@ impl SketchFile {
         let refuse = |m: String| Err(LearnerError::Sketch(m));
         let views = cal.sketch_views();
         let mut out: [Option<Vec<[f32; 2]>>; 2] = [None, None];
+        let mut raw: [Vec<[f64; 2]>; 2] = [Vec::new(), Vec::new()];
         for v in &self.views {
             let Some(ci) = cal.index_of(&v.camera) else {
                 let names: Vec<&str> = cal.cameras.iter().map(|c| c.name.as_str()).collect();
@@ -116,11 +120,13 @@ impl SketchFile {
                 pts.push(image_to_sketch(*p, v.width, v.height, SKETCH_SIZE));
             }
             out[ci] = Some(pts);
+            raw[ci] = v.points.clone();
         }
         match out {
             [Some(a), Some(b)] => Ok(SketchPair {
                 polylines: [a, b],
                 gradient: self.gradient,
+                image_px: raw,
             }),
             [a, _] => {
                 let missing = if a.is_none() {

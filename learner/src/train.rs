@@ -790,6 +790,7 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         normalize_sketches: cfg.normalize_sketches,
         gradient: ds.meta.style.gradient,
         workspace: ds.meta.workspace,
+        calibration: Some(ds.calibration.fingerprint()),
         ..Default::default()
     };
     let mut vs = nn::VarStore::new(Device::Cpu);

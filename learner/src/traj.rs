@@ -76,6 +76,13 @@ pub struct RandomTrajConfig {
     pub min_length: f64,
     /// Keep only paths whose projection crosses itself in a sketch view.
     pub self_crossing: bool,
+    /// Which paths: free curves, task-shaped reaches, or a mix.
+    #[serde(default)]
+    pub family: Family,
+    /// Where task-shaped paths start (the arm's home TCP, m); `None`: the
+    /// top of the box's centre.
+    #[serde(default)]
+    pub home: Option<[f64; 3]>,
 }
 
 impl Default for RandomTrajConfig {
@@ -86,7 +93,132 @@ impl Default for RandomTrajConfig {
             max_cp: 7,
             min_length: 0.10,
             self_crossing: false,
+            family: Family::Free,
+            home: None,
         }
+    }
+}
+
+/// The shape family of random training trajectories.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Family {
+    /// Free-space curves anywhere in the box ([`random_trajectory`]).
+    #[default]
+    Free,
+    /// Task-shaped paths ([`reach_trajectory`]): from near the home pose down
+    /// onto one or two low targets, each approached from above.
+    Reach,
+    /// One free curve in four, the rest task-shaped.
+    Mixed,
+}
+
+/// One trajectory of the configured [`Family`].
+pub fn family_trajectory<R: Rng>(
+    rng: &mut R,
+    cfg: &RandomTrajConfig,
+    cal: &Calibration,
+) -> Vec<[f64; 3]> {
+    match cfg.family {
+        Family::Free => random_trajectory(rng, cfg, cal),
+        Family::Reach => reach_trajectory(rng, cfg, cal),
+        Family::Mixed => {
+            if rng.random_bool(0.25) {
+                random_trajectory(rng, cfg, cal)
+            } else {
+                reach_trajectory(rng, cfg, cal)
+            }
+        }
+    }
+}
+
+/// A task-shaped trajectory: the paths a table-top task needs. It starts
+/// near the home TCP (±4 cm, 60 %) or anywhere in the top 10 cm of the box,
+/// and ends on a low target (1–18 cm above the box floor) reached from
+/// straight above (the last control point before the end sits 4–12 cm over
+/// it, and one more straight over it, so the spline arrives vertically). One path in three first visits a
+/// second low target (grasp shape: down, up, across, down), which the
+/// spline passes within millimetres of (a doubled control point). Points are
+/// resampled to [`N_TP`] evenly in arc length, and the path must lie in the
+/// box and inside both sketch views, like [`random_trajectory`]'s.
+pub fn reach_trajectory<R: Rng>(
+    rng: &mut R,
+    cfg: &RandomTrajConfig,
+    cal: &Calibration,
+) -> Vec<[f64; 3]> {
+    let ws = cfg.workspace;
+    let (lo, hi) = (ws.min, ws.max);
+    let home = cfg
+        .home
+        .unwrap_or([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] - 0.03]);
+    let clamp = |p: [f64; 3]| [0, 1, 2].map(|k| p[k].clamp(lo[k], hi[k]));
+    let low = |r: &mut R| {
+        [
+            r.random_range(lo[0] + 0.01..hi[0] - 0.01),
+            r.random_range(lo[1] + 0.01..hi[1] - 0.01),
+            r.random_range(lo[2] + 0.01..(lo[2] + 0.18).min(hi[2])),
+        ]
+    };
+    let above = |r: &mut R, t: [f64; 3]| {
+        clamp([
+            t[0] + r.random_range(-0.01..0.01),
+            t[1] + r.random_range(-0.01..0.01),
+            t[2] + r.random_range(0.04..0.12),
+        ])
+    };
+    loop {
+        let start = if rng.random_bool(0.6) {
+            clamp(home.map(|v| v + rng.random_range(-0.04..0.04)))
+        } else {
+            [
+                rng.random_range(lo[0]..hi[0]),
+                rng.random_range(lo[1]..hi[1]),
+                rng.random_range((hi[2] - 0.10).max(lo[2])..hi[2]),
+            ]
+        };
+        let mut cps = vec![start];
+        let end = low(rng);
+        let two = rng.random_bool(1.0 / 3.0);
+        let first = if two { low(rng) } else { end };
+        let a1 = above(rng, first);
+        if rng.random_bool(0.5) {
+            // a via point between the start and the approach, off the line
+            let s = rng.random_range(0.3..0.7);
+            let via = [0, 1, 2].map(|k| start[k] + s * (a1[k] - start[k]));
+            cps.push(clamp([
+                via[0] + rng.random_range(-0.05..0.05),
+                via[1] + rng.random_range(-0.05..0.05),
+                via[2] + rng.random_range(0.0..0.05),
+            ]));
+        }
+        cps.push(a1);
+        if two {
+            cps.push(first);
+            cps.push(first);
+            cps.push(above(rng, first));
+            cps.push(above(rng, end));
+        } else {
+            // a second, lower point straight over the target: a cubic needs
+            // four control points, and the arrival stays vertical
+            let f = rng.random_range(0.2..0.6);
+            cps.push([end[0], end[1], end[2] + f * (a1[2] - end[2])]);
+        }
+        cps.push(end);
+        let dense = bspline::evaluate(&cps, 400, 3);
+        if bspline::path_length(&dense) < cfg.min_length {
+            continue;
+        }
+        let traj = bspline::resample_uniform(&dense, N_TP);
+        if !two && max_turn_deg(&traj) > 60.0 {
+            continue;
+        }
+        if !traj.iter().all(|&p| ws.contains(p, 1e-9)) {
+            continue;
+        }
+        if project_views(&traj, cal, 1.0).is_none() {
+            continue;
+        }
+        return traj;
     }
 }
 
