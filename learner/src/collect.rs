@@ -77,6 +77,11 @@ pub enum CollectError {
     /// The controller refused the episode reset (its state, as it said).
     #[error("controller: refused the episode reset in state {0}")]
     ResetRefused(String),
+    /// The arm faulted while the controller homed it or reset the scene
+    /// (e.g. a protective stop on contact); the next reset clears it where
+    /// the controller allows the learner to.
+    #[error("controller: faulted during the episode reset: {0}")]
+    ResetFaulted(String),
     /// Bad input (trajectory file, limits, arguments).
     #[error("{0}")]
     Invalid(String),
@@ -199,6 +204,9 @@ pub fn first_low_point(path: &[[f64; 3]]) -> Option<usize> {
     None
 }
 
+/// One tick of a demo's plan: the target and the gripper opening.
+pub type PlanTick = ([f64; 3], f64);
+
 /// The per-tick plan of a demo: (target, gripper opening) for each tick
 /// before the settle ticks, and the opening while settling.
 pub fn gripper_plan(
@@ -207,7 +215,7 @@ pub fn gripper_plan(
     open: f64,
     closed: f64,
     grip_ticks: usize,
-) -> Result<(Vec<([f64; 3], f64)>, f64)> {
+) -> Result<(Vec<PlanTick>, f64)> {
     match rule {
         GripperRule::Hold => Ok((waypoints.iter().map(|w| (*w, open)).collect(), open)),
         GripperRule::PickPlace => {
@@ -217,8 +225,7 @@ pub fn gripper_plan(
                         .into(),
                 )
             })?;
-            let mut plan: Vec<([f64; 3], f64)> =
-                waypoints[..=g].iter().map(|w| (*w, open)).collect();
+            let mut plan: Vec<PlanTick> = waypoints[..=g].iter().map(|w| (*w, open)).collect();
             plan.extend(std::iter::repeat_n((waypoints[g], closed), grip_ticks));
             plan.extend(waypoints[g + 1..].iter().map(|w| (*w, closed)));
             Ok((plan, open))
@@ -1096,10 +1103,7 @@ fn reset_episode(p: &mut Ports, a: &Waits) -> Result<u64> {
             ) && s.episode_id == before
                 && s.ticks > st.ticks + 2
             {
-                return Err(CollectError::Controller(format!(
-                    "faulted during the episode reset: {:?}",
-                    s.faults()
-                )));
+                return Err(CollectError::ResetFaulted(format!("{:?}", s.faults())));
             }
             if s.ticks != last_tick.0 {
                 last_tick = (s.ticks, Instant::now());
@@ -1169,8 +1173,20 @@ pub(crate) fn controller_end(o: &Observation, episode: u64) -> Option<Controller
 /// fault first where the controller allows the learner to).
 pub(crate) fn start_episode(p: &mut Ports, a: &Waits) -> Result<(u64, Observation)> {
     let mut tries = 0;
+    let mut faulted = 0;
     loop {
-        let episode = reset_episode(p, a)?;
+        let episode = match reset_episode(p, a) {
+            // A fault while homing: the next reset_episode clears it (where
+            // the controller allows the learner to; otherwise it says how
+            // the operator does) and homes again. Twice at most.
+            Err(CollectError::ResetFaulted(f)) if faulted < 2 => {
+                faulted += 1;
+                tracing::warn!(faults = %f, "the arm faulted during the episode reset; resetting again");
+                std::thread::sleep(Duration::from_millis(200));
+                continue;
+            }
+            r => r?,
+        };
         // First observation of the new episode.
         let mut seq = 0;
         let first = loop {
@@ -1537,7 +1553,7 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
     let path = scripted_path_via(start, &vias, end, a.approach, 100);
     let mut rng = a
         .hand_drawn_seed
-        .map(|s| <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(s));
+        .map(<rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64);
     let mut views = Vec::new();
     for cam in cal.sketch_views() {
         let mut pts: Vec<[f64; 2]> = path

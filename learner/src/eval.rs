@@ -118,6 +118,112 @@ pub struct EvalReport {
     pub hand_drawn_floor_mm: Vec<(String, f64)>,
     /// Generation timing.
     pub timing: Timing,
+    /// End-point anchoring on and off, synthetic and hand-drawn-like
+    /// sketches ([`anchoring_ablation`]).
+    #[serde(default)]
+    pub anchoring: Vec<AnchorRow>,
+}
+
+/// One row of the anchoring ablation (noise-free mean trajectories).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AnchorRow {
+    /// `synthetic` or `hand-drawn`.
+    pub sketches: String,
+    /// Anchoring applied.
+    pub anchored: bool,
+    /// Mean distance of the trajectory's last point to the true end, mm.
+    pub end_mm: f64,
+    /// Mean distance of the first point to the true start, mm.
+    pub start_mm: f64,
+    /// Mean point error over the whole path, mm.
+    pub mean_mm: f64,
+}
+
+/// Image pixels of a sketch-raster point (inverse of
+/// [`crate::camera::image_to_sketch`]).
+fn sketch_to_image(q: [f32; 2], cam: &Camera) -> [f64; 2] {
+    let s = SKETCH_SIZE as f64;
+    [
+        (q[0] as f64 + 0.5) * cam.width as f64 / s - 0.5,
+        (q[1] as f64 + 0.5) * cam.height as f64 / s - 0.5,
+    ]
+}
+
+/// End-point anchoring's effect: each sample's noise-free trajectory, with
+/// and without its ends pulled onto the start/end dots triangulated from
+/// the sketch polylines (the stored ones, and the hand-drawn-like deformed
+/// ones of [`hand_drawn_tensors`], same seed), against the ground truth.
+pub fn anchoring_ablation(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64) -> Vec<AnchorRow> {
+    let norm = g.cfg.normalize_sketches;
+    let cams = ds.calibration.sketch_views();
+    // the deformed polylines, drawn with the same random sequence as the images
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut drawn: Vec<[Vec<[f32; 2]>; 2]> = Vec::with_capacity(idx.len());
+    for &i in idx {
+        let a = augment::hand_drawn(&ds.polyline(i, 0), ds.meta.style.gradient, &mut rng).0;
+        let b = augment::hand_drawn(&ds.polyline(i, 1), ds.meta.style.gradient, &mut rng).0;
+        drawn.push([a, b]);
+    }
+    let stored: Vec<[Vec<[f32; 2]>; 2]> = idx
+        .iter()
+        .map(|&i| [ds.polyline(i, 0), ds.polyline(i, 1)])
+        .collect();
+    let (sa, sb, _) = train::batch_tensors(&ds.normalized_if(norm), idx);
+    let (ha, hb) = hand_drawn_tensors(ds, idx, seed, norm);
+    let mut rows = Vec::new();
+    for (name, a, b, polys) in [
+        ("synthetic", &sa, &sb, &stored),
+        ("hand-drawn", &ha, &hb, &drawn),
+    ] {
+        let pred: Vec<Vec<[f64; 3]>> = tch::no_grad(|| {
+            let mut out = Vec::new();
+            let n = a.size()[0];
+            let mut s = 0;
+            while s < n {
+                let k = 256.min(n - s);
+                let f = g.forward_t(&a.narrow(0, s, k), &b.narrow(0, s, k), None, false);
+                out.extend(tensor_to_trajs(&g.denormalise(&f.traj)));
+                s += k;
+            }
+            out
+        });
+        for anchored in [false, true] {
+            let (mut end, mut start, mut mean) = (0.0, 0.0, 0.0);
+            for (j, &i) in idx.iter().enumerate() {
+                let gt = ds.trajectory(i);
+                let mut t = pred[j].clone();
+                if anchored {
+                    let px: [Vec<[f64; 2]>; 2] = [0, 1].map(|v| {
+                        polys[j][v]
+                            .iter()
+                            .map(|q| sketch_to_image(*q, cams[v]))
+                            .collect()
+                    });
+                    let _ = crate::anchor::anchor_all(
+                        &ds.calibration,
+                        [&px[0], &px[1]],
+                        std::slice::from_mut(&mut t),
+                        0.3,
+                    );
+                }
+                let d = |p: [f64; 3], q: [f64; 3]| {
+                    (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt() * 1e3
+                };
+                end += d(t[t.len() - 1], gt[gt.len() - 1]);
+                start += d(t[0], gt[0]);
+                mean += t.iter().zip(&gt).map(|(p, q)| d(*p, *q)).sum::<f64>() / gt.len() as f64;
+            }
+            let n = idx.len().max(1) as f64;
+            rows.push(AnchorRow {
+                sketches: name.into(),
+                anchored,
+                end_mm: end / n,
+                start_mm: start / n,
+                mean_mm: mean / n,
+            });
+        }
+    }
+    rows
 }
 
 /// The hand-drawn-like versions of samples `idx` (views 0, 1 as `[N,3,64,64]`).
@@ -335,6 +441,7 @@ pub fn evaluate(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64) -> EvalRe
         hand_drawn_parts,
         hand_drawn_floor_mm: faithful_floor_mm(ds, idx, seed),
         timing: time_generation(g, ds, idx[0], 200),
+        anchoring: anchoring_ablation(g, ds, idx, seed),
     }
 }
 
