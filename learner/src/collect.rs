@@ -2138,6 +2138,24 @@ mod tests {
     }
 
     #[test]
+    fn scripted_path_via_visits_the_grasp_and_ends_on_the_place() {
+        let (start, via, end) = ([-0.3, -0.1, 0.25], [-0.33, -0.2, 0.14], [-0.3, 0.06, 0.1]);
+        let p = scripted_path_via(start, &[via], end, 0.1, 100);
+        assert_eq!(p.len(), 100);
+        assert!(dist(p[0], start) < 1e-9 && dist(p[99], end) < 1e-9);
+        let near = p
+            .iter()
+            .map(|q| dist(*q, via))
+            .fold(f64::INFINITY, f64::min);
+        assert!(near < 0.01, "passes {near} m from the via point");
+        // the rule finds the grasp at the via point
+        let g = first_low_point(&p).unwrap();
+        assert!(dist(p[g], via) < 0.01);
+        // it comes down onto the place from above
+        assert!(p[95][2] > p[99][2] && (p[95][0] - end[0]).abs() < 0.01);
+    }
+
+    #[test]
     fn collect_degenerate_paths() {
         assert!(plan_waypoints([0.0; 3], &[[0.0; 3], [0.0; 3]], 0.01).is_empty());
         assert!(plan_waypoints([0.0; 3], &[[0.1, 0.0, 0.0]], 0.0).is_empty());

@@ -142,6 +142,67 @@ fn killed_training_resumes_and_the_model_generates() {
         "latent noise must give different trajectories"
     );
 
+    // end-point anchoring (the default): both ends sit on the triangulated dots
+    let anchor = &g["anchor"];
+    for t in trajs {
+        let t = t.as_array().unwrap();
+        for (p, a) in [
+            (&t[0], &anchor["start"]["point"]),
+            (&t[99], &anchor["end"]["point"]),
+        ] {
+            for k in 0..3 {
+                let (p, a) = (p[k].as_f64().unwrap(), a[k].as_f64().unwrap());
+                assert!((p - a).abs() < 1e-9, "end {p} vs anchor {a}");
+            }
+        }
+    }
+    assert!(anchor["end"]["reproj_px"].as_f64().unwrap() >= 0.0);
+    run(&[
+        "generate",
+        "--model",
+        &model,
+        "--calibration",
+        &d("calibration.json"),
+        "--sketch",
+        &d("sketch.json"),
+        "--anchor",
+        "off",
+        "--out",
+        &d("gen-off.json"),
+    ]);
+    let off: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("gen-off.json")).unwrap()).unwrap();
+    assert!(off.get("anchor").is_none(), "--anchor off must not anchor");
+
+    // a model is refused for cameras it was not trained for, naming both
+    let mut cal: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("calibration.json")).unwrap()).unwrap();
+    let fx = cal[0]["fx"].as_f64().unwrap();
+    cal[0]["fx"] = serde_json::json!(fx * 1.1);
+    std::fs::write(d("other-cal.json"), cal.to_string()).unwrap();
+    let out = Command::new(BIN)
+        .args([
+            "generate",
+            "--model",
+            &model,
+            "--calibration",
+            &d("other-cal.json"),
+            "--sketch",
+            &d("sketch.json"),
+            "--out",
+            &d("x.json"),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("trained for the cameras with fingerprint fnv1a64:")
+            && err.contains("other-cal.json has fnv1a64:"),
+        "{err}"
+    );
+    assert!(!dir.path().join("x.json").exists());
+
     // a bad sketch is refused with its reason
     let mut bad = sketch.clone();
     bad["views"].as_array_mut().unwrap().pop();
@@ -178,6 +239,16 @@ fn killed_training_resumes_and_the_model_generates() {
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d("report.json")).unwrap()).unwrap();
     assert_eq!(r["synthetic"]["n"], 10);
+    // the anchoring ablation: on synthetic sketches the anchored ends are exact
+    let rows = r["anchoring"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let row = |s: &str, a: bool| {
+        rows.iter()
+            .find(|x| x["sketches"] == s && x["anchored"] == a)
+            .unwrap_or_else(|| panic!("no row {s} {a}"))
+    };
+    assert!(row("synthetic", true)["end_mm"].as_f64().unwrap() < 0.1);
+    assert!(row("synthetic", false)["end_mm"].as_f64().unwrap() > 0.1);
     assert!(r["synthetic"]["mean_mm"].as_f64().unwrap() > 0.0);
     for p in [
         "traj_vs_gt.png",
