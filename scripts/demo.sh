@@ -25,7 +25,8 @@
 #                      (hand-drawn-like family, the demo's seed); 0: the exact
 #                      projection
 #   S2S_DEMO_THREADS   libtorch threads (default 2)
-#   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000)
+#   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000; 0 stops after
+#                      the demos: no BC, no IBRL)
 #   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 10)
 #   S2S_DEMO_RL_STEPS  IBRL env-step budget (default 1200; 0 skips IBRL)
 #   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60)
@@ -75,7 +76,7 @@ gen_home=-0.30,-0.10,0.25
 # the finger tips):
 press_z=0.030  # button: cap top 0.03 m, end stop 8 mm down; success past 6 mm
 lever_z=0.075  # toaster lever: top 0.108 m, 40 mm travel; success past 30 mm
-grasp_z=0.150  # pick-place: bread top 0.161 m (in the toaster's slot)
+grasp_z=0.135  # pick-place: bread top 0.161 m (in the toaster's slot; finger tips 1.5 cm above the toaster's top)
 place_z=0.105  # pick-place: bread resting on the plate, top at 0.111 m
 gripper_open=0.05
 
@@ -193,7 +194,8 @@ case "$task" in
   pick-place)
     plate=$(sed -E 's/.*plate at \(([-0-9.]+), ([-0-9.]+)\).*/\1,\2/' <<<"$scene")
     [[ $plate =~ ^[-0-9.]+,[-0-9.]+$ ]] || die "no plate position in: $scene"
-    via=(--via="$ox,$oy,$grasp_z")
+    # up 10 cm after the grasp: the bread's bottom (6.1 cm) clears the toaster's top (12 cm)
+    via=(--via="$ox,$oy,$grasp_z" --approach 0.10)
     end="$plate,$place_z"
     what="down to the bread in the toaster ($obj), up, over and down onto the plate ($plate)" ;;
 esac
@@ -255,13 +257,18 @@ say "6/9 summary (errors against the scripted sketch path)"
   --plot "$out/trajectories.png" --out "$out/report.json" | sed 's/^/    /'
 
 # ---- 7. behaviour cloning ----------------------------------------------
-say "7/9 behaviour cloning: π_IL by MSE on the demos ($bc_steps steps), then π_IL alone for $bc_episodes episodes through the controller"
-"$bin/s2s-learner" --threads "$threads" bc train --demos "$out/demos" --out "$out/bc" --steps "$bc_steps" \
-  2>"$out/bc.log" | sed 's/^/    /' || die "bc train: $(tail -3 "$out/bc.log")"
-if [ "$bc_episodes" -gt 0 ]; then
-  "$bin/s2s-learner" --threads "$threads" bc eval --policy "$out/bc" --namespace "$ns" \
-    --episodes "$bc_episodes" --max-steps "$max_steps" --out "$out/bc/eval.json" \
-    2>>"$out/bc.log" | sed 's/^/    /' || die "bc eval: $(tail -3 "$out/bc.log")"
+if [ "$bc_steps" -eq 0 ]; then
+  say "7/9 behaviour cloning and 8/9 IBRL skipped (S2S_DEMO_BC_STEPS=0)"
+  rl_steps=0
+else
+  say "7/9 behaviour cloning: π_IL by MSE on the demos ($bc_steps steps), then π_IL alone for $bc_episodes episodes through the controller"
+  "$bin/s2s-learner" --threads "$threads" bc train --demos "$out/demos" --out "$out/bc" --steps "$bc_steps" \
+    2>"$out/bc.log" | sed 's/^/    /' || die "bc train: $(tail -3 "$out/bc.log")"
+  if [ "$bc_episodes" -gt 0 ]; then
+    "$bin/s2s-learner" --threads "$threads" bc eval --policy "$out/bc" --namespace "$ns" \
+      --episodes "$bc_episodes" --max-steps "$max_steps" --out "$out/bc/eval.json" \
+      2>>"$out/bc.log" | sed 's/^/    /' || die "bc eval: $(tail -3 "$out/bc.log")"
+  fi
 fi
 
 # ---- 8. IBRL + discriminator ---------------------------------------------
@@ -282,7 +289,7 @@ if [ "$rl_steps" -gt 0 ]; then
   fi
   [ -f "$out/bc/eval.json" ] && plot_args+=(--bc "BC alone=$out/bc/eval.json")
   "$bin/s2s-learner" rl plot "${plot_args[@]}" | sed 's/^/    /'
-else
+elif [ "$bc_steps" -ne 0 ]; then
   say "8/9 IBRL skipped (S2S_DEMO_RL_STEPS=0)"
 fi
 
