@@ -10,6 +10,7 @@ use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 
 use crate::filter::Limits;
+use crate::region::{REACH_MAX, REACH_MIN_RADIUS, Reach, Region};
 use s2s_shm::StepMode;
 
 /// A config that cannot be used.
@@ -42,11 +43,25 @@ pub enum ConfigLoadError {
 pub struct ConfigValidateError {
     /// Dotted field name, e.g. `limits.step_max_norm`.
     pub field: &'static str,
-    /// The value, as text.
+    /// The value, as text (and the numbers behind the verdict, if any).
     pub value: String,
     /// What is wrong.
     pub reason: &'static str,
 }
+
+impl ConfigValidateError {
+    fn with_detail(mut self, detail: String) -> Self {
+        self.value = format!("{} ({detail})", self.value);
+        self
+    }
+}
+
+/// A box of which less than this fraction is reachable is refused (a box
+/// partly out of reach only warns, with the numbers: [`Config::warnings`]).
+pub const MIN_REACHABLE_FRACTION: f64 = 0.3;
+/// `home_q`'s TCP must be this far inside box ∩ reach, m; the joint move
+/// home is checked against the region shrunk by it.
+pub const HOME_MARGIN: f64 = 0.002;
 
 /// Which clock the ticks follow (robot-contract.md "Time").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -90,6 +105,42 @@ pub struct Config {
     pub episode: EpisodeConfig,
     /// Real-time scheduling.
     pub realtime: RealtimeConfig,
+    /// The operator socket.
+    pub operator: OperatorConfig,
+}
+
+/// `[operator]`: the Unix socket through which `s2s-controller ctl` sends
+/// commands with operator authority. A peer is an operator when its uid
+/// (`SO_PEERCRED`) is in `uids`, or its gid or one of its supplementary
+/// groups is in `gids`; the socket file is made `0660` and, when `group` is
+/// set, given that group, so the file system keeps others out as well.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OperatorConfig {
+    /// Socket path; empty: `/tmp/s2s-controller-<namespace>.sock`.
+    pub socket: String,
+    /// Operator user ids (default: root only).
+    pub uids: Vec<u32>,
+    /// Operator group ids.
+    pub gids: Vec<u32>,
+    /// Group to give the socket file (gid), if any.
+    pub group: Option<u32>,
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        OperatorConfig {
+            socket: String::new(),
+            uids: vec![0],
+            gids: Vec::new(),
+            group: None,
+        }
+    }
+}
+
+/// The operator socket path of namespace `ns` when none is configured.
+pub fn default_operator_socket(ns: &str) -> String {
+    format!("/tmp/s2s-controller-{}.sock", ns.replace('/', "_"))
 }
 
 /// `[robot]`
@@ -181,6 +232,15 @@ pub struct LimitsConfig {
     pub gripper_max: f64,
     /// Gripper change per tick, m.
     pub gripper_step_max: f64,
+    /// Reach: least TCP distance from the base axis, m (UR3e shoulder
+    /// singularity at 0.131 m).
+    pub reach_min_radius: f64,
+    /// Reach: most shoulder-to-wrist-1 distance for the tool pointing down,
+    /// m (0.457 m stretched).
+    pub reach_max: f64,
+    /// Measured TCP outside box ∩ reach by more than this (or below the
+    /// floor by more than it) stops motion: fault POSE_LIMIT, operator only.
+    pub watch_margin: f64,
 }
 
 /// `limits.step_mode`
@@ -234,6 +294,7 @@ impl Default for Config {
             limits: LimitsConfig::default(),
             episode: EpisodeConfig::default(),
             realtime: RealtimeConfig::default(),
+            operator: OperatorConfig::default(),
         }
     }
 }
@@ -289,6 +350,9 @@ impl Default for LimitsConfig {
             gripper_min: l.gripper_min,
             gripper_max: l.gripper_max,
             gripper_step_max: l.gripper_step_max,
+            reach_min_radius: REACH_MIN_RADIUS,
+            reach_max: REACH_MAX,
+            watch_margin: 0.005,
         }
     }
 }
@@ -574,6 +638,64 @@ impl Config {
             return Err(bad("limits.gripper_max", l.gripper_max, "must be ≤ 0.05 m"));
         }
         positive("limits.gripper_step_max", l.gripper_step_max)?;
+        if !(l.reach_min_radius.is_finite() && (0.0..0.4).contains(&l.reach_min_radius)) {
+            return Err(bad(
+                "limits.reach_min_radius",
+                l.reach_min_radius,
+                "must be 0 … 0.4 m (UR3e: keep it above 0.131 m, the shoulder singularity)",
+            ));
+        }
+        if !(l.reach_max.is_finite()
+            && l.reach_max > 0.1
+            && l.reach_max <= crate::kin::ARM_STRETCHED)
+        {
+            return Err(bad(
+                "limits.reach_max",
+                l.reach_max,
+                "must be 0.1 … 0.457 m (the stretched UR3e arm)",
+            ));
+        }
+        if !(l.watch_margin.is_finite() && l.watch_margin > 0.0 && l.watch_margin <= 0.05) {
+            return Err(bad(
+                "limits.watch_margin",
+                l.watch_margin,
+                "must be > 0 and ≤ 0.05 m",
+            ));
+        }
+        let region = self.filter_limits().region();
+        let frac = region.reachable_fraction();
+        if frac < MIN_REACHABLE_FRACTION {
+            return Err(ConfigValidateError {
+                field: "limits.box_min",
+                value: format!("{:?} … {:?}", l.box_min, l.box_max),
+                reason: "the box is mostly out of the arm's reach (limits.reach_min_radius / reach_max): shrink it toward the task area",
+            }
+            .with_detail(format!(
+                "{:.0} % of the box is reachable, at least {:.0} % needed",
+                frac * 100.0,
+                MIN_REACHABLE_FRACTION * 100.0
+            )));
+        }
+        let home = crate::kin::tcp_xyz(&r.home_q, r.tcp_length);
+        if !region.contains(home, -HOME_MARGIN) {
+            return Err(ConfigValidateError {
+                field: "robot.home_q",
+                value: format!("{:?}", r.home_q),
+                reason: "its TCP must lie inside box ∩ reach (2 mm clear of the boundary): every homing ends there",
+            }
+            .with_detail(format!(
+                "TCP at ({:.4}, {:.4}, {:.4}) m, {:.4} m outside (or within 2 mm of the boundary); box {:?} … {:?}, z_min {}, reach_min_radius {}, reach_max {}",
+                home[0],
+                home[1],
+                home[2],
+                region.excess(home),
+                l.box_min,
+                l.box_max,
+                l.z_min,
+                l.reach_min_radius,
+                l.reach_max
+            )));
+        }
 
         let e = &self.episode;
         if e.scene_reset == SceneReset::Dashboard && e.scene_reset_command.trim().is_empty() {
@@ -585,6 +707,15 @@ impl Config {
         }
         positive("episode.home_timeout", e.home_timeout)?;
         positive("episode.scene_reset_timeout", e.scene_reset_timeout)?;
+
+        let o = &self.operator;
+        if o.uids.is_empty() && o.gids.is_empty() {
+            return Err(bad(
+                "operator.uids",
+                &o.uids,
+                "operator.uids and operator.gids are both empty: nobody could clear a fault",
+            ));
+        }
 
         let rt = &self.realtime;
         if !(0..=99).contains(&rt.fifo_priority) {
@@ -613,6 +744,43 @@ impl Config {
             gripper_min: l.gripper_min,
             gripper_max: l.gripper_max,
             gripper_step_max: l.gripper_step_max,
+            reach: Reach {
+                min_radius: l.reach_min_radius,
+                max: l.reach_max,
+                tcp_length: self.robot.tcp_length,
+            },
+        }
+    }
+
+    /// The safe region (box ∩ floor ∩ reach).
+    pub fn region(&self) -> Region {
+        self.filter_limits().region()
+    }
+
+    /// Warnings about a valid config, with the numbers (printed at start and
+    /// by `check-config`): a box partly out of reach.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        let frac = self.region().reachable_fraction();
+        if frac < 0.999 {
+            w.push(format!(
+                "limits: {:.0} % of the box {:?} … {:?} is inside the arm's reach (reach_min_radius {} m, reach_max {} m); targets there are clamped to the reach (LimitFlags REACH)",
+                frac * 100.0,
+                self.limits.box_min,
+                self.limits.box_max,
+                self.limits.reach_min_radius,
+                self.limits.reach_max
+            ));
+        }
+        w
+    }
+
+    /// The operator socket path.
+    pub fn operator_socket(&self) -> String {
+        if self.operator.socket.is_empty() {
+            default_operator_socket(&self.namespace)
+        } else {
+            self.operator.socket.clone()
         }
     }
 
@@ -684,6 +852,38 @@ mod tests {
         assert!(e.to_string().contains("namespace"), "{e}");
         let e = Config::from_toml("[limits]\ngripper_max = 0.08\n").unwrap_err();
         assert!(e.to_string().contains("limits.gripper_max"), "{e}");
+    }
+
+    #[test]
+    fn a_mostly_unreachable_box_is_refused_with_the_numbers() {
+        let e = Config::from_toml(
+            "[limits]\nbox_min = [0.35, 0.35, 0.3]\nbox_max = [0.6, 0.6, 0.6]\n[robot]\nhome_q = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]\n",
+        )
+        .unwrap_err();
+        let t = e.to_string();
+        assert!(
+            t.contains("limits.box_min") && t.contains("% of the box is reachable"),
+            "{t}"
+        );
+    }
+
+    #[test]
+    fn a_home_outside_the_box_is_refused_with_its_tcp() {
+        let e = Config::from_toml(
+            "[limits]\nbox_min = [-0.45, -0.30, 0.0]\nbox_max = [-0.15, 0.15, 0.12]\n",
+        )
+        .unwrap_err();
+        let t = e.to_string();
+        assert!(t.contains("robot.home_q") && t.contains("TCP at"), "{t}");
+    }
+
+    #[test]
+    fn sim_box_is_the_task_area_and_mostly_reachable() {
+        let c = Config::from_toml(include_str!("../config/sim.toml")).unwrap();
+        assert_eq!(c.limits.box_min, [-0.45, -0.30, 0.0]);
+        assert_eq!(c.limits.box_max, [-0.15, 0.15, 0.30]);
+        let f = c.region().reachable_fraction();
+        assert!(f > 0.75, "{f}");
     }
 
     #[test]

@@ -9,19 +9,35 @@
 //!   servos; none by the deadline, or a stale one, holds (mode 0) and the
 //!   target is re-seeded from the measured pose before the next servo step.
 //! - `Homing` → `SceneReset` → `Hold` (new episode) on a reset command.
+//!   Homing never leaves box ∩ reach: the robot program's joint move home
+//!   (mode 2) is used only when forward kinematics along its whole path
+//!   stays inside; otherwise the controller first servos a planned path
+//!   inside the region — straight up to a safe height (the higher of the
+//!   current and the home height), across above home, down to home — every
+//!   target through the safety filter, then checks the joint move again from
+//!   there (refused as fault `HOME_UNSAFE` if it still leaves).
 //! - any → `Fault` on a robot fault; latched: only an allowed clear-fault
 //!   command moves it to `Recovering` (unlock / replay), and from there to
 //!   `Hold` once healthy again. Never auto-resumes.
 //! - any → `Stopped` on a stop command (mode 3); cleared like a fault.
+//! - any → `Fault` (`POSE_LIMIT`) when the measured TCP leaves box ∩ reach
+//!   by more than `watch_margin` (here at the tick, and on every RTDE
+//!   packet in [`crate::rtde_io`]).
+//!
+//! Commands carry their channel: `Operator` only from the operator socket
+//! ([`crate::operator`]). A pose-limit fault or an operator's Stop needs the
+//! operator; a learner's clear is refused whatever `allow_learner_clear`
+//! says. Every command gets a [`CommandResult`].
 
 use s2s_shm::{
-    Command, CommandKind, CommandSource, ControllerState, ControllerStatus, FaultFlags, LimitFlags,
-    Observation, StatusFlags, StepRecord,
+    Command, CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState,
+    ControllerStatus, FaultFlags, LimitFlags, Observation, StatusFlags, StepRecord,
 };
 
-use crate::config::{ClockMode, Config, SceneReset};
-use crate::filter::{Limits, filter};
+use crate::config::{ClockMode, Config, HOME_MARGIN, SceneReset};
+use crate::filter::{Limits, filter, step_scale};
 use crate::io::{ActionWait, RobotCommand, RobotSnapshot};
+use crate::region::{PoseWatch, Region};
 
 /// Robot modes, safety modes and program codes (robot-contract.md / rtde.md).
 pub mod codes {
@@ -89,6 +105,10 @@ pub struct CoreParams {
     pub tcp_length: f64,
     /// Ticks follow robot time.
     pub robot_clock: bool,
+    /// Measured pose outside box ∩ reach by more than this: POSE_LIMIT, m.
+    pub watch_margin: f64,
+    /// TCP position at `home_q`.
+    pub home_xyz: [f64; 3],
 }
 
 impl CoreParams {
@@ -112,8 +132,32 @@ impl CoreParams {
             track_max: c.robot.track_max,
             tcp_length: c.robot.tcp_length,
             robot_clock: c.timing.clock != ClockMode::Wall,
+            watch_margin: c.limits.watch_margin,
+            home_xyz: crate::kin::tcp_xyz(&c.robot.home_q, c.robot.tcp_length),
         }
     }
+
+    /// The safe region.
+    pub fn region(&self) -> Region {
+        self.limits.region()
+    }
+}
+
+/// Measured TCP within this of home ends the planned home path, m.
+pub const HOME_ARRIVE: f64 = 0.01;
+/// A planned-path step shorter than this counts as no progress (the region
+/// holds the target back): go on to the next waypoint, m.
+const HOME_STALL: f64 = 1e-4;
+
+/// How the controller is taking the arm home.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum HomePhase {
+    /// The robot program's joint move (mode 2), checked safe.
+    Joint,
+    /// Servoing the planned in-region path (mode 1): waypoint `idx` of `way`
+    /// (up, across, down to home); `idx == 3`: arrived, waiting for the
+    /// measured TCP.
+    Path { way: [[f64; 3]; 3], idx: usize },
 }
 
 /// A cold-path request for the runner to carry out after the tick.
@@ -183,6 +227,16 @@ pub struct Core {
     counters: Counters,
     wants_action: bool,
     flags: LimitFlags,
+    home_phase: HomePhase,
+    watch: PoseWatch,
+    /// Pose violations of the robot's own watch already turned into faults.
+    pose_seen: u64,
+    /// Acknowledged to the robot side (by an operator clear).
+    pose_ack: u64,
+    /// The current fault needs the operator.
+    operator_latch: bool,
+    /// The measured TCP of the last pose-limit fault.
+    pose_fault_xyz: [f64; 3],
 }
 
 impl Core {
@@ -217,7 +271,28 @@ impl Core {
             counters: Counters::default(),
             wants_action: false,
             flags: LimitFlags::EMPTY,
+            home_phase: HomePhase::Joint,
+            watch: PoseWatch::new(p.region(), p.watch_margin),
+            pose_seen: 0,
+            pose_ack: 0,
+            operator_latch: false,
+            pose_fault_xyz: [0.0; 3],
         }
+    }
+
+    /// True when the current fault needs the operator.
+    pub fn operator_required(&self) -> bool {
+        self.operator_latch
+    }
+
+    /// The measured TCP of the last pose-limit fault.
+    pub fn pose_fault_xyz(&self) -> [f64; 3] {
+        self.pose_fault_xyz
+    }
+
+    /// True while homing servos the planned in-region path.
+    pub fn homing_on_path(&self) -> bool {
+        self.state == ControllerState::Homing && matches!(self.home_phase, HomePhase::Path { .. })
     }
 
     /// The current state.
@@ -304,30 +379,77 @@ impl Core {
     }
 
     /// Applies one command (call before [`Core::begin_tick`], once per
-    /// pending command). Returns whether it was accepted.
-    pub fn command(&mut self, c: &Command, r: &RobotSnapshot, now_ns: u64) -> bool {
-        let ok = self.apply_command(c, r, now_ns);
-        if ok {
+    /// pending command) that arrived on `channel` (`Operator`: the operator
+    /// socket; `Learner`: the learner channel, whatever the command claims).
+    /// Returns the answer to publish.
+    pub fn command(
+        &mut self,
+        c: &Command,
+        channel: CommandSource,
+        r: &RobotSnapshot,
+        now_ns: u64,
+    ) -> CommandResult {
+        let res = self.apply_command(c, channel, r, now_ns);
+        if res.is_ok() {
             self.counters.commands_accepted += 1;
         } else {
             self.counters.commands_refused += 1;
         }
-        ok
+        CommandResult {
+            seq: c.seq,
+            tick: self.tick + 1,
+            kind: c.kind,
+            source: channel as u32,
+            accepted: res.is_ok() as u32,
+            reason: res.err().unwrap_or_default() as u32,
+            state: self.state as u32,
+            _pad: 0,
+        }
     }
 
-    fn apply_command(&mut self, c: &Command, r: &RobotSnapshot, now_ns: u64) -> bool {
-        let Some(kind) = CommandKind::from_u32(c.kind) else {
-            return false;
-        };
-        let Some(source) = CommandSource::from_u32(c.source) else {
-            return false;
-        };
+    /// A refusal without applying anything (a full queue), counted.
+    pub fn refuse(
+        &mut self,
+        c: &Command,
+        channel: CommandSource,
+        why: CommandRefusal,
+    ) -> CommandResult {
+        self.counters.commands_refused += 1;
+        CommandResult {
+            seq: c.seq,
+            tick: self.tick + 1,
+            kind: c.kind,
+            source: channel as u32,
+            accepted: 0,
+            reason: why as u32,
+            state: self.state as u32,
+            _pad: 0,
+        }
+    }
+
+    fn apply_command(
+        &mut self,
+        c: &Command,
+        channel: CommandSource,
+        r: &RobotSnapshot,
+        now_ns: u64,
+    ) -> Result<(), CommandRefusal> {
+        let kind = CommandKind::from_u32(c.kind).ok_or(CommandRefusal::UnknownKind)?;
+        let claimed = CommandSource::from_u32(c.source).ok_or(CommandRefusal::UnknownSource)?;
+        if channel == CommandSource::Learner && claimed == CommandSource::Operator {
+            return Err(CommandRefusal::OperatorChannelOnly);
+        }
         use ControllerState as S;
         match kind {
             CommandKind::Stop => {
-                self.fault = FaultFlags::STOP_COMMAND;
+                if channel == CommandSource::Operator {
+                    self.operator_latch = true;
+                }
+                if self.state != S::Stopped {
+                    self.fault = FaultFlags::STOP_COMMAND;
+                }
                 self.enter(S::Stopped, now_ns);
-                true
+                Ok(())
             }
             CommandKind::ResetEpisode | CommandKind::Home => match self.state {
                 S::Hold | S::Servo | S::Homing | S::SceneReset => {
@@ -335,16 +457,22 @@ impl Core {
                     self.enter(S::Homing, now_ns);
                     self.state_since_ns = now_ns;
                     self.seeded = false;
-                    true
+                    self.plan_home(r);
+                    Ok(())
                 }
-                _ => false,
+                _ => Err(CommandRefusal::NotAllowedInState),
             },
             CommandKind::ClearFault => {
-                if source == CommandSource::Learner && !self.p.allow_learner_clear {
-                    return false;
+                if channel == CommandSource::Learner {
+                    if self.operator_latch {
+                        return Err(CommandRefusal::OperatorRequired);
+                    }
+                    if !self.p.allow_learner_clear {
+                        return Err(CommandRefusal::LearnerClearNotAllowed);
+                    }
                 }
                 if !matches!(self.state, S::Fault | S::Stopped) {
-                    return false;
+                    return Err(CommandRefusal::NotInFault);
                 }
                 // An emergency stop or a robot that is not powered and
                 // running is not ours to clear: the fault is not gone.
@@ -355,10 +483,17 @@ impl Core {
                             SAFETY_NORMAL | SAFETY_REDUCED | SAFETY_PROTECTIVE_STOP
                         ))
                 {
-                    return false;
+                    return Err(CommandRefusal::RobotNotRecoverable);
                 }
                 if !r.valid || r.age_ns > self.p.stale_ns {
-                    return false;
+                    return Err(CommandRefusal::StateStale);
+                }
+                if channel == CommandSource::Operator {
+                    // The operator saw it: release the robot side's
+                    // pose-limit hold too (it re-arms once the TCP is back
+                    // inside).
+                    self.operator_latch = false;
+                    self.pose_ack = self.pose_seen;
                 }
                 let unlock = r.safety_mode == SAFETY_PROTECTIVE_STOP;
                 let upload = self.state == S::Stopped
@@ -376,8 +511,46 @@ impl Core {
                 };
                 self.hb_moved = false;
                 self.enter(S::Recovering, now_ns);
-                true
+                Ok(())
             }
+        }
+    }
+
+    /// Chooses how to go home from the robot state `r`: the joint move if it
+    /// stays inside the region along its path, else the planned path.
+    fn plan_home(&mut self, r: &RobotSnapshot) {
+        let region = self.p.region();
+        let joint_ok = r.valid
+            && region
+                .check_home_move(&r.q, &self.p.home_q, HOME_MARGIN)
+                .is_ok();
+        if joint_ok {
+            self.home_phase = HomePhase::Joint;
+            return;
+        }
+        let p = if r.valid && r.tcp_pose[..3].iter().all(|x| x.is_finite()) {
+            [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]]
+        } else {
+            self.target
+        };
+        let h = self.p.home_xyz;
+        let zs = p[2].max(h[2]).clamp(region.lo[2], region.hi[2]);
+        self.home_phase = HomePhase::Path {
+            way: [[p[0], p[1], zs], [h[0], h[1], zs], h],
+            idx: 0,
+        };
+    }
+
+    fn pose_fault(&mut self, at: [f64; 3], now_ns: u64) {
+        self.operator_latch = true;
+        self.pose_fault_xyz = at;
+        if matches!(
+            self.state,
+            ControllerState::Fault | ControllerState::Stopped
+        ) {
+            self.fault.insert(FaultFlags::POSE_LIMIT);
+        } else {
+            self.enter_fault(FaultFlags::POSE_LIMIT, now_ns);
         }
     }
 
@@ -399,6 +572,16 @@ impl Core {
                 self.hb_moved = true;
                 self.hb_last = r.program_heartbeat;
                 self.hb_changed_ns = now_ns;
+            }
+        }
+        if r.valid {
+            if r.pose_violations > self.pose_seen {
+                self.pose_seen = r.pose_violations;
+                self.pose_fault(r.pose_violation_xyz, now_ns);
+            }
+            let p = [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]];
+            if self.watch.observe(p) {
+                self.pose_fault(p, now_ns);
             }
         }
         let health = self.health(now_ns, r);
@@ -430,7 +613,31 @@ impl Core {
         }
         match self.state {
             S::Homing => {
-                if r.accepted_seq == self.cmd_seq
+                if let HomePhase::Path { idx: 3, .. } = self.home_phase {
+                    let h = self.p.home_xyz;
+                    let d = (0..3)
+                        .map(|i| (r.tcp_pose[i] - h[i]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    if r.valid && d < HOME_ARRIVE {
+                        match self
+                            .p
+                            .region()
+                            .check_home_move(&r.q, &self.p.home_q, HOME_MARGIN)
+                        {
+                            Ok(()) => self.home_phase = HomePhase::Joint,
+                            Err(at) => {
+                                self.pose_fault_xyz = at;
+                                self.enter_fault(FaultFlags::HOME_UNSAFE, now_ns);
+                            }
+                        }
+                    }
+                }
+                if self.state != S::Homing {
+                } else if in_state > self.p.home_timeout_ns {
+                    self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
+                } else if self.home_phase == HomePhase::Joint
+                    && r.accepted_seq == self.cmd_seq
                     && self.mode == MODE_HOME
                     && r.program_state == PROGRAM_AT_HOME
                 {
@@ -442,8 +649,6 @@ impl Core {
                     } else {
                         self.enter(S::Hold, now_ns);
                     }
-                } else if in_state > self.p.home_timeout_ns {
-                    self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
                 }
             }
             S::SceneReset => {
@@ -497,6 +702,9 @@ impl Core {
         if self.p.robot_clock {
             status.insert(StatusFlags::ROBOT_CLOCK);
         }
+        if self.operator_latch {
+            status.insert(StatusFlags::OPERATOR_REQUIRED);
+        }
         Observation {
             seq: self.obs_seq,
             tick: self.tick,
@@ -519,6 +727,46 @@ impl Core {
             state: self.state as u8,
             _pad: [0; 5],
         }
+    }
+
+    /// One tick of homing: the joint move (mode 2), or the next target
+    /// along the planned path (mode 1) through the safety filter.
+    fn home_step(&mut self, r: &RobotSnapshot) -> i32 {
+        let HomePhase::Path { way, mut idx } = self.home_phase else {
+            return MODE_HOME;
+        };
+        if !self.seeded {
+            self.reseed(r);
+        }
+        self.flags.insert(LimitFlags::HOME_PATH);
+        let l = &self.p.limits;
+        let wp = way[idx.min(2)];
+        let mut d = [
+            wp[0] - self.target[0],
+            wp[1] - self.target[1],
+            wp[2] - self.target[2],
+        ];
+        let k = step_scale(d, l.step_max_axis, l.step_max_norm) * (1.0 - 1e-12);
+        d = [d[0] * k, d[1] * k, d[2] * k];
+        let f = filter(
+            l,
+            self.target,
+            self.gripper,
+            [d[0], d[1], d[2], self.gripper],
+        );
+        self.flags.insert(f.flags);
+        self.target = f.target;
+        self.last_exec = [f.delta[0], f.delta[1], f.delta[2], f.gripper];
+        let moved = (f.delta[0].powi(2) + f.delta[1].powi(2) + f.delta[2].powi(2)).sqrt();
+        let left = ((wp[0] - f.target[0]).powi(2)
+            + (wp[1] - f.target[1]).powi(2)
+            + (wp[2] - f.target[2]).powi(2))
+        .sqrt();
+        if idx < 3 && (left < 1e-6 || moved < HOME_STALL) {
+            idx += 1;
+        }
+        self.home_phase = HomePhase::Path { way, idx };
+        MODE_SERVO
     }
 
     fn new_episode(&mut self) {
@@ -588,7 +836,7 @@ impl Core {
             }
             S::Homing => {
                 self.flags.insert(LimitFlags::RESETTING);
-                MODE_HOME
+                self.home_step(r)
             }
             S::SceneReset => {
                 self.flags.insert(LimitFlags::RESETTING);
@@ -645,6 +893,7 @@ impl Core {
             home_q: self.p.home_q,
             track_max: self.p.track_max,
             tick: self.tick as i32,
+            pose_ack: self.pose_ack,
         };
         let rec = StepRecord {
             tick: self.tick,
@@ -771,6 +1020,10 @@ impl Core {
             // The runner fills these (it knows the worker thread).
             status_flags: 0,
             pending_request: 0,
+            reach_min_radius: l.reach.min_radius,
+            reach_max: l.reach.max,
+            watch_margin: self.p.watch_margin,
+            home_xyz: self.p.home_xyz,
         }
     }
 }

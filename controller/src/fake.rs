@@ -7,7 +7,7 @@ use crate::io::{
     ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot,
     RobotWriteError,
 };
-use s2s_shm::{Action, Command, ControllerStatus, Observation, StepRecord};
+use s2s_shm::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 /// A fake robot: the TCP moves toward the servo target by at most
 /// `speed_per_read` per read, home is a fixed pose, the heartbeat counts reads.
@@ -60,6 +60,16 @@ impl FakeRobot {
                 program_heartbeat: 1,
                 program_state: 1,
                 gripper_opening: 0.02,
+                // The default home_q: the joint move home is trivially
+                // inside (this fake has no joints of its own).
+                q: [
+                    0.0,
+                    -std::f64::consts::FRAC_PI_2,
+                    std::f64::consts::FRAC_PI_2,
+                    -std::f64::consts::FRAC_PI_2,
+                    -std::f64::consts::FRAC_PI_2,
+                    0.0,
+                ],
                 ..Default::default()
             },
             last_cmd: RobotCommand::default(),
@@ -213,6 +223,8 @@ pub struct FakeBus {
     pub last_status: ControllerStatus,
     /// Observations published.
     pub observations: u64,
+    /// Command results published (the newest 32).
+    pub results: heapless::Deque<CommandResult, 32>,
     prev_obs: Option<Observation>,
 }
 
@@ -226,6 +238,7 @@ impl Default for FakeBus {
             last_step: StepRecord::default(),
             last_status: ControllerStatus::default(),
             observations: 0,
+            results: heapless::Deque::new(),
             prev_obs: None,
         }
     }
@@ -292,5 +305,12 @@ impl Bus for FakeBus {
 
     fn poll_command(&mut self) -> Option<Command> {
         self.commands.pop_front()
+    }
+
+    fn publish_result(&mut self, res: &CommandResult) {
+        if self.results.is_full() {
+            self.results.pop_front();
+        }
+        let _ = self.results.push_back(*res);
     }
 }

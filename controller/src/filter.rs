@@ -1,7 +1,8 @@
 //! The safety filter: a pure function on fixed-size data.
 //!
-//! Order (libfranka style): finite check → step limit → workspace box and
-//! floor on the target → gripper range and rate. Orientation is not an input:
+//! Order (libfranka style): finite check → step limit → the safe region
+//! ([`crate::region`]: workspace box, floor, the arm's reach) on the target →
+//! gripper range and rate. Orientation is not an input:
 //! the controller keeps it fixed.
 //!
 //! `step_max` is enforced **per axis and on the Euclidean norm**: a step is
@@ -10,12 +11,19 @@
 //! satisfies both (direction kept); in `reject` mode the arm does not move on
 //! that tick (the gripper is still filtered and applied by its own limits).
 //!
-//! The box clamps the target (previous target + Δ). When the previous target
-//! is inside the box this never lengthens the step; when it is outside (a
-//! seed from a measured pose outside the box), the correction toward the box
-//! is itself bounded by the step limit, so nothing ever jumps.
+//! The region clamps the target (previous target + Δ). When the previous
+//! target is inside, the new one is inside too (if the clamp does not settle
+//! in a corner, the target moves along the segment from the previous target
+//! only as far as it stays inside); when the previous target is outside (a
+//! seed from a measured pose outside), the correction toward the region is
+//! itself bounded by the step limit, so nothing ever jumps. The step limit
+//! is checked again only when the region moved the target, with a relative
+//! tolerance of 1e-9, so a step at the limit is not flagged `STEP_CLAMPED`
+//! for the rounding of `target + Δ − target` (issue 12).
 
 use s2s_shm::{LimitFlags, StepMode};
+
+use crate::region::{Reach, Region};
 
 /// The limits in force (from the config only).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,6 +46,15 @@ pub struct Limits {
     pub gripper_max: f64,
     /// Gripper change per tick, m.
     pub gripper_step_max: f64,
+    /// The arm's reach (tool pointing down).
+    pub reach: Reach,
+}
+
+impl Limits {
+    /// The safe region (box ∩ floor ∩ reach).
+    pub fn region(&self) -> Region {
+        Region::new(self.box_min, self.box_max, self.z_min, self.reach)
+    }
 }
 
 impl Default for Limits {
@@ -52,9 +69,13 @@ impl Default for Limits {
             gripper_min: 0.0,
             gripper_max: 0.05,
             gripper_step_max: 0.01,
+            reach: Reach::default(),
         }
     }
 }
+
+/// Relative tolerance of the second step-limit check (rounding).
+const STEP_TOL: f64 = 1e-9;
 
 /// What the filter decided.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,7 +93,7 @@ pub struct Filtered {
 /// Largest s in [0, 1] with s·|dᵢ| ≤ axisᵢ for all i and s·‖d‖ ≤ norm.
 /// `d` must be finite.
 #[inline]
-fn step_scale(d: [f64; 3], axis: [f64; 3], norm_max: f64) -> f64 {
+pub fn step_scale(d: [f64; 3], axis: [f64; 3], norm_max: f64) -> f64 {
     let mut s = 1.0f64;
     let mut m = 0.0f64;
     for i in 0..3 {
@@ -138,46 +159,56 @@ pub fn filter(lim: &Limits, target: [f64; 3], gripper: f64, action: [f64; 4]) ->
         }
     }
 
-    // 2. Box and floor on the target.
-    let lo = [
-        lim.box_min[0],
-        lim.box_min[1],
-        lim.box_min[2].max(lim.z_min),
-    ];
-    let hi = lim.box_max;
-    let mut desired = [0.0; 3];
-    for i in 0..3 {
-        let want = target[i] + d[i];
-        let got = clamp(want, lo[i], hi[i]);
-        if got != want {
-            if i == 2 && want < lo[2] && lim.z_min >= lim.box_min[2] {
-                flags.insert(LimitFlags::FLOOR);
+    // 2. The region (box, floor, reach) on the target.
+    let region = lim.region();
+    let want = [target[0] + d[0], target[1] + d[1], target[2] + d[2]];
+    let (desired, rflags) = region.project(want, target);
+    flags.insert(rflags);
+    // 3. A correction by the region must itself respect the step limit
+    //    (only matters when the previous target was outside).
+    let mut new_target = desired;
+    if desired != want {
+        let step = [
+            desired[0] - target[0],
+            desired[1] - target[1],
+            desired[2] - target[2],
+        ];
+        let s2 = step_scale(step, lim.step_max_axis, lim.step_max_norm);
+        if s2 < 1.0 - STEP_TOL {
+            flags.insert(LimitFlags::STEP_CLAMPED);
+            new_target = [
+                target[0] + step[0] * s2,
+                target[1] + step[1] * s2,
+                target[2] + step[2] * s2,
+            ];
+        }
+    }
+    // 4. From inside, never leave: if the clamp did not settle, go along the
+    //    segment from the previous target only as far as it stays inside.
+    if region.contains(target, 0.0) && !region.contains(new_target, 0.0) {
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            let p = [
+                target[0] + (new_target[0] - target[0]) * mid,
+                target[1] + (new_target[1] - target[1]) * mid,
+                target[2] + (new_target[2] - target[2]) * mid,
+            ];
+            if region.contains(p, 0.0) {
+                lo = mid;
             } else {
-                flags.insert(LimitFlags::BOX);
+                hi = mid;
             }
         }
-        desired[i] = got;
+        new_target = [
+            target[0] + (new_target[0] - target[0]) * lo,
+            target[1] + (new_target[1] - target[1]) * lo,
+            target[2] + (new_target[2] - target[2]) * lo,
+        ];
+        flags.insert(LimitFlags::REACH);
     }
-    // 3. The box correction must itself respect the step limit (only matters
-    //    when the previous target was outside the box).
-    let step = [
-        desired[0] - target[0],
-        desired[1] - target[1],
-        desired[2] - target[2],
-    ];
-    let s2 = step_scale(step, lim.step_max_axis, lim.step_max_norm);
-    let new_target = if s2 < 1.0 {
-        flags.insert(LimitFlags::STEP_CLAMPED);
-        [
-            target[0] + step[0] * s2,
-            target[1] + step[1] * s2,
-            target[2] + step[2] * s2,
-        ]
-    } else {
-        desired
-    };
 
-    // 4. Gripper: range, then rate, then range again (range wins).
+    // 5. Gripper: range, then rate, then range again (range wins).
     let g_in = action[3];
     let mut g = clamp(g_in, lim.gripper_min, lim.gripper_max);
     let g_rated = clamp(
@@ -217,6 +248,12 @@ mod tests {
             gripper_min: 0.0,
             gripper_max: 0.05,
             gripper_step_max: 0.01,
+            // Reach out of the way of these box tests (see the reach tests).
+            reach: Reach {
+                min_radius: 0.0,
+                max: 10.0,
+                tcp_length: 0.15,
+            },
         }
     }
 
@@ -301,5 +338,59 @@ mod tests {
         assert!((f.gripper - 0.03).abs() < 1e-15);
         let f = filter(&lim(), T, 0.005, [0.0, 0.0, 0.0, -1.0]);
         assert_eq!(f.gripper, 0.0);
+    }
+
+    #[test]
+    fn a_step_at_the_limit_is_not_flagged_clamped() {
+        // Issue 12: 0.01 executed as 0.010000000000000009 and flagged.
+        let l = Limits {
+            step_max_norm: 0.015,
+            ..lim()
+        };
+        for t in [
+            [-0.2435, -0.0275, 0.202],
+            [0.1, -0.3, 0.05],
+            [-0.29, -0.11, 0.33],
+        ] {
+            for d in [
+                [0.01, 0.0, 0.0],
+                [0.0, -0.01, 0.0],
+                [0.0, 0.0, 0.01],
+                [0.01, 0.01, 0.0],
+            ] {
+                let f = filter(&l, t, 0.02, [d[0], d[1], d[2], 0.02]);
+                assert!(
+                    !f.flags.contains(LimitFlags::STEP_CLAMPED),
+                    "{t:?} {d:?}: {:?}",
+                    f.flags
+                );
+            }
+        }
+        // Against a box wall, too (the region moved the target).
+        let f = filter(&l, [0.295, -0.2, 0.2], 0.02, [0.01, 0.01, 0.0, 0.02]);
+        assert!(f.flags.contains(LimitFlags::BOX));
+        assert!(!f.flags.contains(LimitFlags::STEP_CLAMPED), "{:?}", f.flags);
+    }
+
+    #[test]
+    fn reach_clamps_like_the_box() {
+        let l = Limits {
+            box_min: [-0.6, -0.6, 0.0],
+            box_max: [0.6, 0.6, 0.6],
+            reach: Reach::default(),
+            ..lim()
+        };
+        let r = l.region();
+        // Walking outward along -x at z 0.3 stops at the reach bound.
+        let mut t = [-0.25, -0.1, 0.3];
+        let mut flagged = false;
+        for _ in 0..60 {
+            let f = filter(&l, t, 0.02, [-0.01, 0.0, 0.0, 0.02]);
+            assert!(r.contains(f.target, 1e-12), "{:?}", f.target);
+            flagged |= f.flags.contains(LimitFlags::REACH);
+            t = f.target;
+        }
+        assert!(flagged);
+        assert!(r.reach.stretch(t) > r.reach.max - 0.005, "{t:?}");
     }
 }

@@ -3,7 +3,7 @@
 //! [`crate::rtde_io`]) and [`Bus`] (iceoryx2; real one in [`crate::shm_bus`]).
 //! The hot methods take caller-owned buffers and must not allocate.
 
-use s2s_shm::{Action, Command, ControllerStatus, Observation, StepRecord};
+use s2s_shm::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 /// What the loop needs of the robot state (fixed size, `Copy`).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -42,6 +42,12 @@ pub struct RobotSnapshot {
     pub accepted_seq: i32,
     /// output_double 24.
     pub gripper_opening: f64,
+    /// Times the robot side's pose watch (every RTDE packet) saw the
+    /// measured TCP leave box ∩ reach by more than the margin (monotonic;
+    /// 0 for robots without one).
+    pub pose_violations: u64,
+    /// The measured TCP of the last such violation.
+    pub pose_violation_xyz: [f64; 3],
 }
 
 /// What the loop writes to the robot each tick (the PC heartbeat is added by
@@ -62,6 +68,9 @@ pub struct RobotCommand {
     pub track_max: f64,
     /// input_int 27.
     pub tick: i32,
+    /// Pose violations acknowledged by an operator clear: while the robot
+    /// side has seen more, it holds the arm whatever `mode` says.
+    pub pose_ack: u64,
 }
 
 /// Writing the inputs failed (small, `Copy`: hot path).
@@ -140,6 +149,9 @@ pub trait Bus {
     fn publish_step(&mut self, rec: &StepRecord);
     /// Publishes the status.
     fn publish_status(&mut self, st: &ControllerStatus);
-    /// Takes the next pending command, if any.
+    /// Takes the next pending command of the learner channel, if any.
     fn poll_command(&mut self) -> Option<Command>;
+    /// Publishes the answer to a command (learner channel or operator
+    /// socket).
+    fn publish_result(&mut self, res: &CommandResult);
 }

@@ -5,6 +5,12 @@
 //!
 //! # Layout
 //! - [`filter`]: the safety filter, a pure function on fixed-size data.
+//! - [`region`]: the safe region (box ∩ floor ∩ the arm's reach), the
+//!   measured-pose watch, the joint move home checked along its path.
+//! - [`kin`]: UR3e forward kinematics for those checks.
+//! - [`operator`]: the operator socket (`SO_PEERCRED`), the only channel
+//!   with operator authority; `ctl`'s client side.
+//! - [`intake`]: the learner channel's command intake thread.
 //! - [`config`]: the TOML config, validated with errors that name the field.
 //! - [`core`]: the state machine and per-tick logic (hold, fault, episodes), no I/O.
 //! - [`io`]: the [`io::RobotIo`] and [`io::Bus`] traits the loop runs against.
@@ -19,7 +25,7 @@
 //! # Example
 //! ```
 //! use s2s_controller::filter::{filter, Limits};
-//! let f = filter(&Limits::default(), [0.0, 0.0, 0.2], 0.02, [0.5, 0.0, 0.0, 0.02]);
+//! let f = filter(&Limits::default(), [-0.3, -0.1, 0.2], 0.02, [0.5, 0.0, 0.0, 0.02]);
 //! assert!(f.delta[0] <= 0.01 + 1e-12); // clamped to step_max
 //! ```
 #![warn(missing_docs)]
@@ -30,7 +36,11 @@ pub mod core;
 pub mod fake;
 pub mod filter;
 pub mod hist;
+pub mod intake;
 pub mod io;
+pub mod kin;
+pub mod operator;
+pub mod region;
 pub mod rt;
 pub mod rtde_io;
 pub mod runner;

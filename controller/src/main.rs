@@ -12,13 +12,14 @@ use s2s_controller::clock::MonotonicClock;
 use s2s_controller::config::{self, ClockMode, Config};
 use s2s_controller::core::CoreParams;
 use s2s_controller::io::{ColdIo, RobotCommand, RobotIo};
+use s2s_controller::operator::{self, OperatorPolicy};
 use s2s_controller::rt;
 use s2s_controller::rtde_io::RtdeRobot;
 use s2s_controller::runner::{Runner, RunnerParams};
 use s2s_controller::shm_bus::ShmBus;
 use s2s_shm::{
-    Command, CommandKind, CommandSource, ControllerState, ControllerStatus, PendingRequest,
-    StatusFlags, services,
+    Command, CommandKind, CommandRefusal, CommandSource, ControllerState, ControllerStatus,
+    PendingRequest, StatusFlags, services,
 };
 
 #[derive(Parser)]
@@ -63,9 +64,13 @@ enum Cmd {
         /// Namespace of the controller (default: from --config, else "s2s").
         #[arg(long)]
         namespace: Option<String>,
-        /// Read the namespace from this config.
+        /// Read the namespace and the operator socket from this config.
         #[arg(long, short)]
         config: Option<PathBuf>,
+        /// The controller's operator socket (default: from --config, else
+        /// /tmp/s2s-controller-<namespace>.sock).
+        #[arg(long)]
+        socket: Option<String>,
         /// How long to wait for the controller's answer, s.
         #[arg(long, default_value_t = 3.0)]
         timeout: f64,
@@ -139,20 +144,30 @@ fn main() -> anyhow::Result<()> {
         Cmd::CheckConfig { config } => {
             let c = Config::load(&config)?;
             println!("{c:#?}");
+            for w in c.warnings() {
+                println!("warning: {w}");
+            }
             Ok(())
         }
         Cmd::Ctl {
             namespace,
             config,
+            socket,
             timeout,
             what,
         } => {
-            let ns = match (namespace, config) {
+            let file = config.map(|p| Config::load(&p)).transpose()?;
+            let ns = match (namespace, &file) {
                 (Some(ns), _) => ns,
-                (None, Some(p)) => Config::load(&p)?.namespace,
+                (None, Some(c)) => c.namespace.clone(),
                 (None, None) => services::DEFAULT_NAMESPACE.to_string(),
             };
-            ctl(&ns, what, Duration::from_secs_f64(timeout))
+            let socket = match (socket, &file) {
+                (Some(s), _) => s,
+                (None, Some(c)) if !c.operator.socket.is_empty() => c.operator.socket.clone(),
+                _ => config::default_operator_socket(&ns),
+            };
+            ctl(&ns, &socket, what, Duration::from_secs_f64(timeout))
         }
     }
 }
@@ -215,6 +230,9 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
     let clock = MonotonicClock {
         spin_ns: (c.timing.spin * 1e9) as u64,
     };
+    for w in c.warnings() {
+        tracing::warn!("{w}");
+    }
     let mut runner = Runner::new(
         CoreParams::from_config(&c),
         RunnerParams::from_config(&c),
@@ -222,6 +240,22 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
         bus,
         clock,
     );
+    let (link, peer) = operator::channel();
+    let sock = c.operator_socket();
+    operator::serve(
+        &sock,
+        c.operator.group,
+        OperatorPolicy {
+            uids: c.operator.uids.clone(),
+            gids: c.operator.gids.clone(),
+        },
+        peer,
+        // Long enough for a tick in lockstep with a slow learner.
+        Duration::from_secs_f64(2.0 / c.timing.rate_hz + c.timing.lockstep_action_timeout + 1.0),
+    )
+    .context("operator socket (operator.socket)")?;
+    runner.set_operator(link);
+    tracing::info!(socket = %sock, uids = ?c.operator.uids, gids = ?c.operator.gids, "operator socket");
 
     // systemd: READY now, WATCHDOG from a thread while the loop ticks.
     let tick_count = Arc::new(AtomicU64::new(0));
@@ -266,6 +300,7 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
             break;
         }
     }
+    let _ = std::fs::remove_file(&sock);
     // Safe state first: hold where it is, then report.
     let last = runner.last_cmd;
     let hold = RobotCommand {
@@ -333,7 +368,19 @@ fn print_status(s: &ControllerStatus) {
         "gripper:          {} … {} m, ≤ {} m/tick",
         s.gripper_min, s.gripper_max, s.gripper_step_max
     );
-    println!("learner clear:    {}", s.allow_learner_clear == 1);
+    println!(
+        "reach:            ρ ≥ {} m, stretch ≤ {} m; pose watch margin {} m; home TCP {:?}",
+        s.reach_min_radius, s.reach_max, s.watch_margin, s.home_xyz
+    );
+    println!(
+        "learner clear:    {}{}",
+        s.allow_learner_clear == 1,
+        if s.status().contains(StatusFlags::OPERATOR_REQUIRED) {
+            " (the current fault needs the operator)"
+        } else {
+            ""
+        }
+    );
     println!(
         "wake lateness:    p99 {:.1} µs, max {:.1} µs",
         s.late_p99_ns as f64 / 1e3,
@@ -361,7 +408,7 @@ fn latest_status(
     }
 }
 
-fn ctl(ns: &str, what: CtlCmd, timeout: Duration) -> anyhow::Result<()> {
+fn ctl(ns: &str, socket: &str, what: CtlCmd, timeout: Duration) -> anyhow::Result<()> {
     let cfg = services::config(None);
     let node = NodeBuilder::new()
         .config(&cfg)
@@ -371,15 +418,14 @@ fn ctl(ns: &str, what: CtlCmd, timeout: Duration) -> anyhow::Result<()> {
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("status subscriber: {e:?}"))?;
-    let until = Instant::now() + timeout;
-    let Some(before) = latest_status(&status, until) else {
-        bail!(
-            "no controller status on namespace {ns:?} within {timeout:?} (is s2s-controller running?)"
-        );
-    };
     let kind = match what {
         CtlCmd::Status => {
-            print_status(&before);
+            let Some(st) = latest_status(&status, Instant::now() + timeout) else {
+                bail!(
+                    "no controller status on namespace {ns:?} within {timeout:?} (is s2s-controller running?)"
+                );
+            };
+            print_status(&st);
             return Ok(());
         }
         CtlCmd::ClearFault => CommandKind::ClearFault,
@@ -387,32 +433,73 @@ fn ctl(ns: &str, what: CtlCmd, timeout: Duration) -> anyhow::Result<()> {
         CtlCmd::Reset => CommandKind::ResetEpisode,
         CtlCmd::Stop => CommandKind::Stop,
     };
+    // Unique per sender: pid and time.
+    let seq = ((std::process::id() as u64) << 32)
+        | (std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_micros() as u64)
+            .unwrap_or(1)
+            & 0xffff_ffff);
+    let print_after =
+        |status: &iceoryx2::port::subscriber::Subscriber<ipc::Service, ControllerStatus, ()>| {
+            if let Some(s) = latest_status(status, Instant::now() + Duration::from_millis(500)) {
+                print_status(&s);
+            }
+        };
+    match operator::send(socket, seq, kind, timeout) {
+        Ok(r) if r.accepted => {
+            println!("{kind:?}: accepted ({})", r.line);
+            print_after(&status);
+            return Ok(());
+        }
+        Ok(r)
+            if r.reason == CommandRefusal::NotOperator as u32
+                && kind != CommandKind::ClearFault =>
+        {
+            eprintln!(
+                "{kind:?}: not an operator on {socket} ({}); sending it on the learner channel",
+                r.line
+            );
+        }
+        Ok(r) => {
+            print_after(&status);
+            bail!("{kind:?}: refused by the controller: {}", r.line);
+        }
+        Err(e) if kind == CommandKind::ClearFault => {
+            bail!("{kind:?} needs the operator socket: {e}");
+        }
+        Err(e) => {
+            eprintln!("{kind:?}: {e}; sending it on the learner channel");
+        }
+    }
+    // Home, reset and stop are a learner's to ask for too.
+    let results = services::command_result(&node, ns)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("command result subscriber: {e:?}"))?;
     let publisher = services::command(&node, ns)?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("command publisher: {e:?}"))?;
-    let seq = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(1);
     publisher
-        .send_copy(Command::new(seq, kind, CommandSource::Operator))
+        .send_copy(Command::new(seq, kind, CommandSource::Learner))
         .map_err(|e| anyhow::anyhow!("send command: {e:?}"))?;
     let until = Instant::now() + timeout;
     while Instant::now() < until {
-        if let Some(s) = latest_status(&status, Instant::now() + Duration::from_millis(200)) {
-            if s.commands_accepted > before.commands_accepted {
-                println!("{kind:?}: accepted");
-                print_status(&s);
+        while let Ok(Some(r)) = results.receive() {
+            if r.seq != seq {
+                continue;
+            }
+            let line = operator::format_result(&r);
+            if r.accepted == 1 {
+                println!("{kind:?}: accepted ({line})");
+                print_after(&status);
                 return Ok(());
             }
-            if s.commands_refused > before.commands_refused {
-                print_status(&s);
-                bail!(
-                    "{kind:?}: refused by the controller (not allowed in this state, or the fault is still present)"
-                );
-            }
+            print_after(&status);
+            bail!("{kind:?}: refused by the controller: {line}");
         }
+        std::thread::sleep(Duration::from_millis(10));
     }
     bail!("{kind:?}: no answer from the controller within {timeout:?}")
 }

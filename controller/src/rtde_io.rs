@@ -5,10 +5,18 @@
 //! heartbeat (input_int 24) at `robot.heartbeat_hz` × `time_scale`,
 //! independent of the tick, so the robot program's watchdog only fires when
 //! the controller is really gone. Tick writes also bump the heartbeat.
+//!
+//! A watch thread looks at the measured TCP of every RTDE packet (500 Hz),
+//! like a UR safety plane: when it leaves box ∩ reach by more than
+//! `limits.watch_margin` ([`crate::region::PoseWatch`]), the thread writes
+//! hold (mode 0, a sequence number of its own) at once, and every later
+//! write is held too until the loop acknowledges the violation
+//! ([`RobotCommand::pose_ack`], after an operator clear); the loop sees it in
+//! [`RobotSnapshot::pose_violations`] and faults (`POSE_LIMIT`).
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -19,6 +27,7 @@ use s2s_rtde::{InputState, RobotState};
 
 use crate::config::Config;
 use crate::io::{ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot, RobotWriteError};
+use crate::region::PoseWatch;
 
 /// Connecting failed.
 #[derive(Debug, thiserror::Error)]
@@ -65,7 +74,17 @@ struct Shared {
     stop: AtomicBool,
     /// Heartbeat period, wall ns (1 / (heartbeat_hz × time_scale)).
     hb_period_ns: AtomicU64,
+    /// Pose-watch violations seen on the RTDE stream.
+    violations: AtomicU64,
+    /// The measured TCP of the last one.
+    violation_xyz: Mutex<[f64; 3]>,
+    /// The command sequence number the watch's hold was written with.
+    override_seq: AtomicI32,
 }
+
+/// Bit flipped in the command sequence number of the watch's own hold, so
+/// the program takes it as a new command (the loop's numbers never reach it).
+const OVERRIDE_SEQ_BIT: i32 = 1 << 30;
 
 fn heartbeat_period_ns(heartbeat_hz: f64, time_scale: f64) -> u64 {
     (1e9 / (heartbeat_hz * time_scale.max(1.0))) as u64
@@ -81,6 +100,7 @@ pub struct RtdeRobot {
     input: InputHandle,
     shared: Arc<Shared>,
     hb_thread: Option<JoinHandle<()>>,
+    watch_thread: Option<JoinHandle<()>>,
     raw: RobotState,
     heartbeat_hz: f64,
     cold: RtdeColdIo,
@@ -154,6 +174,9 @@ impl RtdeRobot {
                 r.heartbeat_hz,
                 c.timing.time_scale.unwrap_or(1.0),
             )),
+            violations: AtomicU64::new(0),
+            violation_xyz: Mutex::new([0.0; 3]),
+            override_seq: AtomicI32::new(0),
         });
         let client = Arc::new(client);
         let (cl, sh) = (client.clone(), shared.clone());
@@ -178,11 +201,48 @@ impl RtdeRobot {
                 }
             })
             .map_err(RtdeRobotConnectError::Spawn)?;
+        let (cl, sh) = (client.clone(), shared.clone());
+        let mut watch = PoseWatch::new(c.region(), c.limits.watch_margin);
+        let watch_thread = std::thread::Builder::new()
+            .name("rtde-pose-watch".into())
+            .spawn(move || {
+                let mut raw = RobotState::default();
+                let mut after = 0;
+                while !sh.stop.load(Ordering::Relaxed) {
+                    let Some(s) = cl.wait_newer(after, &mut raw, Duration::from_millis(100)) else {
+                        continue;
+                    };
+                    after = s.seq;
+                    let t = raw.actual_TCP_pose;
+                    let p = [t[0], t[1], t[2]];
+                    if watch.observe(p) {
+                        // Hold first, then tell the loop.
+                        {
+                            let mut i = lock(&sh.inputs);
+                            let seq = sc::COMMAND_SEQ.get(&i) ^ OVERRIDE_SEQ_BIT;
+                            sh.override_seq.store(seq, Ordering::SeqCst);
+                            *lock(&sh.violation_xyz) = p;
+                            sh.violations.store(watch.violations, Ordering::SeqCst);
+                            sc::MODE.set(&mut i, sc::Mode::Hold as i32);
+                            sc::COMMAND_SEQ.set(&mut i, seq);
+                            let _ = cl.send(input, &i);
+                        }
+                        tracing::error!(
+                            x = p[0],
+                            y = p[1],
+                            z = p[2],
+                            "measured TCP outside box ∩ reach by more than limits.watch_margin: holding (POSE_LIMIT)"
+                        );
+                    }
+                }
+            })
+            .map_err(RtdeRobotConnectError::Spawn)?;
         Ok(RtdeRobot {
             client,
             input,
             shared,
             hb_thread: Some(hb_thread),
+            watch_thread: Some(watch_thread),
             raw: RobotState::default(),
             heartbeat_hz: r.heartbeat_hz,
             cold: RtdeColdIo {
@@ -312,6 +372,8 @@ impl RobotIo for RtdeRobot {
             Some(s) => {
                 let age = s.received.elapsed().as_nanos() as u64;
                 snapshot(&self.raw, out, s.seq, age);
+                out.pose_violations = self.shared.violations.load(Ordering::SeqCst);
+                out.pose_violation_xyz = *lock(&self.shared.violation_xyz);
             }
             None => out.valid = false,
         }
@@ -325,8 +387,14 @@ impl RobotIo for RtdeRobot {
         }
         sc::GRIPPER_TARGET.set(&mut i, cmd.gripper);
         sc::TRACK_MAX.set(&mut i, cmd.track_max);
-        sc::MODE.set(&mut i, cmd.mode);
-        sc::COMMAND_SEQ.set(&mut i, cmd.cmd_seq);
+        if self.shared.violations.load(Ordering::SeqCst) > cmd.pose_ack {
+            // The pose watch holds until an operator clear acknowledges it.
+            sc::MODE.set(&mut i, sc::Mode::Hold as i32);
+            sc::COMMAND_SEQ.set(&mut i, self.shared.override_seq.load(Ordering::SeqCst));
+        } else {
+            sc::MODE.set(&mut i, cmd.mode);
+            sc::COMMAND_SEQ.set(&mut i, cmd.cmd_seq);
+        }
         sc::CONTROLLER_TICK.set(&mut i, cmd.tick);
         let hb = sc::PC_HEARTBEAT.get(&i).wrapping_add(1);
         sc::PC_HEARTBEAT.set(&mut i, hb);
@@ -419,6 +487,9 @@ impl Drop for RtdeRobot {
     fn drop(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.hb_thread.take() {
+            let _ = t.join();
+        }
+        if let Some(t) = self.watch_thread.take() {
             let _ = t.join();
         }
     }

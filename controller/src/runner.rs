@@ -21,13 +21,14 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
-use s2s_shm::{PendingRequest, StatusFlags};
+use s2s_shm::{CommandSource, PendingRequest, StatusFlags};
 
 use crate::clock::{Clock, Schedule, monotonic_ns};
 use crate::config::{ClockMode, Config};
 use crate::core::{Core, CoreParams, IoRequest};
 use crate::hist::Histogram;
 use crate::io::{ActionWait, Bus, ColdIo, RobotIo, RobotSnapshot};
+use crate::operator::OperatorLink;
 
 /// Loop parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,7 +61,7 @@ impl RunnerParams {
             time_scale: c.timing.time_scale.unwrap_or(1.0),
             lockstep_action_timeout_ns: ns(c.timing.lockstep_action_timeout),
             robot_clock_timeout_ns: ns(c.timing.robot_clock_timeout),
-            max_commands_per_tick: 8,
+            max_commands_per_tick: 32,
         }
     }
 }
@@ -99,6 +100,7 @@ pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
     pub last_cmd: crate::io::RobotCommand,
     last_lockstep_ns: Option<u64>,
     worker: Option<ColdWorker>,
+    operator: Option<OperatorLink>,
 }
 
 /// The cold-path worker thread: one request at a time, handed over and
@@ -223,7 +225,14 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             last_cmd: crate::io::RobotCommand::default(),
             last_lockstep_ns: None,
             worker,
+            operator: None,
         }
+    }
+
+    /// Attaches the operator channel (the operator socket's loop end):
+    /// the only source of commands with operator authority.
+    pub fn set_operator(&mut self, link: OperatorLink) {
+        self.operator = Some(link);
     }
 
     /// The cold-path request running on the worker thread, if any
@@ -320,10 +329,27 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
 
         // 2. Commands, then phase 1.
         let now = self.ctl_now();
+        // Every command gets an answer; the intake queues the rest for the
+        // next ticks, nothing is dropped.
+        for _ in 0..self.p.max_commands_per_tick {
+            let Some(req) = self.operator.as_ref().and_then(|o| o.poll()) else {
+                break;
+            };
+            let res = self
+                .core
+                .command(&req.cmd, CommandSource::Operator, &self.snap, now);
+            self.bus.publish_result(&res);
+            if let Some(o) = self.operator.as_ref() {
+                o.answer(req.id, &res);
+            }
+        }
         for _ in 0..self.p.max_commands_per_tick {
             match self.bus.poll_command() {
                 Some(c) => {
-                    self.core.command(&c, &self.snap, now);
+                    let res = self
+                        .core
+                        .command(&c, CommandSource::Learner, &self.snap, now);
+                    self.bus.publish_result(&res);
                 }
                 None => break,
             }

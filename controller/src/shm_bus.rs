@@ -14,9 +14,10 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use s2s_shm::services::{self, ServiceOpenError};
-use s2s_shm::{Action, Command, ControllerStatus, Observation, StepRecord};
+use s2s_shm::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 use crate::clock::monotonic_ns;
+use crate::intake::Intake;
 use crate::io::{ActionWait, Bus};
 
 /// Opening the controller's ports failed.
@@ -67,7 +68,8 @@ pub struct ShmBus {
     act_listener: Listener<ipc::Service>,
     step_pub: Publisher<ipc::Service, StepRecord, ()>,
     status_pub: Publisher<ipc::Service, ControllerStatus, ()>,
-    cmd_sub: Subscriber<ipc::Service, Command, ()>,
+    intake: Intake,
+    result_pub: Publisher<ipc::Service, CommandResult, ()>,
     /// Error counters.
     pub errors: BusErrors,
 }
@@ -118,13 +120,16 @@ impl ShmBus {
             "status publisher",
             services::status(&node, ns)?.publisher_builder().create(),
         )?;
-        let cmd_sub = port(
-            "command subscriber",
-            services::command(&node, ns)?
-                .subscriber_builder()
-                .buffer_size(services::COMMAND_MAX_BUFFER)
+        let result_pub = port(
+            "command result publisher",
+            services::command_result(&node, ns)?
+                .publisher_builder()
                 .create(),
         )?;
+        let intake = Intake::start(config, ns).map_err(|e| ShmOpenError::Port {
+            what: "command intake",
+            reason: e.to_string(),
+        })?;
         Ok(ShmBus {
             node,
             obs_pub,
@@ -133,7 +138,8 @@ impl ShmBus {
             act_listener,
             step_pub,
             status_pub,
-            cmd_sub,
+            intake,
+            result_pub,
             errors: BusErrors::default(),
         })
     }
@@ -223,13 +229,12 @@ impl Bus for ShmBus {
     }
 
     fn poll_command(&mut self) -> Option<Command> {
-        match self.cmd_sub.receive() {
-            Ok(Some(s)) => Some(*s),
-            Ok(None) => None,
-            Err(_) => {
-                self.errors.receive += 1;
-                None
-            }
+        self.intake.poll()
+    }
+
+    fn publish_result(&mut self, res: &CommandResult) {
+        if self.result_pub.send_copy(*res).is_err() {
+            self.errors.send += 1;
         }
     }
 }

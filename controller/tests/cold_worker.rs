@@ -108,7 +108,7 @@ fn a_slow_scene_reset_does_not_stop_the_ticks() {
         .push_command(Command::new(
             1,
             CommandKind::ResetEpisode,
-            CommandSource::Operator,
+            CommandSource::Learner,
         ))
         .unwrap();
     let mut pending_ticks = 0u32;

@@ -4,6 +4,7 @@
 //! `loop_fake.rs`; the filter never sees them).
 use proptest::prelude::*;
 use s2s_controller::filter::{Limits, filter};
+use s2s_controller::region::Reach;
 use s2s_shm::{LimitFlags, StepMode};
 
 fn limits() -> impl Strategy<Value = Limits> {
@@ -15,22 +16,63 @@ fn limits() -> impl Strategy<Value = Limits> {
         prop::array::uniform3(0.05f64..0.5),
         0.0f64..0.04,
         0.001f64..0.02,
+        (
+            prop::bool::weighted(0.7),
+            0.0f64..0.3,
+            0.2f64..0.457,
+            0.0f64..0.3,
+        ),
     )
-        .prop_map(|(axis, norm, reject, lo, span, z_min, gstep)| Limits {
-            step_max_axis: axis,
-            step_max_norm: norm,
-            step_mode: if reject {
-                StepMode::Reject
-            } else {
-                StepMode::Clamp
+        .prop_map(
+            |(axis, norm, reject, lo, span, z_min, gstep, (real, rmin, rmax, tcp))| Limits {
+                step_max_axis: axis,
+                step_max_norm: norm,
+                step_mode: if reject {
+                    StepMode::Reject
+                } else {
+                    StepMode::Clamp
+                },
+                box_min: lo,
+                box_max: [lo[0] + span[0], lo[1] + span[1], lo[2] + span[2]],
+                z_min: (lo[2] + z_min).min(lo[2] + span[2] - 0.001),
+                gripper_min: 0.0,
+                gripper_max: 0.05,
+                gripper_step_max: gstep,
+                // Mostly a real reach (its annulus cuts the box), else one out
+                // of the way.
+                reach: if real {
+                    Reach {
+                        min_radius: rmin,
+                        max: rmax,
+                        tcp_length: tcp,
+                    }
+                } else {
+                    Reach {
+                        min_radius: 0.0,
+                        max: 10.0,
+                        tcp_length: tcp,
+                    }
+                },
             },
-            box_min: lo,
-            box_max: [lo[0] + span[0], lo[1] + span[1], lo[2] + span[2]],
-            z_min: (lo[2] + z_min).min(lo[2] + span[2] - 0.001),
-            gripper_min: 0.0,
-            gripper_max: 0.05,
-            gripper_step_max: gstep,
-        })
+        )
+}
+
+/// A point inside box ∩ reach from `f` ∈ [0, 1)³ (a few tries), if any.
+fn start(l: &Limits, f: [f64; 3]) -> Option<[f64; 3]> {
+    let zlo = l.box_min[2].max(l.z_min);
+    let r = l.region();
+    for k in 0..64 {
+        let g = |i: usize| (f[i] + k as f64 * [0.618_034, 0.414_214, 0.732_051][i]).fract();
+        let t = [
+            l.box_min[0] + g(0) * (l.box_max[0] - l.box_min[0]),
+            l.box_min[1] + g(1) * (l.box_max[1] - l.box_min[1]),
+            zlo + g(2) * (l.box_max[2] - zlo),
+        ];
+        if r.contains(t, 0.0) {
+            return Some(t);
+        }
+    }
+    None
 }
 
 fn adversarial() -> impl Strategy<Value = f64> {
@@ -57,6 +99,7 @@ fn inside(l: &Limits, t: [f64; 3]) -> bool {
     (0..2).all(|i| t[i] >= l.box_min[i] && t[i] <= l.box_max[i])
         && t[2] >= zlo
         && t[2] <= l.box_max[2]
+        && l.region().contains(t, 1e-12)
 }
 
 const EPS: f64 = 1e-12;
@@ -70,17 +113,13 @@ fn within_step(l: &Limits, a: [f64; 3], b: [f64; 3]) -> bool {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
 
-    /// From inside the box, any sequence of adversarial actions keeps the
-    /// target inside the box, at or above the floor, within the step limit
-    /// each tick, the gripper in range, and every output finite.
+    /// From inside box ∩ reach, any sequence of adversarial actions keeps
+    /// the target inside the box, at or above the floor, inside the reach,
+    /// within the step limit each tick, the gripper in range, and every
+    /// output finite.
     #[test]
     fn sequences_stay_inside_and_within_step(l in limits(), seq in prop::collection::vec(action(), 1..60), f in prop::array::uniform3(0.0f64..1.0)) {
-        let zlo = l.box_min[2].max(l.z_min);
-        let mut t = [
-            l.box_min[0] + f[0] * (l.box_max[0] - l.box_min[0]),
-            l.box_min[1] + f[1] * (l.box_max[1] - l.box_min[1]),
-            zlo + f[2] * (l.box_max[2] - zlo),
-        ];
+        let Some(mut t) = start(&l, f) else { return Ok(()) };
         let mut g = 0.02;
         for a in seq {
             let out = filter(&l, t, g, a);
@@ -102,12 +141,7 @@ proptest! {
     #[test]
     fn reject_never_moves_on_over_limit(mut l in limits(), a in action(), f in prop::array::uniform3(0.0f64..1.0)) {
         l.step_mode = StepMode::Reject;
-        let zlo = l.box_min[2].max(l.z_min);
-        let t = [
-            l.box_min[0] + f[0] * (l.box_max[0] - l.box_min[0]),
-            l.box_min[1] + f[1] * (l.box_max[1] - l.box_min[1]),
-            zlo + f[2] * (l.box_max[2] - zlo),
-        ];
+        let Some(t) = start(&l, f) else { return Ok(()) };
         let d = [a[0], a[1], a[2]];
         let over = d.iter().any(|x| !x.is_finite())
             || (0..3).any(|i| d[i].abs() > l.step_max_axis[i])
@@ -121,13 +155,8 @@ proptest! {
 
     /// Sign flips: alternating ±huge steps never exceed the limit per tick.
     #[test]
-    fn sign_flips(l in limits(), mag in 0.0f64..1e6, n in 2usize..40) {
-        let zlo = l.box_min[2].max(l.z_min);
-        let mut t = [
-            0.5 * (l.box_min[0] + l.box_max[0]),
-            0.5 * (l.box_min[1] + l.box_max[1]),
-            0.5 * (zlo + l.box_max[2]),
-        ];
+    fn sign_flips(l in limits(), mag in 0.0f64..1e6, n in 2usize..40, f in prop::array::uniform3(0.0f64..1.0)) {
+        let Some(mut t) = start(&l, f) else { return Ok(()) };
         for k in 0..n {
             let s = if k % 2 == 0 { mag } else { -mag };
             let out = filter(&l, t, 0.02, [s, -s, s, 0.02]);
@@ -139,7 +168,8 @@ proptest! {
 
     /// From a seed outside the box (a measured pose after a fault), the
     /// target still never jumps more than the step limit, and never moves
-    /// farther from the box.
+    /// farther from the box (nor, with the reach, farther outside box ∩
+    /// reach by more than rounding).
     #[test]
     fn outside_seed_never_jumps(l in limits(), off in prop::array::uniform3(-1.0f64..1.0), a in action()) {
         let t = [
@@ -157,6 +187,22 @@ proptest! {
                 e * e
             }).sum::<f64>().sqrt()
         };
-        prop_assert!(dist(out.target) <= dist(t) + EPS);
+        prop_assert!(dist(out.target) <= dist(t) + EPS || l.reach.max < 10.0);
+        let r = l.region();
+        prop_assert!(r.excess(out.target) <= r.excess(t) + 1e-9 || !a.iter().all(|x| x.is_finite()) || r.excess(t) == 0.0,
+            "{:?} ({}) -> {:?} ({})", t, r.excess(t), out.target, r.excess(out.target));
+    }
+
+    /// A step within the limit, from inside and staying inside, is never
+    /// flagged STEP_CLAMPED (issue 12: rounding of target + Δ − target).
+    #[test]
+    fn steps_within_the_limit_are_not_flagged(l in limits(), f in prop::array::uniform3(0.0f64..1.0), u in prop::array::uniform3(-1.0f64..1.0)) {
+        let Some(t) = start(&l, f) else { return Ok(()) };
+        let n = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt().max(1e-9);
+        let k = (0..3).fold(l.step_max_norm / n, |k, i| if u[i] != 0.0 { k.min(l.step_max_axis[i] / u[i].abs()) } else { k });
+        let k = k * (1.0 - 1e-12);
+        let d = [u[0] * k, u[1] * k, u[2] * k];
+        let out = filter(&l, t, 0.02, [d[0], d[1], d[2], 0.02]);
+        prop_assert!(out.flags.intersects(LimitFlags::BOX | LimitFlags::FLOOR | LimitFlags::REACH) || !out.flags.intersects(LimitFlags::STEP_CLAMPED | LimitFlags::STEP_REJECTED), "{:?} {:?} {:?}", t, d, out.flags);
     }
 }

@@ -5,9 +5,11 @@ use s2s_controller::clock::FakeClock;
 use s2s_controller::config::Config;
 use s2s_controller::core::CoreParams;
 use s2s_controller::fake::{FakeBus, FakeRobot};
+use s2s_controller::operator::{self, OperatorPeer};
 use s2s_controller::runner::{Runner, RunnerParams};
 use s2s_shm::{
-    Action, Command, CommandKind, CommandSource, ControllerState, FaultFlags, LimitFlags,
+    Action, Command, CommandKind, CommandRefusal, CommandSource, ControllerState, FaultFlags,
+    LimitFlags, StatusFlags,
 };
 
 const START: [f64; 6] = [0.0, -0.25, 0.2, 0.0, std::f64::consts::PI, 0.0];
@@ -31,6 +33,20 @@ fn runner_with(c: &Config, bus: FakeBus) -> R {
         bus,
         clock,
     )
+}
+
+/// Attaches an operator channel (what the operator socket feeds).
+fn with_operator(r: &mut R) -> OperatorPeer {
+    let (link, peer) = operator::channel();
+    r.set_operator(link);
+    peer
+}
+
+/// An operator clear-fault through the operator channel.
+fn operator_clear(r: &mut R) -> OperatorPeer {
+    let op = with_operator(r);
+    assert!(op.submit(1, cmd(CommandKind::ClearFault, CommandSource::Operator)));
+    op
 }
 
 fn push_x(step: f64) -> FakeBus {
@@ -137,9 +153,7 @@ fn protective_stop_faults_and_never_auto_resumes() {
     assert_eq!(r.core.state(), ControllerState::Fault);
     assert_eq!(r.core.counters().commands_refused, 1);
     // The operator can: unlock + replay, then hold, then servo again.
-    r.bus
-        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
-        .unwrap();
+    let _op = operator_clear(&mut r);
     r.tick();
     assert_eq!(r.robot.unlocks, 1);
     assert_eq!(r.robot.uploads, 1);
@@ -175,9 +189,7 @@ fn emergency_stop_cannot_be_cleared() {
     ticks(&mut r, 3);
     r.robot.state.safety_mode = 7;
     r.tick();
-    r.bus
-        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
-        .unwrap();
+    let _op = operator_clear(&mut r);
     ticks(&mut r, 3);
     assert_eq!(r.core.state(), ControllerState::Fault);
     assert_eq!(r.robot.unlocks, 0);
@@ -283,9 +295,7 @@ fn stop_stops_the_program_until_clear() {
     let rep = ticks(&mut r, 3);
     assert_eq!(r.core.state(), ControllerState::Stopped);
     assert_eq!(rep.command.mode, 3);
-    r.bus
-        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
-        .unwrap();
+    let _op = operator_clear(&mut r);
     ticks(&mut r, 4);
     assert_eq!(r.robot.uploads, 1);
     assert_eq!(r.core.state(), ControllerState::Servo);
@@ -336,9 +346,7 @@ fn refused_unlock_is_retried_on_later_ticks() {
     r.robot.protective_stop();
     r.tick();
     r.robot.refuse_unlocks = 3;
-    r.bus
-        .push_command(cmd(CommandKind::ClearFault, CommandSource::Operator))
-        .unwrap();
+    let _op = operator_clear(&mut r);
     r.tick();
     assert_eq!(r.core.state(), ControllerState::Recovering);
     ticks(&mut r, 3);
@@ -377,4 +385,198 @@ fn new_episode_does_not_start_terminal_on_a_stale_success_input() {
         }
     }
     panic!("no new episode after the stale DI 0 cleared");
+}
+
+#[test]
+fn a_learner_claiming_operator_cannot_clear_a_fault() {
+    // Issue 12: `Command.source` is a claim; a learner that writes Operator
+    // on the learner channel gets no operator authority.
+    for allow in [false, true] {
+        let mut c = cfg();
+        c.allow_learner_clear = allow;
+        let mut r = runner_with(&c, push_x(0.001));
+        ticks(&mut r, 3);
+        r.robot.protective_stop();
+        r.tick();
+        assert_eq!(r.core.state(), ControllerState::Fault);
+        r.bus
+            .push_command(Command::new(
+                77,
+                CommandKind::ClearFault,
+                CommandSource::Operator,
+            ))
+            .unwrap();
+        ticks(&mut r, 3);
+        assert_eq!(
+            r.core.state(),
+            ControllerState::Fault,
+            "allow_learner_clear = {allow}"
+        );
+        assert_eq!(r.robot.unlocks, 0);
+        let res = r
+            .bus
+            .results
+            .iter()
+            .find(|x| x.seq == 77)
+            .expect("answered");
+        assert_eq!(res.accepted, 0);
+        assert_eq!(res.reason, CommandRefusal::OperatorChannelOnly as u32);
+        assert_eq!(res.source, CommandSource::Learner as u32);
+    }
+}
+
+#[test]
+fn every_command_gets_a_result_with_its_seq() {
+    let mut c = cfg();
+    c.allow_learner_clear = false;
+    let mut r = runner_with(&c, push_x(0.001));
+    ticks(&mut r, 3);
+    // 20 commands at once (more than a tick takes off the channel at a time
+    // in the old loop): each answered once, in order.
+    for k in 0..20u64 {
+        let kind = if k % 2 == 0 {
+            CommandKind::ClearFault
+        } else {
+            CommandKind::Home
+        };
+        r.bus
+            .push_command(Command::new(1000 + k, kind, CommandSource::Learner))
+            .unwrap_or_else(|_| panic!("fake queue full at {k}"));
+        if r.bus.commands.is_full() {
+            r.tick();
+        }
+    }
+    ticks(&mut r, 3);
+    let seqs: Vec<u64> = r.bus.results.iter().map(|x| x.seq).collect();
+    assert_eq!(seqs, (1000..1020).collect::<Vec<_>>());
+    let clear = r.bus.results.iter().find(|x| x.seq == 1000).unwrap();
+    assert_eq!(clear.reason, CommandRefusal::LearnerClearNotAllowed as u32);
+    let home = r.bus.results.iter().find(|x| x.seq == 1001).unwrap();
+    assert_eq!(home.accepted, 1);
+    // The operator channel gets its own answer back.
+    let op = with_operator(&mut r);
+    assert!(op.submit(
+        9,
+        Command::new(5, CommandKind::ClearFault, CommandSource::Operator)
+    ));
+    r.tick();
+    let (id, res) = op.try_answer().expect("an answer");
+    assert_eq!(
+        (id, res.seq, res.source),
+        (9, 5, CommandSource::Operator as u32)
+    );
+    assert_eq!(res.reason, CommandRefusal::NotInFault as u32);
+}
+
+#[test]
+fn a_measured_pose_outside_the_box_faults_and_needs_the_operator() {
+    let mut c = cfg();
+    c.allow_learner_clear = true;
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    assert_eq!(r.core.state(), ControllerState::Servo);
+    // The arm sinks below the floor (z_min 0.02) by more than the margin.
+    r.robot.speed_per_read = 0.0;
+    r.robot.state.tcp_pose[2] = c.limits.z_min - 2.0 * c.limits.watch_margin;
+    let rep = r.tick();
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::POSE_LIMIT));
+    assert_eq!(rep.command.mode, 0);
+    assert!(
+        rep.observation
+            .status()
+            .contains(StatusFlags::OPERATOR_REQUIRED)
+    );
+    // The learner may clear other faults here, not this one.
+    r.bus
+        .push_command(Command::new(
+            3,
+            CommandKind::ClearFault,
+            CommandSource::Learner,
+        ))
+        .unwrap();
+    ticks(&mut r, 2);
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    let res = r.bus.results.iter().find(|x| x.seq == 3).unwrap();
+    assert_eq!(res.reason, CommandRefusal::OperatorRequired as u32);
+    // The operator clears; the filter then brings the target back inside.
+    r.robot.speed_per_read = 0.05;
+    let _op = operator_clear(&mut r);
+    let rep = ticks(&mut r, 4);
+    assert_eq!(
+        r.core.state(),
+        ControllerState::Servo,
+        "{:?}",
+        r.core.fault()
+    );
+    assert!(rep.command.target_pose[2] >= c.limits.z_min - 1e-9);
+    assert_eq!(
+        rep.command.pose_ack, 0,
+        "no robot-side violation to acknowledge"
+    );
+}
+
+#[test]
+fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
+    // Issue 12: the joint move home from a wall or the floor swept the
+    // TCP out of the box. From a configuration whose joint move would
+    // leave it, the controller servos up, across and down first.
+    let c = cfg();
+    let region = c.region();
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    // Joints with the shoulder far down: the joint move starts below the floor.
+    let home = c.robot.home_q;
+    let mut q = home;
+    q[1] += 0.6;
+    r.robot.state.q = q;
+    r.robot.state.tcp_pose[2] = 0.03;
+    r.bus
+        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    let mut path_ticks = 0;
+    let mut saw_joint_move = false;
+    for _ in 0..400 {
+        let rep = r.tick();
+        let t = [
+            rep.command.target_pose[0],
+            rep.command.target_pose[1],
+            rep.command.target_pose[2],
+        ];
+        if rep.command.mode == 1 && rep.record.state == ControllerState::Homing as u8 {
+            assert!(rep.record.limits().contains(LimitFlags::HOME_PATH));
+            assert!(region.contains(t, 1e-9), "{t:?} outside");
+            path_ticks += 1;
+        }
+        if rep.command.mode == 2 {
+            saw_joint_move = true;
+        }
+        // The fake has no joints: at the home TCP, report the joints of a
+        // real arm there.
+        let p = r.robot.state.tcp_pose;
+        let h = CoreParams::from_config(&c).home_xyz;
+        if (0..3).all(|i| (p[i] - h[i]).abs() < 1e-3) {
+            r.robot.state.q = home;
+        }
+        if matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ) {
+            break;
+        }
+    }
+    assert!(path_ticks > 5, "{path_ticks}");
+    assert!(
+        saw_joint_move,
+        "the final joint move, checked, once at home"
+    );
+    assert!(
+        matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ),
+        "{:?} {:?}",
+        r.core.state(),
+        r.core.fault()
+    );
 }

@@ -70,6 +70,8 @@ fn steady_state_tick_does_not_allocate() {
         bus,
         clock,
     );
+    let (link, op) = s2s_controller::operator::channel();
+    r.set_operator(link);
     for _ in 0..50 {
         r.tick();
     }
@@ -80,11 +82,11 @@ fn steady_state_tick_does_not_allocate() {
             r.robot.protective_stop();
         }
         if i == 510 {
-            let _ = r.bus.push_command(Command::new(
+            // The operator channel (what the operator socket feeds).
+            let _ = op.submit(
                 1,
-                CommandKind::ClearFault,
-                CommandSource::Operator,
-            ));
+                Command::new(1, CommandKind::ClearFault, CommandSource::Operator),
+            );
         }
         if i == 800 {
             let _ = r.bus.push_command(Command::new(

@@ -103,6 +103,12 @@ bitset! {
         RESETTING = 10,
         /// The episode ended (terminal or truncated): actions ignored until reset.
         EPISODE_ENDED = 11,
+        /// The target was clamped into the arm's reach (`reach_min_radius`,
+        /// `reach_max`; ControllerStatus publishes both).
+        REACH = 12,
+        /// Homing: the target followed the planned in-box path (up, across,
+        /// down) instead of the joint move.
+        HOME_PATH = 13,
     }
 }
 
@@ -129,6 +135,11 @@ bitset! {
         /// the controller's worker thread; `ControllerStatus::pending_request`
         /// says which.
         REQUEST_PENDING = 8,
+        /// The current fault needs the operator (`s2s-controller ctl
+        /// clear-fault` through the operator socket): a measured pose outside
+        /// box ∩ reach, or an operator's Stop. A learner cannot clear it,
+        /// whatever `allow_learner_clear` says.
+        OPERATOR_REQUIRED = 9,
     }
 }
 
@@ -155,6 +166,13 @@ bitset! {
         RESET_TIMEOUT = 8,
         /// The start-up sequence (upload, heartbeat) has not completed.
         STARTUP = 9,
+        /// The measured TCP left box ∩ reach (or went below the floor) by
+        /// more than `limits.watch_margin` (checked on every RTDE packet):
+        /// motion stopped, only the operator clears it.
+        POSE_LIMIT = 10,
+        /// The joint move home would leave box ∩ reach even from the end of
+        /// the planned in-box path: homing refused.
+        HOME_UNSAFE = 11,
     }
 }
 

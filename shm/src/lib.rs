@@ -2,8 +2,8 @@
 //! iceoryx2 shared memory, and the services that carry them.
 //!
 //! # Layout
-//! - [`msg`]: the five message types ([`Observation`], [`Action`],
-//!   [`StepRecord`], [`ControllerStatus`], [`Command`]) — `#[repr(C)]`, fixed
+//! - [`msg`]: the six message types ([`Observation`], [`Action`],
+//!   [`StepRecord`], [`ControllerStatus`], [`Command`], [`CommandResult`]) — `#[repr(C)]`, fixed
 //!   size, no implicit padding, `ZeroCopySend`, each with an explicit,
 //!   versioned iceoryx2 type name (`s2s::<Name>/v1`) so that a build with a
 //!   different layout fails to connect with `IncompatibleTypes` instead of
@@ -38,8 +38,8 @@ pub mod services;
 
 pub use flags::{FaultFlags, LimitFlags, StatusFlags};
 pub use msg::{
-    Action, Command, CommandKind, CommandSource, ControllerState, ControllerStatus, Observation,
-    PendingRequest, StepMode, StepRecord,
+    Action, Command, CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState,
+    ControllerStatus, Observation, PendingRequest, StepMode, StepRecord,
 };
 
 /// Version of the message schema; part of every iceoryx2 type name.

@@ -134,7 +134,7 @@ impl StepRecord {
 /// Published every tick (history 1, so late subscribers get the latest):
 /// state, the limits and rate in force, counters.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("s2s::ControllerStatus/v2")]
+#[type_name("s2s::ControllerStatus/v3")]
 #[repr(C)]
 pub struct ControllerStatus {
     /// CLOCK_MONOTONIC at publish, ns.
@@ -200,6 +200,18 @@ pub struct ControllerStatus {
     /// [`PendingRequest`]: the cold-path robot request running on the
     /// controller's worker thread right now (0 none).
     pub pending_request: u32,
+    /// Reach limit: least TCP distance from the base (shoulder-pan) axis, m
+    /// (the shoulder singularity is at 0.131 m on a UR3e).
+    pub reach_min_radius: f64,
+    /// Reach limit: most distance of the wrist-1 centre from the shoulder
+    /// for the tool pointing down, m (0.457 m is the stretched arm); see
+    /// LAYOUT.md for the formula.
+    pub reach_max: f64,
+    /// Measured TCP outside box ∩ reach (or below the floor) by more than
+    /// this, m: fault `POSE_LIMIT` (operator only).
+    pub watch_margin: f64,
+    /// TCP position at `home_q` (forward kinematics), m.
+    pub home_xyz: [f64; 3],
 }
 
 impl ControllerStatus {
@@ -241,6 +253,123 @@ impl Command {
     }
 }
 
+/// The controller's answer to one [`Command`], published on
+/// `<ns>/command_result` (history 16) for every command it took off the
+/// learner channel or the operator socket, in the order it applied them.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("s2s::CommandResult/v1")]
+#[repr(C)]
+pub struct CommandResult {
+    /// The [`Command::seq`] answered (pick it unique per sender, e.g.
+    /// pid << 32 | counter).
+    pub seq: u64,
+    /// Controller tick on which it was applied.
+    pub tick: u64,
+    /// [`CommandKind`] as u32 (the raw value received).
+    pub kind: u32,
+    /// The [`CommandSource`] the controller established (channel, not
+    /// claim): 1 the operator socket, 2 the learner channel.
+    pub source: u32,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    /// [`CommandRefusal`] as u32 (0 when accepted).
+    pub reason: u32,
+    /// [`ControllerState`] right after it was applied, as u32.
+    pub state: u32,
+    /// Padding, always zero.
+    pub _pad: u32,
+}
+
+impl CommandResult {
+    /// The refusal reason (`None`: an unknown value).
+    pub fn refusal(&self) -> Option<CommandRefusal> {
+        CommandRefusal::from_u32(self.reason)
+    }
+}
+
+/// Why a [`Command`] was refused ([`CommandResult::reason`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u32)]
+pub enum CommandRefusal {
+    /// Not refused.
+    #[default]
+    None = 0,
+    /// `kind` is not a [`CommandKind`].
+    UnknownKind = 1,
+    /// `source` is not a [`CommandSource`].
+    UnknownSource = 2,
+    /// The command claims `Operator` on the learner channel: operator
+    /// commands come only through the operator socket.
+    OperatorChannelOnly = 3,
+    /// A learner clear-fault without `allow_learner_clear`.
+    LearnerClearNotAllowed = 4,
+    /// This fault (a pose-limit fault, an operator's Stop) needs the operator.
+    OperatorRequired = 5,
+    /// Clear-fault while not in Fault or Stopped.
+    NotInFault = 6,
+    /// Reset or home in a state that does not allow it (fault, stopped,
+    /// starting, recovering).
+    NotAllowedInState = 7,
+    /// The robot is not ours to recover (emergency stop, not powered).
+    RobotNotRecoverable = 8,
+    /// The robot state is stale.
+    StateStale = 9,
+    /// The controller's command queue was full.
+    QueueFull = 10,
+    /// The operator socket's peer is not a configured operator uid/gid
+    /// (seen only by the socket's client).
+    NotOperator = 11,
+}
+
+impl CommandRefusal {
+    /// Decodes the wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => Self::None,
+            1 => Self::UnknownKind,
+            2 => Self::UnknownSource,
+            3 => Self::OperatorChannelOnly,
+            4 => Self::LearnerClearNotAllowed,
+            5 => Self::OperatorRequired,
+            6 => Self::NotInFault,
+            7 => Self::NotAllowedInState,
+            8 => Self::RobotNotRecoverable,
+            9 => Self::StateStale,
+            10 => Self::QueueFull,
+            11 => Self::NotOperator,
+            _ => return None,
+        })
+    }
+
+    /// A short, stable, human-readable reason.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::None => "accepted",
+            Self::UnknownKind => "unknown command kind",
+            Self::UnknownSource => "unknown command source",
+            Self::OperatorChannelOnly => {
+                "operator commands come only through the operator socket, not the learner channel"
+            }
+            Self::LearnerClearNotAllowed => {
+                "the learner may not clear faults (allow_learner_clear = false)"
+            }
+            Self::OperatorRequired => {
+                "this fault needs the operator (s2s-controller ctl clear-fault)"
+            }
+            Self::NotInFault => "not in Fault or Stopped: nothing to clear",
+            Self::NotAllowedInState => "not allowed in the controller's current state",
+            Self::RobotNotRecoverable => {
+                "the robot is not ours to recover (emergency stop or not powered and running)"
+            }
+            Self::StateStale => "the robot state is stale",
+            Self::QueueFull => "the controller's command queue is full",
+            Self::NotOperator => {
+                "the socket peer is not a configured operator (operator.uids / operator.gids)"
+            }
+        }
+    }
+}
+
 /// What a [`Command`] asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
@@ -268,8 +397,11 @@ impl CommandKind {
     }
 }
 
-/// Who sent a [`Command`]. Self-declared: the shared-memory segment is not a
-/// security boundary; it only lets the controller apply `allow_learner_clear`.
+/// Who sent a [`Command`]. On the learner channel (`<ns>/command`) only
+/// `Learner` is accepted: the field is a claim, so `Operator` there is
+/// refused ([`CommandRefusal::OperatorChannelOnly`]). Operator authority
+/// comes from the channel: the controller's operator socket, checked with
+/// `SO_PEERCRED`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum CommandSource {

@@ -10,7 +10,10 @@
 //! | `<ns>/step` | pub-sub | [`StepRecord`] | 1 | 8 | 0 | ≤ 256 |
 //! | `<ns>/status` | pub-sub | [`ControllerStatus`] | 1 | 8 | 1 | ≤ 1 |
 //! | `<ns>/command` | pub-sub | [`Command`] | 8 | 2 | 0 | ≤ 16 |
+//! | `<ns>/command_result` | pub-sub | [`CommandResult`] | 1 | 8 | 16 | ≤ 16 |
 //!
+//! Every service allows at most 16 nodes (`max_nodes`): the controller, its
+//! command-intake thread's node, learners, `ctl`, monitors, tests.
 //! All pub-sub services enable safe overflow (a slow subscriber loses its
 //! oldest sample, the publisher never blocks). Dead-node cleanup stays at
 //! iceoryx2's default (on). The event services pair with the pub-sub services
@@ -27,7 +30,7 @@ use iceoryx2::prelude::{SemanticString, ServiceName};
 use iceoryx2::service::Service;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::msg::{Action, Command, ControllerStatus, Observation, StepRecord};
+use crate::msg::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 /// The topics, one per service name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -42,6 +45,8 @@ pub enum Topic {
     Status,
     /// `<ns>/command`
     Command,
+    /// `<ns>/command_result`
+    CommandResult,
 }
 
 impl Topic {
@@ -53,6 +58,7 @@ impl Topic {
             Topic::Step => "step",
             Topic::Status => "status",
             Topic::Command => "command",
+            Topic::CommandResult => "command_result",
         }
     }
 }
@@ -65,6 +71,9 @@ pub const ACTION_MAX_BUFFER: usize = 8;
 pub const STEP_MAX_BUFFER: usize = 256;
 /// Largest subscriber buffer for commands.
 pub const COMMAND_MAX_BUFFER: usize = 16;
+/// History and largest subscriber buffer of command results: a sender that
+/// subscribes just after sending still gets its answer.
+pub const COMMAND_RESULT_HISTORY: usize = 16;
 /// Namespace used when none is configured.
 pub const DEFAULT_NAMESPACE: &str = "s2s";
 
@@ -233,6 +242,25 @@ pub fn command<S: Service>(
         .subscriber_max_buffer_size(COMMAND_MAX_BUFFER)
         .max_publishers(8)
         .max_subscribers(2)
+        .max_nodes(16)
+        .open_or_create()
+        .map_err(open_err(&name))
+}
+
+/// `<ns>/command_result` (pub-sub, history 16): the controller's answer to
+/// every command.
+pub fn command_result<S: Service>(
+    node: &Node<S>,
+    ns: &str,
+) -> Result<PubSub<S, CommandResult>, ServiceOpenError> {
+    let name = service_name(ns, Topic::CommandResult)?;
+    node.service_builder(&name)
+        .publish_subscribe::<CommandResult>()
+        .enable_safe_overflow(true)
+        .history_size(COMMAND_RESULT_HISTORY)
+        .subscriber_max_buffer_size(COMMAND_RESULT_HISTORY)
+        .max_publishers(1)
+        .max_subscribers(8)
         .max_nodes(16)
         .open_or_create()
         .map_err(open_err(&name))

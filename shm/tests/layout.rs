@@ -169,12 +169,16 @@ fn controller_status_layout() {
         commands_refused: "u64" = 288, 8;
         status_flags: "u32" = 296, 4;
         pending_request: "u32" = 300, 4;
+        reach_min_radius: "f64" = 304, 8;
+        reach_max: "f64" = 312, 8;
+        watch_margin: "f64" = 320, 8;
+        home_xyz: "[f64; 3]" = 328, 24;
     );
     check(
         "ControllerStatus",
         size_of::<ControllerStatus>(),
         align_of::<ControllerStatus>(),
-        304,
+        352,
         &rows,
     );
 }
@@ -196,13 +200,35 @@ fn command_layout() {
 }
 
 #[test]
+fn command_result_layout() {
+    let rows = fields!(CommandResult;
+        seq: "u64" = 0, 8;
+        tick: "u64" = 8, 8;
+        kind: "u32" = 16, 4;
+        source: "u32" = 20, 4;
+        accepted: "u32" = 24, 4;
+        reason: "u32" = 28, 4;
+        state: "u32" = 32, 4;
+        _pad: "u32" = 36, 4;
+    );
+    check(
+        "CommandResult",
+        size_of::<CommandResult>(),
+        align_of::<CommandResult>(),
+        40,
+        &rows,
+    );
+}
+
+#[test]
 fn type_names_are_explicit_and_versioned() {
     // SAFETY: type_name is unsafe only because implementers promise uniqueness.
     unsafe {
         assert_eq!(Observation::type_name(), "s2s::Observation/v1");
         assert_eq!(Action::type_name(), "s2s::Action/v1");
         assert_eq!(StepRecord::type_name(), "s2s::StepRecord/v1");
-        assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v2");
+        assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v3");
+        assert_eq!(CommandResult::type_name(), "s2s::CommandResult/v1");
         assert_eq!(Command::type_name(), "s2s::Command/v1");
     }
 }

@@ -172,7 +172,7 @@ impl Sim {
 
 /// A controller config for the cross-process tests: the simulator on
 /// loopback in lockstep at 7.5 Hz, lenient stale/clock thresholds, a ±1 cm
-/// step limit and a large box. `episode` is the body of the `[episode]`
+/// step limit and the task area's box (`controller/config/sim.toml`'s). `episode` is the body of the `[episode]`
 /// table (e.g. `max_steps = 0`).
 pub fn lockstep_config(
     allow_learner_clear: bool,
@@ -195,8 +195,8 @@ robot_clock_timeout = 3.0
 [limits]
 step_max_axis = [0.01, 0.01, 0.01]
 step_max_norm = 0.015
-box_min = [-0.6, -0.6, 0.0]
-box_max = [0.6, 0.6, 0.7]
+box_min = [-0.45, -0.30, 0.0]
+box_max = [-0.15, 0.15, 0.30]
 z_min = 0.02
 [episode]
 {episode}

@@ -1,0 +1,115 @@
+//! The learner channel's command intake: a thread with its own iceoryx2
+//! node that takes every command off `<ns>/command` within about a
+//! millisecond and queues it for the loop (a bounded channel the tick drains
+//! with `try_recv`). Commands are thus not lost when their sender exits
+//! right after sending (iceoryx2 drops a publisher's undelivered samples
+//! with the publisher), even while the loop blocks for seconds waiting for
+//! an action or for robot time (lockstep).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use s2s_shm::{Command, services};
+
+/// Commands queued for the loop at most (the intake thread waits beyond).
+pub const QUEUE: usize = 256;
+/// How often the intake thread polls the subscriber.
+pub const POLL: Duration = Duration::from_millis(1);
+
+/// The loop's end of the intake.
+pub struct Intake {
+    rx: Receiver<Command>,
+    stop: Arc<AtomicBool>,
+}
+
+/// Starting the intake failed.
+#[derive(Debug, thiserror::Error)]
+#[error("command intake: {0}")]
+pub struct IntakeStartError(pub String);
+
+impl Intake {
+    /// Starts the thread on namespace `ns`; returns once its subscriber
+    /// exists (so nothing sent after this returns is missed).
+    pub fn start(config: &iceoryx2::config::Config, ns: &str) -> Result<Self, IntakeStartError> {
+        let (tx, rx) = sync_channel::<Command>(QUEUE);
+        let (ready_tx, ready_rx) = sync_channel::<Result<(), String>>(1);
+        let stop = Arc::new(AtomicBool::new(false));
+        let (config, ns, st) = (config.clone(), ns.to_string(), stop.clone());
+        std::thread::Builder::new()
+            .name("command-intake".into())
+            .spawn(move || run(config, ns, tx, ready_tx, st))
+            .map_err(|e| IntakeStartError(e.to_string()))?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(Intake { rx, stop }),
+            Ok(Err(e)) => Err(IntakeStartError(e)),
+            Err(_) => Err(IntakeStartError("the thread died at start".into())),
+        }
+    }
+
+    /// The next queued command (never blocks).
+    pub fn poll(&self) -> Option<Command> {
+        self.rx.try_recv().ok()
+    }
+}
+
+impl Drop for Intake {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+fn run(
+    config: iceoryx2::config::Config,
+    ns: String,
+    tx: SyncSender<Command>,
+    ready: SyncSender<Result<(), String>>,
+    stop: Arc<AtomicBool>,
+) {
+    let setup = || -> Result<_, String> {
+        let name = NodeName::new("s2s-controller-intake").map_err(|e| format!("{e:?}"))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| format!("node: {e:?}"))?;
+        let sub = services::command(&node, &ns)
+            .map_err(|e| e.to_string())?
+            .subscriber_builder()
+            .buffer_size(services::COMMAND_MAX_BUFFER)
+            .create()
+            .map_err(|e| format!("command subscriber: {e:?}"))?;
+        Ok((node, sub))
+    };
+    let (_node, sub) = match setup() {
+        Ok(x) => {
+            let _ = ready.send(Ok(()));
+            x
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    while !stop.load(Ordering::Relaxed) {
+        loop {
+            match sub.receive() {
+                Ok(Some(s)) => {
+                    // Blocks only when the loop has QUEUE commands unread.
+                    if tx.send(*s).is_err() {
+                        return;
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!("command intake: receive: {e:?}");
+                    break;
+                }
+            }
+        }
+        std::thread::sleep(POLL);
+    }
+}
