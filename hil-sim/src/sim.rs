@@ -209,6 +209,9 @@ pub struct Sim {
     tcp_force: [f64; 6],
     /// Protective stops raised (for logs).
     pub events: std::collections::VecDeque<String>,
+    /// Brakes engaged: the arm joints are held exactly at these positions
+    /// (protective stop, emergency stop, power off, brakes not released).
+    brake: Option<[f64; 6]>,
 }
 
 fn jnt_adr(model: &MjModel, name: &'static str) -> Result<(usize, usize), SimCreateError> {
@@ -287,9 +290,13 @@ impl Sim {
             contact_force: 0.0,
             tcp_force: [0.0; 6],
             events: Default::default(),
+            brake: None,
             cfg,
         };
         sim.reset_robot();
+        if sim.robot_mode != RobotMode::Running {
+            sim.brake = Some(sim.q());
+        }
         let seed = sim.cfg.seed;
         sim.reset_scene(Some(seed));
         Ok(sim)
@@ -494,6 +501,15 @@ impl Sim {
         }
         self.data.forward();
         self.hold_here();
+        if self.brake.is_some() {
+            self.brake = Some(*q);
+        }
+    }
+
+    /// True while the brakes hold the arm (a safety stop, powered off, or
+    /// brakes not released).
+    pub fn braked(&self) -> bool {
+        self.brake.is_some()
     }
 
     /// Puts the arm at home, at rest, gripper open.
@@ -516,6 +532,9 @@ impl Sim {
         self.gripper.pos_request = 0;
         self.gripper.opening_ref = GRIPPER_STROKE;
         self.data.forward();
+        if self.brake.is_some() {
+            self.brake = Some(home);
+        }
     }
 
     /// Re-randomises the task objects (seeded) and clears DI 0. `None` uses
@@ -534,7 +553,9 @@ impl Sim {
         self.events.push_back(e);
     }
 
-    /// Raises a protective stop (category 2: the arm decelerates and holds).
+    /// Raises a protective stop: the program halts and the brakes hold the
+    /// arm still where it is until the stop is unlocked (issue 12: a servo
+    /// reference left to settle let the arm sink below its held target).
     pub fn protective_stop(&mut self, cause: StopCause) {
         if self.safety != SafetyMode::Normal {
             return;
@@ -543,6 +564,7 @@ impl Sim {
         self.stop_time = self.time();
         self.stop_cause = Some(cause);
         self.halt_program();
+        self.engage_brakes();
         let t = self.time();
         self.push_event(format!("protective stop at t={t:.3} s: {cause}"));
     }
@@ -553,8 +575,24 @@ impl Sim {
         self.stop_time = self.time();
         self.halt_program();
         self.robot_mode = RobotMode::PowerOff;
+        self.engage_brakes();
         let t = self.time();
         self.push_event(format!("emergency stop at t={t:.3} s"));
+    }
+
+    fn engage_brakes(&mut self) {
+        let q = self.q();
+        self.brake = Some(q);
+        for v in self.data.qvel_mut()[..6].iter_mut() {
+            *v = 0.0;
+        }
+    }
+
+    /// Brakes come off only when the robot runs and is not in a safety stop.
+    fn release_brakes_if_clear(&mut self) {
+        if self.robot_mode == RobotMode::Running && self.safety == SafetyMode::Normal {
+            self.brake = None;
+        }
     }
 
     /// Releases an emergency stop; the arm stays powered off.
@@ -579,6 +617,7 @@ impl Sim {
         }
         self.safety = SafetyMode::Normal;
         self.hold_here();
+        self.release_brakes_if_clear();
         Ok(())
     }
 
@@ -619,6 +658,7 @@ impl Sim {
         }
         self.robot_mode = RobotMode::PowerOff;
         self.hold_here();
+        self.engage_brakes();
     }
 
     /// Dashboard `brake release`.
@@ -628,6 +668,7 @@ impl Sim {
             _ => {
                 self.robot_mode = RobotMode::Running;
                 self.hold_here();
+                self.release_brakes_if_clear();
                 true
             }
         }
@@ -733,6 +774,13 @@ impl Sim {
         // SAFETY: as above.
         unsafe {
             mujoco_c::mj_step2(self.data.model().ffi(), self.data.ffi_mut());
+        }
+        if let Some(b) = self.brake {
+            // Brakes: the arm joints do not move at all.
+            self.data.qpos_mut()[..6].copy_from_slice(&b);
+            for v in self.data.qvel_mut()[..6].iter_mut() {
+                *v = 0.0;
+            }
         }
         // Bring positions (sites, contacts) up to the new qpos for the
         // checks and the snapshot.

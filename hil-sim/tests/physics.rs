@@ -572,3 +572,27 @@ fn emergency_stop_powers_off_until_released_and_powered_on() {
     pc.run(&mut s, 0.1);
     assert_eq!(s.runtime_state(), runtime_state::PLAYING);
 }
+
+#[test]
+fn a_protective_stop_brakes_the_arm_where_it_is() {
+    // Issue 12: in a protective stop the arm sank below its held target and
+    // stayed there. The brakes now hold every joint exactly still.
+    let mut s = sim(Task::Empty);
+    let mut pc = start(&mut s);
+    pc.regs.double[reg::IN_TRACK_MAX] = 0.05;
+    pc.set_mode(1);
+    pc.set_target([-0.30, -0.10, 0.05]);
+    pc.run(&mut s, 0.3);
+    assert!(s.qd().iter().any(|v| v.abs() > 0.05), "moving at the stop");
+    s.protective_stop(StopCause::Injected);
+    assert!(s.braked());
+    let q0 = s.q();
+    let p0 = s.tcp_pose().translation.vector;
+    pc.run(&mut s, 2.0);
+    assert_eq!(s.q(), q0, "joints moved under the brakes");
+    assert!((s.tcp_pose().translation.vector - p0).norm() < 1e-12);
+    assert!(s.qd().iter().all(|v| *v == 0.0));
+    pc.run(&mut s, 3.5);
+    s.unlock_protective_stop().expect("after 5 s");
+    assert!(!s.braked(), "unlocked: brakes released");
+}
