@@ -17,7 +17,7 @@ use s2s_shm::{Command, services};
 /// Commands queued for the loop at most (the intake thread waits beyond).
 pub const QUEUE: usize = 256;
 /// How often the intake thread polls the subscriber.
-pub const POLL: Duration = Duration::from_millis(1);
+pub const POLL: Duration = Duration::from_micros(100);
 
 /// The loop's end of the intake.
 pub struct Intake {
