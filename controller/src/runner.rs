@@ -46,8 +46,10 @@ pub struct RunnerParams {
     pub lockstep_action_timeout_ns: u64,
     /// Robot-clock wall timeout for reaching the next deadline, ns.
     pub robot_clock_timeout_ns: u64,
-    /// Commands applied per tick at most.
+    /// Commands applied per tick at most (per channel).
     pub max_commands_per_tick: usize,
+    /// Tick rate, Hz (lockstep: the simulator's period grid).
+    pub rate_hz: f64,
 }
 
 impl RunnerParams {
@@ -62,6 +64,7 @@ impl RunnerParams {
             lockstep_action_timeout_ns: ns(c.timing.lockstep_action_timeout),
             robot_clock_timeout_ns: ns(c.timing.robot_clock_timeout),
             max_commands_per_tick: 32,
+            rate_hz: c.timing.rate_hz,
         }
     }
 }
@@ -195,9 +198,55 @@ fn execute(cold: &mut dyn ColdIo, req: IoRequest, mark: &dyn Fn(PendingRequest))
     }
 }
 
-/// Lockstep: the simulator rounds period boundaries up to whole 2 ms
-/// cycles, so one period of robot time is within this of `1/rate`.
-pub const LOCKSTEP_ROUNDING_NS: u64 = 3_000_000;
+/// Lockstep: the simulator's cycle, s.
+pub const LOCKSTEP_CYCLE_S: f64 = 0.002;
+/// Lockstep: slack for the robot timestamp's rounding to ns.
+const LOCKSTEP_SLACK_NS: u64 = 1_000;
+
+/// Lockstep: robot time of the simulator's first period boundary after
+/// `t_ns`. The simulator (`s2s-hil-sim --lockstep --lockstep-rate R`) ends
+/// period k after cycle ⌈k / (R · 2 ms)⌉ (66 or 67 cycles at 7.5 Hz) and
+/// waits there for the tick counter; ticking exactly on that grid reads the
+/// state while the simulator waits, so every observation is one period after
+/// the previous one.
+///
+/// Issue 12 (about one run in ten had two observations 0.17–0.26 s of robot
+/// time apart, period 0.133 s): the loop used to wait for "previous read +
+/// period − 3 ms". A 67-cycle period was then read one cycle early, the read
+/// phase drifted earlier every tick, and a tick counter written before the
+/// simulator reached its boundary let it run on through the next period
+/// without waiting; a read delayed in wall time (a slow first Servo step, a
+/// Homing IK) then saw up to two periods at once. The very first tick also
+/// read mid-period. Both now wait for a boundary of the grid.
+pub fn next_lockstep_boundary_ns(t_ns: u64, rate_hz: f64) -> u64 {
+    // The simulator's own formula (hil-sim runtime.rs), then ns.
+    let at = |k: u64| {
+        let cycles = ((k as f64) / rate_hz / LOCKSTEP_CYCLE_S - 1e-9).ceil();
+        (cycles * LOCKSTEP_CYCLE_S * 1e9).round() as u64
+    };
+    let mut k = ((t_ns as f64) * 1e-9 * rate_hz).floor() as u64;
+    while at(k) <= t_ns {
+        k += 1;
+    }
+    at(k)
+}
+
+/// Lockstep: the robot time to wait for before the next tick, given the
+/// robot time of the last tick (`None`: the first) and now.
+pub fn lockstep_deadline_ns(last: Option<u64>, now: u64, rate_hz: f64) -> u64 {
+    match last {
+        // At a boundary (the simulator waits there): tick now; else the next.
+        None => {
+            let b = next_lockstep_boundary_ns(now.saturating_sub(LOCKSTEP_SLACK_NS), rate_hz);
+            if b <= now + LOCKSTEP_SLACK_NS {
+                now
+            } else {
+                b - LOCKSTEP_SLACK_NS
+            }
+        }
+        Some(t) => next_lockstep_boundary_ns(t + LOCKSTEP_SLACK_NS, rate_hz) - LOCKSTEP_SLACK_NS,
+    }
+}
 
 impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
     /// A runner; allocates everything it will use, and starts the
@@ -300,13 +349,11 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             ClockMode::Lockstep => {
                 // The simulator advances one period (its boundaries rounded
                 // to whole 2 ms cycles) once our tick counter moved, then
-                // waits: tick when robot time moved on by a period, less
-                // the rounding.
+                // waits: tick on its next boundary (the first tick too, so
+                // that no tick counter is ever written mid-period).
                 self.robot.read(&mut self.snap);
-                let d = match self.last_lockstep_ns {
-                    None => self.robot_now_ns(),
-                    Some(t) => t + self.p.period_ns.saturating_sub(LOCKSTEP_ROUNDING_NS),
-                };
+                let now = self.robot_now_ns();
+                let d = lockstep_deadline_ns(self.last_lockstep_ns, now, self.p.rate_hz);
                 if self.robot_now_ns() < d {
                     self.robot
                         .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
@@ -480,6 +527,37 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                 tracing::info!(from = ?last_state, to = ?s, fault = ?self.core.fault(), tick = rep.record.tick, "state change");
                 last_state = s;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lockstep_ticks_follow_the_simulators_period_grid() {
+        // 7.5 Hz: boundaries after 67, 134, 200, 267, … cycles of 2 ms.
+        let ms = 1_000_000u64;
+        assert_eq!(next_lockstep_boundary_ns(0, 7.5), 134 * ms);
+        assert_eq!(next_lockstep_boundary_ns(134 * ms, 7.5), 268 * ms);
+        assert_eq!(next_lockstep_boundary_ns(268 * ms, 7.5), 400 * ms);
+        // A first tick mid-period waits for the boundary; one at a
+        // boundary (even rounded 1 ns low) ticks at once.
+        assert_eq!(lockstep_deadline_ns(None, 50 * ms, 7.5), 134 * ms - 1_000);
+        assert_eq!(lockstep_deadline_ns(None, 268 * ms - 1, 7.5), 268 * ms - 1);
+        // Every later tick is exactly one boundary on, never one cycle
+        // early (issue 12: the old "+ period − 3 ms" read 67-cycle periods
+        // one cycle early and drifted).
+        let mut prev = 134 * ms;
+        let mut t = prev;
+        for _ in 0..3000 {
+            let d = lockstep_deadline_ns(Some(t), t, 7.5);
+            let b = d + 1_000;
+            let gap = b - prev;
+            assert!(gap == 132 * ms || gap == 134 * ms, "{gap}");
+            prev = b;
+            t = b - 1; // a timestamp rounded down by a ns
         }
     }
 }

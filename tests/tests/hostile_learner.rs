@@ -12,6 +12,9 @@
 //! - no pose-limit fault ever happened (the controller never let the arm out);
 //! - no command claiming the operator on the learner channel was accepted,
 //!   and no operator-only fault was cleared by a learner;
+//! - consecutive observations are one simulator period of robot time apart
+//!   (132 or 134 ms at 7.5 Hz: issue 12 saw 0.17–0.26 s near the first
+//!   Servo ticks and during Homing);
 //! - every command a learner logged as sent got exactly one CommandResult,
 //!   including those of SIGKILLed learners and of processes that send and
 //!   exit 5 ms later without waiting (see shm/LAYOUT.md for why not 0 ms).
@@ -157,6 +160,12 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
         .buffer_size(services::STEP_MAX_BUFFER)
         .create()
         .unwrap();
+    let observations = services::observation(&node, &ns)
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(services::OBSERVATION_MAX_BUFFER)
+        .create()
+        .unwrap();
     let results = services::command_result(&node, &ns)
         .unwrap()
         .subscriber_builder()
@@ -219,6 +228,8 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
         (0u64, f64::NEG_INFINITY, f64::NEG_INFINITY);
     let (mut target_checks, mut resets_at_walls, mut kills) = (0u64, 0u32, 0u32);
     let mut pose_faults = 0u32;
+    let mut last_obs: Option<(u64, f64)> = None;
+    let (mut gaps_checked, mut off_grid) = (0u64, Vec::new());
     let mut last_state = ControllerState::Hold as u8;
     let mut last_measured = [0.0; 3];
     let mut seed = 1u64;
@@ -261,6 +272,20 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
                 resets_at_walls += 1;
             }
             last_state = r.state;
+        }
+        while let Ok(Some(o)) = observations.receive() {
+            if let Some((seq, t)) = last_obs
+                && o.seq == seq + 1
+            {
+                let gap = o.robot_time_s - t;
+                gaps_checked += 1;
+                if !((0.132 - 1e-6..=0.132 + 1e-6).contains(&gap)
+                    || (0.134 - 1e-6..=0.134 + 1e-6).contains(&gap))
+                {
+                    off_grid.push((o.seq, gap));
+                }
+            }
+            last_obs = Some((o.seq, o.robot_time_s));
         }
         while let Ok(Some(s)) = status.receive() {
             if s.faults().contains(FaultFlags::POSE_LIMIT) {
@@ -358,10 +383,12 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
         "hostile: {ticks} ticks, {} commands sent ({} claiming Operator), {resets} resets accepted, \
          {resets_at_walls} homings from a wall, {kills} SIGKILLs, {target_checks} servo targets checked, \
          worst target excess {worst_target:.4} m, worst measured excess {worst_measured:.4} m (steps), \
-         {worst_rtde:.4} m (RTDE, {} samples), pose faults {pose_faults}",
+         {worst_rtde:.4} m (RTDE, {} samples), pose faults {pose_faults}, \
+         {gaps_checked} observation gaps checked, {} off the period grid",
         sent.len(),
         claims.len(),
-        rtde_samples.load(Ordering::Relaxed)
+        rtde_samples.load(Ordering::Relaxed),
+        off_grid.len()
     );
     drop(controller);
     assert!(ticks >= 2000 && kills >= 10 && resets_at_walls >= 10);
@@ -378,6 +405,12 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
         "the measured TCP (RTDE) left box ∩ reach by {worst_rtde} m"
     );
     assert_eq!(pose_faults, 0, "pose-limit faults");
+    assert!(gaps_checked > 1000, "{gaps_checked}");
+    assert!(
+        off_grid.is_empty(),
+        "observations not one period apart (seq, s): {:?}",
+        &off_grid[..off_grid.len().min(10)]
+    );
     assert!(!claims.is_empty(), "the learners claimed Operator");
     assert_eq!(
         accepted_claims, 0,
