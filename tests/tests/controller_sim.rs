@@ -379,3 +379,82 @@ fn strip_ansi(s: &str) -> String {
     }
     out
 }
+
+#[test]
+fn only_a_configured_operator_may_clear_a_fault_through_the_socket() {
+    // The controller's operator is uid 4242, which this test is not: its
+    // `ctl clear-fault` is refused by the socket (SO_PEERCRED) and a learner
+    // claiming Operator on the learner channel is refused too; `ctl reset`
+    // (a learner may ask for that) falls back to the learner channel and is
+    // answered there.
+    let config = format!("{}\n[operator]\nuids = [4242]\n", config());
+    let mut st = spawn_stack_with(
+        "operator",
+        &["--lockstep", "--lockstep-rate", "7.5"],
+        &config,
+    );
+    st.wait_until("controller healthy", 60.0, |s, _| {
+        state(s) == ControllerState::Hold
+    });
+    let reply = st.dashboard("sim protective_stop");
+    assert!(reply.contains("Protective stop"), "{reply}");
+    st.wait_until("fault", 60.0, |s, _| state(s) == ControllerState::Fault);
+
+    let out = st.ctl("clear-fault");
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(
+        !out.status.success(),
+        "clear-fault by a non-operator succeeded"
+    );
+    assert!(
+        err.contains("refused") && err.contains("not a configured operator"),
+        "{err}"
+    );
+
+    // A learner that claims to be the operator on the learner channel.
+    let results = services::command_result(&st.node, &st.ns)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let publisher = services::command(&st.node, &st.ns)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    publisher
+        .send_copy(s2s_shm::Command::new(
+            4711,
+            s2s_shm::CommandKind::ClearFault,
+            s2s_shm::CommandSource::Operator,
+        ))
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(60);
+    let res = loop {
+        if let Ok(Some(r)) = results.receive()
+            && r.seq == 4711
+        {
+            break *r;
+        }
+        assert!(Instant::now() < until, "no answer to the claim");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(res.accepted, 0);
+    assert_eq!(
+        res.reason,
+        s2s_shm::CommandRefusal::OperatorChannelOnly as u32
+    );
+    let (s, _) = st.ticks_later(10, 60.0);
+    assert_eq!(state(&s), ControllerState::Fault, "nobody cleared it");
+
+    // Reset is refused in Fault, with its reason, on the learner channel.
+    let out = st.ctl("reset");
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success());
+    assert!(
+        err.contains("learner channel")
+            && err.contains("not allowed in the controller's current state"),
+        "{err}"
+    );
+    drop(publisher);
+}
