@@ -880,8 +880,8 @@ mod tests {
     #[test]
     fn sim_box_is_the_task_area_and_mostly_reachable() {
         let c = Config::from_toml(include_str!("../config/sim.toml")).unwrap();
-        assert_eq!(c.limits.box_min, [-0.45, -0.30, 0.0]);
-        assert_eq!(c.limits.box_max, [-0.15, 0.15, 0.30]);
+        assert_eq!(c.limits.box_min, [-0.43, -0.27, 0.0]);
+        assert_eq!(c.limits.box_max, [-0.15, 0.12, 0.30]);
         let f = c.region().reachable_fraction();
         assert!(f > 0.75, "{f}");
     }

@@ -2,6 +2,9 @@
 //!
 //! Order (libfranka style): finite check → step limit → the safe region
 //! ([`crate::region`]: workspace box, floor, the arm's reach) on the target →
+//! the inset ([`TARGET_INSET`]: a target never moves farther outside the
+//! region shrunk by 5 mm than it was, so from inside it stays 5 mm clear of
+//! every bound, room for the servo's overshoot under the pose watch) →
 //! gripper range and rate. Orientation is not an input:
 //! the controller keeps it fixed.
 //!
@@ -50,10 +53,23 @@ pub struct Limits {
     pub reach: Reach,
 }
 
+/// How far inside box ∩ floor ∩ reach the controller keeps the targets it
+/// commands, m. A servo stopped at a wall from full step speed overshoots
+/// (IBRL's exploration in the simulator: 5.0 and 7.4 mm past a face), and the
+/// pose watch faults at `watch_margin` (5 mm) outside the region: with the
+/// targets 5 mm in, the measured TCP stays inside region + margin.
+pub const TARGET_INSET: f64 = 0.005;
+
 impl Limits {
-    /// The safe region (box ∩ floor ∩ reach).
+    /// The safe region (box ∩ floor ∩ reach), the one the pose watch guards.
     pub fn region(&self) -> Region {
         Region::new(self.box_min, self.box_max, self.z_min, self.reach)
+    }
+
+    /// The region commanded targets are clamped into: [`Self::region`] inset
+    /// by [`TARGET_INSET`].
+    pub fn target_region(&self) -> Region {
+        self.region().inset(TARGET_INSET)
     }
 }
 
@@ -208,7 +224,44 @@ pub fn filter(lim: &Limits, target: [f64; 3], gripper: f64, action: [f64; 4]) ->
         flags.insert(LimitFlags::REACH);
     }
 
-    // 5. Gripper: range, then rate, then range again (range wins).
+    // 5. The inset (TARGET_INSET): a target never moves farther outside the
+    //    inset region than the previous one was (from inside it, never
+    //    leaves it). The inset region's excess is the region's plus the
+    //    inset, so this keeps the target inside the region too, and an
+    //    unmoved target (reject, NaN) stays unmoved.
+    let inner = lim.target_region();
+    let e0 = inner.excess(target).max(0.0);
+    if inner.excess(new_target) > e0 + 1e-12 {
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        let at = |s: f64| {
+            [
+                target[0] + (new_target[0] - target[0]) * s,
+                target[1] + (new_target[1] - target[1]) * s,
+                target[2] + (new_target[2] - target[2]) * s,
+            ]
+        };
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if inner.excess(at(mid)) <= e0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let was = new_target;
+        new_target = at(lo);
+        // which bound held it: a box face or the floor, else the reach
+        let box_hit = (0..3).any(|i| was[i] < inner.lo[i] || was[i] > inner.hi[i]);
+        if !box_hit {
+            flags.insert(LimitFlags::REACH);
+        } else if was[2] < inner.lo[2] && inner.floor_binds {
+            flags.insert(LimitFlags::FLOOR);
+        } else {
+            flags.insert(LimitFlags::BOX);
+        }
+    }
+
+    // 6. Gripper: range, then rate, then range again (range wins).
     let g_in = action[3];
     let mut g = clamp(g_in, lim.gripper_min, lim.gripper_max);
     let g_rated = clamp(
@@ -318,10 +371,19 @@ mod tests {
     fn floor_and_box() {
         let f = filter(&lim(), [0.0, -0.2, 0.055], 0.02, [0.0, 0.0, -0.01, 0.02]);
         assert!(f.flags.contains(LimitFlags::FLOOR));
-        assert_eq!(f.target[2], 0.05);
-        let f = filter(&lim(), [0.295, -0.2, 0.2], 0.02, [0.01, 0.0, 0.0, 0.02]);
+        // targets stay TARGET_INSET inside the floor and the faces
+        assert!(
+            (f.target[2] - (0.05 + TARGET_INSET)).abs() < 1e-12,
+            "{:?}",
+            f.target
+        );
+        let f = filter(&lim(), [0.29, -0.2, 0.2], 0.02, [0.01, 0.0, 0.0, 0.02]);
         assert!(f.flags.contains(LimitFlags::BOX));
-        assert_eq!(f.target[0], 0.3);
+        assert!(
+            (f.target[0] - (0.3 - TARGET_INSET)).abs() < 1e-12,
+            "{:?}",
+            f.target
+        );
     }
 
     #[test]
@@ -391,6 +453,10 @@ mod tests {
             t = f.target;
         }
         assert!(flagged);
-        assert!(r.reach.stretch(t) > r.reach.max - 0.005, "{t:?}");
+        assert!(
+            r.reach.stretch(t) > r.reach.max - TARGET_INSET - 0.005,
+            "{t:?}"
+        );
+        assert!(l.target_region().contains(t, 1e-12), "{t:?}");
     }
 }

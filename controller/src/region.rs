@@ -102,6 +102,22 @@ impl Region {
         }
     }
 
+    /// The region shrunk by `d` m on every bound: box faces and floor moved
+    /// in, the reach's least radius up and its most stretch down (what the
+    /// controller commands targets into, see [`crate::filter::TARGET_INSET`]).
+    pub fn inset(&self, d: f64) -> Region {
+        Region {
+            lo: self.lo.map(|v| v + d),
+            hi: self.hi.map(|v| v - d),
+            floor_binds: self.floor_binds,
+            reach: Reach {
+                min_radius: self.reach.min_radius + d,
+                max: self.reach.max - d,
+                tcp_length: self.reach.tcp_length,
+            },
+        }
+    }
+
     /// How far `p` is outside, m (negative inside: minus the distance to the
     /// nearest bound; the largest excess over the six
     /// box faces and the two reach bounds; the stretch excess is measured at

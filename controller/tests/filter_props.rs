@@ -121,8 +121,12 @@ proptest! {
     fn sequences_stay_inside_and_within_step(l in limits(), seq in prop::collection::vec(action(), 1..60), f in prop::array::uniform3(0.0f64..1.0)) {
         let Some(mut t) = start(&l, f) else { return Ok(()) };
         let mut g = 0.02;
+        // from inside the inset region, targets stay TARGET_INSET clear of every bound
+        let inner = l.target_region();
+        let in_inner = inner.contains(t, 0.0);
         for a in seq {
             let out = filter(&l, t, g, a);
+            prop_assert!(!in_inner || inner.contains(out.target, 1e-12), "{:?} left the inset region", out.target);
             prop_assert!(out.target.iter().all(|x| x.is_finite()) && out.gripper.is_finite());
             prop_assert!(inside(&l, out.target), "{:?} left the box {:?}", out.target, l);
             prop_assert!(within_step(&l, t, out.target), "{:?} -> {:?}", t, out.target);

@@ -1047,6 +1047,16 @@ fn reset_episode(p: &mut Ports, a: &Waits) -> Result<u64> {
         state,
         Some(ControllerState::Fault | ControllerState::Stopped)
     ) {
+        // Faults only the operator may clear, whatever the config says: the
+        // pose watch (the arm left the safe region) and an operator's Stop.
+        let operator_only = s2s_shm::FaultFlags::POSE_LIMIT | s2s_shm::FaultFlags::STOP_COMMAND;
+        if st.faults().intersects(operator_only) {
+            return Err(CollectError::Controller(format!(
+                "in {state:?} with faults {:?}, which only the operator may clear: \
+                 `s2s-controller ctl clear-fault`",
+                st.faults()
+            )));
+        }
         if st.allow_learner_clear == 1 {
             tracing::warn!(faults = ?st.faults(), "controller in fault: sending clear-fault");
             p.command(CommandKind::ClearFault)?;
