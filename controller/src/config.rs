@@ -95,6 +95,11 @@ pub struct Config {
     pub namespace: String,
     /// Let the learner clear faults (unattended training in simulation only).
     pub allow_learner_clear: bool,
+    /// Let the learner clear pose-limit faults too (simulation only: in a
+    /// cluttered scene, contacts push the compliant arm out of the region
+    /// during exploration; on a real cell a pose-limit fault always needs the
+    /// operator). Needs `allow_learner_clear`.
+    pub allow_learner_clear_pose_limit: bool,
     /// Robot connection and program.
     pub robot: RobotConfig,
     /// Tick rate, deadlines, clock, health thresholds.
@@ -289,6 +294,7 @@ impl Default for Config {
         Config {
             namespace: s2s_shm::services::DEFAULT_NAMESPACE.into(),
             allow_learner_clear: false,
+            allow_learner_clear_pose_limit: false,
             robot: RobotConfig::default(),
             timing: TimingConfig::default(),
             limits: LimitsConfig::default(),

@@ -27,7 +27,8 @@
 //! Commands carry their channel: `Operator` only from the operator socket
 //! ([`crate::operator`]). A pose-limit fault or an operator's Stop needs the
 //! operator; a learner's clear is refused whatever `allow_learner_clear`
-//! says. Every command gets a [`CommandResult`].
+//! says (a pose-limit fault: unless `allow_learner_clear_pose_limit`, for
+//! unattended training in a cluttered simulated scene). Every command gets a [`CommandResult`].
 
 use s2s_shm::{
     Command, CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState,
@@ -95,6 +96,8 @@ pub struct CoreParams {
     pub scene_reset: SceneReset,
     /// The learner may clear faults.
     pub allow_learner_clear: bool,
+    /// The learner may clear pose-limit faults too (with `allow_learner_clear`).
+    pub allow_learner_clear_pose_limit: bool,
     /// Fixed orientation, or measured at re-seed.
     pub orientation: Option<[f64; 3]>,
     /// Home joints.
@@ -127,6 +130,8 @@ impl CoreParams {
             max_steps: c.episode.max_steps,
             scene_reset: c.episode.scene_reset,
             allow_learner_clear: c.allow_learner_clear,
+            allow_learner_clear_pose_limit: c.allow_learner_clear
+                && c.allow_learner_clear_pose_limit,
             orientation: c.robot.orientation,
             home_q: c.robot.home_q,
             track_max: c.robot.track_max,
@@ -542,7 +547,9 @@ impl Core {
     }
 
     fn pose_fault(&mut self, at: [f64; 3], now_ns: u64) {
-        self.operator_latch = true;
+        if !self.p.allow_learner_clear_pose_limit {
+            self.operator_latch = true;
+        }
         self.pose_fault_xyz = at;
         if matches!(
             self.state,

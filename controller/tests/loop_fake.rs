@@ -517,6 +517,37 @@ fn a_measured_pose_outside_the_box_faults_and_needs_the_operator() {
 }
 
 #[test]
+fn in_simulation_the_learner_may_be_allowed_to_clear_a_pose_limit_fault() {
+    let mut c = cfg();
+    c.allow_learner_clear = true;
+    c.allow_learner_clear_pose_limit = true;
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    r.robot.speed_per_read = 0.0;
+    r.robot.state.tcp_pose[2] = c.limits.z_min - 2.0 * c.limits.watch_margin;
+    let rep = r.tick();
+    assert!(r.core.fault().contains(FaultFlags::POSE_LIMIT));
+    assert!(
+        !rep.observation
+            .status()
+            .contains(StatusFlags::OPERATOR_REQUIRED)
+    );
+    r.robot.state.tcp_pose[2] = c.limits.z_min + 0.01;
+    r.robot.speed_per_read = 0.05;
+    r.bus
+        .push_command(Command::new(
+            4,
+            CommandKind::ClearFault,
+            CommandSource::Learner,
+        ))
+        .unwrap();
+    ticks(&mut r, 4);
+    let res = r.bus.results.iter().find(|x| x.seq == 4).unwrap();
+    assert_eq!(res.accepted, 1, "refused: {}", res.reason);
+    assert_ne!(r.core.state(), ControllerState::Fault);
+}
+
+#[test]
 fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
     // Issue 12: the joint move home from a wall or the floor swept the
     // TCP out of the box. From a configuration whose joint move would

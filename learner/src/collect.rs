@@ -1047,10 +1047,12 @@ fn reset_episode(p: &mut Ports, a: &Waits) -> Result<u64> {
         state,
         Some(ControllerState::Fault | ControllerState::Stopped)
     ) {
-        // Faults only the operator may clear, whatever the config says: the
-        // pose watch (the arm left the safe region) and an operator's Stop.
-        let operator_only = s2s_shm::FaultFlags::POSE_LIMIT | s2s_shm::FaultFlags::STOP_COMMAND;
-        if st.faults().intersects(operator_only) {
+        // A fault only the operator may clear (the controller says so: a
+        // pose-limit fault on a real cell, an operator's Stop).
+        if st
+            .status()
+            .contains(s2s_shm::StatusFlags::OPERATOR_REQUIRED)
+        {
             return Err(CollectError::Controller(format!(
                 "in {state:?} with faults {:?}, which only the operator may clear: \
                  `s2s-controller ctl clear-fault`",
