@@ -540,8 +540,16 @@ impl Core {
         };
         let h = self.p.home_xyz;
         let zs = p[2].max(h[2]).clamp(region.lo[2], region.hi[2]);
+        // The two via points moved into the region the filter commands
+        // targets into: straight above a point near the wall's corner can be
+        // out of the arm's reach, and a via point the filter cannot reach
+        // would leave the path creeping along the reach bound until the
+        // homing timeout.
+        let inner = region.inset(crate::filter::TARGET_INSET);
+        let up = inner.project([p[0], p[1], zs], h).0;
+        let across = inner.project([h[0], h[1], zs], h).0;
         self.home_phase = HomePhase::Path {
-            way: [[p[0], p[1], zs], [h[0], h[1], zs], h],
+            way: [up, across, h],
             idx: 0,
         };
     }

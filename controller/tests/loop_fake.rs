@@ -548,6 +548,57 @@ fn in_simulation_the_learner_may_be_allowed_to_clear_a_pose_limit_fault() {
 }
 
 #[test]
+fn homing_from_a_low_far_corner_does_not_creep_along_the_reach() {
+    // From low down near the far wall, straight up to the home height is
+    // out of the arm's reach: the planned via points are moved into the
+    // region, and homing finishes (it used to creep along the reach bound
+    // until RESET_TIMEOUT).
+    let mut c = Config::from_toml(include_str!("../config/sim.toml")).unwrap();
+    c.episode.max_steps = 0;
+    let region = c.region();
+    let mut r = runner_with(&c, push_x(0.0));
+    // the fake starts outside this box: start it at home instead
+    let h = CoreParams::from_config(&c).home_xyz;
+    r.robot.state.tcp_pose[..3].copy_from_slice(&h);
+    r.robot.home_pose[..3].copy_from_slice(&h);
+    ticks(&mut r, 3);
+    let home = c.robot.home_q;
+    let mut q = home;
+    q[1] += 0.6;
+    r.robot.state.q = q;
+    r.robot.state.tcp_pose[0] = -0.428;
+    r.robot.state.tcp_pose[1] = 0.10;
+    r.robot.state.tcp_pose[2] = 0.09;
+    assert!(
+        !region.contains([-0.428, 0.10, 0.25], 0.0),
+        "the test needs an unreachable corner"
+    );
+    r.bus
+        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    let mut done = false;
+    for _ in 0..400 {
+        let rep = r.tick();
+        if rep.command.mode == 1 && rep.record.state == ControllerState::Homing as u8 {
+            let t = &rep.command.target_pose;
+            assert!(region.contains([t[0], t[1], t[2]], 1e-9), "{t:?} outside");
+        }
+        let p = r.robot.state.tcp_pose;
+        if (0..3).all(|i| (p[i] - h[i]).abs() < 1e-3) {
+            r.robot.state.q = home;
+        }
+        if matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ) {
+            done = true;
+            break;
+        }
+    }
+    assert!(done, "{:?} {:?}", r.core.state(), r.core.fault());
+}
+
+#[test]
 fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
     // Issue 12: the joint move home from a wall or the floor swept the
     // TCP out of the box. From a configuration whose joint move would
