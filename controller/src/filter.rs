@@ -229,9 +229,12 @@ pub fn filter(lim: &Limits, target: [f64; 3], gripper: f64, action: [f64; 4]) ->
     //    leaves it). The inset region's excess is the region's plus the
     //    inset, so this keeps the target inside the region too, and an
     //    unmoved target (reject, NaN) stays unmoved.
+    //    Only from inside the region: a target seeded outside it (a
+    //    measured pose after a fault) is brought in by steps 2–4 alone,
+    //    which the inset must not hold back.
     let inner = lim.target_region();
     let e0 = inner.excess(target).max(0.0);
-    if inner.excess(new_target) > e0 + 1e-12 {
+    if region.contains(target, 0.0) && inner.excess(new_target) > e0 + 1e-12 {
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
         let at = |s: f64| {
             [
