@@ -458,3 +458,74 @@ fn only_a_configured_operator_may_clear_a_fault_through_the_socket() {
     );
     drop(publisher);
 }
+
+#[test]
+fn a_measured_pose_outside_the_box_stops_motion_until_the_operator_clears() {
+    // The box tops out at 0.22 m, below the simulator's start pose (0.25 m):
+    // the watch arms once the learner has brought the arm into the box; the
+    // simulator's `reset_robot` then puts it back at 0.25 m, 3 cm outside.
+    let config = config()
+        .replace(
+            "box_max = [-0.15, 0.15, 0.30]",
+            "box_max = [-0.15, 0.15, 0.22]",
+        )
+        .replace("allow_learner_clear = false", "allow_learner_clear = true");
+    let mut st = spawn_stack_with(
+        "posewatch",
+        &["--lockstep", "--lockstep-rate", "7.5"],
+        &config,
+    );
+    st.wait_until("controller healthy", 60.0, |s, _| {
+        state(s) == ControllerState::Hold
+    });
+    // The learner heads for a point inside and clears faults when allowed.
+    let _learner = st.learner(&["--goal", "-0.30,-0.10,0.15", "--clear-faults"]);
+    st.wait_until("inside the box", 120.0, |_, r| r.measured_xyz[2] < 0.20);
+    let reply = st.dashboard("sim reset_robot");
+    assert!(!reply.is_empty());
+    let (s0, r0) = st.wait_until("pose-limit fault", 60.0, |s, _| {
+        s.faults().contains(s2s_shm::FaultFlags::POSE_LIMIT)
+    });
+    assert_eq!(state(&s0), ControllerState::Fault);
+    assert!(
+        s0.status()
+            .contains(s2s_shm::StatusFlags::OPERATOR_REQUIRED)
+    );
+    // The learner's clears are refused (it may clear other faults, not
+    // this one): still in fault, the arm held. (In lockstep the simulator
+    // takes the hold at its next period boundary, so the program's servo
+    // had a period to pull the arm back toward its target first, and the
+    // hold decelerates it: it settles within millimetres, while the
+    // learner, were it obeyed, would take it 5 cm down.)
+    let (_, r0b) = st.ticks_later(2, 60.0);
+    let (s1, r1) = st.ticks_later(30, 120.0);
+    assert_eq!(state(&s1), ControllerState::Fault, "{:?}", s1.faults());
+    assert!(
+        s1.commands_refused > s0.commands_refused,
+        "the learner tried"
+    );
+    assert!(
+        dist(r1.measured_xyz, r0b.measured_xyz) < 0.008,
+        "{:?} vs {:?} (fault at {:?})",
+        r1.measured_xyz,
+        r0b.measured_xyz,
+        r0.measured_xyz
+    );
+    // The operator clears; the filter brings the arm back in.
+    let out = st.ctl("clear-fault");
+    assert!(
+        out.status.success(),
+        "ctl clear-fault: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (s2, _) = st.wait_until("back in the box, servoing", 180.0, |s, r| {
+        state(s) == ControllerState::Servo && r.measured_xyz[2] < 0.21
+    });
+    assert_eq!(s2.faults, s1.faults, "no new fault on the way back");
+    let log = st.log();
+    assert!(
+        log.contains("measured TCP outside box"),
+        "the RTDE watch logged it:\n{log}"
+    );
+}
