@@ -1,10 +1,12 @@
 //! The learner channel's command intake: a thread with its own iceoryx2
-//! node that takes every command off `<ns>/command` within about a
-//! millisecond and queues it for the loop (a bounded channel the tick drains
+//! node that takes every command off `<ns>/command` within about 0.2 ms and queues it for the loop (a bounded channel the tick drains
 //! with `try_recv`). Commands are thus not lost when their sender exits
 //! right after sending (iceoryx2 drops a publisher's undelivered samples
-//! with the publisher), even while the loop blocks for seconds waiting for
-//! an action or for robot time (lockstep).
+//! with the publisher unless the subscriber had already connected to it),
+//! even while the loop blocks for seconds waiting for an action or for robot
+//! time (lockstep). A publisher that lives less than the poll period can
+//! still be missed: `shm/LAYOUT.md` asks senders to keep theirs until the
+//! answer (or ≥ 5 ms).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,8 +18,10 @@ use s2s_shm::{Command, services};
 
 /// Commands queued for the loop at most (the intake thread waits beyond).
 pub const QUEUE: usize = 256;
-/// How often the intake thread polls the subscriber.
-pub const POLL: Duration = Duration::from_micros(100);
+/// How often the intake thread polls the subscriber. Measured: about 3 % of
+/// one core (0.1 ms: 6.6 %, 2026-12-18, this 2-core VM); iceoryx2 offers no
+/// wake-up on a publisher's first sample without the sender's cooperation.
+pub const POLL: Duration = Duration::from_micros(200);
 
 /// The loop's end of the intake.
 pub struct Intake {

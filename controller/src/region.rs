@@ -126,7 +126,9 @@ impl Region {
     }
 
     /// Moves `p` into the region: box and floor clamp, then the reach bounds
-    /// (radially, azimuth kept), a few rounds; `toward` (a point inside, e.g.
+    /// (radially, azimuth kept), alternated until inside (at most 64 rounds:
+    /// a point near where a box face meets a reach bound needs more than a
+    /// few); `toward` (a point inside, e.g.
     /// the previous target) gives the direction when `p` sits on the base
     /// axis. Returns the point and the limits that fired. The result may
     /// still be outside by rounding or in a corner the rounds do not settle;
@@ -135,7 +137,7 @@ impl Region {
     pub fn project(&self, p: [f64; 3], toward: [f64; 3]) -> ([f64; 3], LimitFlags) {
         let mut x = p;
         let mut flags = LimitFlags::EMPTY;
-        for _ in 0..4 {
+        for _ in 0..64 {
             for i in 0..3 {
                 let c = clamp(x[i], self.lo[i], self.hi[i]);
                 if c != x[i] {
@@ -167,19 +169,65 @@ impl Region {
             }
             let rho = hypot(x[0], x[1]);
             if rho < r.min_radius {
-                let (ux, uy) = if rho > 1e-9 {
-                    (x[0] / rho, x[1] / rho)
-                } else {
-                    let t = hypot(toward[0], toward[1]);
-                    if t > 1e-9 {
-                        (toward[0] / t, toward[1] / t)
-                    } else {
-                        (-1.0, 0.0)
+                // Push out to the circle ρ = m; near the axis the way out
+                // is free: of the candidates, the nearest inside (else the
+                // least outside).
+                let m = r.min_radius * (1.0 + 1e-12);
+                let c = [
+                    0.5 * (self.lo[0] + self.hi[0]),
+                    0.5 * (self.lo[1] + self.hi[1]),
+                ];
+                let dirs = [
+                    [x[0], x[1]],
+                    [c[0], c[1]],
+                    [self.lo[0], self.lo[1]],
+                    [self.lo[0], self.hi[1]],
+                    [self.hi[0], self.lo[1]],
+                    [self.hi[0], self.hi[1]],
+                    [-1.0, 0.0],
+                    [1.0, 0.0],
+                    [0.0, -1.0],
+                    [0.0, 1.0],
+                ];
+                // The nearest candidate inside, else the least outside.
+                let here = x;
+                let mut best = x;
+                let mut best_key = (1u8, f64::INFINITY);
+                let mut consider = |cand: [f64; 3]| {
+                    let e = self.excess(cand);
+                    let d = (cand[0] - here[0]).powi(2) + (cand[1] - here[1]).powi(2);
+                    let key = if e <= 0.0 { (0u8, d) } else { (1u8, e) };
+                    // (Near-ties go to the earlier candidate.)
+                    if key.0 < best_key.0 || (key.0 == best_key.0 && key.1 < best_key.1 - 1e-12) {
+                        best_key = key;
+                        best = cand;
                     }
                 };
-                let m = r.min_radius * (1.0 + 1e-12);
-                x[0] = ux * m;
-                x[1] = uy * m;
+                // Radially toward `toward` first (ties go to the first),
+                // then along x or y only (stays on the box's faces: onto the
+                // circle ρ = m with the other coordinate kept), then
+                // radially along the other directions.
+                let t = hypot(toward[0], toward[1]);
+                if t > 1e-9 {
+                    consider([toward[0] / t * m, toward[1] / t * m, x[2]]);
+                }
+                for (i, j) in [(0usize, 1usize), (1, 0)] {
+                    let rest = m * m - x[j] * x[j];
+                    if rest >= 0.0 {
+                        for sgn in [1.0, -1.0] {
+                            let mut cand = x;
+                            cand[i] = sgn * rest.sqrt();
+                            consider(cand);
+                        }
+                    }
+                }
+                for d in dirs {
+                    let n = hypot(d[0], d[1]);
+                    if n > 1e-9 {
+                        consider([d[0] / n * m, d[1] / n * m, x[2]]);
+                    }
+                }
+                x = best;
                 flags.insert(LimitFlags::REACH);
             }
         }
@@ -335,7 +383,7 @@ mod tests {
         let r = Region::new([-0.5; 3], [0.5; 3], 0.0, Reach::default());
         let (p, f) = r.project([0.01, 0.0, 0.2], [0.3, 0.0, 0.2]);
         assert!(f.contains(LimitFlags::REACH));
-        assert!(hypot(p[0], p[1]) >= REACH_MIN_RADIUS);
+        assert!(hypot(p[0], p[1]) >= REACH_MIN_RADIUS, "{p:?} {f:?}");
         let (p, _) = r.project([0.0, 0.0, 0.2], [0.0, -0.3, 0.2]);
         assert!(p[1] < -0.14, "{p:?}");
     }

@@ -205,4 +205,25 @@ proptest! {
         let out = filter(&l, t, 0.02, [d[0], d[1], d[2], 0.02]);
         prop_assert!(out.flags.intersects(LimitFlags::BOX | LimitFlags::FLOOR | LimitFlags::REACH) || !out.flags.intersects(LimitFlags::STEP_CLAMPED | LimitFlags::STEP_REJECTED), "{:?} {:?} {:?}", t, d, out.flags);
     }
+
+    /// From any seed (a measured pose outside, after a fault), holding
+    /// still brings the target inside box ∩ reach, a step at a time (with
+    /// a UR3e-like reach: an annulus at least 15 cm wide, the box at least
+    /// 5 % reachable; thinner shells are not a robot's).
+    #[test]
+    fn any_seed_settles_inside(mut l in limits(), off in prop::array::uniform3(-1.0f64..1.0), rmin in 0.131f64..0.2, rmax in 0.35f64..0.457, tcp in 0.0f64..0.25) {
+        l.reach = Reach { min_radius: rmin, max: rmax, tcp_length: tcp };
+        let r = l.region();
+        prop_assume!(r.reachable_fraction() > 0.05);
+        let mut t = [off[0] * 0.6, off[1] * 0.6, off[2] * 0.6 + 0.2];
+        let mut g = 0.02;
+        // Far enough at the smallest step: the seed is at most ~1.6 m out.
+        let min_step = l.step_max_axis.iter().fold(l.step_max_norm, |m, &s| m.min(s));
+        for _ in 0..(1.7 / min_step).ceil() as usize {
+            let out = filter(&l, t, g, [0.0, 0.0, 0.0, g]);
+            t = out.target;
+            g = out.gripper;
+        }
+        prop_assert!(r.excess(t) <= 1e-9, "{:?} still {} outside ({:?})", t, r.excess(t), l);
+    }
 }
