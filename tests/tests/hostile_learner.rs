@@ -12,6 +12,8 @@
 //! - no pose-limit fault ever happened (the controller never let the arm out);
 //! - no command claiming the operator on the learner channel was accepted,
 //!   and no operator-only fault was cleared by a learner;
+//! - the controller's forward kinematics (used to check the joint move home)
+//!   gives the TCP the simulator measures, for every observation;
 //! - consecutive observations are one simulator period of robot time apart
 //!   (132 or 134 ms at 7.5 Hz: issue 12 saw 0.17–0.26 s near the first
 //!   Servo ticks and during Homing);
@@ -230,6 +232,7 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
     let mut pose_faults = 0u32;
     let mut worst_target_rec: Option<StepRecord> = None;
     let mut last_obs: Option<(u64, f64)> = None;
+    let mut worst_fk = 0.0f64;
     let (mut gaps_checked, mut off_grid) = (0u64, Vec::new());
     let mut last_state = ControllerState::Hold as u8;
     let mut last_measured = [0.0; 3];
@@ -291,6 +294,14 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
                 }
             }
             last_obs = Some((o.seq, o.robot_time_s));
+            if o.q != [0.0; 6] {
+                let p = s2s_controller::kin::tcp_xyz(&o.q, st0.tcp_length);
+                let e = ((p[0] - o.tcp_pose[0]).powi(2)
+                    + (p[1] - o.tcp_pose[1]).powi(2)
+                    + (p[2] - o.tcp_pose[2]).powi(2))
+                .sqrt();
+                worst_fk = worst_fk.max(e);
+            }
         }
         while let Ok(Some(s)) = status.receive() {
             if s.faults().contains(FaultFlags::POSE_LIMIT) {
@@ -389,7 +400,8 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
          {resets_at_walls} homings from a wall, {kills} SIGKILLs, {target_checks} servo targets checked, \
          worst target excess {worst_target:.4} m, worst measured excess {worst_measured:.4} m (steps), \
          {worst_rtde:.4} m (RTDE, {} samples), pose faults {pose_faults}, \
-         {gaps_checked} observation gaps checked, {} off the period grid",
+         {gaps_checked} observation gaps checked, {} off the period grid, \
+         controller FK vs measured TCP {worst_fk:.2e} m",
         sent.len(),
         claims.len(),
         rtde_samples.load(Ordering::Relaxed),
@@ -419,6 +431,10 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
         "the measured TCP (RTDE) left box ∩ reach by {worst_rtde} m"
     );
     assert_eq!(pose_faults, 0, "pose-limit faults");
+    assert!(
+        worst_fk < 1e-6,
+        "controller FK off the simulator's TCP by {worst_fk} m"
+    );
     assert!(gaps_checked > 1000, "{gaps_checked}");
     assert!(
         off_grid.is_empty(),
