@@ -125,6 +125,10 @@ pub struct OperatorConfig {
     pub gids: Vec<u32>,
     /// Group to give the socket file (gid), if any.
     pub group: Option<u32>,
+    /// The user the controller runs as is an operator too (a developer's
+    /// machine, `sim.toml`; on a rig run learners as another user and leave
+    /// this off, or a learner of the same user could act as the operator).
+    pub own_uid: bool,
 }
 
 impl Default for OperatorConfig {
@@ -134,6 +138,7 @@ impl Default for OperatorConfig {
             uids: vec![0],
             gids: Vec::new(),
             group: None,
+            own_uid: false,
         }
     }
 }
@@ -709,11 +714,11 @@ impl Config {
         positive("episode.scene_reset_timeout", e.scene_reset_timeout)?;
 
         let o = &self.operator;
-        if o.uids.is_empty() && o.gids.is_empty() {
+        if o.uids.is_empty() && o.gids.is_empty() && !o.own_uid {
             return Err(bad(
                 "operator.uids",
                 &o.uids,
-                "operator.uids and operator.gids are both empty: nobody could clear a fault",
+                "operator.uids and operator.gids are both empty and operator.own_uid is false: nobody could clear a fault",
             ));
         }
 
@@ -773,6 +778,17 @@ impl Config {
             ));
         }
         w
+    }
+
+    /// The operator uids in force (`operator.uids`, plus the controller's
+    /// own uid with `operator.own_uid`).
+    pub fn operator_uids(&self) -> Vec<u32> {
+        let mut v = self.operator.uids.clone();
+        if self.operator.own_uid {
+            // SAFETY: geteuid has no preconditions and cannot fail.
+            v.push(unsafe { libc::geteuid() });
+        }
+        v
     }
 
     /// The operator socket path.

@@ -246,7 +246,7 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
         &sock,
         c.operator.group,
         OperatorPolicy {
-            uids: c.operator.uids.clone(),
+            uids: c.operator_uids(),
             gids: c.operator.gids.clone(),
         },
         peer,
@@ -255,7 +255,7 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
     )
     .context("operator socket (operator.socket)")?;
     runner.set_operator(link);
-    tracing::info!(socket = %sock, uids = ?c.operator.uids, gids = ?c.operator.gids, "operator socket");
+    tracing::info!(socket = %sock, uids = ?c.operator_uids(), gids = ?c.operator.gids, "operator socket");
 
     // systemd: READY now, WATCHDOG from a thread while the loop ticks.
     let tick_count = Arc::new(AtomicU64::new(0));
