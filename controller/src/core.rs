@@ -633,14 +633,13 @@ impl Core {
                         }
                     }
                 }
-                if self.state != S::Homing {
-                } else if in_state > self.p.home_timeout_ns {
-                    self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
-                } else if self.home_phase == HomePhase::Joint
+                let at_home = self.home_phase == HomePhase::Joint
                     && r.accepted_seq == self.cmd_seq
                     && self.mode == MODE_HOME
-                    && r.program_state == PROGRAM_AT_HOME
-                {
+                    && r.program_state == PROGRAM_AT_HOME;
+                if self.state != S::Homing {
+                    // Refused the joint move above (HOME_UNSAFE).
+                } else if at_home {
                     if self.home_then_episode {
                         self.enter(S::SceneReset, now_ns);
                         if self.p.scene_reset == SceneReset::Dashboard {
@@ -649,6 +648,8 @@ impl Core {
                     } else {
                         self.enter(S::Hold, now_ns);
                     }
+                } else if in_state > self.p.home_timeout_ns {
+                    self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
                 }
             }
             S::SceneReset => {

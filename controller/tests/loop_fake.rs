@@ -580,3 +580,35 @@ fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
         r.core.fault()
     );
 }
+
+#[test]
+fn a_joint_move_home_that_would_still_leave_the_box_is_refused() {
+    // At the end of the planned path the joints still say the joint move
+    // home would go through the floor: homing is refused (HOME_UNSAFE), the
+    // arm holds at the home position it reached inside the box.
+    let c = cfg();
+    let region = c.region();
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    let mut q = c.robot.home_q;
+    q[1] += 0.6;
+    r.robot.state.q = q;
+    r.bus
+        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    let mut last = Default::default();
+    for _ in 0..400 {
+        last = r.tick();
+        assert!(
+            last.command.mode != 2,
+            "the unsafe joint move was commanded"
+        );
+        if r.core.state() != ControllerState::Homing {
+            break;
+        }
+    }
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::HOME_UNSAFE));
+    let t = last.record.target_xyz;
+    assert!(region.contains(t, 1e-6), "{t:?}");
+}
