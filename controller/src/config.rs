@@ -95,6 +95,11 @@ pub struct Config {
     pub namespace: String,
     /// Let the learner clear faults (unattended training in simulation only).
     pub allow_learner_clear: bool,
+    /// Let the learner clear pose-limit faults too (simulation only: in a
+    /// cluttered scene, contacts push the compliant arm out of the region
+    /// during exploration; on a real cell a pose-limit fault always needs the
+    /// operator). Needs `allow_learner_clear`.
+    pub allow_learner_clear_pose_limit: bool,
     /// Robot connection and program.
     pub robot: RobotConfig,
     /// Tick rate, deadlines, clock, health thresholds.
@@ -294,6 +299,7 @@ impl Default for Config {
         Config {
             namespace: s2s_shm::services::DEFAULT_NAMESPACE.into(),
             allow_learner_clear: false,
+            allow_learner_clear_pose_limit: false,
             robot: RobotConfig::default(),
             timing: TimingConfig::default(),
             limits: LimitsConfig::default(),
@@ -896,8 +902,8 @@ mod tests {
     #[test]
     fn sim_box_is_the_task_area_and_mostly_reachable() {
         let c = Config::from_toml(include_str!("../config/sim.toml")).unwrap();
-        assert_eq!(c.limits.box_min, [-0.45, -0.30, 0.0]);
-        assert_eq!(c.limits.box_max, [-0.15, 0.15, 0.30]);
+        assert_eq!(c.limits.box_min, [-0.43, -0.27, 0.0]);
+        assert_eq!(c.limits.box_max, [-0.15, 0.12, 0.30]);
         let f = c.region().reachable_fraction();
         assert!(f > 0.75, "{f}");
     }

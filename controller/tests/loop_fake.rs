@@ -517,6 +517,88 @@ fn a_measured_pose_outside_the_box_faults_and_needs_the_operator() {
 }
 
 #[test]
+fn in_simulation_the_learner_may_be_allowed_to_clear_a_pose_limit_fault() {
+    let mut c = cfg();
+    c.allow_learner_clear = true;
+    c.allow_learner_clear_pose_limit = true;
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    r.robot.speed_per_read = 0.0;
+    r.robot.state.tcp_pose[2] = c.limits.z_min - 2.0 * c.limits.watch_margin;
+    let rep = r.tick();
+    assert!(r.core.fault().contains(FaultFlags::POSE_LIMIT));
+    assert!(
+        !rep.observation
+            .status()
+            .contains(StatusFlags::OPERATOR_REQUIRED)
+    );
+    r.robot.state.tcp_pose[2] = c.limits.z_min + 0.01;
+    r.robot.speed_per_read = 0.05;
+    r.bus
+        .push_command(Command::new(
+            4,
+            CommandKind::ClearFault,
+            CommandSource::Learner,
+        ))
+        .unwrap();
+    ticks(&mut r, 4);
+    let res = r.bus.results.iter().find(|x| x.seq == 4).unwrap();
+    assert_eq!(res.accepted, 1, "refused: {}", res.reason);
+    assert_ne!(r.core.state(), ControllerState::Fault);
+}
+
+#[test]
+fn homing_from_a_low_far_corner_does_not_creep_along_the_reach() {
+    // From low down near the far wall, straight up to the home height is
+    // out of the arm's reach: the planned via points are moved into the
+    // region, and homing finishes (it used to creep along the reach bound
+    // until RESET_TIMEOUT).
+    let mut c = Config::from_toml(include_str!("../config/sim.toml")).unwrap();
+    c.episode.max_steps = 0;
+    let region = c.region();
+    let mut r = runner_with(&c, push_x(0.0));
+    // the fake starts outside this box: start it at home instead
+    let h = CoreParams::from_config(&c).home_xyz;
+    r.robot.state.tcp_pose[..3].copy_from_slice(&h);
+    r.robot.home_pose[..3].copy_from_slice(&h);
+    ticks(&mut r, 3);
+    let home = c.robot.home_q;
+    let mut q = home;
+    q[1] += 0.6;
+    r.robot.state.q = q;
+    r.robot.state.tcp_pose[0] = -0.428;
+    r.robot.state.tcp_pose[1] = 0.10;
+    r.robot.state.tcp_pose[2] = 0.09;
+    assert!(
+        !region.contains([-0.428, 0.10, 0.25], 0.0),
+        "the test needs an unreachable corner"
+    );
+    r.bus
+        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    let mut done = false;
+    for _ in 0..400 {
+        let rep = r.tick();
+        if rep.command.mode == 1 && rep.record.state == ControllerState::Homing as u8 {
+            let t = &rep.command.target_pose;
+            assert!(region.contains([t[0], t[1], t[2]], 1e-9), "{t:?} outside");
+        }
+        let p = r.robot.state.tcp_pose;
+        if (0..3).all(|i| (p[i] - h[i]).abs() < 1e-3) {
+            r.robot.state.q = home;
+        }
+        if matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ) {
+            done = true;
+            break;
+        }
+    }
+    assert!(done, "{:?} {:?}", r.core.state(), r.core.fault());
+}
+
+#[test]
 fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
     // Issue 12: the joint move home from a wall or the floor swept the
     // TCP out of the box. From a configuration whose joint move would
