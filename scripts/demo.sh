@@ -74,9 +74,11 @@ gen_box_max=-0.18,0.10,0.28
 gen_home=-0.30,-0.10,0.25
 # Where the person's sketch ends, per task (TCP heights; the TCP is 1 cm above
 # the finger tips):
-press_z=0.025  # button: cap top 0.03 m, end stop 8 mm down (TCP 0.032), success past 6 mm (TCP 0.034);
-               # 0.025 is the lowest target the controller commands (z_min 0.02 + its 5 mm inset), so a
-               # person's end dot drawn up to 9 mm too high (the hand-drawn family's shift) still presses
+press_z=0.020  # button: cap top 0.03 m, 8 mm travel; the finger tips sit ≈ 6 mm under the TCP, so the
+               # button counts as pressed (6 mm) at TCP ≈ 0.030 and bottoms out at ≈ 0.028. Aiming
+               # 1 cm under the press height, a person's end dot drawn up to 1 cm too high (the
+               # hand-drawn family's shift, triangulated) still presses; the controller's lowest
+               # target is 0.017 (sim.toml z_min 0.012 + its 5 mm inset)
 lever_z=0.075  # toaster lever: top 0.108 m, 40 mm travel; success past 30 mm
 grasp_z=0.135  # pick-place: bread top 0.161 m (in the toaster's slot; finger tips 1.5 cm above the toaster's top)
 place_z=0.105  # pick-place: bread resting on the plate, top at 0.111 m
