@@ -157,9 +157,14 @@ say "    ports: rtde $rtde_port, script $script_port, dashboard $dash_port; cali
 # The controller's own sim config, with a unique namespace, and a scene
 # reset that re-places the button at the sketched seed (every demo is for
 # the scene the person drew on).
+# Unattended training in a cluttered scene: the learner may also clear a
+# pose-limit fault (a contact pushed the compliant arm out of the region);
+# sim.toml itself keeps that for the operator, as on a real cell.
 sed -e "s|^namespace = .*|namespace = \"$ns\"|" \
   -e "s|^scene_reset_command = .*|scene_reset_command = \"sim reset $seed\"|" \
+  -e "s|^allow_learner_clear_pose_limit = .*|allow_learner_clear_pose_limit = true|" \
   controller/config/sim.toml >"$out/controller.toml"
+grep -q "^allow_learner_clear_pose_limit = true" "$out/controller.toml" || die "could not set allow_learner_clear_pose_limit in the demo config"
 grep -q "sim reset $seed" "$out/controller.toml" || die "could not set scene_reset_command in the demo config"
 say "2/9 controller: s2s-controller run --config $out/controller.toml (namespace $ns)"
 "$bin/s2s-controller" run --config "$out/controller.toml" \
