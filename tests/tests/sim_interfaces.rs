@@ -314,9 +314,13 @@ fn sim_servo_button_stop_and_watchdog_over_the_real_interfaces() {
     let t0 = Instant::now();
     pc.wait_for("echo of seq 2", 5.0, |s| sc::ACCEPTED_SEQ.get(s) == 2);
     let echo = t0.elapsed();
+    // Structure, not timing: the echo is delayed both ways, so it takes
+    // clearly more than one latency (a state packet already in flight when
+    // the command was written shortens the second leg by up to a period,
+    // and a loaded machine can shift the first: 185 ms was seen).
     assert!(
-        echo >= Duration::from_millis(190),
-        "echo after {echo:?} with 2 × 100 ms latency"
+        echo >= Duration::from_millis(150),
+        "echo after {echo:?} with 2 × 100 ms latency: not delayed both ways"
     );
     assert!(d.ask("sim latency 0").starts_with("RTDE latency 0 ms"));
 
