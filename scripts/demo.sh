@@ -287,8 +287,16 @@ if [ "$rl_steps" -gt 0 ]; then
     local dir=$1 log=$2; shift 2
     "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
       --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" "$@" \
-      2>"$log" | sed 's/^/    /' || die "rl run: $(tail -3 "$log")"
+      2>"$log" | sed 's/^/    /' && return 0
+    # An IBRL run that stops (e.g. the arm cannot be homed: a fault the
+    # learner may not clear, or a reset that times out) keeps what it
+    # learned: its episodes and checkpoints are summarised below, and the
+    # demo exits 3 at the end instead of hiding it.
+    rl_failed="$(grep -E '^Error' "$log" | tail -1 || true)"
+    rl_failed="${rl_failed:-rl run failed, see $log}"
+    say "    IBRL stopped early: $rl_failed"
   }
+  rl_failed=""
   rl_run "$out/rl" "$out/rl.log"
   plot_args=(--run "IBRL=$out/rl" --out "$out/learning-curve.svg")
   if [ "$rl_ablation" = 1 ]; then
@@ -297,7 +305,7 @@ if [ "$rl_steps" -gt 0 ]; then
     plot_args+=(--run "IBRL without discriminator=$out/rl-no-disc")
   fi
   [ -f "$out/bc/eval.json" ] && plot_args+=(--bc "BC alone=$out/bc/eval.json")
-  "$bin/s2s-learner" rl plot "${plot_args[@]}" | sed 's/^/    /'
+  "$bin/s2s-learner" rl plot "${plot_args[@]}" | sed 's/^/    /' || say "    no learning curve (the run logged no episode)"
 elif [ "$bc_steps" -ne 0 ]; then
   say "8/9 IBRL skipped (S2S_DEMO_RL_STEPS=0)"
 fi
@@ -315,3 +323,4 @@ stop_child "$ctl_pid" s2s-controller; ctl_pid=""
 stop_child "$sim_pid" s2s-hil-sim; sim_pid=""
 say "done in $(($(date +%s) - t_start)) s; run folder $out:"
 (cd "$out" && find . -maxdepth 2 -type f ! -path './dataset/*' ! -path './train/ckpt-*' ! -path './rl*/ckpt-*' | sort | sed 's|^\./|    |')
+if [ -n "${rl_failed:-}" ]; then say "IBRL stopped early ($rl_failed); exit 3"; exit 3; fi
