@@ -29,7 +29,7 @@
 #                      the demos: no BC, no IBRL)
 #   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 10)
 #   S2S_DEMO_RL_STEPS  IBRL env-step budget (default 1200; 0 skips IBRL)
-#   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60)
+#   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60; pick-place 120)
 #   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training (default 5)
 #   S2S_DEMO_RL_ABLATION  1: also run IBRL without the discriminator (λ = 0), same budget
 #   S2S_DEMO_DEMOS_FROM   generator (default) | sketch: record the demo along the
@@ -60,7 +60,9 @@ threads=${S2S_DEMO_THREADS:-2}
 bc_steps=${S2S_DEMO_BC_STEPS:-2000}
 bc_episodes=${S2S_DEMO_BC_EPISODES:-10}
 rl_steps=${S2S_DEMO_RL_STEPS:-1200}
-max_steps=${S2S_DEMO_MAX_STEPS:-60}
+# episode step limit of BC/IBRL roll-outs: above the demos' length (button and
+# toaster demos take 25-47 steps, pick-place ≈ 80)
+if [ "$task" = pick-place ]; then max_steps=${S2S_DEMO_MAX_STEPS:-120}; else max_steps=${S2S_DEMO_MAX_STEPS:-60}; fi
 rl_eval=${S2S_DEMO_RL_EVAL:-5}
 rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
 anchor=${S2S_DEMO_ANCHOR:-ends}
