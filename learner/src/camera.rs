@@ -145,6 +145,15 @@ pub fn image_to_sketch(uv: [f64; 2], width: u32, height: u32, size: usize) -> [f
     ]
 }
 
+/// Sketch-raster pixel → full-image pixel (inverse of [`image_to_sketch`]).
+pub fn sketch_to_image(q: [f32; 2], width: u32, height: u32, size: usize) -> [f64; 2] {
+    let s = size as f64;
+    [
+        (q[0] as f64 + 0.5) * width as f64 / s - 0.5,
+        (q[1] as f64 + 0.5) * height as f64 / s - 0.5,
+    ]
+}
+
 /// The calibration: an ordered list of cameras; 0 and 1 are the sketch views.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(transparent)]

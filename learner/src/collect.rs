@@ -1542,16 +1542,6 @@ pub fn scripted_path_via(
     crate::bspline::resample_uniform(&dense, n)
 }
 
-/// Full-image pixel of a sketch-raster pixel (inverse of
-/// [`crate::camera::image_to_sketch`]).
-fn sketch_to_image(q: [f32; 2], width: u32, height: u32) -> [f64; 2] {
-    let s = raster::SKETCH_SIZE as f64;
-    [
-        (q[0] as f64 + 0.5) * width as f64 / s - 0.5,
-        (q[1] as f64 + 0.5) * height as f64 / s - 0.5,
-    ]
-}
-
 /// `collect sketch`.
 pub fn sketch(a: &SketchArgs) -> Result<()> {
     let cal = Calibration::load(&a.calibration)?;
@@ -1591,7 +1581,12 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
             pts = drawn
                 .iter()
                 .map(|q| {
-                    let p = sketch_to_image(*q, cam.width, cam.height);
+                    let p = crate::camera::sketch_to_image(
+                        *q,
+                        cam.width,
+                        cam.height,
+                        raster::SKETCH_SIZE,
+                    );
                     [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
                 })
                 .collect();

@@ -139,16 +139,6 @@ pub struct AnchorRow {
     pub mean_mm: f64,
 }
 
-/// Image pixels of a sketch-raster point (inverse of
-/// [`crate::camera::image_to_sketch`]).
-fn sketch_to_image(q: [f32; 2], cam: &Camera) -> [f64; 2] {
-    let s = SKETCH_SIZE as f64;
-    [
-        (q[0] as f64 + 0.5) * cam.width as f64 / s - 0.5,
-        (q[1] as f64 + 0.5) * cam.height as f64 / s - 0.5,
-    ]
-}
-
 /// End-point anchoring's effect: each sample's noise-free trajectory, with
 /// and without its ends pulled onto the start/end dots triangulated from
 /// the sketch polylines (the stored ones, and the hand-drawn-like deformed
@@ -196,7 +186,14 @@ pub fn anchoring_ablation(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64)
                     let px: [Vec<[f64; 2]>; 2] = [0, 1].map(|v| {
                         polys[j][v]
                             .iter()
-                            .map(|q| sketch_to_image(*q, cams[v]))
+                            .map(|q| {
+                                crate::camera::sketch_to_image(
+                                    *q,
+                                    cams[v].width,
+                                    cams[v].height,
+                                    SKETCH_SIZE,
+                                )
+                            })
                             .collect()
                     });
                     let _ = crate::anchor::anchor_all(
