@@ -24,6 +24,8 @@
 #   S2S_DEMO_HAND      1 (default): the scripted sketch is drawn like a person
 #                      (hand-drawn-like family, the demo's seed); 0: the exact
 #                      projection
+#   S2S_DEMO_PRESS_Z   button-press: the TCP height the person's sketch ends at
+#                      (default 0.020, 1 cm under the pressed height; see below)
 #   S2S_DEMO_THREADS   libtorch threads (default 2)
 #   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000; 0 stops after
 #                      the demos: no BC, no IBRL)
@@ -76,7 +78,7 @@ gen_box_max=-0.18,0.10,0.28
 gen_home=-0.30,-0.10,0.25
 # Where the person's sketch ends, per task (TCP heights; the TCP is 1 cm above
 # the finger tips):
-press_z=0.020  # button: cap top 0.03 m, 8 mm travel; the finger tips sit ≈ 6 mm under the TCP, so the
+press_z=${S2S_DEMO_PRESS_Z:-0.020}  # button: cap top 0.03 m, 8 mm travel; the finger tips sit ≈ 6 mm under the TCP, so the
                # button counts as pressed (6 mm) at TCP ≈ 0.030 and bottoms out at ≈ 0.028. Aiming
                # 1 cm under the press height, a person's end dot drawn up to 1 cm too high (the
                # hand-drawn family's shift, triangulated) still presses; the controller's lowest
@@ -265,7 +267,7 @@ grip_args=(--gripper 0)
 # ---- 6. summary + plot --------------------------------------------------
 say "6/9 summary (errors against the scripted sketch path)"
 "$bin/s2s-learner" collect report --dir "$out/demos" --reference "$out/sketch-path.json" \
-  --plot "$out/trajectories.png" --out "$out/report.json" | sed 's/^/    /'
+  --sketch "$out/sketch.json" --calibration "$out/sim/calibration.json" --plot "$out/trajectories.png" --out "$out/report.json" | sed 's/^/    /'
 
 # ---- 7. behaviour cloning ----------------------------------------------
 if [ "$bc_steps" -eq 0 ]; then
@@ -317,6 +319,7 @@ sum_args=()
 [ -f "$out/bc/eval.json" ] && sum_args+=(--bc-eval "$out/bc/eval.json")
 [ -f "$out/rl/episodes.jsonl" ] && sum_args+=(--rl-dir "$out/rl")
 "$bin/s2s-learner" collect report --dir "$out/demos" --reference "$out/sketch-path.json" \
+  --sketch "$out/sketch.json" --calibration "$out/sim/calibration.json" \
   --out "$out/report.json" "${sum_args[@]}" | sed -n '/mean final/,$p' | sed 's/^/    /'
 
 # ---- 9. shut down -------------------------------------------------------

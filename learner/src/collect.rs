@@ -293,6 +293,15 @@ pub struct ReportArgs {
     /// An `rl run --out` folder (episodes.jsonl, eval.json) to summarise.
     #[arg(long)]
     pub rl_dir: Option<PathBuf>,
+    /// The sketch the demos were generated from (with `--calibration`): its
+    /// end dots are triangulated, so the end error splits into the
+    /// sketch's own offset from `--reference` and the demos' offset from
+    /// the sketch.
+    #[arg(long, requires = "calibration")]
+    pub sketch: Option<PathBuf>,
+    /// calibration.json of the cameras the sketch was drawn on.
+    #[arg(long, requires = "sketch")]
+    pub calibration: Option<PathBuf>,
 }
 
 /// Runs a `collect` subcommand.
@@ -1658,6 +1667,9 @@ pub struct DemoReport {
     pub final_vs_generated_mm: f64,
     /// Mean distance of the executed path to the generated trajectory, mm.
     pub tracking_error_mm: f64,
+    /// Final TCP to the sketch's triangulated end dot (`--sketch`), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_vs_sketch_end_mm: Option<f64>,
 }
 
 /// Demo-level numbers of the report (so that a reader needs no log).
@@ -1669,6 +1681,18 @@ pub struct DemoTotals {
     pub successes: usize,
     /// Mean of `final_error_mm` over the demos that have it.
     pub mean_final_error_mm: Option<f64>,
+    /// The sketch's end dots, triangulated (`--sketch`): the 3D point the
+    /// sketch itself marks, base frame, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sketch_end: Option<[f64; 3]>,
+    /// That point's distance from the reference path's end, mm: how far the
+    /// sketch (a person's hand) itself is off what was meant, before any
+    /// generator or arm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sketch_end_offset_mm: Option<f64>,
+    /// Mean of `final_vs_sketch_end_mm`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mean_final_vs_sketch_end_mm: Option<f64>,
 }
 
 /// A BC evaluation, summarised (`bc eval --out`).
@@ -1788,7 +1812,7 @@ impl Report {
         for d in &self.demos {
             let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} mm"));
             s.push_str(&format!(
-                "  demo {}: {:<9} {:>3} steps; final TCP vs sketch end {}, path vs sketch path {}; tracking of the generated path {:.1} mm (end {:.1} mm)\n",
+                "  demo {}: {:<9} {:>3} steps; final TCP vs intended end {}, path vs intended path {}; tracking of the generated path {:.1} mm (end {:.1} mm)\n",
                 d.demo,
                 d.outcome.map_or("unfinished".into(), |o| o.to_string()),
                 d.steps,
@@ -1799,7 +1823,16 @@ impl Report {
             ));
         }
         if let Some(e) = self.totals.as_ref().and_then(|t| t.mean_final_error_mm) {
-            s.push_str(&format!("  mean final TCP vs sketch end: {e:.1} mm\n"));
+            s.push_str(&format!(
+                "  mean final TCP vs intended end (--reference): {e:.1} mm\n"
+            ));
+        }
+        if let Some(t) = &self.totals
+            && let (Some(o), Some(e)) = (t.sketch_end_offset_mm, t.mean_final_vs_sketch_end_mm)
+        {
+            s.push_str(&format!(
+                "  of which the sketch's own end dots (triangulated) are {o:.1} mm off the intended end; the demos end {e:.1} mm from those dots\n"
+            ));
         }
         if let Some(b) = &self.bc {
             s.push_str(&format!(
@@ -1820,6 +1853,31 @@ impl Report {
         }
         s
     }
+}
+
+/// The 3D point a sketch's end dots mark: the last point of each view's
+/// polyline, triangulated with the calibration (`anchor::triangulate`).
+fn sketch_end_point(sketch: &Path, calibration: &Path) -> Result<[f64; 3]> {
+    let cal = Calibration::load(calibration)
+        .map_err(|e| CollectError::Invalid(format!("{}: {e}", calibration.display())))?;
+    let pair = SketchFile::load(sketch)
+        .and_then(|f| f.validate(&cal))
+        .map_err(|e| CollectError::Invalid(format!("{}: {e}", sketch.display())))?;
+    let [a, b] = &pair.image_px;
+    let (Some(ea), Some(eb)) = (a.last(), b.last()) else {
+        return Err(CollectError::Invalid(format!(
+            "{}: a view has no points",
+            sketch.display()
+        )));
+    };
+    crate::anchor::triangulate(&cal, [*ea, *eb])
+        .map(|t| t.point)
+        .ok_or_else(|| {
+            CollectError::Invalid(format!(
+                "{}: the end dots of the two views do not triangulate",
+                sketch.display()
+            ))
+        })
 }
 
 /// Distance from `p` to the polyline `path`.
@@ -1870,6 +1928,10 @@ pub fn report(a: &ReportArgs) -> Result<Report> {
         Some(p) => load_trajectories(p)?.into_iter().next(),
         None => None,
     };
+    let sketch_end = match (&a.sketch, &a.calibration) {
+        (Some(sk), Some(cal)) => Some(sketch_end_point(sk, cal)?),
+        _ => None,
+    };
     let mut out = Vec::new();
     for d in &demos {
         let ex = executed(d);
@@ -1892,8 +1954,10 @@ pub fn report(a: &ReportArgs) -> Result<Report> {
             path_error_mm: reference.as_ref().map(|r| mean_dist(&ex, r) * 1e3),
             final_vs_generated_mm: gen_path.last().map_or(f64::NAN, |e| dist(fin, *e) * 1e3),
             tracking_error_mm: mean_dist(&ex, &d.header.waypoints) * 1e3,
+            final_vs_sketch_end_mm: sketch_end.map(|e| dist(fin, e) * 1e3),
         });
     }
+    let mean = |v: Vec<f64>| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
     let with_err: Vec<f64> = out.iter().filter_map(|d| d.final_error_mm).collect();
     let totals = DemoTotals {
         demos: out.len(),
@@ -1901,8 +1965,16 @@ pub fn report(a: &ReportArgs) -> Result<Report> {
             .iter()
             .filter(|d| d.outcome == Some(Outcome::Success))
             .count(),
-        mean_final_error_mm: (!with_err.is_empty())
-            .then(|| with_err.iter().sum::<f64>() / with_err.len() as f64),
+        mean_final_error_mm: mean(with_err),
+        sketch_end,
+        sketch_end_offset_mm: sketch_end
+            .zip(reference.as_ref().and_then(|r| r.last().copied()))
+            .map(|(s, r)| dist(s, r) * 1e3),
+        mean_final_vs_sketch_end_mm: mean(
+            out.iter()
+                .filter_map(|d| d.final_vs_sketch_end_mm)
+                .collect(),
+        ),
     };
     let rep = Report {
         demos: out,
@@ -2282,5 +2354,102 @@ mod tests {
         // Arrives (nearly) vertically: the last 10 points move mostly in z.
         let d = sub(p[99], p[90]);
         assert!(d[2].abs() > 2.0 * (d[0].abs() + d[1].abs()), "{d:?}");
+    }
+
+    /// `report --sketch`: the end error splits into the sketch's own
+    /// offset (its end dots, triangulated, vs the reference end) and the
+    /// demo's offset from those dots.
+    #[test]
+    fn report_splits_the_end_error_at_the_sketch_dots() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let cal = d.join("calibration.json");
+        Calibration::default_ur3e().save(&cal).unwrap();
+        let end = [-0.25, -0.05, 0.03];
+        let sketch_for = |seed: Option<u64>, name: &str| {
+            let a = SketchArgs {
+                calibration: cal.clone(),
+                start: "-0.30,-0.10,0.25".into(),
+                end: format!("{},{},{}", end[0], end[1], end[2]),
+                approach: 0.08,
+                via: vec![],
+                hand_drawn_seed: seed,
+                out: d.join(format!("{name}.json")),
+                path_out: d.join(format!("{name}-path.json")),
+                snapshots: None,
+                overlay_dir: None,
+            };
+            sketch(&a).unwrap();
+            (a.out, a.path_out)
+        };
+        let demos = d.join("demos");
+        std::fs::create_dir_all(&demos).unwrap();
+        let final_tcp = [end[0] + 0.003, end[1], end[2] + 0.004];
+        {
+            let mut w = DemoWriter::create(&demos.join("demo-000.jsonl")).unwrap();
+            w.push(&DemoLine::Header(DemoHeader {
+                version: DEMO_FORMAT_VERSION,
+                demo: 0,
+                namespace: "ns".into(),
+                trajectory_file: "gen.json".into(),
+                trajectory: vec![[-0.3, -0.1, 0.25], end],
+                waypoints: vec![[-0.3, -0.1, 0.25], end],
+                start_tcp: [-0.3, -0.1, 0.25],
+                gripper: 0.0,
+                gripper_rule: None,
+                step: 0.009,
+                episode_id: 1,
+                controller: ControllerInfo::of(&ControllerStatus::default()),
+            }))
+            .unwrap();
+            w.push(&DemoLine::End(DemoEnd {
+                outcome: Outcome::Success,
+                steps: 0,
+                reward: 1.0,
+                final_tcp,
+            }))
+            .unwrap();
+            w.sync().unwrap();
+        }
+        let args = |sk: &Path, path: &Path| ReportArgs {
+            dir: demos.clone(),
+            reference: Some(path.to_path_buf()),
+            plot: None,
+            out: None,
+            bc_eval: None,
+            rl_dir: None,
+            sketch: Some(sk.to_path_buf()),
+            calibration: Some(cal.clone()),
+        };
+        // The exact projection: its dots triangulate onto the reference end.
+        let (sk, path) = sketch_for(None, "exact");
+        let r = report(&args(&sk, &path)).unwrap();
+        let t = r.totals.clone().unwrap();
+        assert!(t.sketch_end_offset_mm.unwrap() < 0.5, "{t:?}");
+        let e = r.demos[0].final_error_mm.unwrap();
+        assert!((e - 5.0).abs() < 1e-6, "{e}");
+        assert!((r.demos[0].final_vs_sketch_end_mm.unwrap() - 5.0).abs() < 0.5);
+        // A person's hand: the dots move, and the two parts bound the whole.
+        let (sk, path) = sketch_for(Some(3), "hand");
+        let r = report(&args(&sk, &path)).unwrap();
+        let t = r.totals.clone().unwrap();
+        let (o, f) = (
+            t.sketch_end_offset_mm.unwrap(),
+            t.mean_final_vs_sketch_end_mm.unwrap(),
+        );
+        assert!(
+            o > 1.0,
+            "the hand-drawn dots should be off the reference: {t:?}"
+        );
+        assert!(
+            e <= o + f + 1e-6 && e >= (o - f).abs() - 1e-6,
+            "{e} vs {o} + {f}"
+        );
+        assert!(r.text().contains("off the intended end"));
+        // --sketch without a readable calibration names the file.
+        let mut bad = args(&sk, &path);
+        bad.calibration = Some(d.join("missing.json"));
+        let err = report(&bad).unwrap_err().to_string();
+        assert!(err.contains("missing.json"), "{err}");
     }
 }
