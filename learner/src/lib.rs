@@ -24,6 +24,8 @@
 //! * [`collect`] — demo collection through the controller.
 //! * [`rl`] — behaviour cloning, IBRL (TD3) and the discriminator reward,
 //!   online against the controller; persisted replay, checkpoints, resume.
+//! * [`pad`] — the browser sketch pad (`s2s-learner pad`, axum): draw on the
+//!   two camera views, preview the trajectories, record the demos.
 //!
 //! File formats are described in `learner/FORMATS.md`, measured results in
 //! `learner/BENCHMARKS.md`. The binary `s2s-learner` wraps all of it
@@ -67,6 +69,7 @@ pub mod dataset;
 pub mod error;
 pub mod eval;
 pub mod model;
+pub mod pad;
 pub mod raster;
 pub mod rl;
 pub mod sketch;

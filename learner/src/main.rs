@@ -222,6 +222,9 @@ enum Cmd {
     Bc(s2s_learner::rl::run::BcArgs),
     /// IBRL (TD3 + π_IL + discriminator reward) online through the controller.
     Rl(s2s_learner::rl::run::RlArgs),
+    /// The sketch pad: draw on the two camera views in a browser, preview the
+    /// trajectories, record the demos (serves on 127.0.0.1:8765).
+    Pad(s2s_learner::pad::PadArgs),
     /// Export the generator as TorchScript (inputs a, b [1,3,64,64], eps [m,64]).
     Export {
         /// Model folder.
@@ -521,6 +524,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Collect(a) => s2s_learner::collect::main(a)?,
         Cmd::Bc(a) => s2s_learner::rl::run::bc_main(a)?,
         Cmd::Rl(a) => s2s_learner::rl::run::rl_main(a)?,
+        Cmd::Pad(a) => s2s_learner::pad::main(a)?,
         Cmd::Export { model, out } => {
             let (mut vs, g) = Generator::load(&model)?;
             g.export_torchscript(&mut vs, &out)?;
