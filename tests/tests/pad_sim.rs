@@ -75,6 +75,8 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
         .arg(&cal)
         .args(["--start=-0.30,-0.10,0.25", "--end=-0.27,-0.06,0.10", "--out"])
         .arg(&scripted)
+        .arg("--path-out")
+        .arg(dir.join("scripted-path.json"))
         .stdout(Stdio::null())
         .status()
         .unwrap();
