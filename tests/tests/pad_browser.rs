@@ -24,19 +24,29 @@ use std::time::{Duration, Instant};
 /// works) the two snapshots.
 fn sim_images(dir: &Path) {
     let mut cmd = Command::new(bin("s2s-hil-sim"));
-    cmd.args(["--host", "127.0.0.1", "--rtde-port", "0", "--script-port", "0"])
-        .args(["--dashboard-port", "0", "--gripper-port", "0", "--lockstep"])
-        .args(["--task", "button-press", "--seed", "3"])
-        .arg("--out-dir")
-        .arg(dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
+    cmd.args([
+        "--host",
+        "127.0.0.1",
+        "--rtde-port",
+        "0",
+        "--script-port",
+        "0",
+    ])
+    .args(["--dashboard-port", "0", "--gripper-port", "0", "--lockstep"])
+    .args(["--task", "button-press", "--seed", "3"])
+    .arg("--out-dir")
+    .arg(dir)
+    .stdout(Stdio::null())
+    .stderr(Stdio::null());
     let mut g = ChildGuard::spawn("s2s-hil-sim", &mut cmd).expect("spawn s2s-hil-sim");
     let cal = dir.join("calibration.json");
     let until = Instant::now() + Duration::from_secs(60);
     while !cal.is_file() {
         assert!(g.is_running(), "the simulator exited");
-        assert!(Instant::now() < until, "no calibration.json from the simulator");
+        assert!(
+            Instant::now() < until,
+            "no calibration.json from the simulator"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     // Snapshots need EGL; without it the pad draws on black canvases.
@@ -93,7 +103,11 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
             return;
         }
     };
-    let dir = std::env::temp_dir().join(format!("s2s-pad-browser-{}-{}", std::process::id(), free_port()));
+    let dir = std::env::temp_dir().join(format!(
+        "s2s-pad-browser-{}-{}",
+        std::process::id(),
+        free_port()
+    ));
     let sim_dir = dir.join("sim");
     let out = dir.join("pad");
     std::fs::create_dir_all(&sim_dir).unwrap();
@@ -148,7 +162,10 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         "fetch('/api/generate', {method: 'POST', body: JSON.stringify({gradient: false, views: [{camera: pad.cfg.views[0].camera, width: pad.cfg.views[0].width, height: pad.cfg.views[0].height, points: pad.strokes[0]}]})}).then(r => r.json())",
     );
     assert!(
-        one_view["error"].as_str().unwrap().contains(&format!("{:?} is missing", cams[1])),
+        one_view["error"]
+            .as_str()
+            .unwrap()
+            .contains(&format!("{:?} is missing", cams[1])),
         "{one_view}"
     );
     // A stroke that leaves the image (the pointer is captured): refused.
@@ -157,10 +174,16 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
     c_out.push([r1[0] + r1[2] * 480.0 + 40.0, c_out[0][1]]);
     b.mouse_stroke(&c_out);
     b.click("save");
-    b.wait_for("document.getElementById('msg').textContent.includes('saved')", Duration::from_secs(20));
+    b.wait_for(
+        "document.getElementById('msg').textContent.includes('saved')",
+        Duration::from_secs(20),
+    );
     let m = msg(&mut b);
     assert!(m.contains("not saved") && m.contains("outside"), "{m}");
-    assert!(!out.join("sketch.json").exists(), "a refused sketch was written");
+    assert!(
+        !out.join("sketch.json").exists(),
+        "a refused sketch was written"
+    );
 
     // The real strokes: view 1 by touch (replaces the bad one), then undo
     // a stray stroke.
@@ -173,7 +196,10 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
     assert_same_points(&points(&b.eval("pad.strokes[1]")), &want1, "after undo");
 
     b.click("save");
-    b.wait_for("document.getElementById('msg').textContent.includes('saved')", Duration::from_secs(20));
+    b.wait_for(
+        "document.getElementById('msg').textContent.includes('saved')",
+        Duration::from_secs(20),
+    );
     assert!(msg(&mut b).starts_with("saved"), "{}", msg(&mut b));
     let saved: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("sketch.json")).unwrap()).unwrap();
@@ -181,7 +207,10 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
     let views = saved["views"].as_array().unwrap();
     assert_eq!(views.len(), 2);
     for (i, want) in [&want0, &want1].into_iter().enumerate() {
-        let v = views.iter().find(|v| v["camera"] == cams[i].as_str()).unwrap();
+        let v = views
+            .iter()
+            .find(|v| v["camera"] == cams[i].as_str())
+            .unwrap();
         assert_eq!(v["width"], cfg["views"][i]["width"]);
         assert_same_points(&points(&v["points"]), want, &format!("saved view {i}"));
     }
@@ -199,7 +228,10 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
     let p = b.eval("pad.preview");
     assert_eq!(p["overlays"][0].as_array().unwrap().len(), 3, "m = 3");
     assert_eq!(p["overlays"][1].as_array().unwrap().len(), 3);
-    assert!(p["file"]["anchor"].is_object(), "end-point anchoring is on by default");
+    assert!(
+        p["file"]["anchor"].is_object(),
+        "end-point anchoring is on by default"
+    );
     assert!(p["errors"]["end_max_mm"].as_f64().unwrap() < 1e-3, "{p}");
     assert!(p["spread_max_mm"].as_f64().unwrap() > 0.0, "{p}");
     for v in 0..2 {
@@ -210,9 +242,22 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
              const at = () => Array.from(c.getImageData(Math.floor(q[0] + 0.5), Math.floor(q[1] + 0.5), 1, 1).data.slice(0, 3)); \
              const on = at(); const p = pad.preview; pad.preview = null; redrawAll(); const off = at(); pad.preview = p; redrawAll(); return [on, off]; }})()"
         ));
-        let on: Vec<i64> = px[0].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
-        let off: Vec<i64> = px[1].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
-        assert!(on.iter().all(|&x| x > 230), "view {v}: overlay pixel {on:?}");
+        let on: Vec<i64> = px[0]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_i64().unwrap())
+            .collect();
+        let off: Vec<i64> = px[1]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_i64().unwrap())
+            .collect();
+        assert!(
+            on.iter().all(|&x| x > 230),
+            "view {v}: overlay pixel {on:?}"
+        );
         assert_ne!(on, off, "view {v}: the overlay changed nothing");
     }
     assert!(
@@ -236,14 +281,22 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         .status()
         .unwrap();
     assert!(st.success());
-    let read = |p: &Path| -> Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let read =
+        |p: &Path| -> Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
     assert_eq!(read(&out.join("generated.json")), read(&cli_out));
 
     // Recording without a controller: refused, saying why.
     b.click("record");
     b.click("confirm-yes");
-    b.wait_for("document.getElementById('msg').textContent.includes('not recording')", Duration::from_secs(20));
-    assert!(msg(&mut b).contains("without --namespace"), "{}", msg(&mut b));
+    b.wait_for(
+        "document.getElementById('msg').textContent.includes('not recording')",
+        Duration::from_secs(20),
+    );
+    assert!(
+        msg(&mut b).contains("without --namespace"),
+        "{}",
+        msg(&mut b)
+    );
 
     let png = b.screenshot();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");

@@ -24,8 +24,10 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 fn read(p: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
-        .unwrap()
+    serde_json::from_str(
+        &std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
+    .unwrap()
 }
 
 fn dashboard(addr: std::net::SocketAddr, line: &str) -> String {
@@ -50,13 +52,25 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
         }
     };
     let ns = unique_namespace("pad");
-    let dir = std::env::temp_dir().join(format!("s2s-pad-sim-{}-{}", std::process::id(), free_port()));
+    let dir = std::env::temp_dir().join(format!(
+        "s2s-pad-sim-{}-{}",
+        std::process::id(),
+        free_port()
+    ));
     let sim_dir = dir.join("sim");
     let out = dir.join("pad");
     std::fs::create_dir_all(&sim_dir).unwrap();
     let sim = Sim::spawn(
         &sim_dir,
-        &["--task", "button-press", "--seed", "3", "--lockstep", "--lockstep-rate", "7.5"],
+        &[
+            "--task",
+            "button-press",
+            "--seed",
+            "3",
+            "--lockstep",
+            "--lockstep-rate",
+            "7.5",
+        ],
     );
     let config = s2s_tests::lockstep_config(
         false,
@@ -73,7 +87,11 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
     let st = Command::new(bin("s2s-learner"))
         .args(["collect", "sketch", "--calibration"])
         .arg(&cal)
-        .args(["--start=-0.30,-0.10,0.25", "--end=-0.27,-0.06,0.10", "--out"])
+        .args([
+            "--start=-0.30,-0.10,0.25",
+            "--end=-0.27,-0.06,0.10",
+            "--out",
+        ])
         .arg(&scripted)
         .arg("--path-out")
         .arg(dir.join("scripted-path.json"))
@@ -137,10 +155,17 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
     }
     b.click("generate");
     b.wait_for("pad.preview !== null", Duration::from_secs(60));
-    let m = b.eval("pad.preview.file.trajectories.length").as_u64().unwrap() as usize;
+    let m = b
+        .eval("pad.preview.file.trajectories.length")
+        .as_u64()
+        .unwrap() as usize;
     assert_eq!(m, 3);
     b.click("record");
-    assert_eq!(b.eval("document.getElementById('confirm').hidden"), false, "a confirmation first");
+    assert_eq!(
+        b.eval("document.getElementById('confirm').hidden"),
+        false,
+        "a confirmation first"
+    );
     b.click("confirm-yes");
     b.wait_for("pad.live.record.running || pad.live.record.done > 0 || document.getElementById('msg').textContent.includes('not recording')", Duration::from_secs(20));
     b.wait_for(
@@ -150,7 +175,10 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
     let rec = b.eval("pad.live.record");
     let demos = out.join("demos-001");
     assert!(
-        rec["message"].as_str().unwrap().starts_with("recorded 3 demos"),
+        rec["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("recorded 3 demos"),
         "{rec}\ncollect log:\n{}\ncontroller log:\n{}",
         std::fs::read_to_string(demos.join("collect.log")).unwrap_or_default(),
         controller_log()
@@ -162,11 +190,19 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
     let sketch = read(&demos.join("sketch.json"));
     for (i, want) in drawn.iter().enumerate() {
         let cam = b.eval(&format!("pad.cfg.views[{i}].camera"));
-        let v = sketch["views"].as_array().unwrap().iter().find(|v| v["camera"] == cam).unwrap();
+        let v = sketch["views"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|v| v["camera"] == cam)
+            .unwrap();
         let got = v["points"].as_array().unwrap();
         assert_eq!(got.len(), want.len());
         for (g, w) in got.iter().zip(want) {
-            assert!((g[0].as_f64().unwrap() - w[0]).abs() < 1e-6 && (g[1].as_f64().unwrap() - w[1]).abs() < 1e-6);
+            assert!(
+                (g[0].as_f64().unwrap() - w[0]).abs() < 1e-6
+                    && (g[1].as_f64().unwrap() - w[1]).abs() < 1e-6
+            );
         }
     }
     let cli = dir.join("cli-generated.json");
@@ -193,7 +229,10 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
         .filter(|n| n.starts_with("demo-"))
         .collect();
     files.sort();
-    assert_eq!(files, ["demo-000.jsonl", "demo-001.jsonl", "demo-002.jsonl"]);
+    assert_eq!(
+        files,
+        ["demo-000.jsonl", "demo-001.jsonl", "demo-002.jsonl"]
+    );
     for (i, f) in files.iter().enumerate() {
         let lines: Vec<Value> = std::fs::read_to_string(demos.join(f))
             .unwrap()
@@ -205,7 +244,10 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
         assert_eq!(h["version"], 1);
         assert_eq!(h["demo"], i);
         assert_eq!(h["namespace"], ns.as_str());
-        assert_eq!(h["trajectory"], cli["trajectories"][i], "demo {i}: the generated trajectory");
+        assert_eq!(
+            h["trajectory"], cli["trajectories"][i],
+            "demo {i}: the generated trajectory"
+        );
         assert_eq!(
             h["trajectory_file"].as_str().unwrap(),
             demos.join("generated.json").display().to_string()
@@ -226,21 +268,42 @@ fn pad_draws_generates_and_records_one_demo_per_trajectory_through_the_controlle
     b.click("stop");
     b.wait_for("!pad.live.record.running", Duration::from_secs(120));
     let rec = b.eval("pad.live.record");
-    assert!(rec["message"].as_str().unwrap().starts_with("stopped"), "{rec}");
+    assert!(
+        rec["message"].as_str().unwrap().starts_with("stopped"),
+        "{rec}"
+    );
 
     // A protective stop: the page shows the operator's way out and refuses
     // to record; it has no way to clear the fault.
     let reply = dashboard(sim.dashboard, "sim protective_stop");
     assert!(reply.contains("Protective stop"), "{reply}");
-    b.wait_for("pad.live.controller.state === 'Fault'", Duration::from_secs(60));
-    b.wait_for("!document.getElementById('wayout').hidden", Duration::from_secs(10));
+    b.wait_for(
+        "pad.live.controller.state === 'Fault'",
+        Duration::from_secs(60),
+    );
+    b.wait_for(
+        "!document.getElementById('wayout').hidden",
+        Duration::from_secs(10),
+    );
     let w = b.eval("document.getElementById('wayout').textContent");
-    assert!(w.as_str().unwrap().contains("s2s-controller ctl clear-fault"), "{w}");
+    assert!(
+        w.as_str()
+            .unwrap()
+            .contains("s2s-controller ctl clear-fault"),
+        "{w}"
+    );
     b.click("record");
     b.click("confirm-yes");
-    b.wait_for("document.getElementById('msg').textContent.includes('not recording')", Duration::from_secs(20));
+    b.wait_for(
+        "document.getElementById('msg').textContent.includes('not recording')",
+        Duration::from_secs(20),
+    );
     let m = b.eval("document.getElementById('msg').textContent");
     assert!(m.as_str().unwrap().contains("ctl clear-fault"), "{m}");
-    assert_eq!(b.eval("pad.live.controller.state"), "Fault", "still in fault");
+    assert_eq!(
+        b.eval("pad.live.controller.state"),
+        "Fault",
+        "still in fault"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

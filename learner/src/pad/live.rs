@@ -43,7 +43,11 @@ pub struct Live {
     pub step_max_axis: [f64; 3],
 }
 
-fn names<T: Copy>(bits: u32, all: &[(&'static str, T)], raw: impl Fn(T) -> u32) -> Vec<&'static str> {
+fn names<T: Copy>(
+    bits: u32,
+    all: &[(&'static str, T)],
+    raw: impl Fn(T) -> u32,
+) -> Vec<&'static str> {
     all.iter()
         .filter(|(_, f)| bits & raw(*f) != 0)
         .map(|(n, _)| *n)
@@ -201,7 +205,11 @@ mod tests {
         );
         assert!(l.running);
         assert_eq!(l.state.as_deref(), Some("Fault"));
-        assert!(l.way_out.unwrap().contains("s2s-controller ctl clear-fault"));
+        assert!(
+            l.way_out
+                .unwrap()
+                .contains("s2s-controller ctl clear-fault")
+        );
         assert_eq!(l.fault_flags, ["POSE_LIMIT"]);
         assert_eq!(l.limit_flags, ["BOX"]);
         let l = of_status("ns", &status(ControllerState::Servo), 0, 10_500_000_000);

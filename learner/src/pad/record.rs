@@ -123,7 +123,8 @@ impl Recorder {
             match r.child.try_wait() {
                 Ok(None) => {}
                 Ok(Some(code)) => {
-                    let log = std::fs::read_to_string(r.dir.join("collect.log")).unwrap_or_default();
+                    let log =
+                        std::fs::read_to_string(r.dir.join("collect.log")).unwrap_or_default();
                     let tail: Vec<&str> = log.lines().rev().take(3).collect();
                     st.message = Some(if code.success() {
                         format!("recorded {} demos into {}", st.done, r.dir.display())
@@ -250,14 +251,26 @@ mod tests {
             collect_timeout: 30.0,
             reset_timeout: 120.0,
         };
-        let c = collect_command(Path::new("/bin/s2s-learner"), "ns", Path::new("/o/d"), &o, 1);
+        let c = collect_command(
+            Path::new("/bin/s2s-learner"),
+            "ns",
+            Path::new("/o/d"),
+            &o,
+            1,
+        );
         let args: Vec<String> = c
             .get_args()
             .map(|a| a.to_string_lossy().into_owned())
             .collect();
         let s = args.join(" ");
-        assert!(s.contains("collect run --namespace ns --trajectories /o/d/generated.json --out /o/d"), "{s}");
-        assert!(s.contains("--gripper 0.02 --gripper-rule pick-place --settle-ticks 8"), "{s}");
+        assert!(
+            s.contains("collect run --namespace ns --trajectories /o/d/generated.json --out /o/d"),
+            "{s}"
+        );
+        assert!(
+            s.contains("--gripper 0.02 --gripper-rule pick-place --settle-ticks 8"),
+            "{s}"
+        );
     }
 
     #[test]

@@ -111,22 +111,22 @@ impl AppState {
             for c in cal.sketch_views() {
                 let p = dir.join(format!("{}.png", c.name));
                 match crate::raster::read_png(&p) {
-                    Ok((w, h, _)) if (w, h) != (c.width as usize, c.height as usize) => {
-                        problems.push(format!(
+                    Ok((w, h, _)) if (w, h) != (c.width as usize, c.height as usize) => problems
+                        .push(format!(
                             "{}: a {w}x{h} image, but camera {:?} is {}x{} in {cal_name}",
                             p.display(),
                             c.name,
                             c.width,
                             c.height
-                        ))
-                    }
+                        )),
                     _ => {}
                 }
             }
         }
         let initial_sketch = a.sketch.as_deref().map(SketchFile::load).transpose()?;
         std::fs::create_dir_all(&a.out).map_err(learner_io(&a.out))?;
-        let exe = std::env::current_exe().map_err(learner_io(std::path::Path::new("/proc/self/exe")))?;
+        let exe =
+            std::env::current_exe().map_err(learner_io(std::path::Path::new("/proc/self/exe")))?;
         for p in &problems {
             tracing::warn!("{p}");
         }
@@ -219,19 +219,25 @@ pub async fn serve(addr: SocketAddr, state: Shared) -> Result<(), PadError> {
     // The ready line tests and people wait for.
     println!("s2s-learner pad ready: http://{local}/");
     let recorder = state.recorder.clone();
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(async move {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .map_err(|source| PadError::Serve { addr, source })?;
+    // Not a graceful shutdown: the pages' event streams never end on their
+    // own; dropping the server closes them.
+    tokio::select! {
+        r = axum::serve(listener, router(state)) => r.map_err(|source| PadError::Serve { addr, source })?,
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+    // A running recording stops with the pad (SIGINT: the controller holds).
+    if recorder.stop().is_ok() {
+        for _ in 0..100 {
+            if !recorder.state().running {
+                break;
             }
-            // A running recording stops with the pad.
-            let _ = recorder.stop();
-        })
-        .await
-        .map_err(|source| PadError::Serve { addr, source })
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+    Ok(())
 }
 
 async fn config(State(s): State<Shared>) -> impl IntoResponse {
@@ -263,8 +269,11 @@ async fn config(State(s): State<Shared>) -> impl IntoResponse {
 
 async fn image(State(s): State<Shared>, UrlPath(view): UrlPath<usize>) -> Response {
     let Some(cam) = s.cal.sketch_views().get(view).map(|c| c.name.clone()) else {
-        return Refused(StatusCode::NOT_FOUND, format!("no view {view}: views are 0 and 1"))
-            .into_response();
+        return Refused(
+            StatusCode::NOT_FOUND,
+            format!("no view {view}: views are 0 and 1"),
+        )
+        .into_response();
     };
     let Some(dir) = &s.images else {
         return Refused(StatusCode::NOT_FOUND, "no --images folder".into()).into_response();
@@ -425,8 +434,8 @@ async fn events(
                 _ = tick.tick() => {}
                 _ = tx.closed() => return,
             }
-            let msg = json!({ "controller": &*live.borrow(), "record": recorder.state() })
-                .to_string();
+            let msg =
+                json!({ "controller": &*live.borrow(), "record": recorder.state() }).to_string();
             tx.send_if_modified(|cur| {
                 if *cur != msg {
                     *cur = msg;

@@ -75,7 +75,10 @@ impl Browser {
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let mut sent = false;
-            for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
                 if !sent && let Some(i) = line.find("ws://") {
                     let _ = tx.send(line[i..].trim().to_string());
                     sent = true;
@@ -196,9 +199,7 @@ impl Browser {
     /// A mouse drag through `points` (CSS px): press, moves, release. Each
     /// event is acknowledged by the page before the next is sent.
     pub fn mouse_stroke(&mut self, points: &[[f64; 2]]) {
-        let ev = |t: &str, p: [f64; 2], buttons: u32| {
-            json!({ "type": t, "x": p[0], "y": p[1], "button": "left", "buttons": buttons, "clickCount": 1, "pointerType": "mouse" })
-        };
+        let ev = |t: &str, p: [f64; 2], buttons: u32| json!({ "type": t, "x": p[0], "y": p[1], "button": "left", "buttons": buttons, "clickCount": 1, "pointerType": "mouse" });
         self.call("Input.dispatchMouseEvent", ev("mousePressed", points[0], 1));
         for p in &points[1..] {
             self.call("Input.dispatchMouseEvent", ev("mouseMoved", *p, 1));
@@ -221,7 +222,10 @@ impl Browser {
                 .unwrap_or_default();
             json!({ "type": t, "touchPoints": tp })
         };
-        self.call("Input.dispatchTouchEvent", ev("touchStart", Some(points[0])));
+        self.call(
+            "Input.dispatchTouchEvent",
+            ev("touchStart", Some(points[0])),
+        );
         for p in &points[1..] {
             self.call("Input.dispatchTouchEvent", ev("touchMove", Some(*p)));
         }
