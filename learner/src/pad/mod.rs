@@ -39,11 +39,14 @@
 //! ```no_run
 //! # fn main() -> anyhow::Result<()> {
 //! use clap::Parser;
+//! #[derive(Parser)]
+//! struct Cli {
+//!     #[command(flatten)]
+//!     pad: s2s_learner::pad::PadArgs,
+//! }
 //! // what `s2s-learner pad --images /tmp/s2s-hil-sim --namespace s2s` does
-//! let args = s2s_learner::pad::PadArgs::parse_from([
-//!     "pad", "--images", "/tmp/s2s-hil-sim", "--namespace", "s2s",
-//! ]);
-//! s2s_learner::pad::main(args)?;
+//! let cli = Cli::parse_from(["pad", "--images", "/tmp/s2s-hil-sim", "--namespace", "s2s"]);
+//! s2s_learner::pad::main(cli.pad)?;
 //! # Ok(()) }
 //! ```
 pub mod live;
