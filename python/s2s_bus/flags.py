@@ -1,0 +1,72 @@
+"""Bit sets carried in the messages (``s2s_shm::flags``): plain u32 fields."""
+
+import enum
+
+
+class LimitFlags(enum.IntFlag):
+    """Which safety limits fired on one tick (``StepRecord.limit_flags``)."""
+
+    NON_FINITE = 1 << 0
+    STEP_CLAMPED = 1 << 1
+    STEP_REJECTED = 1 << 2
+    BOX = 1 << 3
+    FLOOR = 1 << 4
+    GRIPPER = 1 << 5
+    HOLD = 1 << 6
+    FAULT = 1 << 7
+    STALE_ACTION = 1 << 8
+    RESEEDED = 1 << 9
+    RESETTING = 1 << 10
+    EPISODE_ENDED = 1 << 11
+    REACH = 1 << 12
+    HOME_PATH = 1 << 13
+
+
+class StatusFlags(enum.IntFlag):
+    """Controller status bits (``Observation.status_flags``, ``ControllerStatus.status_flags``)."""
+
+    SERVOING = 1 << 0
+    HOLDING = 1 << 1
+    FAULT = 1 << 2
+    RESETTING = 1 << 3
+    STATE_STALE = 1 << 4
+    LEARNER_MAY_CLEAR = 1 << 5
+    STOPPED = 1 << 6
+    ROBOT_CLOCK = 1 << 7
+    REQUEST_PENDING = 1 << 8
+    OPERATOR_REQUIRED = 1 << 9
+
+
+class FaultFlags(enum.IntFlag):
+    """Why the controller is in fault (``ControllerStatus.fault_flags``)."""
+
+    ROBOT_MODE = 1 << 0
+    SAFETY_MODE = 1 << 1
+    PROGRAM_NOT_RUNNING = 1 << 2
+    HEARTBEAT_LOST = 1 << 3
+    PROGRAM_FAULT = 1 << 4
+    STATE_STALE = 1 << 5
+    RTDE_WRITE = 1 << 6
+    STOP_COMMAND = 1 << 7
+    RESET_TIMEOUT = 1 << 8
+    STARTUP = 1 << 9
+    POSE_LIMIT = 1 << 10
+    HOME_UNSAFE = 1 << 11
+
+
+#: Every bit set, by its Rust name.
+FLAGS = (LimitFlags, StatusFlags, FaultFlags)
+
+
+def names(flags: enum.IntFlag) -> list[str]:
+    """The names of the bits set, in bit order (unknown bits as ``bit<N>``)."""
+    cls = type(flags)
+    out = []
+    v = int(flags)
+    for n in range(32):
+        if v & (1 << n):
+            try:
+                out.append(cls(1 << n).name)
+            except ValueError:
+                out.append(f"bit{n}")
+    return out
