@@ -60,11 +60,11 @@ def python_env(ns, steps):
 
 def rust_learner(ns, steps, exe):
     bus = Bus(ns)
-    p = subprocess.Popen([exe, "--namespace", ns, "--echo"], stdout=subprocess.DEVNULL)
+    p = subprocess.Popen([exe, "--namespace", ns, "--echo", "--reset-on-end"], stdout=subprocess.DEVNULL)
     wait = []
     try:
         bus.step_records()
-        until = time.monotonic() + 600
+        until = time.monotonic() + 300
         while len(wait) < steps + 20 and time.monotonic() < until:
             for r in bus.step_records():
                 if r.action_wait_ns:

@@ -330,12 +330,12 @@ class S2SEnv(gym.Env):
         a = a.astype(np.float64)
         for i, v in enumerate(a):
             if not math.isfinite(v):
-                raise InvalidActionError(f"action[{i}] ({_ACTION_NAMES[i]}) is {v}: actions must be finite")
+                raise InvalidActionError(f"action[{i}] ({_ACTION_NAMES[i]}) is {float(v)}: actions must be finite")
         lo, hi = self.action_space.low, self.action_space.high
         for i, v in enumerate(a):
             if v < lo[i] or v > hi[i]:
                 raise InvalidActionError(
-                    f"action[{i}] ({_ACTION_NAMES[i]}) = {v!r} is outside [{lo[i]!r}, {hi[i]!r}] "
+                    f"action[{i}] ({_ACTION_NAMES[i]}) = {float(v)} is outside [{float(lo[i])}, {float(hi[i])}] "
                     f"(the controller's {'step_max_axis' if i < 3 else 'gripper range'})"
                 )
         return a

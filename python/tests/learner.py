@@ -4,7 +4,7 @@
         (optionally gymnasium's check_env first, then) the bad-input checks,
         then N episodes of a scripted policy (down and sideways); one JSON
         line per observation into FILE.
-    learner.py run --namespace NS --goal x,y,z [--take-over]
+    learner.py run --namespace NS --goal=x,y,z [--take-over] [--step M] [--pace S]
         steps toward the goal forever, one line per step on stdout
         (``step <obs_seq> <x> <y> <z>``); with --take-over it joins the running
         episode instead of resetting.
@@ -13,6 +13,7 @@
 import argparse
 import json
 import sys
+import time
 
 import numpy as np
 
@@ -100,10 +101,12 @@ def run(a):
     env = S2SEnv(namespace=a.namespace)
     obs, info = env.reset(options={"take_over": True} if a.take_over else None)
     print("learner ready", flush=True)
-    s = env.step_max_axis
+    s = np.minimum(env.step_max_axis * 0.8, a.step) if a.step else env.step_max_axis * 0.8
     g = env.gripper_range[1] * 0.4
     while True:
-        d = np.clip(goal - obs["tcp_pose"][:3], -s * 0.8, s * 0.8)
+        if a.pace:
+            time.sleep(a.pace)  # a slow policy (lockstep waits for it)
+        d = np.clip(goal - obs["tcp_pose"][:3], -s, s)
         obs, r, term, trunc, info = env.step(np.array([*d, g]))
         o = env.last_raw_observation
         print(f"step {o.seq} {o.tcp_pose[0]} {o.tcp_pose[1]} {o.tcp_pose[2]}", flush=True)
@@ -123,6 +126,8 @@ def main():
     r.add_argument("--namespace", required=True)
     r.add_argument("--goal", required=True)
     r.add_argument("--take-over", action="store_true")
+    r.add_argument("--step", type=float, default=None, help="largest step per axis, m")
+    r.add_argument("--pace", type=float, default=0.0, help="sleep before each step, s")
     a = p.parse_args()
     return episodes(a) if a.cmd == "episodes" else run(a)
 
