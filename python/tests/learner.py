@@ -85,8 +85,9 @@ def episodes(a):
             out.write(json.dumps(line(env.last_raw_observation, info, reset=True)) + "\n")
             done, n = False, 0
             while not done:
-                # Scripted: down for a while, then sideways; one over-norm step to see the clamp.
-                act = np.array([0.0, 0.0, -s[2] * 0.5, g]) if n < 6 else np.array([s[0] * 0.9, s[1] * 0.9, 0.0, g])
+                # Scripted: down for a while, then full steps on every axis
+                # (up and sideways): over step_max_norm, the controller clamps them.
+                act = np.array([0.0, 0.0, -s[2] * 0.5, g]) if n < 6 else np.array([s[0], s[1], s[2], g])
                 obs, r, term, trunc, info = env.step(act)
                 assert obs in env.observation_space, obs
                 out.write(json.dumps(line(env.last_raw_observation, info, terminated=term, truncated=trunc)) + "\n")
