@@ -73,6 +73,9 @@ fn message<'a>(l: &'a mut serde_json::Value, name: &str) -> &'a mut serde_json::
         .unwrap_or_else(|| panic!("no message {name}"))
 }
 
+/// A change to the Rust side's layout description.
+type Drift = Box<dyn Fn(&mut serde_json::Value)>;
+
 #[test]
 fn python_message_layout_matches_rust_and_any_drift_fails_naming_the_field() {
     let rust = rust_layout();
@@ -81,7 +84,7 @@ fn python_message_layout_matches_rust_and_any_drift_fails_naming_the_field() {
     assert!(out.contains("layout matches Rust: 6 messages"), "{out}");
 
     // The check must fail on each kind of drift, naming what drifted.
-    let drifts: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>, &str)> = vec![
+    let drifts: Vec<(&str, Drift, &str)> = vec![
         (
             "a field moved",
             Box::new(|l| {
@@ -475,6 +478,11 @@ fn python_learner_killed_mid_episode_leaves_the_arm_held_and_a_new_one_takes_ove
         dist(&r1.measured_xyz, &held.measured_xyz) < 0.005,
         "held within a few mm: {:?} vs {:?}",
         r1.measured_xyz,
+        held.measured_xyz
+    );
+    assert!(
+        dist(&held.measured_xyz, &goal) > 0.01,
+        "killed mid-motion, short of the goal: held at {:?}, goal {goal:?}",
         held.measured_xyz
     );
     let kill_tick = r1.tick;
