@@ -1,4 +1,4 @@
-"""A scripted policy through the controller: press the simulator's button.
+"""A scripted policy through the controller: straight to a goal point.
 
 Start the simulator and the controller first (two terminals, from the repo root):
 
@@ -9,9 +9,11 @@ then:
 
     ./dev python python/examples/scripted_policy.py [--namespace s2s] [--goal x,y,z] [--episodes 2]
 
-It moves the TCP straight toward ``--goal`` (by default 2 cm above the
-floor under the home position) a fraction of the controller's step limit per
-tick, gripper half open, and prints what the controller did each tick.
+It moves the TCP straight toward ``--goal`` (by default straight down to
+z = 0.02 m), at most 0.8 × the controller's step limit per axis and tick,
+gripper half open, and prints what the controller did each tick; an
+episode ends on success, the controller's step limit, a fault, or
+``--max-steps``.
 """
 
 import argparse
@@ -36,7 +38,7 @@ def main():
     for ep in range(a.episodes):
         obs, info = env.reset()
         goal = (np.array([float(x) for x in a.goal.split(",")]) if a.goal
-                else np.array([*obs["tcp_pose"][:2], st.z_min + 0.02]))
+                else np.array([*obs["tcp_pose"][:2], max(st.z_min, 0.02)]))
         print(f"episode {info['episode_id']}: from {obs['tcp_pose'][:3].round(4)} to {goal.round(4)}")
         total, g = 0.0, np.mean(env.gripper_range)
         for t in range(a.max_steps):
