@@ -328,10 +328,12 @@ class S2SEnv(gym.Env):
         if a.shape != (4,):
             raise InvalidActionError(f"action shape {a.shape}: want (4,) = [dx, dy, dz, gripper] in metres")
         a = a.astype(np.float64)
+        lo, hi = self.action_space.low, self.action_space.high
+        if np.isfinite(a).all() and (a >= lo).all() and (a <= hi).all():
+            return a  # the fast path; the loops below name what is wrong
         for i, v in enumerate(a):
             if not math.isfinite(v):
                 raise InvalidActionError(f"action[{i}] ({_ACTION_NAMES[i]}) is {float(v)}: actions must be finite")
-        lo, hi = self.action_space.low, self.action_space.high
         for i, v in enumerate(a):
             if v < lo[i] or v > hi[i]:
                 raise InvalidActionError(

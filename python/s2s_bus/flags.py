@@ -58,15 +58,21 @@ class FaultFlags(enum.IntFlag):
 FLAGS = (LimitFlags, StatusFlags, FaultFlags)
 
 
+_TABLES = {}
+
+
 def names(flags: enum.IntFlag) -> list[str]:
     """The names of the bits set, in bit order (unknown bits as ``bit<N>``)."""
     cls = type(flags)
-    out = []
+    table = _TABLES.get(cls)
+    if table is None:
+        table = _TABLES[cls] = [(1 << n, _name(cls, n)) for n in range(32)]
     v = int(flags)
-    for n in range(32):
-        if v & (1 << n):
-            try:
-                out.append(cls(1 << n).name)
-            except ValueError:
-                out.append(f"bit{n}")
-    return out
+    return [name for bit, name in table if v & bit]
+
+
+def _name(cls, n: int) -> str:
+    try:
+        return cls(1 << n).name or f"bit{n}"
+    except ValueError:
+        return f"bit{n}"
