@@ -239,7 +239,11 @@ class S2SEnv(gym.Env):
             "fault": self._faulted(o),
         }
         if info["fault"]:
-            info["fault_flags"] = names(FaultFlags(self._poll_status().fault_flags))
+            # The tick's status comes after its observation: wait for the one that shows the fault.
+            until = time.monotonic() + 0.5
+            while (st := self._poll_status()).state not in _FAULTED and time.monotonic() < until:
+                time.sleep(0.001)
+            info["fault_flags"] = names(FaultFlags(st.fault_flags))
         if rec is not None:
             info["step_record"] = rec.to_dict()
             info["limit_flags"] = names(LimitFlags(rec.limit_flags))

@@ -5,6 +5,10 @@
         then N episodes of a scripted policy (down and sideways); one JSON
         line per observation into FILE.
     learner.py run --namespace NS --goal=x,y,z [--take-over] [--step M] [--pace S]
+        ...
+    learner.py fault --namespace NS
+        steps in place until the controller faults, then checks that the
+        episode is over and that reset() refuses to clear the fault.
         steps toward the goal forever, one line per step on stdout
         (``step <obs_seq> <x> <y> <z>``); with --take-over it joins the running
         episode instead of resetting.
@@ -115,6 +119,32 @@ def run(a):
             obs, info = env.reset()
 
 
+def fault(a):
+    """An episode that the controller faults (the test stops the simulated
+    robot): the env ends it, then refuses to go on or to clear the fault
+    (the test's config does not allow learners to)."""
+    env = S2SEnv(namespace=a.namespace)
+    obs, info = env.reset()
+    print("learner ready", flush=True)
+    g = env.gripper_range[1] * 0.4
+    sign = 1.0
+    while True:
+        time.sleep(0.02)
+        sign = -sign
+        obs, r, term, trunc, info = env.step(np.array([0.002 * sign, 0.0, 0.0, g]))
+        if term or trunc:
+            break
+    assert info["fault"] and trunc and not term, info
+    print(f"fault ended the episode: {info['fault_flags']} (state {info['state']})", flush=True)
+    expect_raises("step after the fault", s2s_bus.EpisodeOverError, lambda: env.step(np.array([0.0, 0.0, 0.0, g])))
+    try:
+        env.reset()
+    except s2s_bus.ControllerFaultError as e:
+        print(f"reset refused: {e}", flush=True)
+        return 0
+    raise AssertionError("reset() went on although the learner may not clear the fault")
+
+
 def main():
     p = argparse.ArgumentParser()
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -129,8 +159,10 @@ def main():
     r.add_argument("--take-over", action="store_true")
     r.add_argument("--step", type=float, default=None, help="largest step per axis, m")
     r.add_argument("--pace", type=float, default=0.0, help="sleep before each step, s")
+    f = sub.add_parser("fault")
+    f.add_argument("--namespace", required=True)
     a = p.parse_args()
-    return episodes(a) if a.cmd == "episodes" else run(a)
+    return {"episodes": episodes, "run": run, "fault": fault}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -536,3 +536,65 @@ fn python_learner_killed_mid_episode_leaves_the_arm_held_and_a_new_one_takes_ove
         );
     }
 }
+
+#[test]
+fn a_fault_ends_the_python_episode_and_s2senv_never_clears_it_when_the_config_forbids() {
+    let mut st = spawn_stack("py-fault", "max_steps = 0");
+    st.wait_until("controller healthy", 60.0, |s, _| {
+        state(s) == ControllerState::Hold
+    });
+    let (mut learner, lines) = st.learner(&["fault"]);
+    let ready = lines
+        .recv_timeout(Duration::from_secs(120))
+        .unwrap_or_else(|_| panic!("learner not ready:\n{}", st.learner_err()));
+    assert_eq!(ready, "learner ready");
+    st.wait_until("servoing", 60.0, |s, _| state(s) == ControllerState::Servo);
+    // The simulated robot's protective stop (its dashboard's sim command).
+    let reply = {
+        let s = std::net::TcpStream::connect(st._sim.dashboard).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut r = BufReader::new(s.try_clone().unwrap());
+        let mut greeting = String::new();
+        r.read_line(&mut greeting).unwrap();
+        (&s).write_all(b"sim protective_stop\n").unwrap();
+        let mut reply = String::new();
+        r.read_line(&mut reply).unwrap();
+        reply
+    };
+    assert!(reply.contains("Protective stop"), "{reply}");
+    let until = Instant::now() + Duration::from_secs(120);
+    let ok = loop {
+        st.poll();
+        if let Ok(Some(s)) = learner.child.try_wait() {
+            break s.success();
+        }
+        assert!(Instant::now() < until, "python learner hangs");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let out: Vec<String> = lines.try_iter().collect();
+    assert!(
+        ok,
+        "python learner failed:\n{}\n{}",
+        out.join("\n"),
+        st.learner_err()
+    );
+    assert!(
+        out.iter()
+            .any(|l| l.starts_with("fault ended the episode: ") && l.contains("SAFETY_MODE")),
+        "{out:?}"
+    );
+    assert!(
+        out.iter()
+            .any(|l| l.starts_with("bad input refused: step after the fault: EpisodeOverError")),
+        "{out:?}"
+    );
+    assert!(
+        out.iter()
+            .any(|l| l.starts_with("reset refused: ") && l.contains("allow_learner_clear = false")),
+        "{out:?}"
+    );
+    // The environment cleared nothing: the controller is still in fault.
+    let (s, _) = st.wait_until("a few more ticks", 60.0, |s, _| s.ticks > 0);
+    let (s2, _) = st.wait_until("ten ticks later", 60.0, |x, _| x.ticks >= s.ticks + 10);
+    assert_eq!(state(&s2), ControllerState::Fault, "still in fault");
+}
