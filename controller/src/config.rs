@@ -10,8 +10,7 @@ use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 
 use crate::filter::Limits;
-use crate::region::{REACH_MAX, REACH_MIN_RADIUS, Reach, Region};
-use s2s_shm::StepMode;
+use crate::region::Region;
 
 /// A config that cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -104,8 +103,8 @@ pub struct Config {
     pub robot: RobotConfig,
     /// Tick rate, deadlines, clock, health thresholds.
     pub timing: TimingConfig,
-    /// Safety limits.
-    pub limits: LimitsConfig,
+    /// Safety limits (`[limits]`): the filter's own type, nothing copied.
+    pub limits: Limits,
     /// Episode handling.
     pub episode: EpisodeConfig,
     /// Real-time scheduling.
@@ -220,50 +219,6 @@ pub struct TimingConfig {
     pub robot_clock_timeout: f64,
 }
 
-/// `[limits]`
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LimitsConfig {
-    /// Per-axis step limit x, y, z, m per tick.
-    pub step_max_axis: [f64; 3],
-    /// Norm step limit, m per tick.
-    pub step_max_norm: f64,
-    /// "clamp" (default) or "reject".
-    pub step_mode: StepModeConfig,
-    /// Workspace box min corner, m.
-    pub box_min: [f64; 3],
-    /// Workspace box max corner, m.
-    pub box_max: [f64; 3],
-    /// Floor for the target z, m.
-    pub z_min: f64,
-    /// Gripper range, m.
-    pub gripper_min: f64,
-    /// Gripper range, m.
-    pub gripper_max: f64,
-    /// Gripper change per tick, m.
-    pub gripper_step_max: f64,
-    /// Reach: least TCP distance from the base axis, m (UR3e shoulder
-    /// singularity at 0.131 m).
-    pub reach_min_radius: f64,
-    /// Reach: most shoulder-to-wrist-1 distance for the tool pointing down,
-    /// m (0.457 m stretched).
-    pub reach_max: f64,
-    /// Measured TCP outside box ∩ reach by more than this (or below the
-    /// floor by more than it) stops motion: fault POSE_LIMIT, operator only.
-    pub watch_margin: f64,
-}
-
-/// `limits.step_mode`
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum StepModeConfig {
-    /// Scale over-limit steps down.
-    #[default]
-    Clamp,
-    /// Do not move on over-limit steps.
-    Reject,
-}
-
 /// `[episode]`
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -302,7 +257,7 @@ impl Default for Config {
             allow_learner_clear_pose_limit: false,
             robot: RobotConfig::default(),
             timing: TimingConfig::default(),
-            limits: LimitsConfig::default(),
+            limits: Limits::default(),
             episode: EpisodeConfig::default(),
             realtime: RealtimeConfig::default(),
             operator: OperatorConfig::default(),
@@ -348,26 +303,6 @@ impl Default for TimingConfig {
     }
 }
 
-impl Default for LimitsConfig {
-    fn default() -> Self {
-        let l = Limits::default();
-        LimitsConfig {
-            step_max_axis: l.step_max_axis,
-            step_max_norm: l.step_max_norm,
-            step_mode: StepModeConfig::Clamp,
-            box_min: l.box_min,
-            box_max: l.box_max,
-            z_min: l.z_min,
-            gripper_min: l.gripper_min,
-            gripper_max: l.gripper_max,
-            gripper_step_max: l.gripper_step_max,
-            reach_min_radius: REACH_MIN_RADIUS,
-            reach_max: REACH_MAX,
-            watch_margin: 0.005,
-        }
-    }
-}
-
 impl Default for EpisodeConfig {
     fn default() -> Self {
         EpisodeConfig {
@@ -388,6 +323,31 @@ impl Default for RealtimeConfig {
             cpu: None,
             timer_slack_ns: 1,
         }
+    }
+}
+
+/// A lockstep simulator whose fixed control rate is not the controller's.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error(
+    "timing.rate_hz = {controller} Hz but the lockstep simulator runs {simulator} Hz control periods (its --lockstep-rate, output_double_register_25): make them equal, or start the simulator without --lockstep-rate to take the controller's"
+)]
+pub struct LockstepRateMismatch {
+    /// `timing.rate_hz`.
+    pub controller: f64,
+    /// The simulator's published rate.
+    pub simulator: f64,
+}
+
+/// Checks a lockstep simulator's published rate (`sim_hz`, 0: it takes
+/// ours) against `timing.rate_hz` (relative tolerance 1e-9).
+pub fn check_lockstep_rate(rate_hz: f64, sim_hz: f64) -> Result<(), LockstepRateMismatch> {
+    if sim_hz == 0.0 || (sim_hz - rate_hz).abs() <= 1e-9 * rate_hz.abs() {
+        Ok(())
+    } else {
+        Err(LockstepRateMismatch {
+            controller: rate_hz,
+            simulator: sim_hz,
+        })
     }
 }
 
@@ -501,10 +461,11 @@ impl Config {
 
     /// Parses and validates TOML text.
     pub fn from_toml(text: &str) -> Result<Config, ConfigLoadError> {
-        let c: Config = toml::from_str(text).map_err(|e| ConfigLoadError::Parse {
+        let mut c: Config = toml::from_str(text).map_err(|e| ConfigLoadError::Parse {
             path: "<text>".into(),
             message: e.to_string(),
         })?;
+        c.limits.tcp_length = c.robot.tcp_length;
         c.validate()?;
         Ok(c)
     }
@@ -741,26 +702,7 @@ impl Config {
 
     /// The safety limits of the filter.
     pub fn filter_limits(&self) -> Limits {
-        let l = &self.limits;
-        Limits {
-            step_max_axis: l.step_max_axis,
-            step_max_norm: l.step_max_norm,
-            step_mode: match l.step_mode {
-                StepModeConfig::Clamp => StepMode::Clamp,
-                StepModeConfig::Reject => StepMode::Reject,
-            },
-            box_min: l.box_min,
-            box_max: l.box_max,
-            z_min: l.z_min,
-            gripper_min: l.gripper_min,
-            gripper_max: l.gripper_max,
-            gripper_step_max: l.gripper_step_max,
-            reach: Reach {
-                min_radius: l.reach_min_radius,
-                max: l.reach_max,
-                tcp_length: self.robot.tcp_length,
-            },
-        }
+        self.limits
     }
 
     /// The safe region (box ∩ floor ∩ reach).
@@ -842,6 +784,14 @@ mod tests {
             Err(TimeScaleError::NoProgress)
         );
         assert_eq!(resolve_time_scale(&t(Lockstep, None), None), Ok(1.0));
+    }
+
+    #[test]
+    fn a_lockstep_simulator_at_another_rate_is_refused_naming_both() {
+        assert_eq!(check_lockstep_rate(7.5, 0.0), Ok(()));
+        assert_eq!(check_lockstep_rate(7.5, 7.5), Ok(()));
+        let e = check_lockstep_rate(7.5, 10.0).unwrap_err().to_string();
+        assert!(e.contains("rate_hz = 7.5 Hz") && e.contains("10 Hz"), "{e}");
     }
 
     #[test]

@@ -40,36 +40,16 @@ use crate::filter::{Limits, filter, step_scale};
 use crate::io::{ActionWait, RobotCommand, RobotSnapshot};
 use crate::region::{PoseWatch, Region};
 
-/// Robot modes, safety modes and program codes (robot-contract.md / rtde.md).
+/// The robot's digital inputs the simulator sets (robot-contract.md).
 pub mod codes {
-    /// robot_mode RUNNING.
-    pub const ROBOT_MODE_RUNNING: i32 = 7;
-    /// safety_mode normal.
-    pub const SAFETY_NORMAL: i32 = 1;
-    /// safety_mode reduced.
-    pub const SAFETY_REDUCED: i32 = 2;
-    /// safety_mode protective stop.
-    pub const SAFETY_PROTECTIVE_STOP: i32 = 3;
-    /// runtime_state playing.
-    pub const RUNTIME_PLAYING: u32 = 2;
-    /// program state: at home.
-    pub const PROGRAM_AT_HOME: i32 = 4;
-    /// program state: fault.
-    pub const PROGRAM_FAULT: i32 = 5;
-    /// Mode hold.
-    pub const MODE_HOLD: i32 = 0;
-    /// Mode servo.
-    pub const MODE_SERVO: i32 = 1;
-    /// Mode home.
-    pub const MODE_HOME: i32 = 2;
-    /// Mode stop program.
-    pub const MODE_STOP: i32 = 3;
     /// DI 0: task success.
     pub const DI_SUCCESS: u64 = 1 << 0;
     /// DI 1: scene reset done.
     pub const DI_SCENE_RESET_DONE: u64 = 1 << 1;
 }
 use codes::*;
+use s2s_rtde::servo_contract::{Mode, ProgramState};
+use s2s_rtde::ur_codes::{RobotMode, RuntimeState, SafetyMode};
 
 /// Parameters of the core, derived from the config.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,12 +84,8 @@ pub struct CoreParams {
     pub home_q: [f64; 6],
     /// track_max register value.
     pub track_max: f64,
-    /// TCP length (status only).
-    pub tcp_length: f64,
     /// Ticks follow robot time.
     pub robot_clock: bool,
-    /// Measured pose outside box ∩ reach by more than this: POSE_LIMIT, m.
-    pub watch_margin: f64,
     /// TCP position at `home_q`.
     pub home_xyz: [f64; 3],
 }
@@ -135,9 +111,7 @@ impl CoreParams {
             orientation: c.robot.orientation,
             home_q: c.robot.home_q,
             track_max: c.robot.track_max,
-            tcp_length: c.robot.tcp_length,
             robot_clock: c.timing.clock != ClockMode::Wall,
-            watch_margin: c.limits.watch_margin,
             home_xyz: crate::kin::tcp_xyz(&c.robot.home_q, c.robot.tcp_length),
         }
     }
@@ -212,7 +186,7 @@ pub struct Core {
     orientation: [f64; 3],
     gripper: f64,
     seeded: bool,
-    mode: i32,
+    mode: Mode,
     cmd_seq: i32,
     obs_seq: u64,
     tick: u64,
@@ -256,7 +230,7 @@ impl Core {
             orientation: p.orientation.unwrap_or([0.0; 3]),
             gripper: 0.0,
             seeded: false,
-            mode: MODE_HOLD,
+            mode: Mode::Hold,
             cmd_seq: 1,
             obs_seq: 0,
             tick: 0,
@@ -277,7 +251,7 @@ impl Core {
             wants_action: false,
             flags: LimitFlags::EMPTY,
             home_phase: HomePhase::Joint,
-            watch: PoseWatch::new(p.region(), p.watch_margin),
+            watch: PoseWatch::new(p.region(), p.limits.watch_margin),
             pose_seen: 0,
             pose_ack: 0,
             operator_latch: false,
@@ -361,20 +335,20 @@ impl Core {
             f.insert(FaultFlags::STATE_STALE);
             return f;
         }
-        if r.robot_mode != ROBOT_MODE_RUNNING {
+        if RobotMode::from_code(r.robot_mode) != Some(RobotMode::Running) {
             f.insert(FaultFlags::ROBOT_MODE);
         }
-        if r.safety_mode != SAFETY_NORMAL && r.safety_mode != SAFETY_REDUCED {
+        if !SafetyMode::from_code(r.safety_mode).is_some_and(SafetyMode::allows_motion) {
             f.insert(FaultFlags::SAFETY_MODE);
         }
-        if r.runtime_state != RUNTIME_PLAYING {
+        if RuntimeState::from_code(r.runtime_state) != Some(RuntimeState::Playing) {
             f.insert(FaultFlags::PROGRAM_NOT_RUNNING);
         }
         if !self.hb_moved || now_ns.saturating_sub(self.hb_changed_ns) > self.p.heartbeat_timeout_ns
         {
             f.insert(FaultFlags::HEARTBEAT_LOST);
         }
-        if r.program_state == PROGRAM_FAULT {
+        if r.program_state == ProgramState::Fault as i32 {
             f.insert(FaultFlags::PROGRAM_FAULT);
         }
         if !r.tcp_pose.iter().all(|x| x.is_finite()) {
@@ -482,11 +456,9 @@ impl Core {
                 // An emergency stop or a robot that is not powered and
                 // running is not ours to clear: the fault is not gone.
                 if r.valid
-                    && (r.robot_mode != ROBOT_MODE_RUNNING
-                        || !matches!(
-                            r.safety_mode,
-                            SAFETY_NORMAL | SAFETY_REDUCED | SAFETY_PROTECTIVE_STOP
-                        ))
+                    && (RobotMode::from_code(r.robot_mode) != Some(RobotMode::Running)
+                        || !SafetyMode::from_code(r.safety_mode)
+                            .is_some_and(SafetyMode::recoverable))
                 {
                     return Err(CommandRefusal::RobotNotRecoverable);
                 }
@@ -500,9 +472,9 @@ impl Core {
                     self.operator_latch = false;
                     self.pose_ack = self.pose_seen;
                 }
-                let unlock = r.safety_mode == SAFETY_PROTECTIVE_STOP;
+                let unlock = r.safety_mode == SafetyMode::ProtectiveStop.code();
                 let upload = self.state == S::Stopped
-                    || r.runtime_state != RUNTIME_PLAYING
+                    || r.runtime_state != RuntimeState::Playing.code()
                     || self.fault.intersects(
                         FaultFlags::HEARTBEAT_LOST
                             | FaultFlags::PROGRAM_NOT_RUNNING
@@ -650,8 +622,8 @@ impl Core {
                 }
                 let at_home = self.home_phase == HomePhase::Joint
                     && r.accepted_seq == self.cmd_seq
-                    && self.mode == MODE_HOME
-                    && r.program_state == PROGRAM_AT_HOME;
+                    && self.mode == Mode::MoveHome
+                    && r.program_state == ProgramState::AtHome as i32;
                 if self.state != S::Homing {
                     // Refused the joint move above (HOME_UNSAFE).
                 } else if at_home {
@@ -747,9 +719,9 @@ impl Core {
 
     /// One tick of homing: the joint move (mode 2), or the next target
     /// along the planned path (mode 1) through the safety filter.
-    fn home_step(&mut self, r: &RobotSnapshot) -> i32 {
+    fn home_step(&mut self, r: &RobotSnapshot) -> Mode {
         let HomePhase::Path { way, mut idx } = self.home_phase else {
-            return MODE_HOME;
+            return Mode::MoveHome;
         };
         if !self.seeded {
             self.reseed(r);
@@ -782,7 +754,7 @@ impl Core {
             idx += 1;
         }
         self.home_phase = HomePhase::Path { way, idx };
-        MODE_SERVO
+        Mode::Servo
     }
 
     fn new_episode(&mut self) {
@@ -837,7 +809,7 @@ impl Core {
                     self.gripper = f.gripper;
                     self.last_exec = [f.delta[0], f.delta[1], f.delta[2], f.gripper];
                     self.state = S::Servo;
-                    MODE_SERVO
+                    Mode::Servo
                 } else {
                     self.flags.insert(LimitFlags::HOLD);
                     if !self.wants_action {
@@ -847,7 +819,7 @@ impl Core {
                     self.seeded = false;
                     self.state = S::Hold;
                     self.last_exec = [0.0, 0.0, 0.0, self.gripper];
-                    MODE_HOLD
+                    Mode::Hold
                 }
             }
             S::Homing => {
@@ -856,16 +828,16 @@ impl Core {
             }
             S::SceneReset => {
                 self.flags.insert(LimitFlags::RESETTING);
-                MODE_HOLD
+                Mode::Hold
             }
             S::Stopped => {
                 self.flags.insert(LimitFlags::FAULT);
-                MODE_STOP
+                Mode::StopProgram
             }
             S::Fault | S::Recovering | S::Starting => {
                 self.flags.insert(LimitFlags::FAULT);
                 self.seeded = false;
-                MODE_HOLD
+                Mode::Hold
             }
         };
         if mode != self.mode {
@@ -875,7 +847,7 @@ impl Core {
         // While not servoing, the target registers carry the measured pose
         // (and the internal target follows it) so nothing stale is ever
         // left to jump to.
-        let pose = if mode == MODE_SERVO {
+        let pose = if mode == Mode::Servo {
             [
                 self.target[0],
                 self.target[1],
@@ -920,7 +892,7 @@ impl Core {
             episode_step: self.episode_step,
             limit_flags: self.flags.0,
             proposed,
-            executed: if mode == MODE_SERVO {
+            executed: if mode == Mode::Servo {
                 self.last_exec
             } else {
                 [0.0, 0.0, 0.0, self.gripper]
@@ -931,6 +903,60 @@ impl Core {
             ..Default::default()
         };
         (cmd, rec)
+    }
+
+    /// The finite check of everything the tick writes. A command with a
+    /// NaN/inf field is not written: the last written (checked) one's
+    /// values stand in for the bad fields, in hold (a new mode, so a new
+    /// sequence number); the record is flagged `NON_FINITE | FAULT` and the
+    /// loop faults (`NON_FINITE_COMMAND`). The safe state first, then the
+    /// report.
+    pub fn check_command(
+        &mut self,
+        cmd: RobotCommand,
+        last: &RobotCommand,
+        rec: &mut StepRecord,
+        now_ns: u64,
+    ) -> RobotCommand {
+        if cmd.is_finite() {
+            return cmd;
+        }
+        let keep = |v: f64, old: f64| if v.is_finite() { v } else { old };
+        let mut safe = cmd;
+        for k in 0..6 {
+            safe.target_pose[k] = keep(cmd.target_pose[k], last.target_pose[k]);
+            safe.home_q[k] = keep(cmd.home_q[k], last.home_q[k]);
+        }
+        safe.gripper = keep(cmd.gripper, last.gripper);
+        safe.track_max = keep(cmd.track_max, last.track_max);
+        self.enter_fault(FaultFlags::NON_FINITE_COMMAND, now_ns);
+        self.seeded = false;
+        if self.mode != Mode::Hold {
+            self.mode = Mode::Hold;
+            self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        }
+        safe.mode = Mode::Hold;
+        safe.cmd_seq = self.cmd_seq;
+        rec.limit_flags |= (LimitFlags::NON_FINITE | LimitFlags::FAULT).0;
+        rec.state = self.state as u8;
+        safe
+    }
+
+    /// Hold at the measured pose (the last command's where the measured
+    /// one is not finite), everything else as last written: what the loop
+    /// writes when it stops.
+    pub fn hold_command(&mut self, r: &RobotSnapshot, last: &RobotCommand) -> RobotCommand {
+        if self.mode != Mode::Hold {
+            self.mode = Mode::Hold;
+            self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        }
+        let measured = r.valid && r.tcp_pose.iter().all(|v| v.is_finite());
+        RobotCommand {
+            mode: Mode::Hold,
+            cmd_seq: self.cmd_seq,
+            target_pose: if measured { r.tcp_pose } else { last.target_pose },
+            ..*last
+        }
     }
 
     /// The runner could not write the command: fault.
@@ -1002,8 +1028,7 @@ impl Core {
 
     /// The status message (timing fields from the runner).
     pub fn status(&self, mono_ns: u64, late_p99_ns: u64, late_max_ns: u64) -> ControllerStatus {
-        let l = &self.p.limits;
-        ControllerStatus {
+        let mut st = ControllerStatus {
             mono_ns,
             ticks: self.counters.ticks,
             missed_periods: self.counters.missed_periods,
@@ -1015,31 +1040,20 @@ impl Core {
             max_episode_steps: self.p.max_steps,
             state: self.state as u32,
             fault_flags: self.fault.0,
-            step_mode: l.step_mode as u32,
             allow_learner_clear: self.p.allow_learner_clear as u32,
             rate_hz: self.p.rate_hz,
             action_deadline_s: self.p.action_deadline_s,
-            step_max_axis: l.step_max_axis,
-            step_max_norm: l.step_max_norm,
-            box_min: l.box_min,
-            box_max: l.box_max,
-            z_min: l.z_min,
-            gripper_min: l.gripper_min,
-            gripper_max: l.gripper_max,
-            gripper_step_max: l.gripper_step_max,
-            tcp_length: self.p.tcp_length,
             home_q: self.p.home_q,
             late_p99_ns,
             late_max_ns,
             commands_accepted: self.counters.commands_accepted,
             commands_refused: self.counters.commands_refused,
-            // The runner fills these (it knows the worker thread).
-            status_flags: 0,
-            pending_request: 0,
-            reach_min_radius: l.reach.min_radius,
-            reach_max: l.reach.max,
-            watch_margin: self.p.watch_margin,
+            // The runner fills status_flags and pending_request (it knows
+            // the worker thread).
             home_xyz: self.p.home_xyz,
-        }
+            ..Default::default()
+        };
+        self.p.limits.publish(&mut st);
+        st
     }
 }

@@ -2,7 +2,9 @@
 //! kinematic point that follows the servo target, and an in-process learner.
 
 use crate::clock::{Clock, FakeClock};
-use crate::core::codes::*;
+use crate::core::codes::DI_SUCCESS;
+use s2s_rtde::servo_contract::{Mode, ProgramState};
+use s2s_rtde::ur_codes::{RobotMode, RuntimeState, SafetyMode};
 use crate::io::{
     ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot,
     RobotWriteError,
@@ -54,11 +56,11 @@ impl FakeRobot {
                 age_ns: 0,
                 timestamp: 1.0,
                 tcp_pose: pose,
-                robot_mode: ROBOT_MODE_RUNNING,
-                safety_mode: SAFETY_NORMAL,
-                runtime_state: RUNTIME_PLAYING,
+                robot_mode: RobotMode::Running.code(),
+                safety_mode: SafetyMode::Normal.code(),
+                runtime_state: RuntimeState::Playing.code(),
                 program_heartbeat: 1,
-                program_state: 1,
+                program_state: ProgramState::Holding as i32,
                 gripper_opening: 0.02,
                 // The default home_q: the joint move home is trivially
                 // inside (this fake has no joints of its own).
@@ -91,16 +93,16 @@ impl FakeRobot {
 
     /// Trips a protective stop: safety_mode 3, the program stops.
     pub fn protective_stop(&mut self) {
-        self.state.safety_mode = SAFETY_PROTECTIVE_STOP;
-        self.state.runtime_state = 1;
+        self.state.safety_mode = SafetyMode::ProtectiveStop.code();
+        self.state.runtime_state = RuntimeState::Stopped.code();
     }
 
     fn physics(&mut self) {
         let c = self.last_cmd;
         match c.mode {
-            MODE_SERVO
-                if self.state.runtime_state == RUNTIME_PLAYING
-                    && self.state.safety_mode == SAFETY_NORMAL =>
+            Mode::Servo
+                if self.state.runtime_state == RuntimeState::Playing.code()
+                    && self.state.safety_mode == SafetyMode::Normal.code() =>
             {
                 for i in 0..3 {
                     let d = (c.target_pose[i] - self.state.tcp_pose[i])
@@ -108,28 +110,28 @@ impl FakeRobot {
                     self.state.tcp_pose[i] += d;
                 }
                 self.state.gripper_opening = c.gripper;
-                self.state.program_state = 2;
+                self.state.program_state = ProgramState::Servoing as i32;
             }
-            MODE_HOME if self.state.runtime_state == RUNTIME_PLAYING => {
-                if self.home_left == 0 && self.state.program_state != PROGRAM_AT_HOME {
+            Mode::MoveHome if self.state.runtime_state == RuntimeState::Playing.code() => {
+                if self.home_left == 0 && self.state.program_state != ProgramState::AtHome as i32 {
                     self.home_left = self.home_reads;
-                    self.state.program_state = 3;
+                    self.state.program_state = ProgramState::MovingHome as i32;
                 }
                 if self.home_left > 0 {
                     self.home_left -= 1;
                     if self.home_left == 0 {
                         self.state.tcp_pose = self.home_pose;
-                        self.state.program_state = PROGRAM_AT_HOME;
+                        self.state.program_state = ProgramState::AtHome as i32;
                     }
                 }
             }
-            MODE_STOP => {
-                self.state.runtime_state = 1;
-                self.state.program_state = 0;
+            Mode::StopProgram => {
+                self.state.runtime_state = RuntimeState::Stopped.code();
+                self.state.program_state = ProgramState::Idle as i32;
             }
             _ => {
-                if self.state.runtime_state == RUNTIME_PLAYING {
-                    self.state.program_state = 1;
+                if self.state.runtime_state == RuntimeState::Playing.code() {
+                    self.state.program_state = ProgramState::Holding as i32;
                 }
             }
         }
@@ -145,7 +147,7 @@ impl RobotIo for FakeRobot {
             Some(c) => c.now_ns() as f64 * 1e-9,
             None => self.state.timestamp + 0.002,
         };
-        if !self.freeze_heartbeat && self.state.runtime_state == RUNTIME_PLAYING {
+        if !self.freeze_heartbeat && self.state.runtime_state == RuntimeState::Playing.code() {
             self.state.program_heartbeat = self.state.program_heartbeat.wrapping_add(1);
         }
         self.state.age_ns = self.age_ns;
@@ -181,17 +183,17 @@ impl ColdIo for FakeRobot {
             self.refuse_unlocks -= 1;
             return Ok(false);
         }
-        if self.state.safety_mode == SAFETY_PROTECTIVE_STOP {
-            self.state.safety_mode = SAFETY_NORMAL;
+        if self.state.safety_mode == SafetyMode::ProtectiveStop.code() {
+            self.state.safety_mode = SafetyMode::Normal.code();
         }
         Ok(true)
     }
 
     fn upload_program(&mut self) -> Result<(), RobotRequestError> {
         self.uploads += 1;
-        if self.state.safety_mode == SAFETY_NORMAL {
-            self.state.runtime_state = RUNTIME_PLAYING;
-            self.state.program_state = 0;
+        if self.state.safety_mode == SafetyMode::Normal.code() {
+            self.state.runtime_state = RuntimeState::Playing.code();
+            self.state.program_state = ProgramState::Idle as i32;
         }
         Ok(())
     }

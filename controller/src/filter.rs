@@ -24,18 +24,23 @@
 //! tolerance of 1e-9, so a step at the limit is not flagged `STEP_CLAMPED`
 //! for the rounding of `target + Δ − target` (issue 12).
 
-use s2s_shm::{LimitFlags, StepMode};
+use s2s_shm::{ControllerStatus, LimitFlags, StepMode};
 
-use crate::region::{Reach, Region};
+use crate::region::{REACH_MAX, REACH_MIN_RADIUS, Reach, Region};
 
-/// The limits in force (from the config only).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The limits in force: the config's `[limits]` table, deserialised
+/// straight into this type (`deny_unknown_fields`; defaults below), and
+/// published once per tick in the `ControllerStatus`
+/// ([`Limits::publish`]) — the one definition of the limits.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Limits {
     /// Per-axis step limit, m per tick (each > 0).
     pub step_max_axis: [f64; 3],
     /// Step limit on the norm, m per tick (> 0).
     pub step_max_norm: f64,
-    /// Clamp or reject over-limit steps.
+    /// Clamp or reject over-limit steps (`"clamp"`, `"reject"`).
+    #[serde(with = "step_mode_name")]
     pub step_mode: StepMode,
     /// Workspace box minimum corner, m, base frame.
     pub box_min: [f64; 3],
@@ -49,8 +54,33 @@ pub struct Limits {
     pub gripper_max: f64,
     /// Gripper change per tick, m.
     pub gripper_step_max: f64,
-    /// The arm's reach (tool pointing down).
-    pub reach: Reach,
+    /// Reach: least TCP distance from the base axis, m (UR3e shoulder
+    /// singularity at 0.131 m).
+    pub reach_min_radius: f64,
+    /// Reach: most shoulder-to-wrist-1 distance for the tool pointing down,
+    /// m (0.457 m stretched).
+    pub reach_max: f64,
+    /// Measured TCP outside box ∩ reach by more than this (or below the
+    /// floor by more than it) stops motion: fault POSE_LIMIT, operator only.
+    pub watch_margin: f64,
+    /// TCP length (flange to TCP), m: not a `[limits]` key — the config
+    /// sets it from `robot.tcp_length` when it loads.
+    #[serde(skip)]
+    pub tcp_length: f64,
+}
+
+/// `step_mode` by its config name.
+mod step_mode_name {
+    use s2s_shm::StepMode;
+    use serde::{Deserialize, Deserializer, de::Error};
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<StepMode, D::Error> {
+        match String::deserialize(d)?.as_str() {
+            "clamp" => Ok(StepMode::Clamp),
+            "reject" => Ok(StepMode::Reject),
+            other => Err(D::Error::unknown_variant(other, &["clamp", "reject"])),
+        }
+    }
 }
 
 /// How far inside box ∩ floor ∩ reach the controller keeps the targets it
@@ -63,7 +93,34 @@ pub const TARGET_INSET: f64 = 0.005;
 impl Limits {
     /// The safe region (box ∩ floor ∩ reach), the one the pose watch guards.
     pub fn region(&self) -> Region {
-        Region::new(self.box_min, self.box_max, self.z_min, self.reach)
+        Region::new(self.box_min, self.box_max, self.z_min, self.reach())
+    }
+
+    /// The arm's reach (tool pointing down).
+    pub fn reach(&self) -> Reach {
+        Reach {
+            min_radius: self.reach_min_radius,
+            max: self.reach_max,
+            tcp_length: self.tcp_length,
+        }
+    }
+
+    /// Writes the limits into the status (the only place the status's
+    /// limit fields are filled).
+    pub fn publish(&self, st: &mut ControllerStatus) {
+        st.step_mode = self.step_mode as u32;
+        st.step_max_axis = self.step_max_axis;
+        st.step_max_norm = self.step_max_norm;
+        st.box_min = self.box_min;
+        st.box_max = self.box_max;
+        st.z_min = self.z_min;
+        st.gripper_min = self.gripper_min;
+        st.gripper_max = self.gripper_max;
+        st.gripper_step_max = self.gripper_step_max;
+        st.reach_min_radius = self.reach_min_radius;
+        st.reach_max = self.reach_max;
+        st.watch_margin = self.watch_margin;
+        st.tcp_length = self.tcp_length;
     }
 
     /// The region commanded targets are clamped into: [`Self::region`] inset
@@ -85,7 +142,10 @@ impl Default for Limits {
             gripper_min: 0.0,
             gripper_max: 0.05,
             gripper_step_max: 0.01,
-            reach: Reach::default(),
+            reach_min_radius: REACH_MIN_RADIUS,
+            reach_max: REACH_MAX,
+            watch_margin: 0.005,
+            tcp_length: 0.15,
         }
     }
 }
@@ -305,11 +365,10 @@ mod tests {
             gripper_max: 0.05,
             gripper_step_max: 0.01,
             // Reach out of the way of these box tests (see the reach tests).
-            reach: Reach {
-                min_radius: 0.0,
-                max: 10.0,
-                tcp_length: 0.15,
-            },
+            reach_min_radius: 0.0,
+            reach_max: 10.0,
+            watch_margin: 0.005,
+            tcp_length: 0.15,
         }
     }
 
@@ -442,7 +501,8 @@ mod tests {
         let l = Limits {
             box_min: [-0.6, -0.6, 0.0],
             box_max: [0.6, 0.6, 0.6],
-            reach: Reach::default(),
+            reach_min_radius: REACH_MIN_RADIUS,
+            reach_max: REACH_MAX,
             ..lim()
         };
         let r = l.region();

@@ -3,6 +3,7 @@
 //! [`crate::rtde_io`]) and [`Bus`] (iceoryx2; real one in [`crate::shm_bus`]).
 //! The hot methods take caller-owned buffers and must not allocate.
 
+use s2s_rtde::servo_contract::Mode;
 use s2s_shm::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 /// What the loop needs of the robot state (fixed size, `Copy`).
@@ -26,22 +27,26 @@ pub struct RobotSnapshot {
     pub q: [f64; 6],
     /// actual_qd.
     pub qd: [f64; 6],
-    /// robot_mode (7 RUNNING).
+    /// robot_mode as received ([`s2s_rtde::ur_codes::RobotMode`] code; a
+    /// robot may send one the list does not name).
     pub robot_mode: i32,
-    /// safety_mode (1 normal, 2 reduced, 3 protective stop, …).
+    /// safety_mode as received ([`s2s_rtde::ur_codes::SafetyMode`] code).
     pub safety_mode: i32,
-    /// runtime_state (2 playing).
+    /// runtime_state as received ([`s2s_rtde::ur_codes::RuntimeState`] code).
     pub runtime_state: u32,
     /// actual_digital_input_bits.
     pub digital_inputs: u64,
     /// output_int 24.
     pub program_heartbeat: i32,
-    /// output_int 25.
+    /// output_int 25 ([`s2s_rtde::servo_contract::ProgramState`] code).
     pub program_state: i32,
     /// output_int 26.
     pub accepted_seq: i32,
     /// output_double 24.
     pub gripper_opening: f64,
+    /// output_double 25: a lockstep simulator's fixed control rate, Hz (0:
+    /// none, it takes ours; always 0 on a robot).
+    pub lockstep_rate_hz: f64,
     /// Times the robot side's pose watch (every RTDE packet) saw the
     /// measured TCP leave box ∩ reach by more than the margin (monotonic;
     /// 0 for robots without one).
@@ -54,8 +59,8 @@ pub struct RobotSnapshot {
 /// the writer, which refreshes it independently of the tick).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RobotCommand {
-    /// input_int 25: 0 hold, 1 servo, 2 home, 3 stop program.
-    pub mode: i32,
+    /// input_int 25.
+    pub mode: Mode,
     /// input_int 26.
     pub cmd_seq: i32,
     /// input_double 24–29.
@@ -71,6 +76,16 @@ pub struct RobotCommand {
     /// Pose violations acknowledged by an operator clear: while the robot
     /// side has seen more, it holds the arm whatever `mode` says.
     pub pose_ack: u64,
+}
+
+impl RobotCommand {
+    /// Whether every number it writes is finite.
+    pub fn is_finite(&self) -> bool {
+        self.target_pose.iter().all(|v| v.is_finite())
+            && self.home_q.iter().all(|v| v.is_finite())
+            && self.gripper.is_finite()
+            && self.track_max.is_finite()
+    }
 }
 
 /// Writing the inputs failed (small, `Copy`: hot path).

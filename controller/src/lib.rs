@@ -7,14 +7,18 @@
 //! - [`filter`]: the safety filter, a pure function on fixed-size data.
 //! - [`region`]: the safe region (box ∩ floor ∩ the arm's reach), the
 //!   measured-pose watch, the joint move home checked along its path.
-//! - [`kin`]: UR3e forward kinematics for those checks.
+//! - [`kin`]: the joint move home for those checks (DH parameters and
+//!   forward kinematics: [`s2s_cell::ur3e`], shared with the simulator).
 //! - [`operator`]: the operator socket (`SO_PEERCRED`), the only channel
 //!   with operator authority; `ctl`'s client side.
 //! - [`intake`]: the learner channel's command intake thread.
 //! - [`config`]: the TOML config, validated with errors that name the field.
 //! - [`core`]: the state machine and per-tick logic (hold, fault, episodes), no I/O.
 //! - [`io`]: the [`io::RobotIo`] and [`io::Bus`] traits the loop runs against.
-//! - [`runner`]: the tick loop (absolute deadlines, overrun skipping, histograms).
+//! - [`runner`]: the tick (read state → commands → filter → finite check →
+//!   write → records), `run`/`stop`, histograms.
+//! - [`pacer`]: when a tick starts, one [`pacer::Pacer`] per clock mode
+//!   (wall, robot time, lockstep): absolute deadlines, overrun skipping.
 //! - [`clock`]: the injected clock (`clock_nanosleep` absolute deadlines; a fake).
 //! - [`hist`]: preallocated latency histogram.
 //! - [`rtde_io`]: the real robot over `s2s-rtde` (RTDE, script upload, dashboard, heartbeat thread).
@@ -40,6 +44,7 @@ pub mod intake;
 pub mod io;
 pub mod kin;
 pub mod operator;
+pub mod pacer;
 pub mod region;
 pub mod rt;
 pub mod rtde_io;

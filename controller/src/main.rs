@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use s2s_controller::clock::MonotonicClock;
 use s2s_controller::config::{self, ClockMode, Config};
 use s2s_controller::core::CoreParams;
-use s2s_controller::io::{ColdIo, RobotCommand, RobotIo};
+use s2s_controller::io::ColdIo;
 use s2s_controller::operator::{self, OperatorPolicy};
 use s2s_controller::rt;
 use s2s_controller::rtde_io::RtdeRobot;
@@ -287,28 +287,24 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
 
     let stop_after = ticks.unwrap_or(u64::MAX);
     let tc = tick_count.clone();
-    let mut last_state = ControllerState::Starting;
-    while !STOP.load(Ordering::SeqCst) {
-        let r = runner.tick();
+    let lockstep = c.timing.clock == ClockMode::Lockstep;
+    let rate_hz = c.timing.rate_hz;
+    let refused = runner.run(&STOP, |_, snap| {
         let n = tc.fetch_add(1, Ordering::Relaxed) + 1;
-        let s = runner.core.state();
-        if s != last_state {
-            tracing::info!(from = ?last_state, to = ?s, fault = ?runner.core.fault(), tick = r.record.tick, "state change");
-            last_state = s;
+        // A lockstep simulator that fixed a rate of its own must run ours.
+        if lockstep && let Err(e) = config::check_lockstep_rate(rate_hz, snap.lockstep_rate_hz) {
+            return std::ops::ControlFlow::Break(Some(e));
         }
         if n >= stop_after {
-            break;
+            return std::ops::ControlFlow::Break(None);
         }
-    }
+        std::ops::ControlFlow::Continue(())
+    });
     let _ = std::fs::remove_file(&sock);
     // Safe state first: hold where it is, then report.
-    let last = runner.last_cmd;
-    let hold = RobotCommand {
-        mode: 0,
-        cmd_seq: last.cmd_seq.wrapping_add(1),
-        ..last
-    };
-    let _ = runner.robot.write(&hold);
+    if let Err(e) = runner.stop() {
+        tracing::error!("could not command hold on the way out: {e}");
+    }
     let k = runner.core.counters();
     tracing::info!(
         ticks = k.ticks,
@@ -322,6 +318,9 @@ fn run(mut c: Config, ticks: Option<u64>) -> anyhow::Result<()> {
         "controller stopped"
     );
     let _ = rt::sd_notify("STOPPING=1");
+    if let Some(Some(e)) = refused {
+        return Err(e.into());
+    }
     Ok(())
 }
 

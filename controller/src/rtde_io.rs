@@ -164,6 +164,8 @@ impl RtdeRobot {
         let mut inputs = InputState::default();
         sc::MODE.set(&mut inputs, sc::Mode::Hold as i32);
         sc::TRACK_MAX.set(&mut inputs, r.track_max);
+        // Our period, for a lockstep simulator (in every package we send).
+        sc::CONTROL_RATE.set(&mut inputs, c.timing.rate_hz);
         for (i, reg) in sc::HOME_Q.iter().enumerate() {
             reg.set(&mut inputs, r.home_q[i]);
         }
@@ -364,6 +366,7 @@ fn snapshot(raw: &RobotState, out: &mut RobotSnapshot, seq: u64, age_ns: u64) {
     out.program_state = sc::PROGRAM_STATE.get(raw);
     out.accepted_seq = sc::ACCEPTED_SEQ.get(raw);
     out.gripper_opening = sc::GRIPPER_MEASURED.get(raw);
+    out.lockstep_rate_hz = sc::LOCKSTEP_RATE.get(raw);
 }
 
 impl RobotIo for RtdeRobot {
@@ -392,7 +395,7 @@ impl RobotIo for RtdeRobot {
             sc::MODE.set(&mut i, sc::Mode::Hold as i32);
             sc::COMMAND_SEQ.set(&mut i, self.shared.override_seq.load(Ordering::SeqCst));
         } else {
-            sc::MODE.set(&mut i, cmd.mode);
+            sc::MODE.set(&mut i, cmd.mode as i32);
             sc::COMMAND_SEQ.set(&mut i, cmd.cmd_seq);
         }
         sc::CONTROLLER_TICK.set(&mut i, cmd.tick);

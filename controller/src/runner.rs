@@ -1,13 +1,26 @@
-//! The tick loop: absolute deadlines, robot I/O, the bus, timing
-//! histograms. Generic over [`RobotIo`], [`Bus`] and [`Clock`] so tests run
-//! it with fakes; `run` in the binary wires the real ones.
+//! The tick loop: robot I/O, the bus, timing histograms. Generic over
+//! [`RobotIo`], [`Bus`] and [`Clock`] so tests run it with fakes; the
+//! binary wires the real ones. When a tick starts is the [`Pacer`]'s job
+//! (one per clock mode, [`crate::pacer`]), not the tick's.
 //!
-//! One tick: sleep to the deadline → read the latest robot state → apply
-//! pending commands → health/state machine → publish the Observation → wait
-//! (until the action deadline) for the Action answering it → safety filter →
-//! write the registers → publish StepRecord and ControllerStatus → cold-path
-//! requests (fault clearing, scene reset) → next deadline, skipping whole
-//! periods on overrun.
+//! One tick, in libfranka's order:
+//! 1. **read state**: the pacer waits for the deadline and reads the latest
+//!    robot state;
+//! 2. **commands**: pending operator and learner commands, the state
+//!    machine, publish the Observation, wait (until the action deadline) for
+//!    the Action answering it;
+//! 3. **filter**: the safety filter turns the action (or a hold) into the
+//!    robot command;
+//! 4. **finite check** of everything written: a command with a NaN/inf
+//!    field is never written — the last written one goes out in hold and
+//!    the loop faults ([`Core::check_command`]);
+//! 5. **write** the registers;
+//! 6. **records**: the pacer says how many whole periods this tick overran
+//!    (skipping them), then the StepRecord (with `skipped_periods`) and the
+//!    ControllerStatus are published;
+//!
+//! then the cold-path requests (fault clearing, scene reset) are handed
+//! over.
 //!
 //! Cold-path requests (dashboard unlock, program upload, scene reset; up to
 //! 3 s each) run on a worker thread when the robot offers a handle for one
@@ -23,11 +36,13 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
 use s2s_shm::{CommandSource, PendingRequest, StatusFlags};
 
-use crate::clock::{Clock, Schedule, monotonic_ns};
+use crate::clock::{Clock, monotonic_ns};
 use crate::config::{ClockMode, Config};
+pub use crate::pacer::{lockstep_deadline_ns, next_lockstep_boundary_ns};
+use crate::pacer::{Pacer, TickStart};
 use crate::core::{Core, CoreParams, IoRequest};
 use crate::hist::Histogram;
-use crate::io::{ActionWait, Bus, ColdIo, RobotIo, RobotSnapshot};
+use crate::io::{ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotSnapshot, RobotWriteError};
 use crate::operator::OperatorLink;
 
 /// Loop parameters.
@@ -91,7 +106,7 @@ pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
     /// The wall clock (also the controller clock in wall mode).
     pub clock: C,
     p: RunnerParams,
-    sched: Option<Schedule>,
+    pacer: Pacer,
     snap: RobotSnapshot,
     /// Wake-up lateness, ns.
     pub late: Histogram,
@@ -101,7 +116,6 @@ pub struct Runner<R: RobotIo, B: Bus, C: Clock> {
     pub action_wait: Histogram,
     /// The last command written.
     pub last_cmd: crate::io::RobotCommand,
-    last_lockstep_ns: Option<u64>,
     worker: Option<ColdWorker>,
     operator: Option<OperatorLink>,
 }
@@ -198,56 +212,6 @@ fn execute(cold: &mut dyn ColdIo, req: IoRequest, mark: &dyn Fn(PendingRequest))
     }
 }
 
-/// Lockstep: the simulator's cycle, s.
-pub const LOCKSTEP_CYCLE_S: f64 = 0.002;
-/// Lockstep: slack for the robot timestamp's rounding to ns.
-const LOCKSTEP_SLACK_NS: u64 = 1_000;
-
-/// Lockstep: robot time of the simulator's first period boundary after
-/// `t_ns`. The simulator (`s2s-hil-sim --lockstep --lockstep-rate R`) ends
-/// period k after cycle ⌈k / (R · 2 ms)⌉ (66 or 67 cycles at 7.5 Hz) and
-/// waits there for the tick counter; ticking exactly on that grid reads the
-/// state while the simulator waits, so every observation is one period after
-/// the previous one.
-///
-/// Issue 12 (about one run in ten had two observations 0.17–0.26 s of robot
-/// time apart, period 0.133 s): the loop used to wait for "previous read +
-/// period − 3 ms". A 67-cycle period was then read one cycle early, the read
-/// phase drifted earlier every tick, and a tick counter written before the
-/// simulator reached its boundary let it run on through the next period
-/// without waiting; a read delayed in wall time (a slow first Servo step, a
-/// Homing IK) then saw up to two periods at once. The very first tick also
-/// read mid-period. Both now wait for a boundary of the grid.
-pub fn next_lockstep_boundary_ns(t_ns: u64, rate_hz: f64) -> u64 {
-    // The simulator's own formula (hil-sim runtime.rs), then ns.
-    let at = |k: u64| {
-        let cycles = ((k as f64) / rate_hz / LOCKSTEP_CYCLE_S - 1e-9).ceil();
-        (cycles * LOCKSTEP_CYCLE_S * 1e9).round() as u64
-    };
-    let mut k = ((t_ns as f64) * 1e-9 * rate_hz).floor() as u64;
-    while at(k) <= t_ns {
-        k += 1;
-    }
-    at(k)
-}
-
-/// Lockstep: the robot time to wait for before the next tick, given the
-/// robot time of the last tick (`None`: the first) and now.
-pub fn lockstep_deadline_ns(last: Option<u64>, now: u64, rate_hz: f64) -> u64 {
-    match last {
-        // At a boundary (the simulator waits there): tick now; else the next.
-        None => {
-            let b = next_lockstep_boundary_ns(now.saturating_sub(LOCKSTEP_SLACK_NS), rate_hz);
-            if b <= now + LOCKSTEP_SLACK_NS {
-                now
-            } else {
-                b - LOCKSTEP_SLACK_NS
-            }
-        }
-        Some(t) => next_lockstep_boundary_ns(t + LOCKSTEP_SLACK_NS, rate_hz) - LOCKSTEP_SLACK_NS,
-    }
-}
-
 impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
     /// A runner; allocates everything it will use, and starts the
     /// cold-path worker thread if the robot offers a handle for one.
@@ -265,14 +229,21 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
             robot,
             bus,
             clock,
+            pacer: Pacer::new(
+                p.clock,
+                p.period_ns,
+                p.action_deadline_ns,
+                p.time_scale,
+                p.rate_hz,
+                p.lockstep_action_timeout_ns,
+                p.robot_clock_timeout_ns,
+            ),
             p,
-            sched: None,
             snap: RobotSnapshot::default(),
             late: Histogram::new(),
             cycle: Histogram::new(),
             action_wait: Histogram::new(),
             last_cmd: crate::io::RobotCommand::default(),
-            last_lockstep_ns: None,
             worker,
             operator: None,
         }
@@ -291,93 +262,112 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
         Some(PendingRequest::from_u32(w.current.load(Ordering::Relaxed)).unwrap_or_default())
     }
 
-    fn robot_now_ns(&self) -> u64 {
-        if self.snap.valid && self.snap.timestamp.is_finite() && self.snap.timestamp > 0.0 {
-            (self.snap.timestamp * 1e9) as u64
-        } else {
-            0
-        }
+    /// The robot state the last tick read.
+    pub fn snapshot(&self) -> &RobotSnapshot {
+        &self.snap
     }
 
     /// Controller-clock now.
     fn ctl_now(&self) -> u64 {
-        match self.p.clock {
-            ClockMode::Wall => self.clock.now_ns(),
-            _ => self.robot_now_ns(),
+        self.pacer.now_ns(&self.clock, &self.snap)
+    }
+
+    /// Waits for the next deadline and runs one tick (see the module doc
+    /// for its steps). Never allocates once running (checked by the
+    /// counting-allocator test).
+    pub fn tick(&mut self) -> TickReport {
+        // 1. Read state, at the deadline.
+        let start = self
+            .pacer
+            .wait(&mut self.robot, &mut self.clock, &mut self.snap);
+        let t0 = self.clock.now_ns();
+        self.late.record(start.late_ns);
+
+        // 2. Commands, the state machine, the observation, the action.
+        let now = self.ctl_now();
+        self.apply_commands(now);
+        let mut obs = self.core.begin_tick(now, &self.snap);
+        obs.mono_ns = monotonic_ns();
+        let pending = self.pending_request();
+        if pending.is_some() {
+            obs.status_flags |= StatusFlags::REQUEST_PENDING.0;
+        }
+        self.bus.publish_observation(&obs);
+        let t_wait = self.clock.now_ns();
+        let wait = if self.core.wants_action() {
+            let timeout = self.pacer.action_timeout_ns(start, t_wait);
+            self.bus.wait_action(obs.seq, timeout)
+        } else {
+            self.bus.drain_actions();
+            ActionWait::default()
+        };
+        let waited = self.clock.now_ns().saturating_sub(t_wait);
+        if wait.fresh.is_some() {
+            self.action_wait.record(wait.waited_ns);
+        }
+
+        // 3. Filter: the robot command and the step record.
+        let (cmd, mut rec) = self.core.finish_tick(&self.snap, &wait);
+
+        // 4. Finite check of everything written.
+        let now = self.ctl_now();
+        let cmd = self.core.check_command(cmd, &self.last_cmd, &mut rec, now);
+
+        // 5. Write.
+        self.last_cmd = cmd;
+        if self.robot.write(&cmd).is_err() {
+            let now = self.ctl_now();
+            self.core.write_failed(now);
+        }
+
+        // 6. Records: the overrun first, so the record carries it.
+        let skipped = self
+            .pacer
+            .overrun(&mut self.robot, &self.clock, &mut self.snap);
+        self.core.add_missed(skipped);
+        let t_end = self.clock.now_ns();
+        let cycle = t_end.saturating_sub(t0).saturating_sub(waited);
+        self.cycle.record(cycle);
+        self.fill_timing(&mut rec, start, &wait, cycle, skipped);
+        self.bus.publish_step(&rec);
+        let mut st = self
+            .core
+            .status(monotonic_ns(), self.late.percentile(99.0), self.late.max());
+        st.status_flags = obs.status_flags;
+        st.pending_request = pending.unwrap_or_default() as u32;
+        self.bus.publish_status(&st);
+
+        // Then the cold-path requests.
+        self.cold_requests();
+        TickReport {
+            record: rec,
+            observation: obs,
+            command: cmd,
         }
     }
 
-    /// Sleeps to the next deadline and runs one tick. Never allocates
-    /// once running (checked by the counting-allocator test).
-    pub fn tick(&mut self) -> TickReport {
-        // 1. The deadline.
-        let (deadline, late_ns) = match self.p.clock {
-            ClockMode::Wall => {
-                let start = self.clock.now_ns();
-                let period = self.p.period_ns;
-                let s = *self
-                    .sched
-                    .get_or_insert_with(|| Schedule::new(start, period));
-                let d = s.next_deadline();
-                self.clock.sleep_until(d);
-                let woke = self.clock.now_ns();
-                self.robot.read(&mut self.snap);
-                (d, woke.saturating_sub(d))
-            }
-            ClockMode::Robot => {
-                self.robot.read(&mut self.snap);
-                if self.sched.is_none() && self.robot_now_ns() == 0 {
-                    // No state yet: anchor the schedule on the first real
-                    // robot time, not on 0.
-                    self.robot
-                        .wait_robot_time(1e-9, self.p.robot_clock_timeout_ns);
-                    self.robot.read(&mut self.snap);
-                }
-                let start = self.robot_now_ns();
-                let period = self.p.period_ns;
-                let s = *self
-                    .sched
-                    .get_or_insert_with(|| Schedule::new(start, period));
-                let d = s.next_deadline();
-                if self.robot_now_ns() < d {
-                    self.robot
-                        .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
-                    self.robot.read(&mut self.snap);
-                }
-                (d, self.robot_now_ns().saturating_sub(d))
-            }
-            ClockMode::Lockstep => {
-                // The simulator advances one period (its boundaries rounded
-                // to whole 2 ms cycles) once our tick counter moved, then
-                // waits: tick on its next boundary (the first tick too, so
-                // that no tick counter is ever written mid-period).
-                self.robot.read(&mut self.snap);
-                let now = self.robot_now_ns();
-                let d = lockstep_deadline_ns(self.last_lockstep_ns, now, self.p.rate_hz);
-                if self.robot_now_ns() < d {
-                    self.robot
-                        .wait_robot_time(d as f64 * 1e-9, self.p.robot_clock_timeout_ns);
-                    self.robot.read(&mut self.snap);
-                }
-                // The simulator sends nothing while it waits for our tick,
-                // so wall age means nothing: the state is fresh when robot
-                // time reached the deadline (else the wait above timed out
-                // and the real age makes it stale).
-                if self.robot_now_ns() >= d {
-                    self.snap.age_ns = 0;
-                    self.last_lockstep_ns = Some(self.robot_now_ns());
-                }
-                // Lateness is not defined in lockstep.
-                (d, 0)
-            }
+    fn fill_timing(
+        &self,
+        rec: &mut s2s_shm::StepRecord,
+        start: TickStart,
+        wait: &ActionWait,
+        cycle_ns: u64,
+        skipped: u64,
+    ) {
+        rec.deadline_ns = start.deadline_ns;
+        rec.wake_late_ns = start.late_ns;
+        rec.action_wait_ns = if wait.fresh.is_some() {
+            wait.waited_ns
+        } else {
+            0
         };
-        let t0 = self.clock.now_ns();
-        self.late.record(late_ns);
+        rec.cycle_ns = cycle_ns;
+        rec.skipped_periods = skipped.min(u32::MAX as u64) as u32;
+    }
 
-        // 2. Commands, then phase 1.
-        let now = self.ctl_now();
-        // Every command gets an answer; the intake queues the rest for the
-        // next ticks, nothing is dropped.
+    /// Every command gets an answer; the intake queues the rest for the
+    /// next ticks, nothing is dropped.
+    fn apply_commands(&mut self, now: u64) {
         for _ in 0..self.p.max_commands_per_tick {
             let Some(req) = self.operator.as_ref().and_then(|o| o.poll()) else {
                 break;
@@ -401,63 +391,12 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                 None => break,
             }
         }
-        let mut obs = self.core.begin_tick(now, &self.snap);
-        obs.mono_ns = monotonic_ns();
-        let pending = self.pending_request();
-        if pending.is_some() {
-            obs.status_flags |= StatusFlags::REQUEST_PENDING.0;
-        }
-        self.bus.publish_observation(&obs);
+    }
 
-        // 3. The action.
-        let t_wait = self.clock.now_ns();
-        let wait = if self.core.wants_action() {
-            let timeout = match self.p.clock {
-                ClockMode::Wall => (deadline + self.p.action_deadline_ns).saturating_sub(t_wait),
-                ClockMode::Robot => (self.p.action_deadline_ns as f64 / self.p.time_scale) as u64,
-                ClockMode::Lockstep => self.p.lockstep_action_timeout_ns,
-            };
-            self.bus.wait_action(obs.seq, timeout)
-        } else {
-            self.bus.drain_actions();
-            ActionWait::default()
-        };
-        let waited = self.clock.now_ns().saturating_sub(t_wait);
-        if wait.fresh.is_some() {
-            self.action_wait.record(wait.waited_ns);
-        }
-
-        // 4. Phase 2, write.
-        let (cmd, mut rec) = self.core.finish_tick(&self.snap, &wait);
-        self.last_cmd = cmd;
-        if self.robot.write(&cmd).is_err() {
-            let now = self.ctl_now();
-            self.core.write_failed(now);
-        }
-
-        // 5. Records.
-        let t_end = self.clock.now_ns();
-        let cycle = t_end.saturating_sub(t0).saturating_sub(waited);
-        self.cycle.record(cycle);
-        rec.deadline_ns = deadline;
-        rec.wake_late_ns = late_ns;
-        rec.action_wait_ns = if wait.fresh.is_some() {
-            wait.waited_ns
-        } else {
-            0
-        };
-        rec.cycle_ns = cycle;
-        self.bus.publish_step(&rec);
-        let mut st = self
-            .core
-            .status(monotonic_ns(), self.late.percentile(99.0), self.late.max());
-        st.status_flags = obs.status_flags;
-        st.pending_request = pending.unwrap_or_default() as u32;
-        self.bus.publish_status(&st);
-
-        // 6. Cold-path requests (only in states that stream no motion): on
-        // the worker thread if there is one (collect a finished one, hand
-        // over the next), else inline.
+    /// Cold-path requests (only in states that stream no motion): on the
+    /// worker thread if there is one (collect a finished one, hand over the
+    /// next), else inline.
+    fn cold_requests(&mut self) {
         let now = self.ctl_now();
         match self.worker.as_mut() {
             Some(w) => {
@@ -492,72 +431,41 @@ impl<R: RobotIo, B: Bus, C: Clock> Runner<R, B, C> {
                 }
             }
         }
-
-        // 7. Next deadline, skipping whole periods.
-        let after = match self.p.clock {
-            ClockMode::Wall => self.clock.now_ns(),
-            _ => {
-                self.robot.read(&mut self.snap);
-                self.robot_now_ns()
-            }
-        };
-        if let Some(s) = self.sched.as_mut() {
-            // (Lockstep has no schedule: robot time only moves once the
-            // tick counter moved on, so nothing is ever skipped.)
-            let skipped = s.advance(after);
-            rec.skipped_periods = skipped as u32;
-            self.core.add_missed(skipped);
-        }
-        TickReport {
-            record: rec,
-            observation: obs,
-            command: cmd,
-        }
     }
 
-    /// Runs until `stop` is set. Logs state changes (outside the tick's
-    /// time-critical part).
-    pub fn run(&mut self, stop: &AtomicBool, mut on_tick: impl FnMut(&TickReport)) {
+    /// Stops the loop's motion: commands hold (mode 0 at the measured pose,
+    /// through the same finite check) and writes it once; the caller then
+    /// drops the runner. Returns the command written.
+    pub fn stop(&mut self) -> Result<RobotCommand, RobotWriteError> {
+        self.robot.read(&mut self.snap);
+        let now = self.ctl_now();
+        let cmd = self.core.hold_command(&self.snap, &self.last_cmd);
+        let mut rec = s2s_shm::StepRecord::default();
+        let cmd = self.core.check_command(cmd, &self.last_cmd, &mut rec, now);
+        self.last_cmd = cmd;
+        self.robot.write(&cmd).map(|()| cmd)
+    }
+
+    /// Runs ticks until `stop` is set or `on_tick` breaks; logs state
+    /// changes (outside the tick). Does not stop the arm: call
+    /// [`Runner::stop`] after.
+    pub fn run<T>(
+        &mut self,
+        stop: &AtomicBool,
+        mut on_tick: impl FnMut(&TickReport, &RobotSnapshot) -> std::ops::ControlFlow<T>,
+    ) -> Option<T> {
         let mut last_state = self.core.state();
         while !stop.load(Ordering::Relaxed) {
             let rep = self.tick();
-            on_tick(&rep);
             let s = self.core.state();
             if s != last_state {
                 tracing::info!(from = ?last_state, to = ?s, fault = ?self.core.fault(), tick = rep.record.tick, "state change");
                 last_state = s;
             }
+            if let std::ops::ControlFlow::Break(t) = on_tick(&rep, &self.snap) {
+                return Some(t);
+            }
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn lockstep_ticks_follow_the_simulators_period_grid() {
-        // 7.5 Hz: boundaries after 67, 134, 200, 267, … cycles of 2 ms.
-        let ms = 1_000_000u64;
-        assert_eq!(next_lockstep_boundary_ns(0, 7.5), 134 * ms);
-        assert_eq!(next_lockstep_boundary_ns(134 * ms, 7.5), 268 * ms);
-        assert_eq!(next_lockstep_boundary_ns(268 * ms, 7.5), 400 * ms);
-        // A first tick mid-period waits for the boundary; one at a
-        // boundary (even rounded 1 ns low) ticks at once.
-        assert_eq!(lockstep_deadline_ns(None, 50 * ms, 7.5), 134 * ms - 1_000);
-        assert_eq!(lockstep_deadline_ns(None, 268 * ms - 1, 7.5), 268 * ms - 1);
-        // Every later tick is exactly one boundary on, never one cycle
-        // early (issue 12: the old "+ period − 3 ms" read 67-cycle periods
-        // one cycle early and drifted).
-        let mut prev = 134 * ms;
-        let mut t = prev;
-        for _ in 0..3000 {
-            let d = lockstep_deadline_ns(Some(t), t, 7.5);
-            let b = d + 1_000;
-            let gap = b - prev;
-            assert!(gap == 132 * ms || gap == 134 * ms, "{gap}");
-            prev = b;
-            t = b - 1; // a timestamp rounded down by a ns
-        }
+        None
     }
 }

@@ -4,7 +4,6 @@
 //! `loop_fake.rs`; the filter never sees them).
 use proptest::prelude::*;
 use s2s_controller::filter::{Limits, filter};
-use s2s_controller::region::Reach;
 use s2s_shm::{LimitFlags, StepMode};
 
 fn limits() -> impl Strategy<Value = Limits> {
@@ -40,19 +39,10 @@ fn limits() -> impl Strategy<Value = Limits> {
                 gripper_step_max: gstep,
                 // Mostly a real reach (its annulus cuts the box), else one out
                 // of the way.
-                reach: if real {
-                    Reach {
-                        min_radius: rmin,
-                        max: rmax,
-                        tcp_length: tcp,
-                    }
-                } else {
-                    Reach {
-                        min_radius: 0.0,
-                        max: 10.0,
-                        tcp_length: tcp,
-                    }
-                },
+                reach_min_radius: if real { rmin } else { 0.0 },
+                reach_max: if real { rmax } else { 10.0 },
+                watch_margin: 0.005,
+                tcp_length: tcp,
             },
         )
 }
@@ -191,7 +181,7 @@ proptest! {
                 e * e
             }).sum::<f64>().sqrt()
         };
-        prop_assert!(dist(out.target) <= dist(t) + EPS || l.reach.max < 10.0);
+        prop_assert!(dist(out.target) <= dist(t) + EPS || l.reach_max < 10.0);
         let r = l.region();
         prop_assert!(r.excess(out.target) <= r.excess(t) + 1e-9 || !a.iter().all(|x| x.is_finite()) || r.excess(t) == 0.0,
             "{:?} ({}) -> {:?} ({})", t, r.excess(t), out.target, r.excess(out.target));
@@ -221,7 +211,7 @@ proptest! {
     /// seed behind the base: seeds here are in front of it.
     #[test]
     fn any_seed_settles_inside(mut l in limits(), off in prop::array::uniform3(-1.0f64..1.0), rmin in 0.131f64..0.2, rmax in 0.35f64..0.457, tcp in 0.0f64..0.25) {
-        l.reach = Reach { min_radius: rmin, max: rmax, tcp_length: tcp };
+        (l.reach_min_radius, l.reach_max, l.tcp_length) = (rmin, rmax, tcp);
         // Move the box to x ≤ −(rmin + 3 cm), in front of the robot.
         let dx = (-(rmin + 0.03) - l.box_max[0]).min(0.0);
         l.box_min[0] += dx;

@@ -7,6 +7,7 @@ use s2s_controller::core::CoreParams;
 use s2s_controller::fake::{FakeBus, FakeRobot};
 use s2s_controller::operator::{self, OperatorPeer};
 use s2s_controller::runner::{Runner, RunnerParams};
+use s2s_rtde::servo_contract::Mode;
 use s2s_shm::{
     Action, Command, CommandKind, CommandRefusal, CommandSource, ControllerState, FaultFlags,
     LimitFlags, StatusFlags,
@@ -79,7 +80,7 @@ fn starts_in_hold_then_servos_toward_commanded_point() {
     assert_eq!(first.observation.state, ControllerState::Starting as u8);
     let rep = ticks(&mut r, 20);
     assert_eq!(r.core.state(), ControllerState::Servo);
-    assert_eq!(rep.command.mode, 1);
+    assert_eq!(rep.command.mode, Mode::Servo);
     // 20 servo steps of 5 mm each from x = 0 (the first tick waits for the heartbeat).
     let x = rep.command.target_pose[0];
     assert!(x > 0.09 && x < 0.1 + 1e-9, "x = {x}");
@@ -96,7 +97,7 @@ fn killed_learner_holds_and_restarted_learner_takes_over_without_a_jump() {
     let policy = r.bus.policy.take();
     let rep = ticks(&mut r, 5);
     assert_eq!(r.core.state(), ControllerState::Hold);
-    assert_eq!(rep.command.mode, 0);
+    assert_eq!(rep.command.mode, Mode::Hold);
     assert!(rep.record.limits().contains(LimitFlags::HOLD));
     let holds = r.core.counters().holds;
     assert_eq!(holds, 5);
@@ -136,14 +137,14 @@ fn protective_stop_faults_and_never_auto_resumes() {
     let rep = r.tick();
     assert_eq!(r.core.state(), ControllerState::Fault);
     assert!(r.core.fault().contains(FaultFlags::SAFETY_MODE));
-    assert_eq!(rep.command.mode, 0);
+    assert_eq!(rep.command.mode, Mode::Hold);
     assert!(rep.record.limits().contains(LimitFlags::FAULT));
     // The cause goes away on its own: still no motion.
     r.robot.state.safety_mode = 1;
     r.robot.state.runtime_state = 2;
     let rep = ticks(&mut r, 5);
     assert_eq!(r.core.state(), ControllerState::Fault);
-    assert_eq!(rep.command.mode, 0);
+    assert_eq!(rep.command.mode, Mode::Hold);
     // A learner may not clear here.
     r.robot.protective_stop();
     r.bus
@@ -164,7 +165,7 @@ fn protective_stop_faults_and_never_auto_resumes() {
         "{:?}",
         r.core.fault()
     );
-    assert_eq!(rep.command.mode, 1);
+    assert_eq!(rep.command.mode, Mode::Servo);
 }
 
 #[test]
@@ -205,7 +206,7 @@ fn reset_goes_home_resets_the_scene_and_starts_a_new_episode() {
         .unwrap();
     let rep = r.tick();
     assert_eq!(r.core.state(), ControllerState::Homing);
-    assert_eq!(rep.command.mode, 2);
+    assert_eq!(rep.command.mode, Mode::MoveHome);
     assert!(rep.record.limits().contains(LimitFlags::RESETTING));
     let mut saw_scene = false;
     for _ in 0..20 {
@@ -236,7 +237,7 @@ fn step_limit_truncates_and_di0_terminates() {
         if rep.observation.truncated == 1 && truncated_at.is_none() {
             truncated_at = Some(i);
             assert_eq!(rep.observation.episode_step, 5);
-            assert_eq!(rep.command.mode, 0, "no motion after the episode ended");
+            assert_eq!(rep.command.mode, Mode::Hold, "no motion after the episode ended");
             assert!(rep.record.limits().contains(LimitFlags::EPISODE_ENDED));
         }
     }
@@ -294,7 +295,7 @@ fn stop_stops_the_program_until_clear() {
         .unwrap();
     let rep = ticks(&mut r, 3);
     assert_eq!(r.core.state(), ControllerState::Stopped);
-    assert_eq!(rep.command.mode, 3);
+    assert_eq!(rep.command.mode, Mode::StopProgram);
     let _op = operator_clear(&mut r);
     ticks(&mut r, 4);
     assert_eq!(r.robot.uploads, 1);
@@ -320,6 +321,78 @@ fn overrun_skips_whole_periods_and_counts_them() {
         "no drift off the grid"
     );
     assert_eq!(r.core.counters().missed_periods, 4);
+    // The published record says so (it used to be set after publishing).
+    let published = r.bus.last_step;
+    assert_eq!(published.skipped_periods, 2);
+    assert_eq!(published, b.record);
+}
+
+#[test]
+fn the_status_publishes_the_configs_limits_once_each() {
+    // The config's [limits] table is the filter's own Limits type; the
+    // status carries exactly those values (what the learner reads).
+    let c = Config::from_toml(
+        "[robot]\ntcp_length = 0.12\n[limits]\nstep_max_norm = 0.011\nstep_mode = \"reject\"\nz_min = 0.03\nreach_max = 0.42\nwatch_margin = 0.004\n",
+    )
+    .unwrap();
+    assert_eq!(c.limits.step_mode, s2s_shm::StepMode::Reject);
+    assert_eq!(c.limits.tcp_length, 0.12, "set from robot.tcp_length");
+    let mut r = runner_with(&c, push_x(0.001));
+    ticks(&mut r, 2);
+    let st = r.bus.last_status;
+    let l = c.limits;
+    assert_eq!(st.step_max_axis, l.step_max_axis);
+    assert_eq!(
+        (st.step_max_norm, st.z_min, st.reach_max, st.watch_margin, st.tcp_length),
+        (0.011, 0.03, 0.42, 0.004, 0.12)
+    );
+    assert_eq!(st.step_mode, s2s_shm::StepMode::Reject as u32);
+    assert_eq!((st.box_min, st.box_max), (l.box_min, l.box_max));
+    assert_eq!(
+        (st.gripper_min, st.gripper_max, st.gripper_step_max, st.reach_min_radius),
+        (l.gripper_min, l.gripper_max, l.gripper_step_max, l.reach_min_radius)
+    );
+    let e = Config::from_toml("[limits]\nstep_mode = \"slide\"\n").unwrap_err();
+    assert!(e.to_string().contains("slide") && e.to_string().contains("clamp"), "{e}");
+}
+
+#[test]
+fn a_non_finite_command_is_never_written_the_loop_holds_and_faults() {
+    // CoreParams straight from a valid config, then a NaN track_max (what
+    // the config's validation refuses): every command the tick builds is
+    // non-finite.
+    let c = cfg();
+    let mut p = CoreParams::from_config(&c);
+    p.track_max = f64::NAN;
+    let clock = FakeClock::new(1_000_000_000);
+    let mut robot = FakeRobot::new(START);
+    robot.clock = Some(clock.clone());
+    let mut r = Runner::new(p, RunnerParams::from_config(&c), robot, push_x(0.005), clock);
+    let rep = r.tick();
+    assert!(rep.command.is_finite(), "{:?}", rep.command);
+    assert_eq!(r.robot.last_cmd, rep.command, "what was written");
+    assert_eq!(rep.command.mode, Mode::Hold);
+    assert_eq!(r.core.state(), ControllerState::Fault);
+    assert!(r.core.fault().contains(FaultFlags::NON_FINITE_COMMAND));
+    assert!(rep.record.limits().contains(LimitFlags::NON_FINITE | LimitFlags::FAULT));
+    let published = r.bus.last_step;
+    assert_eq!(published.state, ControllerState::Fault as u8);
+    for _ in 0..5 {
+        assert!(r.tick().command.is_finite());
+    }
+}
+
+#[test]
+fn stop_commands_hold_at_the_measured_pose() {
+    let mut r = runner_with(&cfg(), push_x(0.005));
+    let rep = ticks(&mut r, 10);
+    assert_eq!(rep.command.mode, Mode::Servo);
+    let written = r.stop().unwrap();
+    assert_eq!(written.mode, Mode::Hold);
+    assert_ne!(written.cmd_seq, rep.command.cmd_seq, "a new mode needs a new seq");
+    assert_eq!(r.robot.last_cmd, written);
+    assert_eq!(written.target_pose, r.robot.state.tcp_pose);
+    assert_eq!(written.home_q, rep.command.home_q);
 }
 
 #[test]
@@ -481,7 +554,7 @@ fn a_measured_pose_outside_the_box_faults_and_needs_the_operator() {
     let rep = r.tick();
     assert_eq!(r.core.state(), ControllerState::Fault);
     assert!(r.core.fault().contains(FaultFlags::POSE_LIMIT));
-    assert_eq!(rep.command.mode, 0);
+    assert_eq!(rep.command.mode, Mode::Hold);
     assert!(
         rep.observation
             .status()
@@ -579,7 +652,7 @@ fn homing_from_a_low_far_corner_does_not_creep_along_the_reach() {
     let mut done = false;
     for _ in 0..400 {
         let rep = r.tick();
-        if rep.command.mode == 1 && rep.record.state == ControllerState::Homing as u8 {
+        if rep.command.mode == Mode::Servo && rep.record.state == ControllerState::Homing as u8 {
             let t = &rep.command.target_pose;
             assert!(region.contains([t[0], t[1], t[2]], 1e-9), "{t:?} outside");
         }
@@ -625,12 +698,12 @@ fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
             rep.command.target_pose[1],
             rep.command.target_pose[2],
         ];
-        if rep.command.mode == 1 && rep.record.state == ControllerState::Homing as u8 {
+        if rep.command.mode == Mode::Servo && rep.record.state == ControllerState::Homing as u8 {
             assert!(rep.record.limits().contains(LimitFlags::HOME_PATH));
             assert!(region.contains(t, 1e-9), "{t:?} outside");
             path_ticks += 1;
         }
-        if rep.command.mode == 2 {
+        if rep.command.mode == Mode::MoveHome {
             saw_joint_move = true;
         }
         // The fake has no joints: at the home TCP, report the joints of a
@@ -682,7 +755,7 @@ fn a_joint_move_home_that_would_still_leave_the_box_is_refused() {
     for _ in 0..400 {
         last = r.tick();
         assert!(
-            last.command.mode != 2,
+            last.command.mode != Mode::MoveHome,
             "the unsafe joint move was commanded"
         );
         if r.core.state() != ControllerState::Homing {

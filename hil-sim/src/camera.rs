@@ -1,4 +1,4 @@
-//! Cameras: calibration.json in the contract's format (OpenCV convention)
+//! Cameras: calibration.json ([`s2s_cell::Calibration`], OpenCV convention)
 //! and offscreen PNG snapshots of the two sketch views through EGL.
 //!
 //! MuJoCo cameras look down their −z axis with +y up; OpenCV cameras look
@@ -13,36 +13,9 @@ use crate::model::{FIXED_CAMERAS, FIXED_FOVY_DEG, IMAGE_SIZE, WRIST_CAMERA_POS, 
 use crate::sim::Sim;
 use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Matrix4, Vector3};
-use serde::Serialize;
+use s2s_cell::{Calibration, CalibrationError, Camera};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// One camera of calibration.json.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct CameraCalibration {
-    /// Name (`view0`, `view1`, `wrist`).
-    pub name: String,
-    /// Width (px).
-    pub width: u32,
-    /// Height (px).
-    pub height: u32,
-    /// Focal length x (px).
-    pub fx: f64,
-    /// Focal length y (px).
-    pub fy: f64,
-    /// Principal point x (px).
-    pub cx: f64,
-    /// Principal point y (px).
-    pub cy: f64,
-    /// OpenCV distortion (none).
-    pub dist: [f64; 5],
-    /// Pose of the OpenCV camera frame in the base frame, row-major.
-    #[serde(rename = "T_base_from_cam")]
-    pub t_base_from_cam: [[f64; 4]; 4],
-    /// Wrist camera only: pose in the flange frame.
-    #[serde(rename = "T_flange_from_cam", skip_serializing_if = "Option::is_none")]
-    pub t_flange_from_cam: Option<[[f64; 4]; 4]>,
-}
 
 fn focal(fovy_deg: f64) -> f64 {
     (IMAGE_SIZE as f64 / 2.0) / (fovy_deg.to_radians() / 2.0).tan()
@@ -67,8 +40,10 @@ fn pose(rot_mj: &Matrix3<f64>, pos: &Vector3<f64>) -> Matrix4<f64> {
     t
 }
 
-/// The calibration of the sim's cameras (views 0 and 1, then the wrist).
-pub fn calibration(sim: &Sim) -> Vec<CameraCalibration> {
+/// The calibration of the sim's cameras (views 0 and 1, then the wrist),
+/// in the work cell's one type ([`s2s_cell::Calibration`], which the
+/// learner reads).
+pub fn calibration(sim: &Sim) -> Calibration {
     let model = sim.model();
     let data = sim.data();
     let c = (IMAGE_SIZE as f64 - 1.0) / 2.0;
@@ -94,7 +69,7 @@ pub fn calibration(sim: &Sim) -> Vec<CameraCalibration> {
         } else {
             (focal(FIXED_FOVY_DEG), None)
         };
-        out.push(CameraCalibration {
+        out.push(Camera {
             name: name.to_string(),
             width: IMAGE_SIZE as u32,
             height: IMAGE_SIZE as u32,
@@ -107,35 +82,12 @@ pub fn calibration(sim: &Sim) -> Vec<CameraCalibration> {
             t_flange_from_cam: flange,
         });
     }
-    out
-}
-
-/// Why writing the calibration failed.
-#[derive(Debug, thiserror::Error)]
-pub enum CalibrationWriteError {
-    /// File system.
-    #[error("cannot write {0}: {1}")]
-    Io(PathBuf, std::io::Error),
-    /// Serialisation.
-    #[error("cannot serialise the calibration: {0}")]
-    Json(#[from] serde_json::Error),
+    Calibration { cameras: out }
 }
 
 /// Writes `calibration.json` (a JSON list, contract format).
-pub fn write_calibration(sim: &Sim, path: &Path) -> Result<(), CalibrationWriteError> {
-    let text = serde_json::to_string_pretty(&calibration(sim))?;
-    std::fs::write(path, text).map_err(|e| CalibrationWriteError::Io(path.to_path_buf(), e))
-}
-
-/// Projects a base-frame point with a calibration entry: `(u, v)` pixels.
-pub fn project(cam: &CameraCalibration, p: [f64; 3]) -> Option<(f64, f64)> {
-    let t = &cam.t_base_from_cam;
-    // cam_from_base = inverse: R^T (p − t)
-    let d = [p[0] - t[0][3], p[1] - t[1][3], p[2] - t[2][3]];
-    let x = t[0][0] * d[0] + t[1][0] * d[1] + t[2][0] * d[2];
-    let y = t[0][1] * d[0] + t[1][1] * d[1] + t[2][1] * d[2];
-    let z = t[0][2] * d[0] + t[1][2] * d[1] + t[2][2] * d[2];
-    (z > 1e-6).then(|| (cam.fx * x / z + cam.cx, cam.fy * y / z + cam.cy))
+pub fn write_calibration(sim: &Sim, path: &Path) -> Result<(), CalibrationError> {
+    calibration(sim).save(path)
 }
 
 /// What a render needs of the simulation state (copied off the physics

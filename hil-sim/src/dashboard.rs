@@ -17,7 +17,7 @@
 use crate::model::Task;
 use crate::runtime::{Ctx, Envelope, Request, Shared, ask};
 use crate::sim::{Sim, StopCause};
-use crate::state::runtime_state;
+use crate::state::RuntimeState;
 use std::net::TcpListener;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, mpsc};
@@ -145,14 +145,14 @@ pub fn execute(sim: &mut Sim, ctx: &mut Ctx<'_>, line: &str) -> String {
                 "<unnamed>"
             };
             match sim.runtime_state() {
-                runtime_state::PLAYING => format!("PLAYING {name}"),
-                runtime_state::PAUSING | runtime_state::PAUSED => format!("PAUSED {name}"),
+                RuntimeState::Playing => format!("PLAYING {name}"),
+                RuntimeState::Pausing | RuntimeState::Paused => format!("PAUSED {name}"),
                 _ => format!("STOPPED {name}"),
             }
         }
         "running" => format!(
             "Program running: {}",
-            sim.runtime_state() == runtime_state::PLAYING
+            sim.runtime_state() == RuntimeState::Playing
         ),
         "is in remote control" => "true".into(),
         "polyscopeversion" => "URSoftware 5.15.0.12345 (s2s-hil-sim)".into(),
@@ -245,7 +245,7 @@ fn execute_sim(sim: &mut Sim, ctx: &mut Ctx<'_>, args: &[&str]) -> String {
                 sim.success(),
                 sim.robot_mode().dashboard_name(),
                 sim.safety_mode().dashboard_name(),
-                sim.runtime_state(),
+                sim.runtime_state().code(),
                 p[0],
                 p[1],
                 p[2],
@@ -276,17 +276,17 @@ mod tests {
         );
         sim.start_program(ServoProgram::parse(s2s_rtde::servo_contract::SCRIPT).unwrap())
             .unwrap();
-        assert_eq!(sim.runtime_state(), runtime_state::PLAYING);
+        assert_eq!(sim.runtime_state(), RuntimeState::Playing);
         assert_eq!(load(&mut sim, "other.urp"), "File not found: other.urp");
-        assert_eq!(sim.runtime_state(), runtime_state::PLAYING);
+        assert_eq!(sim.runtime_state(), RuntimeState::Playing);
         assert_eq!(
             load(&mut sim, "/programs/S2S_SERVO.script"),
             "Loading program: /programs/S2S_SERVO.script"
         );
-        assert_eq!(sim.runtime_state(), runtime_state::STOPPED);
+        assert_eq!(sim.runtime_state(), RuntimeState::Stopped);
         // play starts the loaded program again.
         sim.play().unwrap();
-        assert_eq!(sim.runtime_state(), runtime_state::PLAYING);
+        assert_eq!(sim.runtime_state(), RuntimeState::Playing);
         assert_eq!(load(&mut sim, ""), "File not found: ");
     }
 }

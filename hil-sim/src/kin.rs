@@ -1,5 +1,5 @@
-//! Independent UR3e kinematics from the published DH parameters
-//! (`shared/docs/ur3e.md`): forward kinematics, the geometric Jacobian and a
+//! UR3e kinematics on the work cell's DH parameters and forward kinematics
+//! ([`s2s_cell::ur3e`], shared with the controller): the geometric Jacobian and a
 //! damped-least-squares inverse kinematics seeded with `q_near`, like the
 //! controller's `get_inverse_kin(pose, qnear)`.
 //!
@@ -8,66 +8,9 @@
 
 use nalgebra::{Isometry3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
-/// DH `d` (m) of the UR3e (e-Series).
-pub const DH_D: [f64; 6] = [0.15185, 0.0, 0.0, 0.13105, 0.08535, 0.0921];
-/// DH `a` (m).
-pub const DH_A: [f64; 6] = [0.0, -0.24355, -0.2132, 0.0, 0.0, 0.0];
-/// DH `alpha` (rad).
-pub const DH_ALPHA: [f64; 6] = [
-    std::f64::consts::FRAC_PI_2,
-    0.0,
-    0.0,
-    std::f64::consts::FRAC_PI_2,
-    -std::f64::consts::FRAC_PI_2,
-    0.0,
-];
-/// Joint position limits (rad): ±360° except the elbow (±180°).
-pub const Q_LIMIT: [f64; 6] = [
-    2.0 * std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-    std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-];
-/// Joint speed limits (rad/s): 180°/s base/shoulder/elbow, 360°/s wrists.
-pub const QD_LIMIT: [f64; 6] = [
-    std::f64::consts::PI,
-    std::f64::consts::PI,
-    std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-    2.0 * std::f64::consts::PI,
-];
-/// Joint torque limits (N·m).
-pub const TAU_LIMIT: [f64; 6] = [56.0, 56.0, 28.0, 12.0, 12.0, 12.0];
-
-/// One DH transform `Rz(θ) Tz(d) Tx(a) Rx(α)`.
-fn dh(theta: f64, d: f64, a: f64, alpha: f64) -> Isometry3<f64> {
-    let rz = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta);
-    let rx = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), alpha);
-    let t = rz * Vector3::new(a, 0.0, d);
-    Isometry3::from_parts(Translation3::from(t), rz * rx)
-}
-
-/// Pose of DH frame `i` (0 = base, 6 = flange) for all `i`.
-pub fn frames(q: &[f64; 6]) -> [Isometry3<f64>; 7] {
-    let mut out = [Isometry3::identity(); 7];
-    for i in 0..6 {
-        out[i + 1] = out[i] * dh(q[i], DH_D[i], DH_A[i], DH_ALPHA[i]);
-    }
-    out
-}
-
-/// Flange pose in the base frame.
-pub fn fk_flange(q: &[f64; 6]) -> Isometry3<f64> {
-    frames(q)[6]
-}
-
-/// TCP pose: flange plus a pure +z offset `tcp_length`.
-pub fn fk_tcp(q: &[f64; 6], tcp_length: f64) -> Isometry3<f64> {
-    fk_flange(q) * Translation3::new(0.0, 0.0, tcp_length)
-}
+pub use s2s_cell::ur3e::{
+    DH_A, DH_ALPHA, DH_D, Q_LIMIT, QD_LIMIT, TAU_LIMIT, fk_flange, fk_tcp, frames,
+};
 
 /// Geometric Jacobian of the TCP (rows: linear xyz, angular xyz; base frame).
 pub fn jacobian(q: &[f64; 6], tcp_length: f64) -> Matrix6<f64> {

@@ -41,9 +41,12 @@ struct Args {
     /// Advance one control period, then wait for input_int_register_27 to change.
     #[arg(long)]
     lockstep: bool,
-    /// Controller rate for --lockstep (Hz): one period = 1/rate of robot time.
-    #[arg(long, default_value_t = 7.5)]
-    lockstep_rate: f64,
+    /// Controller rate for --lockstep (Hz): one period = 1/rate of robot
+    /// time. Default: the controller's (it sends its rate in
+    /// input_double_register_38); a given rate that the controller
+    /// contradicts is refused, by both.
+    #[arg(long, requires = "lockstep")]
+    lockstep_rate: Option<f64>,
     /// Start powered off with brakes engaged (like a real arm after boot);
     /// by default the arm starts powered with brakes released.
     #[arg(long)]
@@ -87,11 +90,10 @@ fn main() -> anyhow::Result<()> {
     if !(a.time_scale.is_finite() && a.time_scale > 0.0) {
         anyhow::bail!("--time-scale must be > 0, got {}", a.time_scale);
     }
-    if !(a.lockstep_rate.is_finite() && a.lockstep_rate > 0.0 && a.lockstep_rate <= 500.0) {
-        anyhow::bail!(
-            "--lockstep-rate must be in (0, 500] Hz, got {}",
-            a.lockstep_rate
-        );
+    if let Some(r) = a.lockstep_rate
+        && !(r.is_finite() && r > 0.0 && r <= 500.0)
+    {
+        anyhow::bail!("--lockstep-rate must be in (0, 500] Hz, got {r}");
     }
     let cfg = RunConfig {
         sim: SimConfig {

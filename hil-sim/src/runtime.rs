@@ -15,9 +15,13 @@
 //!   step's cost never moves the stream's send instants;
 //! - accelerated (`--time-scale K`): the same schedule K times faster;
 //!   RTDE timestamps are simulated time;
-//! - lockstep (`--lockstep`): advance one control period (`1/--lockstep-rate`
-//!   of robot time, boundaries rounded to whole 2 ms cycles), then wait until
-//!   input_int 27 changes. Inputs are sampled once per period, right after
+//! - lockstep (`--lockstep`): advance one control period (1/rate of robot
+//!   time, boundaries rounded to whole 2 ms cycles by
+//!   `servo_contract::lockstep_period_end_cycle`, the formula the controller
+//!   ticks by), then wait until input_int 27 changes. The rate is the
+//!   controller's (input_double 38, before the first period) unless
+//!   `--lockstep-rate` fixes one; a fixed one is published in
+//!   output_double 25, and a controller that says otherwise is refused. Inputs are sampled once per period, right after
 //!   the tick moved, so the same seed and the same commands give the same
 //!   trajectory. The watchdog checks that input_int 24 changed between ticks.
 
@@ -29,6 +33,7 @@ use crate::script_socket;
 use crate::sim::{DT, Sim, SimConfig, StopCause};
 use crate::state::{Registers, RobotState};
 use s2s_rtde::server::{ManualClock, Server, ServerConfig};
+use s2s_rtde::servo_contract as sc;
 use std::collections::VecDeque;
 use std::net::{IpAddr, SocketAddr, TcpListener};
 use std::path::PathBuf;
@@ -46,8 +51,11 @@ pub enum TimeMode {
     },
     /// Advance one control period, then wait for input_int 27.
     Lockstep {
-        /// Controller rate (Hz): one period = 1/rate of robot time.
-        rate_hz: f64,
+        /// Controller rate (Hz): one period = 1/rate of robot time. `None`:
+        /// the controller's, from its first input package
+        /// ([`s2s_rtde::servo_contract::CONTROL_RATE`]); a fixed one that
+        /// the controller contradicts is refused.
+        rate_hz: Option<f64>,
     },
 }
 
@@ -187,9 +195,9 @@ fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
     d.robot_mode = s.robot_mode as i32;
     d.safety_mode = s.safety_mode as i32;
     d.safety_status = s.safety_mode as i32;
-    d.safety_status_bits = s.safety_mode.bits();
+    d.safety_status_bits = s.safety_mode.status_bits();
     d.robot_status_bits = s.robot_status_bits();
-    d.runtime_state = s.runtime_state;
+    d.runtime_state = s.runtime_state.code();
     d.joint_mode = s.joint_mode();
     d.actual_digital_input_bits = s.digital_inputs;
     d.speed_scaling = s.speed_scaling;
@@ -200,6 +208,26 @@ fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
     d.output_int_registers = s.outputs.int;
     d.output_double_registers = s.outputs.double;
     d.output_bit_registers = (out_bits as u128) << 64;
+}
+
+/// The lockstep rate in force: the fixed one (`--lockstep-rate`, or one
+/// already taken), else the controller's `told` one once it is a usable
+/// rate (0 < r ≤ 500 Hz); `None` while no controller said one. The second
+/// value is a refusal to log: a fixed rate that the controller contradicts
+/// (more than 1e-9 relative) is kept — it is published in output_double 25,
+/// and the controller stops with both values named.
+pub fn lockstep_rate(fixed: Option<f64>, told: f64) -> (Option<f64>, Option<String>) {
+    let usable = told.is_finite() && told > 0.0 && told <= 500.0;
+    match fixed {
+        Some(f) if usable && (f - told).abs() > 1e-9 * f.abs() => (
+            Some(f),
+            Some(format!(
+                "--lockstep-rate {f} Hz contradicts the controller's rate {told} Hz (input_double_register_38): not taken; leave --lockstep-rate out to take the controller's"
+            )),
+        ),
+        Some(f) => (Some(f), None),
+        None => (usable.then_some(told), None),
+    }
 }
 
 fn registers_of(io: &s2s_rtde::InputState) -> Registers {
@@ -296,7 +324,10 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     let mode = match cfg.time {
         TimeMode::Scaled { scale: 1.0 } => "real time".to_string(),
         TimeMode::Scaled { scale } => format!("{scale}x real time"),
-        TimeMode::Lockstep { rate_hz } => format!("lockstep at {rate_hz} Hz control periods"),
+        TimeMode::Lockstep { rate_hz: Some(r) } => format!("lockstep at {r} Hz control periods"),
+        TimeMode::Lockstep { rate_hz: None } => {
+            "lockstep at the controller's control rate".to_string()
+        }
     };
     tracing::info!(
         task = ?cfg.sim.task,
@@ -324,6 +355,14 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     let mut last_tick = rtde.io().inputs.input_int_registers[reg::IN_TICK];
     let mut packages_seen = 0u64;
     let mut period = 1u64;
+    // Lockstep: the rate in force (None until the controller tells it) and
+    // the one fixed on the command line, published for the controller.
+    let mut lock_rate = match cfg.time {
+        TimeMode::Lockstep { rate_hz } => rate_hz,
+        TimeMode::Scaled { .. } => None,
+    };
+    let fixed_rate = lock_rate.unwrap_or(0.0);
+    let mut refused_rate = 0.0;
     let mut latched = registers_of(&rtde.io().inputs);
     let mut latched_slider = rtde.io().speed_slider;
     sim.set_speed_slider(latched_slider);
@@ -366,8 +405,26 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         }
         // Inputs.
         let inputs = match cfg.time {
-            TimeMode::Lockstep { rate_hz } => {
-                let boundary = ((period as f64) / rate_hz / DT - 1e-9).ceil() as u64;
+            TimeMode::Lockstep { .. } => {
+                let told = sc::CONTROL_RATE.get(&rtde.io().inputs);
+                let (rate, refusal) = lockstep_rate(lock_rate, told);
+                if let Some(e) = refusal
+                    && told != refused_rate
+                {
+                    tracing::error!("{e}");
+                    refused_rate = told;
+                }
+                let Some(rate_hz) = rate else {
+                    // No controller yet: nothing to step for.
+                    let io = rtde.wait_io(packages_seen, Duration::from_millis(2));
+                    packages_seen = io.packages;
+                    continue;
+                };
+                if lock_rate.is_none() {
+                    tracing::info!(rate_hz, "lockstep at the controller's rate");
+                    lock_rate = Some(rate_hz);
+                }
+                let boundary = sc::lockstep_period_end_cycle(period, rate_hz);
                 if stats.steps >= boundary {
                     // Wait for the controller's tick (servicing requests).
                     let w0 = Instant::now();
@@ -451,6 +508,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             state.timestamp = ts;
         }
         fill_rtde(&mut rtde_state, &state, state.outputs.bits);
+        sc::LOCKSTEP_RATE.set(&mut rtde_state, fixed_rate);
         let ns = sim.cycles() * (DT * 1e9) as u64;
 
         if !realtime {

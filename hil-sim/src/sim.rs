@@ -11,14 +11,14 @@ use crate::kin::{self, Q_LIMIT, QD_LIMIT};
 use crate::model::{self, GRIPPER_STROKE, Task};
 use crate::program::{Command, ProgramState, ServoProgram, reg};
 use crate::scene::Scene;
-use crate::state::{Registers, RobotMode, RobotState, SafetyMode, runtime_state};
+use crate::state::{Registers, RobotMode, RobotState, RuntimeState, SafetyMode};
 use mujoco_rs::mujoco_c;
 use mujoco_rs::prelude::*;
 use nalgebra::{Isometry3, Translation3, Vector3, Vector6};
 use std::sync::Arc;
 
-/// Physics and control period (s).
-pub const DT: f64 = 0.002;
+/// Physics and control period (s): the servo contract's robot cycle.
+pub const DT: f64 = s2s_rtde::servo_contract::SERVO_T;
 /// Default protective-stop threshold on the external contact force (N).
 pub const DEFAULT_FORCE_LIMIT: f64 = 150.0;
 /// A protective stop cannot be unlocked within this time (s, robot time).
@@ -431,17 +431,17 @@ impl Sim {
     }
 
     /// Runtime state of the program.
-    pub fn runtime_state(&self) -> u32 {
+    pub fn runtime_state(&self) -> RuntimeState {
         match &self.program {
             Some(p) if p.running() && self.paused => {
                 if matches!(self.motion, Motion::Stopping { .. }) {
-                    runtime_state::PAUSING
+                    RuntimeState::Pausing
                 } else {
-                    runtime_state::PAUSED
+                    RuntimeState::Paused
                 }
             }
-            Some(p) if p.running() => runtime_state::PLAYING,
-            _ => runtime_state::STOPPED,
+            Some(p) if p.running() => RuntimeState::Playing,
+            _ => RuntimeState::Stopped,
         }
     }
 

@@ -1,83 +1,8 @@
 //! The robot's externally visible state: modes as the UR controller numbers
-//! them, the register file, and one snapshot of everything RTDE can serve.
+//! them ([`s2s_rtde::ur_codes`], the codes the controller checks), the
+//! register file, and one snapshot of everything RTDE can serve.
 
-/// `robot_mode` values (RTDE / dashboard).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(i32)]
-pub enum RobotMode {
-    /// Arm powered off, brakes engaged.
-    PowerOff = 3,
-    /// Powered, brakes engaged.
-    Idle = 5,
-    /// Powered, brakes released.
-    Running = 7,
-}
-
-impl RobotMode {
-    /// The dashboard's name.
-    pub fn dashboard_name(self) -> &'static str {
-        match self {
-            RobotMode::PowerOff => "POWER_OFF",
-            RobotMode::Idle => "IDLE",
-            RobotMode::Running => "RUNNING",
-        }
-    }
-}
-
-/// `safety_mode` / `safety_status` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(i32)]
-pub enum SafetyMode {
-    /// Normal.
-    Normal = 1,
-    /// Protective stop.
-    ProtectiveStop = 3,
-    /// Robot emergency stop.
-    RobotEmergencyStop = 7,
-}
-
-impl SafetyMode {
-    /// The dashboard's name.
-    pub fn dashboard_name(self) -> &'static str {
-        match self {
-            SafetyMode::Normal => "NORMAL",
-            SafetyMode::ProtectiveStop => "PROTECTIVE_STOP",
-            SafetyMode::RobotEmergencyStop => "ROBOT_EMERGENCY_STOP",
-        }
-    }
-
-    /// `safety_status_bits`.
-    pub fn bits(self) -> u32 {
-        match self {
-            SafetyMode::Normal => 1,
-            SafetyMode::ProtectiveStop => 1 << 2,
-            // robot e-stop + emergency stopped + stopped due to safety
-            SafetyMode::RobotEmergencyStop => (1 << 6) | (1 << 7) | (1 << 10),
-        }
-    }
-}
-
-/// `runtime_state` values.
-pub mod runtime_state {
-    /// Stopped.
-    pub const STOPPED: u32 = 1;
-    /// Playing.
-    pub const PLAYING: u32 = 2;
-    /// Pausing (dashboard `pause`: the arm decelerates).
-    pub const PAUSING: u32 = 3;
-    /// Paused (the arm is still; `play` resumes).
-    pub const PAUSED: u32 = 4;
-}
-
-/// Joint modes (`joint_mode`).
-pub mod joint_mode {
-    /// Powered off.
-    pub const POWER_OFF: i32 = 239;
-    /// Running.
-    pub const RUNNING: i32 = 253;
-    /// Idle (powered, brakes on).
-    pub const IDLE: i32 = 255;
-}
+pub use s2s_rtde::ur_codes::{JointMode, RobotMode, RuntimeState, SafetyMode};
 
 /// The RTDE general-purpose register file (0–47; bits 64–127).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,7 +66,7 @@ pub struct RobotState {
     /// Safety mode.
     pub safety_mode: SafetyMode,
     /// Runtime state of the program.
-    pub runtime_state: u32,
+    pub runtime_state: RuntimeState,
     /// Digital inputs (bit 0 task success, latched).
     pub digital_inputs: u64,
     /// Digital outputs.
@@ -169,7 +94,7 @@ impl RobotState {
         if self.robot_mode != RobotMode::PowerOff {
             b |= 1;
         }
-        if self.runtime_state == runtime_state::PLAYING {
+        if self.runtime_state == RuntimeState::Playing {
             b |= 2;
         }
         b
@@ -177,10 +102,11 @@ impl RobotState {
 
     /// `joint_mode` of each joint.
     pub fn joint_mode(&self) -> [i32; 6] {
-        [match self.robot_mode {
-            RobotMode::PowerOff => joint_mode::POWER_OFF,
-            RobotMode::Idle => joint_mode::IDLE,
-            RobotMode::Running => joint_mode::RUNNING,
-        }; 6]
+        let m = match self.robot_mode {
+            RobotMode::Running => JointMode::Running,
+            RobotMode::PowerOff => JointMode::PowerOff,
+            _ => JointMode::Idle,
+        };
+        [m.code(); 6]
     }
 }

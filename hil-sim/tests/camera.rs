@@ -32,11 +32,11 @@ fn calibration_projects_the_marker_onto_the_rendered_images_within_a_pixel() {
         .unwrap_or_else(|e| panic!("offscreen rendering (EGL) is needed for this test: {e}"));
     let cal = camera::calibration(&sim);
     assert_eq!(
-        cal.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
+        cal.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
         ["view0", "view1", "wrist"]
     );
-    for cam in &cal {
-        let (u, v) = camera::project(cam, MARKER_POS).expect("in front of the camera");
+    for cam in &cal.cameras {
+        let [u, v] = cam.project(MARKER_POS).expect("in front of the camera");
         let rgb = snap.render(&sim, &cam.name).expect("renders");
         let (mu, mv, n) = find_red(&rgb, cam.width as usize).unwrap_or_else(|| {
             panic!(
@@ -84,5 +84,25 @@ fn calibration_json_has_the_contract_fields() {
         assert_eq!(t.len(), 4);
         assert_eq!(t[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
     }
+    // The reader's side: the learner reads calibration.json with this one
+    // type (`s2s_learner::camera::Calibration` is `s2s_cell::Calibration`),
+    // validated, equal to what the simulator computed, and the fingerprint
+    // the shipped generator was trained for.
+    let read = s2s_cell::Calibration::load(&p).expect("the learner reads what the simulator wrote");
+    assert_eq!(read, camera::calibration(&sim));
+    assert_eq!(
+        read.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
+        ["view0", "view1", "wrist"]
+    );
+    assert!(read.cameras[2].t_flange_from_cam.is_some());
+    let card = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../learner/models/sim-reach-v1/model.json");
+    let card: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&card).unwrap()).unwrap();
+    assert_eq!(
+        card["calibration"].as_str(),
+        Some(read.fingerprint().as_str()),
+        "the shipped generator is trained for these cameras"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -7,7 +7,7 @@ use s2s_hil_sim::kin;
 use s2s_hil_sim::model::Task;
 use s2s_hil_sim::program::{ProgramState, ServoProgram, reg};
 use s2s_hil_sim::sim::{Sim, SimConfig, StopCause};
-use s2s_hil_sim::state::{Registers, SafetyMode, runtime_state};
+use s2s_hil_sim::state::{Registers, RuntimeState, SafetyMode};
 
 fn sim(task: Task) -> Sim {
     Sim::new(SimConfig {
@@ -219,7 +219,7 @@ fn pushing_into_the_table_raises_a_protective_stop() {
         "{:?}",
         s.stop_cause()
     );
-    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.runtime_state(), RuntimeState::Stopped);
     assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::Fault as i32);
 }
 
@@ -245,7 +245,7 @@ fn injected_protective_stop_halts_and_unlock_waits_5_s() {
     pc.run(&mut s, 4.0);
     s.unlock_protective_stop().expect("after 5 s");
     s.play().expect("replays");
-    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+    assert_eq!(s.runtime_state(), RuntimeState::Playing);
 }
 
 #[test]
@@ -259,7 +259,7 @@ fn watchdog_stops_the_arm_when_the_pc_goes_silent() {
     for _ in 0..100 {
         s.step();
     }
-    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.runtime_state(), RuntimeState::Stopped);
     let p0 = s.tcp_pose().translation.vector;
     for _ in 0..500 {
         s.step();
@@ -352,12 +352,12 @@ fn dashboard_pause_stops_the_program_and_play_resumes_it() {
     pc.set_mode(1);
     pc.set_target([goal.x, goal.y, goal.z]);
     pc.run(&mut s, 0.3);
-    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+    assert_eq!(s.runtime_state(), RuntimeState::Playing);
     assert!(s.pause_program());
     assert!(!s.pause_program(), "pausing twice");
-    assert_eq!(s.runtime_state(), runtime_state::PAUSING);
+    assert_eq!(s.runtime_state(), RuntimeState::Pausing);
     pc.run(&mut s, 1.0);
-    assert_eq!(s.runtime_state(), runtime_state::PAUSED);
+    assert_eq!(s.runtime_state(), RuntimeState::Paused);
     // Suspended: no program heartbeat, the arm still short of the goal.
     let hb = s.outputs().int[reg::OUT_HEARTBEAT];
     let held = s.tcp_pose().translation.vector;
@@ -374,14 +374,14 @@ fn dashboard_pause_stops_the_program_and_play_resumes_it() {
     }
     // play resumes where it was and gets there.
     s.play().unwrap();
-    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+    assert_eq!(s.runtime_state(), RuntimeState::Playing);
     pc.run(&mut s, 3.0);
     assert!(s.outputs().int[reg::OUT_HEARTBEAT] > hb);
     assert!((s.tcp_pose().translation.vector - goal).norm() < 0.003);
     // stop ends a paused program.
     assert!(s.pause_program());
     assert!(s.stop_program());
-    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.runtime_state(), RuntimeState::Stopped);
     assert!(!s.pause_program(), "nothing to pause");
 }
 
@@ -547,7 +547,7 @@ fn a_command_counts_only_when_its_sequence_number_changes() {
     // Mode 3 ends the program.
     pc.set_mode(3);
     pc.run(&mut s, 0.01);
-    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.runtime_state(), RuntimeState::Stopped);
     assert_eq!(s.outputs().int[reg::OUT_STATE], ProgramState::Idle as i32);
 }
 
@@ -561,7 +561,7 @@ fn emergency_stop_powers_off_until_released_and_powered_on() {
     s.emergency_stop();
     assert_eq!(s.robot_mode(), RobotMode::PowerOff);
     assert_eq!(s.state(0.0).safety_mode as i32, 7);
-    assert_eq!(s.runtime_state(), runtime_state::STOPPED);
+    assert_eq!(s.runtime_state(), RuntimeState::Stopped);
     assert!(!s.power_on(), "power on refused during an e-stop");
     assert!(s.release_emergency_stop());
     assert!(!s.brake_release(), "still powered off");
@@ -570,7 +570,7 @@ fn emergency_stop_powers_off_until_released_and_powered_on() {
     assert_eq!(s.robot_mode(), RobotMode::Running);
     s.play().expect("plays again");
     pc.run(&mut s, 0.1);
-    assert_eq!(s.runtime_state(), runtime_state::PLAYING);
+    assert_eq!(s.runtime_state(), RuntimeState::Playing);
 }
 
 #[test]

@@ -454,6 +454,15 @@ mod tests {
     use rand::SeedableRng;
 
     #[test]
+    fn stand_in_cameras_look_at_the_default_workspace_centre() {
+        let c = Workspace::default().centre();
+        let t = crate::camera::STAND_IN_TARGET;
+        for k in 0..3 {
+            assert!((c[k] - t[k]).abs() < 1e-12, "{c:?} vs {t:?}");
+        }
+    }
+
+    #[test]
     fn random_trajectories_are_smooth_uniform_and_inside() {
         let cal = Calibration::default_ur3e();
         let cfg = RandomTrajConfig::default();

@@ -34,6 +34,9 @@
 //! - [`servo_contract`]: typed register constants, [`servo_contract::Mode`],
 //!   [`servo_contract::ProgramState`], the URScript program
 //!   [`servo_contract::SCRIPT`] (`# s2s-servo v1`).
+//! - [`ur_codes`]: the UR controller's own codes as `#[repr]` enums —
+//!   [`ur_codes::RobotMode`], [`ur_codes::SafetyMode`],
+//!   [`ur_codes::RuntimeState`], [`ur_codes::JointMode`] — for both sides.
 //! - [`latest`]: the single-writer/many-reader latest-value cell the client
 //!   publishes through (no locks, no data race; checked under Miri).
 //!
@@ -129,6 +132,7 @@ pub mod recipe;
 pub mod server;
 pub mod servo_contract;
 pub mod types;
+pub mod ur_codes;
 pub mod vars;
 
 pub use codec::{ControllerVersion, PackageType};

@@ -173,6 +173,9 @@ bitset! {
         /// The joint move home would leave box ∩ reach even from the end of
         /// the planned in-box path: homing refused.
         HOME_UNSAFE = 11,
+        /// The command the tick was about to write had a NaN/inf field:
+        /// not written; the last written one went out in hold instead.
+        NON_FINITE_COMMAND = 12,
     }
 }
 

@@ -12,6 +12,7 @@
 //! | input_double 30 | PC → robot | [`GRIPPER_TARGET`] (m, 0 … 0.05) |
 //! | input_double 31–36 | PC → robot | [`HOME_Q`] (rad) |
 //! | input_double 37 | PC → robot | [`TRACK_MAX`] (m) |
+//! | input_double 38 | PC → robot | [`CONTROL_RATE`] (Hz; lockstep simulator) |
 //! | input_int 24 | PC → robot | [`PC_HEARTBEAT`] (watchdog, ≥ 50 Hz robot time) |
 //! | input_int 25 | PC → robot | [`MODE`] ([`Mode`]) |
 //! | input_int 26 | PC → robot | [`COMMAND_SEQ`] |
@@ -20,6 +21,7 @@
 //! | output_int 25 | robot → PC | [`PROGRAM_STATE`] ([`ProgramState`]) |
 //! | output_int 26 | robot → PC | [`ACCEPTED_SEQ`] |
 //! | output_double 24 | robot → PC | [`GRIPPER_MEASURED`] (m) |
+//! | output_double 25 | simulator → PC | [`LOCKSTEP_RATE`] (Hz; 0 on a robot) |
 //!
 //! # What the program does (what a simulator must emulate)
 //! At start: `set_tcp(p[0,0,tcp_length,0,0,0])`, arm
@@ -209,6 +211,10 @@ pub const HOME_Q: [InputDoubleReg; 6] =
 /// input_double 37: `track_max`, the bound on |target − measured TCP| (m)
 /// applied by the program at servo rate.
 pub const TRACK_MAX: InputDoubleReg = idr!(37);
+/// input_double 38: the controller's tick rate, Hz. A lockstep simulator
+/// advances one period of `1/rate` robot time per tick (and refuses a rate
+/// that contradicts its own `--lockstep-rate`); a robot ignores it.
+pub const CONTROL_RATE: InputDoubleReg = idr!(38);
 /// input_int 24: PC heartbeat counter; the program's watchdog stops the arm
 /// when it goes stale.
 pub const PC_HEARTBEAT: InputIntReg = iir!(24);
@@ -240,17 +246,40 @@ pub const GRIPPER_MEASURED: OutputDoubleReg = OutputDoubleReg {
     name: "output_double_register_24",
 };
 
+/// output_double 25: a lockstep simulator's control rate, Hz (0: none
+/// fixed — it takes the controller's [`CONTROL_RATE`]; always 0 on a
+/// robot). The controller refuses a non-zero one that is not its own.
+pub const LOCKSTEP_RATE: OutputDoubleReg = OutputDoubleReg {
+    index: 25,
+    name: "output_double_register_25",
+};
+
 /// The watchdog frequency the program arms on [`PC_HEARTBEAT`] (Hz).
 pub const WATCHDOG_HZ: f64 = 10.0;
 /// The rate at which the PC must send its heartbeat, in robot time (Hz).
 pub const PC_HEARTBEAT_MIN_HZ: f64 = 50.0;
 /// Gripper opening range, m.
 pub const GRIPPER_RANGE: (f64, f64) = (0.0, 0.05);
-/// servoj period of the program (s).
+/// servoj period of the program (s): the robot's control cycle, and the
+/// simulator's physics step.
 pub const SERVO_T: f64 = 0.002;
 
-/// Every input register the PC writes, in one recipe (18 fields).
-pub const COMMAND_INPUTS: [&str; 18] = [
+/// Lockstep: the robot cycle after which control period `k` ends (and the
+/// simulator waits for the next tick) at a control rate of `rate_hz`:
+/// `⌈k / (rate_hz · SERVO_T)⌉` (66 or 67 cycles a period at 7.5 Hz). The
+/// one formula of the simulator's period grid and the controller's
+/// deadlines.
+pub fn lockstep_period_end_cycle(k: u64, rate_hz: f64) -> u64 {
+    ((k as f64) / rate_hz / SERVO_T - 1e-9).ceil() as u64
+}
+
+/// Lockstep: the robot time (ns) at which control period `k` ends.
+pub fn lockstep_period_end_ns(k: u64, rate_hz: f64) -> u64 {
+    (lockstep_period_end_cycle(k, rate_hz) as f64 * SERVO_T * 1e9).round() as u64
+}
+
+/// Every input register the PC writes, in one recipe (19 fields).
+pub const COMMAND_INPUTS: [&str; 19] = [
     TARGET_POSE[0].name,
     TARGET_POSE[1].name,
     TARGET_POSE[2].name,
@@ -269,21 +298,24 @@ pub const COMMAND_INPUTS: [&str; 18] = [
     MODE.name,
     COMMAND_SEQ.name,
     CONTROLLER_TICK.name,
+    CONTROL_RATE.name,
 ];
 
 /// The program's output registers, for an output recipe.
-pub const STATUS_OUTPUTS: [&str; 4] = [
+pub const STATUS_OUTPUTS: [&str; 5] = [
     PROGRAM_HEARTBEAT.name,
     PROGRAM_STATE.name,
     ACCEPTED_SEQ.name,
     GRIPPER_MEASURED.name,
+    LOCKSTEP_RATE.name,
 ];
 
 /// input_int 25: what the program should do.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 #[repr(i32)]
 pub enum Mode {
     /// 0: stay where you are.
+    #[default]
     Hold = 0,
     /// 1: servo to the target pose (step bounded by `track_max`).
     Servo = 1,
@@ -462,11 +494,21 @@ mod tests {
     }
 
     #[test]
+    fn lockstep_periods_end_on_whole_robot_cycles() {
+        // 7.5 Hz: 66 or 67 cycles of 2 ms a period, 200 cycles per 3.
+        let ends: Vec<u64> = (0..4).map(|k| lockstep_period_end_cycle(k, 7.5)).collect();
+        assert_eq!(ends, [0, 67, 134, 200]);
+        assert_eq!(lockstep_period_end_ns(3, 7.5), 400_000_000);
+        // 10 Hz: exactly 50 cycles.
+        assert_eq!(lockstep_period_end_cycle(7, 10.0), 350);
+    }
+
+    #[test]
     fn registers_match_their_names() {
         for r in TARGET_POSE
             .iter()
             .chain(&HOME_Q)
-            .chain([&GRIPPER_TARGET, &TRACK_MAX])
+            .chain([&GRIPPER_TARGET, &TRACK_MAX, &CONTROL_RATE])
         {
             assert_eq!(r.var().to_string(), r.name);
             assert!((24..48).contains(&r.index));
@@ -478,6 +520,7 @@ mod tests {
             assert_eq!(r.var().to_string(), r.name);
         }
         assert_eq!(GRIPPER_MEASURED.var().to_string(), GRIPPER_MEASURED.name);
+        assert_eq!(LOCKSTEP_RATE.var().to_string(), LOCKSTEP_RATE.name);
         for n in COMMAND_INPUTS.iter() {
             assert!(InputVar::from_name(n).is_some());
         }
