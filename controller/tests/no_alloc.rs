@@ -2,8 +2,7 @@
 //! nothing (fake robot and fake learner; the fakes keep only the latest
 //! messages, like the real bus and robot, which copy into preallocated
 //! buffers).
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use s2s_test_support::alloc::{self, CountingAlloc};
 
 use s2s_controller::clock::FakeClock;
 use s2s_controller::config::Config;
@@ -12,29 +11,8 @@ use s2s_controller::fake::{FakeBus, FakeRobot};
 use s2s_controller::runner::{Runner, RunnerParams};
 use s2s_shm::{Action, Command, CommandKind, CommandSource};
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 #[test]
 fn steady_state_tick_does_not_allocate() {
@@ -75,7 +53,10 @@ fn steady_state_tick_does_not_allocate() {
     for _ in 0..50 {
         r.tick();
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    // Count this thread only (the tick runs on it; the test harness's own
+    // threads may allocate whenever they like).
+    alloc::set_role(1);
+    let before = alloc::role_count(1);
     for i in 0..2000 {
         if i == 500 {
             // Commands, a protective stop and its clearing also run alloc-free.
@@ -97,7 +78,8 @@ fn steady_state_tick_does_not_allocate() {
         }
         r.tick();
     }
-    let after = ALLOCS.load(Ordering::Relaxed);
+    let after = alloc::role_count(1);
+    alloc::set_role(alloc::NO_ROLE);
     assert_eq!(
         after - before,
         0,

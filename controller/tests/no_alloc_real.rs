@@ -23,10 +23,9 @@
 //! zero; each send exactly one; the whole tick exactly three, i.e. nothing
 //! of ours allocates. With `S2S_ALLOC_BACKTRACE=1` the first counted
 //! allocation prints its backtrace.
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use s2s_test_support::alloc::{self, CountingAlloc};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
@@ -40,58 +39,15 @@ mod common;
 
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord, services};
 
-const NONE: u8 = 0;
+const NONE: u8 = alloc::NO_ROLE;
 const LOOP: u8 = 1;
 const LEARNER: u8 = 2;
 
-thread_local! {
-    static ROLE: Cell<u8> = const { Cell::new(NONE) };
-}
-static COUNTS: [AtomicU64; 3] = [AtomicU64::new(0), AtomicU64::new(0), AtomicU64::new(0)];
-static BACKTRACE: AtomicBool = AtomicBool::new(false);
-
-fn count() {
-    let role = ROLE.try_with(|r| r.get()).unwrap_or(NONE);
-    if role == NONE {
-        return;
-    }
-    COUNTS[role as usize].fetch_add(1, Ordering::Relaxed);
-    if BACKTRACE.swap(false, Ordering::Relaxed) {
-        // Stop counting on this thread while the backtrace allocates.
-        let _ = ROLE.try_with(|r| r.set(NONE));
-        eprintln!(
-            "first counted allocation (role {role}):\n{}",
-            std::backtrace::Backtrace::force_capture()
-        );
-        let _ = ROLE.try_with(|r| r.set(role));
-    }
-}
-
-struct Counting;
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 fn counts() -> [u64; 3] {
-    [0, 1, 2].map(|i| COUNTS[i].load(Ordering::Relaxed))
+    [0, 1, 2].map(alloc::role_count)
 }
 
 /// The learner: answers each observation with a small oscillating step,
@@ -128,7 +84,7 @@ fn learner(
         .create()
         .unwrap();
     ready.store(true, Ordering::SeqCst);
-    ROLE.with(|r| r.set(LEARNER));
+    alloc::set_role(LEARNER);
     let mut k = 0u64;
     while !stop.load(Ordering::Relaxed) {
         let _ = lis.timed_wait(|_| {}, Duration::from_millis(20));
@@ -150,16 +106,15 @@ fn learner(
         });
         let _ = noti.notify();
     }
-    ROLE.with(|r| r.set(NONE));
+    alloc::set_role(NONE);
 }
 
 #[test]
 fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
     set_log_level_from_env_or(LogLevel::Warn);
-    BACKTRACE.store(
-        std::env::var_os("S2S_ALLOC_BACKTRACE").is_some(),
-        Ordering::Relaxed,
-    );
+    if std::env::var_os("S2S_ALLOC_BACKTRACE").is_some() {
+        alloc::backtrace_next();
+    }
     let root = std::env::temp_dir().join(format!("s2s-no-alloc-real-{}", std::process::id()));
     std::fs::create_dir_all(&root).unwrap();
     let shm_cfg = services::config(Some(&root));
@@ -209,7 +164,7 @@ fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
 
     let holds0 = r.core.counters().holds;
     let before = counts();
-    ROLE.with(|x| x.set(LOOP));
+    alloc::set_role(LOOP);
     let mut servo = 0;
     for _ in 0..TICKS {
         r.tick();
@@ -217,7 +172,7 @@ fn steady_state_tick_with_real_shm_and_rtde_allocates_only_in_iceoryx2_sends() {
             servo += 1;
         }
     }
-    ROLE.with(|x| x.set(NONE));
+    alloc::set_role(NONE);
     let after = counts();
     let holds = r.core.counters().holds - holds0;
     let faults = r.core.counters().faults;
@@ -289,10 +244,10 @@ const TICKS: u64 = 500;
 /// Allocations per call of `f` on the loop role, over 100 calls.
 fn per_call(mut f: impl FnMut()) -> f64 {
     let b = counts()[LOOP as usize];
-    ROLE.with(|x| x.set(LOOP));
+    alloc::set_role(LOOP);
     for _ in 0..100 {
         f();
     }
-    ROLE.with(|x| x.set(NONE));
+    alloc::set_role(NONE);
     (counts()[LOOP as usize] - b) as f64 / 100.0
 }

@@ -15,7 +15,7 @@
 //! `status`, `success`, `quit`, `help`.
 
 use crate::model::Task;
-use crate::runtime::{Ctx, Envelope, Request, Shared, ask};
+use crate::requests::{Ctx, Envelope, Request, Shared, ask};
 use crate::sim::{Sim, StopCause};
 use crate::state::RuntimeState;
 use std::net::TcpListener;

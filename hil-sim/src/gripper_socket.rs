@@ -3,7 +3,7 @@
 //! `ack`; `GET POS|PRE|STA|OBJ|FLT|ACT|GTO|SPE|FOR` → `POS 123`. Anything
 //! else closes the connection with a log line.
 
-use crate::runtime::{Envelope, Request, Shared, ask};
+use crate::requests::{Envelope, Request, Shared, ask};
 use crate::sim::{Gripper, Sim};
 use std::net::TcpListener;
 use std::sync::{Arc, mpsc};

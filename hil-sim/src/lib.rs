@@ -2,15 +2,21 @@
 //! UR interfaces (RTDE, script port, dashboard, gripper socket).
 //!
 //! # Layout
-//! - [`kin`]: independent DH kinematics and IK of the UR3e.
+//! - [`kin`]: the UR3e's Jacobian and IK on the work cell's DH parameters
+//!   ([`s2s_cell::ur3e`], shared with the controller).
 //! - [`model`]: the hand-written MJCF (arm, gripper, table, tasks, cameras).
 //! - [`sim`]: physics at 500 Hz, controller state machine, servo emulation.
 //! - [`program`]: the `# s2s-servo v1` program's register semantics.
 //! - [`scene`]: task randomisation and success detectors.
-//! - [`state`]: UR mode numbers, registers, the RTDE state snapshot.
-//! - [`camera`]: calibration.json and EGL snapshots of the sketch views.
-//! - [`runtime`]: the process: physics thread and time modes, the RTDE
-//!   server (`s2s-rtde`), [`script_socket`], [`dashboard`], [`gripper_socket`].
+//! - [`state`]: registers and the RTDE state snapshot; the UR mode codes
+//!   are `s2s_rtde::ur_codes`' (the ones the controller checks).
+//! - [`camera`]: calibration.json ([`s2s_cell::Calibration`], the type the
+//!   learner reads) and EGL snapshots of the sketch views.
+//! - [`requests`]: the request envelope between the socket threads and the
+//!   physics thread.
+//! - [`runtime`]: the process: physics thread and time modes (lockstep at
+//!   the controller's rate), the RTDE server (`s2s-rtde`), and it spawns
+//!   [`script_socket`], [`dashboard`], [`gripper_socket`].
 //!
 //! # Example
 //! ```
@@ -32,6 +38,7 @@ pub mod kin;
 pub mod model;
 mod netutil;
 pub mod program;
+pub mod requests;
 pub mod runtime;
 pub mod scene;
 pub mod script_socket;

@@ -25,6 +25,17 @@
 use crate::kin::{DH_A, DH_ALPHA, DH_D, Q_LIMIT, TAU_LIMIT};
 use std::fmt::Write as _;
 
+/// Why a simulation could not be created.
+#[derive(Debug, thiserror::Error)]
+pub enum SimCreateError {
+    /// MuJoCo refused the generated MJCF.
+    #[error("MuJoCo could not load the model: {0}")]
+    Model(String),
+    /// A named element is missing from the model.
+    #[error("the model has no {0}")]
+    Missing(&'static str),
+}
+
 /// Gripper stroke (m): fully open distance between the finger pads.
 pub const GRIPPER_STROKE: f64 = 0.05;
 /// Default TCP offset along the flange z axis (m), Hand-E.

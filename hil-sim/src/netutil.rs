@@ -1,7 +1,7 @@
 //! Shared plumbing of the line-based sockets: accept loop, one thread per
 //! connection, closing on `sim drop_connections` and on malformed traffic.
 
-use crate::runtime::{Envelope, Shared};
+use crate::requests::{Envelope, Shared};
 use std::io::{BufRead, BufReader, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::atomic::Ordering;

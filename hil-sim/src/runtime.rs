@@ -26,6 +26,7 @@
 //!   trajectory. The watchdog checks that input_int 24 changed between ticks.
 
 use crate::camera;
+pub use crate::requests::{Ctx, Envelope, NetEffects, Request, Shared, ask};
 use crate::dashboard;
 use crate::gripper_socket;
 use crate::program::{ServoProgram, reg};
@@ -101,44 +102,6 @@ pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
 /// Cycles of input/output history kept for `sim latency` (≥ 1 s).
 const HISTORY: usize = 520;
 
-/// A request to the physics thread.
-#[derive(Debug)]
-pub enum Request {
-    /// One dashboard line.
-    Dashboard(String),
-    /// A script uploaded on the script port.
-    Script(String),
-    /// One gripper socket line.
-    Gripper(String),
-}
-
-/// A request and where its reply goes.
-#[derive(Debug)]
-pub struct Envelope {
-    /// The request.
-    pub req: Request,
-    /// Reply channel; `Err` closes the connection (malformed traffic).
-    pub reply: mpsc::SyncSender<Result<String, String>>,
-}
-
-/// State shared between the socket threads and the physics thread.
-#[derive(Debug, Default)]
-pub struct Shared {
-    /// Incremented by `sim drop`: socket threads close their connections.
-    pub drop_generation: AtomicU64,
-    /// Set when the process should end.
-    pub shutdown: AtomicBool,
-}
-
-/// Sends a request to the physics thread and waits for the reply.
-pub fn ask(tx: &mpsc::Sender<Envelope>, req: Request) -> Result<String, String> {
-    let (rtx, rrx) = mpsc::sync_channel(1);
-    tx.send(Envelope { req, reply: rtx })
-        .map_err(|_| "simulator is shutting down".to_string())?;
-    rrx.recv_timeout(Duration::from_secs(10))
-        .map_err(|_| "simulator did not answer".to_string())?
-}
-
 /// Counters of the physics loop.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LoopStats {
@@ -152,15 +115,6 @@ pub struct LoopStats {
     pub lockstep_wait: f64,
     /// Wall time spent spinning before cycle boundaries in real time.
     pub spin: Duration,
-}
-
-/// Sim-only network effects set from the dashboard.
-#[derive(Debug, Default)]
-pub struct NetEffects {
-    /// RTDE outputs are not published before this wall instant.
-    pub stall_until: Option<Instant>,
-    /// Added latency on RTDE inputs and outputs (robot time, s).
-    pub latency: f64,
 }
 
 fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
@@ -649,22 +603,6 @@ fn sleep_until_precise(due: Instant, spin: Duration) -> Duration {
     s0.elapsed()
 }
 
-/// What request handlers may touch besides the simulation.
-pub struct Ctx<'a> {
-    /// The RTDE server.
-    pub rtde: &'a Server,
-    /// Shared flags.
-    pub shared: &'a Arc<Shared>,
-    /// Sim-only network effects.
-    pub effects: &'a mut NetEffects,
-    /// The snapshot thread, if EGL works.
-    pub snapshotter: &'a mut Option<camera::SnapshotThread>,
-    /// Output folder.
-    pub out_dir: &'a PathBuf,
-    /// Lockstep mode.
-    pub lockstep: bool,
-}
-
 fn handle(sim: &mut Sim, ctx: &mut Ctx<'_>, req: Request) -> Result<String, String> {
     match req {
         Request::Dashboard(line) => Ok(dashboard::execute(sim, ctx, &line)),
@@ -694,4 +632,26 @@ fn handle(sim: &mut Sim, ctx: &mut Ctx<'_>, req: Request) -> Result<String, Stri
 /// Raises an injected protective stop (dashboard `sim protective_stop`).
 pub fn inject_protective_stop(sim: &mut Sim) {
     sim.protective_stop(StopCause::Injected);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::lockstep_rate;
+
+    #[test]
+    fn lockstep_takes_the_controllers_rate_and_keeps_a_fixed_one() {
+        // No rate of its own: nothing until the controller tells one.
+        assert_eq!(lockstep_rate(None, 0.0), (None, None));
+        assert_eq!(lockstep_rate(None, f64::NAN), (None, None));
+        assert_eq!(lockstep_rate(None, 7.5), (Some(7.5), None));
+        // A fixed rate: kept; a controller that says the same is fine, a
+        // silent one (a robot's client, an old controller) too.
+        assert_eq!(lockstep_rate(Some(25.0), 0.0), (Some(25.0), None));
+        assert_eq!(lockstep_rate(Some(7.5), 7.5), (Some(7.5), None));
+        // One that contradicts it is refused, naming both.
+        let (r, e) = lockstep_rate(Some(10.0), 7.5);
+        assert_eq!(r, Some(10.0));
+        let e = e.unwrap();
+        assert!(e.contains("10 Hz") && e.contains("7.5 Hz"), "{e}");
+    }
 }

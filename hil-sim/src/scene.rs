@@ -10,8 +10,7 @@
 //!   Success: the bread rests on the plate (centre within the plate, low,
 //!   slow) and no finger touches it.
 
-use crate::model::{self, Task, WORKSPACE_CENTRE};
-use crate::sim::SimCreateError;
+use crate::model::{self, SimCreateError, Task, WORKSPACE_CENTRE};
 use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

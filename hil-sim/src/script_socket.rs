@@ -6,7 +6,7 @@
 //! The binary robot-state stream a real secondary interface also sends is
 //! not emulated.
 
-use crate::runtime::{Envelope, Request, Shared, ask};
+use crate::requests::{Envelope, Request, Shared, ask};
 use std::io::{Read, Write};
 use std::net::TcpListener;
 use std::sync::atomic::Ordering;

@@ -75,16 +75,9 @@ impl Default for SimConfig {
     }
 }
 
-/// Why a simulation could not be created.
-#[derive(Debug, thiserror::Error)]
-pub enum SimCreateError {
-    /// MuJoCo refused the generated MJCF.
-    #[error("MuJoCo could not load the model: {0}")]
-    Model(String),
-    /// A named element is missing from the model.
-    #[error("the model has no {0}")]
-    Missing(&'static str),
-}
+/// Why a simulation could not be created (defined with the model, which
+/// the scene and the simulation both build on).
+pub use crate::model::SimCreateError;
 
 /// What raised a protective stop.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,27 +6,10 @@ use s2s_hil_sim::model::Task;
 use s2s_hil_sim::program::{ServoProgram, reg};
 use s2s_hil_sim::sim::{Sim, SimConfig};
 use s2s_hil_sim::state::Registers;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-}
+use s2s_test_support::alloc::{self, CountingAlloc};
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 #[test]
 fn the_servo_cycle_does_not_allocate() {
@@ -57,9 +40,12 @@ fn the_servo_cycle_does_not_allocate() {
         }
     };
     run(&mut sim, &mut regs, 200);
-    let before = ALLOCS.load(Ordering::Relaxed);
+    // Counted on this thread only (the harness's threads may allocate).
+    alloc::set_role(1);
+    let before = alloc::role_count(1);
     run(&mut sim, &mut regs, 2000);
-    let after = ALLOCS.load(Ordering::Relaxed);
+    let after = alloc::role_count(1);
+    alloc::set_role(alloc::NO_ROLE);
     assert_eq!(
         sim.safety_mode(),
         s2s_hil_sim::state::SafetyMode::Normal,

@@ -17,31 +17,16 @@
 
 #![allow(clippy::field_reassign_with_default)] // tests set a few fields of big state structs
 
-use std::alloc::{GlobalAlloc, Layout, System};
+use s2s_test_support::alloc::CountingAlloc;
 use std::hint::black_box;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 #[path = "../tests/common/mod.rs"]
 mod common;
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 use s2s_rtde::client::{Client, ClientConfig};
 use s2s_rtde::codec::{FrameBuffer, Reply};
@@ -130,19 +115,19 @@ fn main() {
     );
     let payload = pkg[4..].to_vec();
     let mut state = RobotState::default();
-    let a0 = ALLOCS.load(Ordering::Relaxed);
+    let a0 = s2s_test_support::alloc::total();
     let ns = time_per_op(1_000_000, || {
         recipe
             .decode_into(black_box(&payload), black_box(&mut state))
             .expect("decode");
     });
-    let a1 = ALLOCS.load(Ordering::Relaxed);
+    let a1 = s2s_test_support::alloc::total();
     println!(
         "decode_into (58 vars, 1176 B):           {ns:7.1} ns/package, {} allocations in 5M",
         a1 - a0
     );
     let mut fb = FrameBuffer::new();
-    let a0 = ALLOCS.load(Ordering::Relaxed);
+    let a0 = s2s_test_support::alloc::total();
     let ns = time_per_op(1_000_000, || {
         fb.extend_from_slice(black_box(&pkg));
         let f = fb.next_frame().expect("frame");
@@ -150,7 +135,7 @@ fn main() {
             recipe.decode_into(payload, &mut state).expect("decode");
         }
     });
-    let a1 = ALLOCS.load(Ordering::Relaxed);
+    let a1 = s2s_test_support::alloc::total();
     println!(
         "frame + parse + decode_into:             {ns:7.1} ns/package, {} allocations in 5M",
         a1 - a0

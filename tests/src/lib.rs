@@ -4,7 +4,10 @@
 //! `s2s-controller`, `s2s-learner`) as separate processes, talking RTDE over
 //! loopback TCP and iceoryx2 shared memory, exactly as on the robot PC. This
 //! library holds what they share: finding the binaries, picking free ports,
-//! and a guard that kills a child process when a test ends or panics.
+//! a guard that kills a child process when a test ends or panics, the
+//! simulator and controller start-up, the test config, and [`Watch`] (the
+//! controller's services seen from a test). The counting allocator of the
+//! in-process allocation tests is `s2s-test-support`'s.
 //!
 //! `./dev test` builds the binaries before it runs the tests; a plain
 //! `cargo test` after `cargo build --workspace --bins` works too.
@@ -167,6 +170,81 @@ impl Sim {
             .stdout(std::process::Stdio::null())
             .stderr(log);
         ChildGuard::spawn("s2s-controller", &mut cmd).expect("spawn s2s-controller")
+    }
+}
+
+/// A scratch folder for one test, unique per process and call:
+/// `<tmp>/s2s-<test>-<pid>-<n>` (created).
+pub fn test_dir(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "s2s-{test}-{}-{}",
+        std::process::id(),
+        free_port()
+    ));
+    std::fs::create_dir_all(&dir).expect("create the test folder");
+    dir
+}
+
+/// The controller's published services as a test watches them, from a
+/// node of the test's own: status, step records, observations, command
+/// results (each subscriber with its service's full buffer).
+pub struct Watch {
+    /// The test's node.
+    pub node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    /// `<ns>/status`.
+    pub status: Subscriber<s2s_shm::ControllerStatus>,
+    /// `<ns>/step`.
+    pub steps: Subscriber<s2s_shm::StepRecord>,
+    /// `<ns>/observation`.
+    pub observations: Subscriber<s2s_shm::Observation>,
+    /// `<ns>/command_result`.
+    pub results: Subscriber<s2s_shm::CommandResult>,
+}
+
+/// A subscriber of one of the controller's services.
+pub type Subscriber<T> =
+    iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, T, ()>;
+
+impl Watch {
+    /// Opens the services of namespace `ns` (default iceoryx2 config).
+    pub fn open(ns: &str) -> Self {
+        use iceoryx2::prelude::*;
+        use s2s_shm::services;
+        let cfg = services::config(None);
+        let node = NodeBuilder::new()
+            .config(&cfg)
+            .create::<ipc::Service>()
+            .expect("iceoryx2 node");
+        let status = services::status(&node, ns)
+            .expect("status service")
+            .subscriber_builder()
+            .create()
+            .expect("status subscriber");
+        let steps = services::step(&node, ns)
+            .expect("step service")
+            .subscriber_builder()
+            .buffer_size(services::STEP_MAX_BUFFER)
+            .create()
+            .expect("step subscriber");
+        let observations = services::observation(&node, ns)
+            .expect("observation service")
+            .subscriber_builder()
+            .buffer_size(services::OBSERVATION_MAX_BUFFER)
+            .create()
+            .expect("observation subscriber");
+        let results = services::command_result(&node, ns)
+            .expect("command result service")
+            .subscriber_builder()
+            .buffer_size(services::COMMAND_RESULT_HISTORY)
+            .create()
+            .expect("command result subscriber");
+        Watch {
+            node,
+            status,
+            steps,
+            observations,
+            results,
+        }
     }
 }
 

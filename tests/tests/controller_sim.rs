@@ -6,10 +6,9 @@
 //!
 //! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
 
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use s2s_shm::{ControllerState, ControllerStatus, StepRecord, services};
-use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
+use s2s_tests::{ChildGuard, Sim, Subscriber, Watch, bin, test_dir, unique_namespace};
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::process::{Command, Stdio};
@@ -22,8 +21,8 @@ struct Stack {
     controller: ChildGuard,
     _dir: std::path::PathBuf,
     node: Node<ipc::Service>,
-    status: Subscriber<ipc::Service, ControllerStatus, ()>,
-    steps: Subscriber<ipc::Service, StepRecord, ()>,
+    status: Subscriber<ControllerStatus>,
+    steps: Subscriber<StepRecord>,
     last_status: Option<ControllerStatus>,
     last_step: Option<StepRecord>,
 }
@@ -33,47 +32,28 @@ fn config() -> String {
     s2s_tests::lockstep_config(false, 0.3, "max_steps = 0")
 }
 
+/// The simulator in lockstep at the controller's rate, which the
+/// controller tells it (`--lockstep` without a rate of its own).
 fn spawn_stack(test: &str) -> Stack {
-    spawn_stack_with(test, &["--lockstep", "--lockstep-rate", "7.5"], &config())
+    spawn_stack_with(test, &["--lockstep"], &config())
 }
 
 fn spawn_stack_with(test: &str, sim_args: &[&str], config: &str) -> Stack {
     let ns = unique_namespace(test);
-    let dir = std::env::temp_dir().join(format!(
-        "s2s-ctl-test-{test}-{}-{}",
-        std::process::id(),
-        free_port()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = test_dir(&format!("ctl-test-{test}"));
     let sim = Sim::spawn(&dir, sim_args);
     let dashboard = sim.dashboard;
     let controller = sim.spawn_controller(&dir, config, &ns);
-
-    let cfg = services::config(None);
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .create::<ipc::Service>()
-        .unwrap();
-    let status = services::status(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let steps = services::step(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(services::STEP_MAX_BUFFER)
-        .create()
-        .unwrap();
+    let w = Watch::open(&ns);
     Stack {
         ns,
         dashboard,
         _sim: sim,
         controller,
         _dir: dir,
-        node,
-        status,
-        steps,
+        node: w.node,
+        status: w.status,
+        steps: w.steps,
         last_status: None,
         last_step: None,
     }
@@ -336,6 +316,77 @@ fn controller_follows_robot_time_in_accelerated_simulation() {
         (k - k.round()).abs() < 1e-3,
         "deadlines off the robot-time grid: {k}"
     );
+}
+
+/// Waits (a hang watchdog, not a timing assertion) for the controller to
+/// exit; returns its log.
+fn exited_log(st: &mut Stack) -> String {
+    let until = Instant::now() + Duration::from_secs(60);
+    while st.controller.is_running() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let log = strip_ansi(&st.log());
+    assert!(
+        !st.controller.is_running(),
+        "controller still running:\n{log}"
+    );
+    log
+}
+
+#[test]
+fn a_lockstep_simulator_whose_period_contradicts_the_controllers_rate_is_refused_naming_both() {
+    // The simulator fixes 10 Hz periods; the controller runs 7.5 Hz.
+    let mut st = spawn_stack_with(
+        "rate-mismatch",
+        &["--lockstep", "--lockstep-rate", "10"],
+        &config(),
+    );
+    let log = exited_log(&mut st);
+    assert!(
+        log.contains("timing.rate_hz = 7.5 Hz") && log.contains("10 Hz control periods"),
+        "the refusal names both rates:\n{log}"
+    );
+}
+
+#[test]
+fn skipped_periods_reach_the_learner_in_the_step_record_after_an_overrun() {
+    // Wall clock against the real-time simulator; the controller process is
+    // stopped (SIGSTOP) for about 8 periods, then continued: the tick it
+    // was in overran, and its StepRecord — read here from shared memory —
+    // says by how many whole periods, as the status counter does.
+    let config = config().replace("clock = \"lockstep\"", "clock = \"wall\"");
+    let mut st = spawn_stack_with("overrun", &[], &config);
+    st.wait_until("controller ticking", 60.0, |s, _| s.ticks > 3);
+    let pid = st.controller.child.id().to_string();
+    let signal = |sig: &str| {
+        let ok = Command::new("kill").args([sig, &pid]).status().unwrap();
+        assert!(ok.success(), "kill {sig}");
+    };
+    // Drain what was published so far.
+    st.poll();
+    let missed_before = st.last_status.map(|s| s.missed_periods).unwrap_or(0);
+    signal("-STOP");
+    std::thread::sleep(Duration::from_secs_f64(8.0 / 7.5));
+    signal("-CONT");
+    let until = Instant::now() + Duration::from_secs(30);
+    let rec = loop {
+        if let Ok(Some(r)) = st.steps.receive()
+            && r.skipped_periods > 0
+        {
+            break *r;
+        }
+        assert!(
+            Instant::now() < until,
+            "no StepRecord with skipped_periods > 0:\n{}",
+            st.log()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    assert!(rec.skipped_periods >= 4, "{rec:?}");
+    let (s, _) = st.wait_until("the status counts them", 30.0, |s, _| {
+        s.missed_periods >= missed_before + rec.skipped_periods as u64
+    });
+    assert!(s.missed_periods >= rec.skipped_periods as u64);
 }
 
 #[test]

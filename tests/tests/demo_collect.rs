@@ -6,7 +6,7 @@
 //!
 //! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
 
-use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
+use s2s_tests::{ChildGuard, Sim, bin, unique_namespace};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -44,12 +44,7 @@ fn v3(v: &serde_json::Value) -> Vec<f64> {
 #[test]
 fn collect_executes_a_straight_trajectory_and_records_every_step() {
     let ns = unique_namespace("collect");
-    let dir = std::env::temp_dir().join(format!(
-        "s2s-collect-test-{}-{}",
-        std::process::id(),
-        free_port()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = s2s_tests::test_dir("collect-test");
 
     let sim = Sim::spawn(
         &dir,

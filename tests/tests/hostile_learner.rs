@@ -34,9 +34,9 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use s2s_shm::{
     CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState, ControllerStatus,
-    FaultFlags, LimitFlags, StatusFlags, StepRecord, services,
+    FaultFlags, LimitFlags, StatusFlags, StepRecord,
 };
-use s2s_tests::{ChildGuard, Sim, bin, unique_namespace};
+use s2s_tests::{ChildGuard, Sim, Watch, bin, unique_namespace};
 
 /// The box of `s2s_tests::lockstep_config` (sim.toml's task area).
 const BOX_MIN: [f64; 3] = [-0.45, -0.30, 0.0];
@@ -146,34 +146,13 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
     let mut controller = sim.spawn_controller(&dir, &config, &ns);
     let controller_log = || std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
 
-    let cfg = services::config(None);
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .create::<ipc::Service>()
-        .unwrap();
-    let status = services::status(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let steps = services::step(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(services::STEP_MAX_BUFFER)
-        .create()
-        .unwrap();
-    let observations = services::observation(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(services::OBSERVATION_MAX_BUFFER)
-        .create()
-        .unwrap();
-    let results = services::command_result(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(services::COMMAND_RESULT_HISTORY)
-        .create()
-        .unwrap();
+    let Watch {
+        node: _node,
+        status,
+        steps,
+        observations,
+        results,
+    } = Watch::open(&ns);
 
     // Wait for the controller, then read the reach it publishes.
     let until = Instant::now() + Duration::from_secs(120);
