@@ -139,6 +139,61 @@ enum HomePhase {
     Path { way: [[f64; 3]; 3], idx: usize },
 }
 
+/// The robot program's heartbeat (output_int 24) as the core has seen it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Heartbeat {
+    /// No robot state yet.
+    Unseen,
+    /// Seen at `last` since `since_ns` but not (yet, or since a recovery)
+    /// moving: the first value proves nothing, a dead program leaves a
+    /// frozen counter.
+    Still {
+        /// The counter.
+        last: i32,
+        /// When it took that value (controller clock).
+        since_ns: u64,
+    },
+    /// Moving; it last changed at `since_ns`.
+    Moving {
+        /// The counter.
+        last: i32,
+        /// When it last changed.
+        since_ns: u64,
+    },
+}
+
+impl Heartbeat {
+    /// After seeing the counter at `hb`, now.
+    fn seen(self, hb: i32, now_ns: u64) -> Self {
+        match self {
+            Heartbeat::Unseen => Heartbeat::Still {
+                last: hb,
+                since_ns: now_ns,
+            },
+            Heartbeat::Still { last, .. } | Heartbeat::Moving { last, .. } if hb != last => {
+                Heartbeat::Moving {
+                    last: hb,
+                    since_ns: now_ns,
+                }
+            }
+            same => same,
+        }
+    }
+
+    /// A program restart: only a change from here on counts.
+    fn restarted(self) -> Self {
+        match self {
+            Heartbeat::Moving { last, since_ns } => Heartbeat::Still { last, since_ns },
+            other => other,
+        }
+    }
+
+    /// Moving, and changed within `timeout_ns` of now.
+    fn alive(self, now_ns: u64, timeout_ns: u64) -> bool {
+        matches!(self, Heartbeat::Moving { since_ns, .. } if now_ns.saturating_sub(since_ns) <= timeout_ns)
+    }
+}
+
 /// A cold-path request for the runner to carry out after the tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum IoRequest {
@@ -196,10 +251,7 @@ pub struct Core {
     terminal: bool,
     truncated: bool,
     last_exec: [f64; 4],
-    hb_last: i32,
-    hb_changed_ns: u64,
-    hb_moved: bool,
-    hb_init: bool,
+    heartbeat: Heartbeat,
     home_then_episode: bool,
     request: IoRequest,
     request_in_flight: bool,
@@ -240,10 +292,7 @@ impl Core {
             terminal: false,
             truncated: false,
             last_exec: [0.0; 4],
-            hb_last: 0,
-            hb_changed_ns: now_ns,
-            hb_moved: false,
-            hb_init: false,
+            heartbeat: Heartbeat::Unseen,
             home_then_episode: false,
             request: IoRequest::None,
             request_in_flight: false,
@@ -344,8 +393,7 @@ impl Core {
         if RuntimeState::from_code(r.runtime_state) != Some(RuntimeState::Playing) {
             f.insert(FaultFlags::PROGRAM_NOT_RUNNING);
         }
-        if !self.hb_moved || now_ns.saturating_sub(self.hb_changed_ns) > self.p.heartbeat_timeout_ns
-        {
+        if !self.heartbeat.alive(now_ns, self.p.heartbeat_timeout_ns) {
             f.insert(FaultFlags::HEARTBEAT_LOST);
         }
         if r.program_state == ProgramState::Fault as i32 {
@@ -486,7 +534,7 @@ impl Core {
                 } else {
                     IoRequest::None
                 };
-                self.hb_moved = false;
+                self.heartbeat = self.heartbeat.restarted();
                 self.enter(S::Recovering, now_ns);
                 Ok(())
             }
@@ -549,17 +597,7 @@ impl Core {
         self.counters.ticks += 1;
         self.flags = LimitFlags::EMPTY;
         if r.valid {
-            if !self.hb_init {
-                // The first value proves nothing: a dead program leaves a
-                // frozen counter. Only a change counts.
-                self.hb_init = true;
-                self.hb_last = r.program_heartbeat;
-                self.hb_changed_ns = now_ns;
-            } else if r.program_heartbeat != self.hb_last {
-                self.hb_moved = true;
-                self.hb_last = r.program_heartbeat;
-                self.hb_changed_ns = now_ns;
-            }
+            self.heartbeat = self.heartbeat.seen(r.program_heartbeat, now_ns);
         }
         if r.valid {
             if r.pose_violations > self.pose_seen {
@@ -1010,7 +1048,7 @@ impl Core {
             if matches!(req, IoRequest::Recover { .. }) {
                 // Wait for health from now on.
                 self.state_since_ns = now_ns;
-                self.hb_moved = false;
+                self.heartbeat = self.heartbeat.restarted();
             }
             return;
         }
