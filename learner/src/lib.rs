@@ -1,11 +1,28 @@
-//! `s2s-learner`: the Sketch-to-Skill learner (tch/libtorch). This crate holds
-//! the Sketch-to-3D trajectory generator (issue 6): a pair of 2D sketches,
-//! one per fixed camera, becomes several smooth 3D TCP trajectories in the
-//! UR3e base frame.
+//! `s2s-learner`: the Sketch-to-Skill learner (tch/libtorch), the whole
+//! method after the person's sketch:
+//!
+//! 1. **generate** — the Sketch-to-3D trajectory generator: a pair of 2D
+//!    sketches, one per fixed camera, becomes several smooth 3D TCP
+//!    trajectories in the UR3e base frame (VAE encoder + MLP → B-spline
+//!    control points), their ends anchored on the sketch's triangulated
+//!    start and end dots;
+//! 2. **collect** — each trajectory is executed open-loop through the
+//!    controller (iceoryx2, `s2s-shm`) and recorded as a demo;
+//! 3. **bc** — behaviour cloning on the demos gives π_IL;
+//! 4. **rl** — IBRL (TD3 + π_IL) online through the controller, with the
+//!    discriminator reward that keeps exploration near the sketches;
+//!    persisted replay, checkpoints, resume after any crash.
+//!
+//! The learner owns nothing safety-related: it proposes actions within the
+//! limits the controller publishes, and the controller holds the arm
+//! whenever it is silent.
 //!
 //! # Layout
-//! * [`camera`] — pinhole cameras with OpenCV distortion from
-//!   `calibration.json`; projection of base-frame points into the views.
+//! * [`camera`] — `calibration.json` (the work cell's one type,
+//!   `s2s_cell::Calibration`, which the simulator writes): pinhole cameras
+//!   with OpenCV distortion, projection into the views and the sketch raster.
+//! * [`anchor`] — triangulating the sketch's start and end dots and
+//!   blending the generated trajectories' ends onto them.
 //! * [`raster`] — the one sketch rasteriser (64×64, black background, yellow
 //!   path or green→red gradient, green start / red end dot) and PNG I/O.
 //! * [`sketch`] — user sketches: per-view polyline JSON and PNG pairs, with
@@ -26,9 +43,10 @@
 //!   online against the controller; persisted replay, checkpoints, resume.
 //!
 //! File formats are described in `learner/FORMATS.md`, measured results in
-//! `learner/BENCHMARKS.md`. The binary `s2s-learner` wraps all of it
-//! (`info`, `write-calibration`, `build-dataset`, `train`, `evaluate`,
-//! `generate`, `export`).
+//! `learner/BENCHMARKS.md` and `learner/RL_BENCHMARKS.md`. The binary
+//! `s2s-learner` wraps all of it (`info`, `write-calibration`,
+//! `build-dataset`, `train`, `evaluate`, `generate`, `export`, `collect`,
+//! `bc`, `rl`).
 //!
 //! # Example
 //! ```
