@@ -152,8 +152,11 @@ impl Camera {
         if !(self.fx > 0.0 && self.fy > 0.0 && self.fx.is_finite() && self.fy.is_finite()) {
             return bad(format!("focal lengths fx={} fy={}", self.fx, self.fy));
         }
-        let poses = std::iter::once(("T_base_from_cam", &self.t_base_from_cam))
-            .chain(self.t_flange_from_cam.as_ref().map(|t| ("T_flange_from_cam", t)));
+        let poses = std::iter::once(("T_base_from_cam", &self.t_base_from_cam)).chain(
+            self.t_flange_from_cam
+                .as_ref()
+                .map(|t| ("T_flange_from_cam", t)),
+        );
         for (what, t) in poses {
             if t[3] != [0.0, 0.0, 0.0, 1.0] {
                 return bad(format!("last row of {what} is {:?}, not [0,0,0,1]", t[3]));
@@ -314,14 +317,22 @@ impl Calibration {
         let f = 1000.0;
         let mut front = Camera::look_at(
             "front",
-            [target[0] - d * el.cos(), target[1], target[2] + d * el.sin()],
+            [
+                target[0] - d * el.cos(),
+                target[1],
+                target[2] + d * el.sin(),
+            ],
             target,
             512,
             f,
         );
         let mut side = Camera::look_at(
             "side",
-            [target[0], target[1] + d * el.cos(), target[2] + d * el.sin()],
+            [
+                target[0],
+                target[1] + d * el.cos(),
+                target[2] + d * el.sin(),
+            ],
             target,
             512,
             f,
@@ -427,7 +438,10 @@ mod tests {
         bad.cameras[1].t_base_from_cam[0][0] = 3.0;
         bad.save(&p).unwrap();
         let e = Calibration::load(&p).unwrap_err().to_string();
-        assert!(e.contains("camera 1 (side)") && e.contains("orthonormal"), "{e}");
+        assert!(
+            e.contains("camera 1 (side)") && e.contains("orthonormal"),
+            "{e}"
+        );
         let mut bad = cal.clone();
         bad.cameras[2].t_flange_from_cam.as_mut().unwrap()[3][0] = 1.0;
         bad.save(&p).unwrap();

@@ -992,7 +992,11 @@ impl Core {
         RobotCommand {
             mode: Mode::Hold,
             cmd_seq: self.cmd_seq,
-            target_pose: if measured { r.tcp_pose } else { last.target_pose },
+            target_pose: if measured {
+                r.tcp_pose
+            } else {
+                last.target_pose
+            },
             ..*last
         }
     }

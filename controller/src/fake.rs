@@ -3,12 +3,12 @@
 
 use crate::clock::{Clock, FakeClock};
 use crate::core::codes::DI_SUCCESS;
-use s2s_rtde::servo_contract::{Mode, ProgramState};
-use s2s_rtde::ur_codes::{RobotMode, RuntimeState, SafetyMode};
 use crate::io::{
     ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot,
     RobotWriteError,
 };
+use s2s_rtde::servo_contract::{Mode, ProgramState};
+use s2s_rtde::ur_codes::{RobotMode, RuntimeState, SafetyMode};
 use s2s_shm::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 /// A fake robot: the TCP moves toward the servo target by at most

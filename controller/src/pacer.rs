@@ -203,7 +203,9 @@ impl Pacer {
     /// How long (wall ns) the tick may wait for the action, from `wall_now_ns`.
     pub fn action_timeout_ns(&self, start: TickStart, wall_now_ns: u64) -> u64 {
         match self {
-            Pacer::Wall(p) => (start.deadline_ns + p.action_deadline_ns).saturating_sub(wall_now_ns),
+            Pacer::Wall(p) => {
+                (start.deadline_ns + p.action_deadline_ns).saturating_sub(wall_now_ns)
+            }
             Pacer::Robot(p) => (p.periodic.action_deadline_ns as f64 / p.time_scale) as u64,
             Pacer::Lockstep(p) => p.action_timeout_ns,
         }

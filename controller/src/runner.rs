@@ -38,12 +38,12 @@ use s2s_shm::{CommandSource, PendingRequest, StatusFlags};
 
 use crate::clock::{Clock, monotonic_ns};
 use crate::config::{ClockMode, Config};
-pub use crate::pacer::{lockstep_deadline_ns, next_lockstep_boundary_ns};
-use crate::pacer::{Pacer, TickStart};
 use crate::core::{Core, CoreParams, IoRequest};
 use crate::hist::Histogram;
 use crate::io::{ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotSnapshot, RobotWriteError};
 use crate::operator::OperatorLink;
+use crate::pacer::{Pacer, TickStart};
+pub use crate::pacer::{lockstep_deadline_ns, next_lockstep_boundary_ns};
 
 /// Loop parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]

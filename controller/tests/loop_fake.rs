@@ -237,7 +237,11 @@ fn step_limit_truncates_and_di0_terminates() {
         if rep.observation.truncated == 1 && truncated_at.is_none() {
             truncated_at = Some(i);
             assert_eq!(rep.observation.episode_step, 5);
-            assert_eq!(rep.command.mode, Mode::Hold, "no motion after the episode ended");
+            assert_eq!(
+                rep.command.mode,
+                Mode::Hold,
+                "no motion after the episode ended"
+            );
             assert!(rep.record.limits().contains(LimitFlags::EPISODE_ENDED));
         }
     }
@@ -343,17 +347,36 @@ fn the_status_publishes_the_configs_limits_once_each() {
     let l = c.limits;
     assert_eq!(st.step_max_axis, l.step_max_axis);
     assert_eq!(
-        (st.step_max_norm, st.z_min, st.reach_max, st.watch_margin, st.tcp_length),
+        (
+            st.step_max_norm,
+            st.z_min,
+            st.reach_max,
+            st.watch_margin,
+            st.tcp_length
+        ),
         (0.011, 0.03, 0.42, 0.004, 0.12)
     );
     assert_eq!(st.step_mode, s2s_shm::StepMode::Reject as u32);
     assert_eq!((st.box_min, st.box_max), (l.box_min, l.box_max));
     assert_eq!(
-        (st.gripper_min, st.gripper_max, st.gripper_step_max, st.reach_min_radius),
-        (l.gripper_min, l.gripper_max, l.gripper_step_max, l.reach_min_radius)
+        (
+            st.gripper_min,
+            st.gripper_max,
+            st.gripper_step_max,
+            st.reach_min_radius
+        ),
+        (
+            l.gripper_min,
+            l.gripper_max,
+            l.gripper_step_max,
+            l.reach_min_radius
+        )
     );
     let e = Config::from_toml("[limits]\nstep_mode = \"slide\"\n").unwrap_err();
-    assert!(e.to_string().contains("slide") && e.to_string().contains("clamp"), "{e}");
+    assert!(
+        e.to_string().contains("slide") && e.to_string().contains("clamp"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -367,14 +390,24 @@ fn a_non_finite_command_is_never_written_the_loop_holds_and_faults() {
     let clock = FakeClock::new(1_000_000_000);
     let mut robot = FakeRobot::new(START);
     robot.clock = Some(clock.clone());
-    let mut r = Runner::new(p, RunnerParams::from_config(&c), robot, push_x(0.005), clock);
+    let mut r = Runner::new(
+        p,
+        RunnerParams::from_config(&c),
+        robot,
+        push_x(0.005),
+        clock,
+    );
     let rep = r.tick();
     assert!(rep.command.is_finite(), "{:?}", rep.command);
     assert_eq!(r.robot.last_cmd, rep.command, "what was written");
     assert_eq!(rep.command.mode, Mode::Hold);
     assert_eq!(r.core.state(), ControllerState::Fault);
     assert!(r.core.fault().contains(FaultFlags::NON_FINITE_COMMAND));
-    assert!(rep.record.limits().contains(LimitFlags::NON_FINITE | LimitFlags::FAULT));
+    assert!(
+        rep.record
+            .limits()
+            .contains(LimitFlags::NON_FINITE | LimitFlags::FAULT)
+    );
     let published = r.bus.last_step;
     assert_eq!(published.state, ControllerState::Fault as u8);
     for _ in 0..5 {
@@ -389,7 +422,10 @@ fn stop_commands_hold_at_the_measured_pose() {
     assert_eq!(rep.command.mode, Mode::Servo);
     let written = r.stop().unwrap();
     assert_eq!(written.mode, Mode::Hold);
-    assert_ne!(written.cmd_seq, rep.command.cmd_seq, "a new mode needs a new seq");
+    assert_ne!(
+        written.cmd_seq, rep.command.cmd_seq,
+        "a new mode needs a new seq"
+    );
     assert_eq!(r.robot.last_cmd, written);
     assert_eq!(written.target_pose, r.robot.state.tcp_pose);
     assert_eq!(written.home_q, rep.command.home_q);

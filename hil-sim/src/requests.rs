@@ -73,4 +73,3 @@ pub struct Ctx<'a> {
     /// Lockstep mode.
     pub lockstep: bool,
 }
-

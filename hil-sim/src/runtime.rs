@@ -26,10 +26,10 @@
 //!   trajectory. The watchdog checks that input_int 24 changed between ticks.
 
 use crate::camera;
-pub use crate::requests::{Ctx, Envelope, NetEffects, Request, Shared, ask};
 use crate::dashboard;
 use crate::gripper_socket;
 use crate::program::{ServoProgram, reg};
+pub use crate::requests::{Ctx, Envelope, NetEffects, Request, Shared, ask};
 use crate::script_socket;
 use crate::sim::{DT, Sim, SimConfig, StopCause};
 use crate::state::{Registers, RobotState};

@@ -32,7 +32,10 @@ fn calibration_projects_the_marker_onto_the_rendered_images_within_a_pixel() {
         .unwrap_or_else(|e| panic!("offscreen rendering (EGL) is needed for this test: {e}"));
     let cal = camera::calibration(&sim);
     assert_eq!(
-        cal.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
+        cal.cameras
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>(),
         ["view0", "view1", "wrist"]
     );
     for cam in &cal.cameras {
@@ -91,7 +94,10 @@ fn calibration_json_has_the_contract_fields() {
     let read = s2s_cell::Calibration::load(&p).expect("the learner reads what the simulator wrote");
     assert_eq!(read, camera::calibration(&sim));
     assert_eq!(
-        read.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(),
+        read.cameras
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>(),
         ["view0", "view1", "wrist"]
     );
     assert!(read.cameras[2].t_flange_from_cam.is_some());

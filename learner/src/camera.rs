@@ -20,4 +20,3 @@ impl From<CalibrationError> for LearnerError {
         }
     }
 }
-

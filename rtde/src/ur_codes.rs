@@ -185,7 +185,10 @@ mod tests {
         assert_eq!(RuntimeState::from_code(6), None);
         assert_eq!(JointMode::from_code(253), Some(JointMode::Running));
         assert_eq!(RobotMode::Running.dashboard_name(), "RUNNING");
-        assert_eq!(SafetyMode::ProtectiveStop.dashboard_name(), "PROTECTIVE_STOP");
+        assert_eq!(
+            SafetyMode::ProtectiveStop.dashboard_name(),
+            "PROTECTIVE_STOP"
+        );
     }
 
     #[test]

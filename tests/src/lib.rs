@@ -176,11 +176,8 @@ impl Sim {
 /// A scratch folder for one test, unique per process and call:
 /// `<tmp>/s2s-<test>-<pid>-<n>` (created).
 pub fn test_dir(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "s2s-{test}-{}-{}",
-        std::process::id(),
-        free_port()
-    ));
+    let dir =
+        std::env::temp_dir().join(format!("s2s-{test}-{}-{}", std::process::id(), free_port()));
     std::fs::create_dir_all(&dir).expect("create the test folder");
     dir
 }

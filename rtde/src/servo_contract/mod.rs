@@ -505,10 +505,11 @@ mod tests {
 
     #[test]
     fn registers_match_their_names() {
-        for r in TARGET_POSE
-            .iter()
-            .chain(&HOME_Q)
-            .chain([&GRIPPER_TARGET, &TRACK_MAX, &CONTROL_RATE])
+        for r in
+            TARGET_POSE
+                .iter()
+                .chain(&HOME_Q)
+                .chain([&GRIPPER_TARGET, &TRACK_MAX, &CONTROL_RATE])
         {
             assert_eq!(r.var().to_string(), r.name);
             assert!((24..48).contains(&r.index));
