@@ -92,7 +92,25 @@ fn calibration_json_has_the_contract_fields() {
     // validated, equal to what the simulator computed, and the fingerprint
     // the shipped generator was trained for.
     let read = s2s_cell::Calibration::load(&p).expect("the learner reads what the simulator wrote");
-    assert_eq!(read, camera::calibration(&sim));
+    // Equal to what the simulator computed, up to the last digit JSON keeps.
+    let want = camera::calibration(&sim);
+    assert_eq!(read.cameras.len(), want.cameras.len());
+    for (r, w) in read.cameras.iter().zip(&want.cameras) {
+        assert_eq!((&r.name, r.width, r.height), (&w.name, w.width, w.height));
+        let nums = |c: &s2s_cell::Camera| {
+            let mut v = vec![c.fx, c.fy, c.cx, c.cy];
+            v.extend(c.dist);
+            v.extend(c.t_base_from_cam.iter().flatten());
+            v.extend(c.t_flange_from_cam.iter().flatten().flatten());
+            v
+        };
+        let (a, b) = (nums(r), nums(w));
+        assert_eq!(a.len(), b.len(), "{}", r.name);
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() <= 1e-12, "{}: {x} vs {y}", r.name);
+        }
+    }
+    assert_eq!(read.fingerprint(), want.fingerprint());
     assert_eq!(
         read.cameras
             .iter()

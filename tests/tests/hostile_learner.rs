@@ -31,7 +31,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
 use s2s_shm::{
     CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState, ControllerStatus,
     FaultFlags, LimitFlags, StatusFlags, StepRecord,
