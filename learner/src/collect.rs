@@ -1544,7 +1544,7 @@ pub fn scripted_path_via(
 
 /// `collect sketch`.
 pub fn sketch(a: &SketchArgs) -> Result<()> {
-    let cal = Calibration::load(&a.calibration)?;
+    let cal = Calibration::load(&a.calibration).map_err(LearnerError::from)?;
     let start = vec3(&a.start, "--start")?;
     let end = vec3(&a.end, "--end")?;
     let vias = a
