@@ -40,36 +40,16 @@ use crate::filter::{Limits, filter, step_scale};
 use crate::io::{ActionWait, RobotCommand, RobotSnapshot};
 use crate::region::{PoseWatch, Region};
 
-/// Robot modes, safety modes and program codes (robot-contract.md / rtde.md).
+/// The robot's digital inputs the simulator sets (robot-contract.md).
 pub mod codes {
-    /// robot_mode RUNNING.
-    pub const ROBOT_MODE_RUNNING: i32 = 7;
-    /// safety_mode normal.
-    pub const SAFETY_NORMAL: i32 = 1;
-    /// safety_mode reduced.
-    pub const SAFETY_REDUCED: i32 = 2;
-    /// safety_mode protective stop.
-    pub const SAFETY_PROTECTIVE_STOP: i32 = 3;
-    /// runtime_state playing.
-    pub const RUNTIME_PLAYING: u32 = 2;
-    /// program state: at home.
-    pub const PROGRAM_AT_HOME: i32 = 4;
-    /// program state: fault.
-    pub const PROGRAM_FAULT: i32 = 5;
-    /// Mode hold.
-    pub const MODE_HOLD: i32 = 0;
-    /// Mode servo.
-    pub const MODE_SERVO: i32 = 1;
-    /// Mode home.
-    pub const MODE_HOME: i32 = 2;
-    /// Mode stop program.
-    pub const MODE_STOP: i32 = 3;
     /// DI 0: task success.
     pub const DI_SUCCESS: u64 = 1 << 0;
     /// DI 1: scene reset done.
     pub const DI_SCENE_RESET_DONE: u64 = 1 << 1;
 }
 use codes::*;
+use s2s_rtde::servo_contract::{Mode, ProgramState};
+use s2s_rtde::ur_codes::{RobotMode, RuntimeState, SafetyMode};
 
 /// Parameters of the core, derived from the config.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,12 +84,8 @@ pub struct CoreParams {
     pub home_q: [f64; 6],
     /// track_max register value.
     pub track_max: f64,
-    /// TCP length (status only).
-    pub tcp_length: f64,
     /// Ticks follow robot time.
     pub robot_clock: bool,
-    /// Measured pose outside box ∩ reach by more than this: POSE_LIMIT, m.
-    pub watch_margin: f64,
     /// TCP position at `home_q`.
     pub home_xyz: [f64; 3],
 }
@@ -135,9 +111,7 @@ impl CoreParams {
             orientation: c.robot.orientation,
             home_q: c.robot.home_q,
             track_max: c.robot.track_max,
-            tcp_length: c.robot.tcp_length,
             robot_clock: c.timing.clock != ClockMode::Wall,
-            watch_margin: c.limits.watch_margin,
             home_xyz: crate::kin::tcp_xyz(&c.robot.home_q, c.robot.tcp_length),
         }
     }
@@ -163,6 +137,61 @@ enum HomePhase {
     /// (up, across, down to home); `idx == 3`: arrived, waiting for the
     /// measured TCP.
     Path { way: [[f64; 3]; 3], idx: usize },
+}
+
+/// The robot program's heartbeat (output_int 24) as the core has seen it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Heartbeat {
+    /// No robot state yet.
+    Unseen,
+    /// Seen at `last` since `since_ns` but not (yet, or since a recovery)
+    /// moving: the first value proves nothing, a dead program leaves a
+    /// frozen counter.
+    Still {
+        /// The counter.
+        last: i32,
+        /// When it took that value (controller clock).
+        since_ns: u64,
+    },
+    /// Moving; it last changed at `since_ns`.
+    Moving {
+        /// The counter.
+        last: i32,
+        /// When it last changed.
+        since_ns: u64,
+    },
+}
+
+impl Heartbeat {
+    /// After seeing the counter at `hb`, now.
+    fn seen(self, hb: i32, now_ns: u64) -> Self {
+        match self {
+            Heartbeat::Unseen => Heartbeat::Still {
+                last: hb,
+                since_ns: now_ns,
+            },
+            Heartbeat::Still { last, .. } | Heartbeat::Moving { last, .. } if hb != last => {
+                Heartbeat::Moving {
+                    last: hb,
+                    since_ns: now_ns,
+                }
+            }
+            same => same,
+        }
+    }
+
+    /// A program restart: only a change from here on counts.
+    fn restarted(self) -> Self {
+        match self {
+            Heartbeat::Moving { last, since_ns } => Heartbeat::Still { last, since_ns },
+            other => other,
+        }
+    }
+
+    /// Moving, and changed within `timeout_ns` of now.
+    fn alive(self, now_ns: u64, timeout_ns: u64) -> bool {
+        matches!(self, Heartbeat::Moving { since_ns, .. } if now_ns.saturating_sub(since_ns) <= timeout_ns)
+    }
 }
 
 /// A cold-path request for the runner to carry out after the tick.
@@ -212,7 +241,7 @@ pub struct Core {
     orientation: [f64; 3],
     gripper: f64,
     seeded: bool,
-    mode: i32,
+    mode: Mode,
     cmd_seq: i32,
     obs_seq: u64,
     tick: u64,
@@ -222,10 +251,7 @@ pub struct Core {
     terminal: bool,
     truncated: bool,
     last_exec: [f64; 4],
-    hb_last: i32,
-    hb_changed_ns: u64,
-    hb_moved: bool,
-    hb_init: bool,
+    heartbeat: Heartbeat,
     home_then_episode: bool,
     request: IoRequest,
     request_in_flight: bool,
@@ -256,7 +282,7 @@ impl Core {
             orientation: p.orientation.unwrap_or([0.0; 3]),
             gripper: 0.0,
             seeded: false,
-            mode: MODE_HOLD,
+            mode: Mode::Hold,
             cmd_seq: 1,
             obs_seq: 0,
             tick: 0,
@@ -266,10 +292,7 @@ impl Core {
             terminal: false,
             truncated: false,
             last_exec: [0.0; 4],
-            hb_last: 0,
-            hb_changed_ns: now_ns,
-            hb_moved: false,
-            hb_init: false,
+            heartbeat: Heartbeat::Unseen,
             home_then_episode: false,
             request: IoRequest::None,
             request_in_flight: false,
@@ -277,7 +300,7 @@ impl Core {
             wants_action: false,
             flags: LimitFlags::EMPTY,
             home_phase: HomePhase::Joint,
-            watch: PoseWatch::new(p.region(), p.watch_margin),
+            watch: PoseWatch::new(p.region(), p.limits.watch_margin),
             pose_seen: 0,
             pose_ack: 0,
             operator_latch: false,
@@ -361,20 +384,19 @@ impl Core {
             f.insert(FaultFlags::STATE_STALE);
             return f;
         }
-        if r.robot_mode != ROBOT_MODE_RUNNING {
+        if RobotMode::from_code(r.robot_mode) != Some(RobotMode::Running) {
             f.insert(FaultFlags::ROBOT_MODE);
         }
-        if r.safety_mode != SAFETY_NORMAL && r.safety_mode != SAFETY_REDUCED {
+        if !SafetyMode::from_code(r.safety_mode).is_some_and(SafetyMode::allows_motion) {
             f.insert(FaultFlags::SAFETY_MODE);
         }
-        if r.runtime_state != RUNTIME_PLAYING {
+        if RuntimeState::from_code(r.runtime_state) != Some(RuntimeState::Playing) {
             f.insert(FaultFlags::PROGRAM_NOT_RUNNING);
         }
-        if !self.hb_moved || now_ns.saturating_sub(self.hb_changed_ns) > self.p.heartbeat_timeout_ns
-        {
+        if !self.heartbeat.alive(now_ns, self.p.heartbeat_timeout_ns) {
             f.insert(FaultFlags::HEARTBEAT_LOST);
         }
-        if r.program_state == PROGRAM_FAULT {
+        if r.program_state == ProgramState::Fault as i32 {
             f.insert(FaultFlags::PROGRAM_FAULT);
         }
         if !r.tcp_pose.iter().all(|x| x.is_finite()) {
@@ -482,11 +504,9 @@ impl Core {
                 // An emergency stop or a robot that is not powered and
                 // running is not ours to clear: the fault is not gone.
                 if r.valid
-                    && (r.robot_mode != ROBOT_MODE_RUNNING
-                        || !matches!(
-                            r.safety_mode,
-                            SAFETY_NORMAL | SAFETY_REDUCED | SAFETY_PROTECTIVE_STOP
-                        ))
+                    && (RobotMode::from_code(r.robot_mode) != Some(RobotMode::Running)
+                        || !SafetyMode::from_code(r.safety_mode)
+                            .is_some_and(SafetyMode::recoverable))
                 {
                     return Err(CommandRefusal::RobotNotRecoverable);
                 }
@@ -500,9 +520,9 @@ impl Core {
                     self.operator_latch = false;
                     self.pose_ack = self.pose_seen;
                 }
-                let unlock = r.safety_mode == SAFETY_PROTECTIVE_STOP;
+                let unlock = r.safety_mode == SafetyMode::ProtectiveStop.code();
                 let upload = self.state == S::Stopped
-                    || r.runtime_state != RUNTIME_PLAYING
+                    || r.runtime_state != RuntimeState::Playing.code()
                     || self.fault.intersects(
                         FaultFlags::HEARTBEAT_LOST
                             | FaultFlags::PROGRAM_NOT_RUNNING
@@ -514,7 +534,7 @@ impl Core {
                 } else {
                     IoRequest::None
                 };
-                self.hb_moved = false;
+                self.heartbeat = self.heartbeat.restarted();
                 self.enter(S::Recovering, now_ns);
                 Ok(())
             }
@@ -577,17 +597,7 @@ impl Core {
         self.counters.ticks += 1;
         self.flags = LimitFlags::EMPTY;
         if r.valid {
-            if !self.hb_init {
-                // The first value proves nothing: a dead program leaves a
-                // frozen counter. Only a change counts.
-                self.hb_init = true;
-                self.hb_last = r.program_heartbeat;
-                self.hb_changed_ns = now_ns;
-            } else if r.program_heartbeat != self.hb_last {
-                self.hb_moved = true;
-                self.hb_last = r.program_heartbeat;
-                self.hb_changed_ns = now_ns;
-            }
+            self.heartbeat = self.heartbeat.seen(r.program_heartbeat, now_ns);
         }
         if r.valid {
             if r.pose_violations > self.pose_seen {
@@ -650,8 +660,8 @@ impl Core {
                 }
                 let at_home = self.home_phase == HomePhase::Joint
                     && r.accepted_seq == self.cmd_seq
-                    && self.mode == MODE_HOME
-                    && r.program_state == PROGRAM_AT_HOME;
+                    && self.mode == Mode::MoveHome
+                    && r.program_state == ProgramState::AtHome as i32;
                 if self.state != S::Homing {
                     // Refused the joint move above (HOME_UNSAFE).
                 } else if at_home {
@@ -747,9 +757,9 @@ impl Core {
 
     /// One tick of homing: the joint move (mode 2), or the next target
     /// along the planned path (mode 1) through the safety filter.
-    fn home_step(&mut self, r: &RobotSnapshot) -> i32 {
+    fn home_step(&mut self, r: &RobotSnapshot) -> Mode {
         let HomePhase::Path { way, mut idx } = self.home_phase else {
-            return MODE_HOME;
+            return Mode::MoveHome;
         };
         if !self.seeded {
             self.reseed(r);
@@ -782,7 +792,7 @@ impl Core {
             idx += 1;
         }
         self.home_phase = HomePhase::Path { way, idx };
-        MODE_SERVO
+        Mode::Servo
     }
 
     fn new_episode(&mut self) {
@@ -837,7 +847,7 @@ impl Core {
                     self.gripper = f.gripper;
                     self.last_exec = [f.delta[0], f.delta[1], f.delta[2], f.gripper];
                     self.state = S::Servo;
-                    MODE_SERVO
+                    Mode::Servo
                 } else {
                     self.flags.insert(LimitFlags::HOLD);
                     if !self.wants_action {
@@ -847,7 +857,7 @@ impl Core {
                     self.seeded = false;
                     self.state = S::Hold;
                     self.last_exec = [0.0, 0.0, 0.0, self.gripper];
-                    MODE_HOLD
+                    Mode::Hold
                 }
             }
             S::Homing => {
@@ -856,16 +866,16 @@ impl Core {
             }
             S::SceneReset => {
                 self.flags.insert(LimitFlags::RESETTING);
-                MODE_HOLD
+                Mode::Hold
             }
             S::Stopped => {
                 self.flags.insert(LimitFlags::FAULT);
-                MODE_STOP
+                Mode::StopProgram
             }
             S::Fault | S::Recovering | S::Starting => {
                 self.flags.insert(LimitFlags::FAULT);
                 self.seeded = false;
-                MODE_HOLD
+                Mode::Hold
             }
         };
         if mode != self.mode {
@@ -875,7 +885,7 @@ impl Core {
         // While not servoing, the target registers carry the measured pose
         // (and the internal target follows it) so nothing stale is ever
         // left to jump to.
-        let pose = if mode == MODE_SERVO {
+        let pose = if mode == Mode::Servo {
             [
                 self.target[0],
                 self.target[1],
@@ -920,7 +930,7 @@ impl Core {
             episode_step: self.episode_step,
             limit_flags: self.flags.0,
             proposed,
-            executed: if mode == MODE_SERVO {
+            executed: if mode == Mode::Servo {
                 self.last_exec
             } else {
                 [0.0, 0.0, 0.0, self.gripper]
@@ -931,6 +941,64 @@ impl Core {
             ..Default::default()
         };
         (cmd, rec)
+    }
+
+    /// The finite check of everything the tick writes. A command with a
+    /// NaN/inf field is not written: the last written (checked) one's
+    /// values stand in for the bad fields, in hold (a new mode, so a new
+    /// sequence number); the record is flagged `NON_FINITE | FAULT` and the
+    /// loop faults (`NON_FINITE_COMMAND`). The safe state first, then the
+    /// report.
+    pub fn check_command(
+        &mut self,
+        cmd: RobotCommand,
+        last: &RobotCommand,
+        rec: &mut StepRecord,
+        now_ns: u64,
+    ) -> RobotCommand {
+        if cmd.is_finite() {
+            return cmd;
+        }
+        let keep = |v: f64, old: f64| if v.is_finite() { v } else { old };
+        let mut safe = cmd;
+        for k in 0..6 {
+            safe.target_pose[k] = keep(cmd.target_pose[k], last.target_pose[k]);
+            safe.home_q[k] = keep(cmd.home_q[k], last.home_q[k]);
+        }
+        safe.gripper = keep(cmd.gripper, last.gripper);
+        safe.track_max = keep(cmd.track_max, last.track_max);
+        self.enter_fault(FaultFlags::NON_FINITE_COMMAND, now_ns);
+        self.seeded = false;
+        if self.mode != Mode::Hold {
+            self.mode = Mode::Hold;
+            self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        }
+        safe.mode = Mode::Hold;
+        safe.cmd_seq = self.cmd_seq;
+        rec.limit_flags |= (LimitFlags::NON_FINITE | LimitFlags::FAULT).0;
+        rec.state = self.state as u8;
+        safe
+    }
+
+    /// Hold at the measured pose (the last command's where the measured
+    /// one is not finite), everything else as last written: what the loop
+    /// writes when it stops.
+    pub fn hold_command(&mut self, r: &RobotSnapshot, last: &RobotCommand) -> RobotCommand {
+        if self.mode != Mode::Hold {
+            self.mode = Mode::Hold;
+            self.cmd_seq = self.cmd_seq.wrapping_add(1);
+        }
+        let measured = r.valid && r.tcp_pose.iter().all(|v| v.is_finite());
+        RobotCommand {
+            mode: Mode::Hold,
+            cmd_seq: self.cmd_seq,
+            target_pose: if measured {
+                r.tcp_pose
+            } else {
+                last.target_pose
+            },
+            ..*last
+        }
     }
 
     /// The runner could not write the command: fault.
@@ -984,7 +1052,7 @@ impl Core {
             if matches!(req, IoRequest::Recover { .. }) {
                 // Wait for health from now on.
                 self.state_since_ns = now_ns;
-                self.hb_moved = false;
+                self.heartbeat = self.heartbeat.restarted();
             }
             return;
         }
@@ -1002,8 +1070,7 @@ impl Core {
 
     /// The status message (timing fields from the runner).
     pub fn status(&self, mono_ns: u64, late_p99_ns: u64, late_max_ns: u64) -> ControllerStatus {
-        let l = &self.p.limits;
-        ControllerStatus {
+        let mut st = ControllerStatus {
             mono_ns,
             ticks: self.counters.ticks,
             missed_periods: self.counters.missed_periods,
@@ -1015,31 +1082,20 @@ impl Core {
             max_episode_steps: self.p.max_steps,
             state: self.state as u32,
             fault_flags: self.fault.0,
-            step_mode: l.step_mode as u32,
             allow_learner_clear: self.p.allow_learner_clear as u32,
             rate_hz: self.p.rate_hz,
             action_deadline_s: self.p.action_deadline_s,
-            step_max_axis: l.step_max_axis,
-            step_max_norm: l.step_max_norm,
-            box_min: l.box_min,
-            box_max: l.box_max,
-            z_min: l.z_min,
-            gripper_min: l.gripper_min,
-            gripper_max: l.gripper_max,
-            gripper_step_max: l.gripper_step_max,
-            tcp_length: self.p.tcp_length,
             home_q: self.p.home_q,
             late_p99_ns,
             late_max_ns,
             commands_accepted: self.counters.commands_accepted,
             commands_refused: self.counters.commands_refused,
-            // The runner fills these (it knows the worker thread).
-            status_flags: 0,
-            pending_request: 0,
-            reach_min_radius: l.reach.min_radius,
-            reach_max: l.reach.max,
-            watch_margin: self.p.watch_margin,
+            // The runner fills status_flags and pending_request (it knows
+            // the worker thread).
             home_xyz: self.p.home_xyz,
-        }
+            ..Default::default()
+        };
+        self.p.limits.publish(&mut st);
+        st
     }
 }

@@ -15,9 +15,13 @@
 //!   step's cost never moves the stream's send instants;
 //! - accelerated (`--time-scale K`): the same schedule K times faster;
 //!   RTDE timestamps are simulated time;
-//! - lockstep (`--lockstep`): advance one control period (`1/--lockstep-rate`
-//!   of robot time, boundaries rounded to whole 2 ms cycles), then wait until
-//!   input_int 27 changes. Inputs are sampled once per period, right after
+//! - lockstep (`--lockstep`): advance one control period (1/rate of robot
+//!   time, boundaries rounded to whole 2 ms cycles by
+//!   `servo_contract::lockstep_period_end_cycle`, the formula the controller
+//!   ticks by), then wait until input_int 27 changes. The rate is the
+//!   controller's (input_double 38, before the first period) unless
+//!   `--lockstep-rate` fixes one; a fixed one is published in
+//!   output_double 25, and a controller that says otherwise is refused. Inputs are sampled once per period, right after
 //!   the tick moved, so the same seed and the same commands give the same
 //!   trajectory. The watchdog checks that input_int 24 changed between ticks.
 
@@ -25,14 +29,16 @@ use crate::camera;
 use crate::dashboard;
 use crate::gripper_socket;
 use crate::program::{ServoProgram, reg};
+pub use crate::requests::{Ctx, Envelope, NetEffects, Request, Shared, ask};
 use crate::script_socket;
 use crate::sim::{DT, Sim, SimConfig, StopCause};
 use crate::state::{Registers, RobotState};
 use s2s_rtde::server::{ManualClock, Server, ServerConfig};
+use s2s_rtde::servo_contract as sc;
 use std::collections::VecDeque;
 use std::net::{IpAddr, SocketAddr, TcpListener};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
@@ -46,8 +52,11 @@ pub enum TimeMode {
     },
     /// Advance one control period, then wait for input_int 27.
     Lockstep {
-        /// Controller rate (Hz): one period = 1/rate of robot time.
-        rate_hz: f64,
+        /// Controller rate (Hz): one period = 1/rate of robot time. `None`:
+        /// the controller's, from its first input package
+        /// ([`s2s_rtde::servo_contract::CONTROL_RATE`]); a fixed one that
+        /// the controller contradicts is refused.
+        rate_hz: Option<f64>,
     },
 }
 
@@ -93,44 +102,6 @@ pub const DEFAULT_SPIN: Duration = Duration::from_micros(200);
 /// Cycles of input/output history kept for `sim latency` (≥ 1 s).
 const HISTORY: usize = 520;
 
-/// A request to the physics thread.
-#[derive(Debug)]
-pub enum Request {
-    /// One dashboard line.
-    Dashboard(String),
-    /// A script uploaded on the script port.
-    Script(String),
-    /// One gripper socket line.
-    Gripper(String),
-}
-
-/// A request and where its reply goes.
-#[derive(Debug)]
-pub struct Envelope {
-    /// The request.
-    pub req: Request,
-    /// Reply channel; `Err` closes the connection (malformed traffic).
-    pub reply: mpsc::SyncSender<Result<String, String>>,
-}
-
-/// State shared between the socket threads and the physics thread.
-#[derive(Debug, Default)]
-pub struct Shared {
-    /// Incremented by `sim drop`: socket threads close their connections.
-    pub drop_generation: AtomicU64,
-    /// Set when the process should end.
-    pub shutdown: AtomicBool,
-}
-
-/// Sends a request to the physics thread and waits for the reply.
-pub fn ask(tx: &mpsc::Sender<Envelope>, req: Request) -> Result<String, String> {
-    let (rtx, rrx) = mpsc::sync_channel(1);
-    tx.send(Envelope { req, reply: rtx })
-        .map_err(|_| "simulator is shutting down".to_string())?;
-    rrx.recv_timeout(Duration::from_secs(10))
-        .map_err(|_| "simulator did not answer".to_string())?
-}
-
 /// Counters of the physics loop.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LoopStats {
@@ -144,15 +115,6 @@ pub struct LoopStats {
     pub lockstep_wait: f64,
     /// Wall time spent spinning before cycle boundaries in real time.
     pub spin: Duration,
-}
-
-/// Sim-only network effects set from the dashboard.
-#[derive(Debug, Default)]
-pub struct NetEffects {
-    /// RTDE outputs are not published before this wall instant.
-    pub stall_until: Option<Instant>,
-    /// Added latency on RTDE inputs and outputs (robot time, s).
-    pub latency: f64,
 }
 
 fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
@@ -187,9 +149,9 @@ fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
     d.robot_mode = s.robot_mode as i32;
     d.safety_mode = s.safety_mode as i32;
     d.safety_status = s.safety_mode as i32;
-    d.safety_status_bits = s.safety_mode.bits();
+    d.safety_status_bits = s.safety_mode.status_bits();
     d.robot_status_bits = s.robot_status_bits();
-    d.runtime_state = s.runtime_state;
+    d.runtime_state = s.runtime_state.code();
     d.joint_mode = s.joint_mode();
     d.actual_digital_input_bits = s.digital_inputs;
     d.speed_scaling = s.speed_scaling;
@@ -200,6 +162,26 @@ fn fill_rtde(d: &mut s2s_rtde::RobotState, s: &RobotState, out_bits: u64) {
     d.output_int_registers = s.outputs.int;
     d.output_double_registers = s.outputs.double;
     d.output_bit_registers = (out_bits as u128) << 64;
+}
+
+/// The lockstep rate in force: the fixed one (`--lockstep-rate`, or one
+/// already taken), else the controller's `told` one once it is a usable
+/// rate (0 < r ≤ 500 Hz); `None` while no controller said one. The second
+/// value is a refusal to log: a fixed rate that the controller contradicts
+/// (more than 1e-9 relative) is kept — it is published in output_double 25,
+/// and the controller stops with both values named.
+pub fn lockstep_rate(fixed: Option<f64>, told: f64) -> (Option<f64>, Option<String>) {
+    let usable = told.is_finite() && told > 0.0 && told <= 500.0;
+    match fixed {
+        Some(f) if usable && (f - told).abs() > 1e-9 * f.abs() => (
+            Some(f),
+            Some(format!(
+                "--lockstep-rate {f} Hz contradicts the controller's rate {told} Hz (input_double_register_38): not taken; leave --lockstep-rate out to take the controller's"
+            )),
+        ),
+        Some(f) => (Some(f), None),
+        None => (usable.then_some(told), None),
+    }
 }
 
 fn registers_of(io: &s2s_rtde::InputState) -> Registers {
@@ -296,7 +278,10 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     let mode = match cfg.time {
         TimeMode::Scaled { scale: 1.0 } => "real time".to_string(),
         TimeMode::Scaled { scale } => format!("{scale}x real time"),
-        TimeMode::Lockstep { rate_hz } => format!("lockstep at {rate_hz} Hz control periods"),
+        TimeMode::Lockstep { rate_hz: Some(r) } => format!("lockstep at {r} Hz control periods"),
+        TimeMode::Lockstep { rate_hz: None } => {
+            "lockstep at the controller's control rate".to_string()
+        }
     };
     tracing::info!(
         task = ?cfg.sim.task,
@@ -324,6 +309,14 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     let mut last_tick = rtde.io().inputs.input_int_registers[reg::IN_TICK];
     let mut packages_seen = 0u64;
     let mut period = 1u64;
+    // Lockstep: the rate in force (None until the controller tells it) and
+    // the one fixed on the command line, published for the controller.
+    let mut lock_rate = match cfg.time {
+        TimeMode::Lockstep { rate_hz } => rate_hz,
+        TimeMode::Scaled { .. } => None,
+    };
+    let fixed_rate = lock_rate.unwrap_or(0.0);
+    let mut refused_rate = 0.0;
     let mut latched = registers_of(&rtde.io().inputs);
     let mut latched_slider = rtde.io().speed_slider;
     sim.set_speed_slider(latched_slider);
@@ -366,8 +359,26 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         }
         // Inputs.
         let inputs = match cfg.time {
-            TimeMode::Lockstep { rate_hz } => {
-                let boundary = ((period as f64) / rate_hz / DT - 1e-9).ceil() as u64;
+            TimeMode::Lockstep { .. } => {
+                let told = sc::CONTROL_RATE.get(&rtde.io().inputs);
+                let (rate, refusal) = lockstep_rate(lock_rate, told);
+                if let Some(e) = refusal
+                    && told != refused_rate
+                {
+                    tracing::error!("{e}");
+                    refused_rate = told;
+                }
+                let Some(rate_hz) = rate else {
+                    // No controller yet: nothing to step for.
+                    let io = rtde.wait_io(packages_seen, Duration::from_millis(2));
+                    packages_seen = io.packages;
+                    continue;
+                };
+                if lock_rate.is_none() {
+                    tracing::info!(rate_hz, "lockstep at the controller's rate");
+                    lock_rate = Some(rate_hz);
+                }
+                let boundary = sc::lockstep_period_end_cycle(period, rate_hz);
                 if stats.steps >= boundary {
                     // Wait for the controller's tick (servicing requests).
                     let w0 = Instant::now();
@@ -451,6 +462,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             state.timestamp = ts;
         }
         fill_rtde(&mut rtde_state, &state, state.outputs.bits);
+        sc::LOCKSTEP_RATE.set(&mut rtde_state, fixed_rate);
         let ns = sim.cycles() * (DT * 1e9) as u64;
 
         if !realtime {
@@ -591,22 +603,6 @@ fn sleep_until_precise(due: Instant, spin: Duration) -> Duration {
     s0.elapsed()
 }
 
-/// What request handlers may touch besides the simulation.
-pub struct Ctx<'a> {
-    /// The RTDE server.
-    pub rtde: &'a Server,
-    /// Shared flags.
-    pub shared: &'a Arc<Shared>,
-    /// Sim-only network effects.
-    pub effects: &'a mut NetEffects,
-    /// The snapshot thread, if EGL works.
-    pub snapshotter: &'a mut Option<camera::SnapshotThread>,
-    /// Output folder.
-    pub out_dir: &'a PathBuf,
-    /// Lockstep mode.
-    pub lockstep: bool,
-}
-
 fn handle(sim: &mut Sim, ctx: &mut Ctx<'_>, req: Request) -> Result<String, String> {
     match req {
         Request::Dashboard(line) => Ok(dashboard::execute(sim, ctx, &line)),
@@ -636,4 +632,26 @@ fn handle(sim: &mut Sim, ctx: &mut Ctx<'_>, req: Request) -> Result<String, Stri
 /// Raises an injected protective stop (dashboard `sim protective_stop`).
 pub fn inject_protective_stop(sim: &mut Sim) {
     sim.protective_stop(StopCause::Injected);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::lockstep_rate;
+
+    #[test]
+    fn lockstep_takes_the_controllers_rate_and_keeps_a_fixed_one() {
+        // No rate of its own: nothing until the controller tells one.
+        assert_eq!(lockstep_rate(None, 0.0), (None, None));
+        assert_eq!(lockstep_rate(None, f64::NAN), (None, None));
+        assert_eq!(lockstep_rate(None, 7.5), (Some(7.5), None));
+        // A fixed rate: kept; a controller that says the same is fine, a
+        // silent one (a robot's client, an old controller) too.
+        assert_eq!(lockstep_rate(Some(25.0), 0.0), (Some(25.0), None));
+        assert_eq!(lockstep_rate(Some(7.5), 7.5), (Some(7.5), None));
+        // One that contradicts it is refused, naming both.
+        let (r, e) = lockstep_rate(Some(10.0), 7.5);
+        assert_eq!(r, Some(10.0));
+        let e = e.unwrap();
+        assert!(e.contains("10 Hz") && e.contains("7.5 Hz"), "{e}");
+    }
 }
