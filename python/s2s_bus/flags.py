@@ -52,6 +52,7 @@ class FaultFlags(enum.IntFlag):
     STARTUP = 1 << 9
     POSE_LIMIT = 1 << 10
     HOME_UNSAFE = 1 << 11
+    NON_FINITE_COMMAND = 1 << 12
 
 
 #: Every bit set, by its Rust name.
