@@ -105,3 +105,11 @@ pub(crate) fn write_json<T: serde::Serialize>(path: &std::path::Path, value: &T)
     })?;
     std::fs::write(path, text).map_err(io_err(path))
 }
+
+/// Writes `text` to `path` through a temporary file and a rename, so a
+/// reader never sees a half-written file.
+pub(crate) fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("json.part");
+    std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}

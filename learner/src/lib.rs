@@ -21,9 +21,17 @@
 //!   TorchScript export.
 //! * [`train`] — loss, Adam, checkpoints, resumption, metrics.
 //! * [`eval`] — error metrics, timing, generated-trajectory files, plots.
-//! * [`collect`] — demo collection through the controller.
-//! * [`rl`] — behaviour cloning, IBRL (TD3) and the discriminator reward,
-//!   online against the controller; persisted replay, checkpoints, resume.
+//! * [`optim`] — Adam, shared by the generator's and the RL trainers.
+//!
+//! The robot half, each layer depending only on those above it:
+//! * [`client`] — the controller client: iceoryx2 ports, the episode
+//!   lifecycle (typed [`client::ClientError`] carrying the controller's
+//!   state) and the one episode loop every job drives.
+//! * [`demo`] — demo collection: trajectories executed as demos through the
+//!   controller (the episode loop + a waypoint follower), the demo file
+//!   format, the scripted sketch, reports and plots.
+//! * [`rl`] — behaviour cloning, IBRL / TD3 / BC-only agents of one online
+//!   loop (actor and learner threads), persisted replay, checkpoints, resume.
 //!
 //! File formats are described in `learner/FORMATS.md`, measured results in
 //! `learner/BENCHMARKS.md`. The binary `s2s-learner` wraps all of it
@@ -62,11 +70,13 @@ pub mod anchor;
 pub mod augment;
 pub mod bspline;
 pub mod camera;
-pub mod collect;
+pub mod client;
 pub mod dataset;
+pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod model;
+pub mod optim;
 pub mod raster;
 pub mod rl;
 pub mod sketch;

@@ -217,7 +217,7 @@ enum Cmd {
         out: PathBuf,
     },
     /// Demo collection: execute generated trajectories through the controller and record them.
-    Collect(s2s_learner::collect::CollectArgs),
+    Collect(s2s_learner::demo::CollectArgs),
     /// Behaviour cloning on demos: train π_IL, evaluate a policy through the controller.
     Bc(s2s_learner::rl::run::BcArgs),
     /// IBRL (TD3 + π_IL + discriminator reward) online through the controller.
@@ -518,7 +518,7 @@ fn main() -> anyhow::Result<()> {
             file.save(&out)?;
             println!("wrote {} trajectories to {}", m, out.display());
         }
-        Cmd::Collect(a) => s2s_learner::collect::main(a)?,
+        Cmd::Collect(a) => s2s_learner::demo::main(a)?,
         Cmd::Bc(a) => s2s_learner::rl::run::bc_main(a)?,
         Cmd::Rl(a) => s2s_learner::rl::run::rl_main(a)?,
         Cmd::Export { model, out } => {

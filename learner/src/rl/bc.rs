@@ -2,12 +2,12 @@
 //! and (observation, action) pairs; π_IL trained by MSE; policy folders
 //! (`policy.json` + `policy.safetensors`); roll-outs through the controller.
 use super::RlError;
-use super::env::{Env, EpisodeEnd};
+use super::env::{Env, EpisodeEnd, FnActor, Proposal};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig, scalar, tensor2};
 use super::replay::Transition;
-use crate::collect::{self, ControllerInfo};
-use crate::train::Adam;
+use crate::demo::file::{ControllerInfo, ObsRec, Outcome, demo_files, read_demo};
+use crate::optim::Adam;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -47,7 +47,7 @@ fn spaces_of(c: &ControllerInfo) -> Result<Spaces, RlError> {
 
 /// Reads every `demo-*.jsonl` of `dir`.
 pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> {
-    let files = collect::demo_files(dir)?;
+    let files = demo_files(dir)?;
     if files.is_empty() {
         return Err(RlError::Invalid(format!(
             "no demo-*.jsonl in {}",
@@ -59,14 +59,14 @@ pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> 
     let mut spaces = None;
     let mut successes = 0;
     for (k, f) in files.iter().enumerate() {
-        let d = collect::read_demo(f)?;
+        let d = read_demo(f)?;
         if let Some(e) = d.header.trajectory.last() {
             ends.push(*e);
         }
         if spaces.is_none() {
             spaces = Some(spaces_of(&d.header.controller)?);
         }
-        if d.end.as_ref().map(|e| e.outcome) == Some(collect::Outcome::Success) {
+        if d.end.as_ref().map(|e| e.outcome) == Some(Outcome::Success) {
             successes += 1;
         }
         let g = goal.unwrap_or([0.0; 3]); // patched below when derived
@@ -74,7 +74,7 @@ pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> 
         for i in 0..n.saturating_sub(1) {
             let (s, nx) = (&d.steps[i], &d.steps[i + 1]);
             let Some(a) = &s.action else { continue };
-            let p = |o: &collect::ObsRec| {
+            let p = |o: &ObsRec| {
                 [
                     o.tcp_pose[0],
                     o.tcp_pose[1],
@@ -316,34 +316,45 @@ pub struct EvalEpisode {
     pub final_goal_dist: f64,
 }
 
-/// Rolls `act` out for `episodes` episodes (no learning).
+/// Rolls `act` out for `episodes` episodes (no learning); the actions
+/// carry `policy_version` `version`.
 pub fn rollout(
     env: &mut Env,
     goal: &[f64; 3],
     episodes: usize,
     mut act: impl FnMut(&[f32; OBS_DIM]) -> [f32; ACT_DIM],
     who: &'static str,
+    version: u64,
 ) -> Result<Vec<EvalEpisode>, RlError> {
     let mut out = Vec::new();
     for _ in 0..episodes {
-        let mut prop = env.reset()?;
-        let mut steps = 0;
         let mut ret = 0.0;
-        let end = loop {
-            let a = act(&env.spaces.obs(&prop, goal));
-            env.send(&a, who)?;
-            let s = env.observe()?;
-            steps += 1;
-            ret += s.reward;
-            prop = s.prop;
-            if let Some(e) = s.end {
-                break e;
-            }
-        };
-        let d = ((prop[0] - goal[0]).powi(2)
-            + (prop[1] - goal[1]).powi(2)
-            + (prop[2] - goal[2]).powi(2))
-        .sqrt();
+        let mut prop = None;
+        let mut a = FnActor(
+            |o: &[f32; OBS_DIM]| {
+                Ok(Proposal {
+                    action: act(o),
+                    who,
+                    version,
+                })
+            },
+            |s: super::env::Step| {
+                ret += s.reward;
+                prop = Some(s.next_prop);
+                Ok(())
+            },
+        );
+        let st = env.episode(goal, &mut a)?;
+        let end = st.end;
+        let steps = st.steps;
+        let p = prop.unwrap_or([
+            st.last.tcp_pose[0],
+            st.last.tcp_pose[1],
+            st.last.tcp_pose[2],
+            st.last.gripper_opening,
+        ]);
+        let d = ((p[0] - goal[0]).powi(2) + (p[1] - goal[1]).powi(2) + (p[2] - goal[2]).powi(2))
+            .sqrt();
         tracing::info!(?end, steps, ret, goal_dist_mm = d * 1e3, "{who} episode");
         out.push(EvalEpisode {
             end,

@@ -2,10 +2,11 @@
 //! TD3 actor and critic ensemble, the frozen BC policy π_IL as a second
 //! actor, action selection by the target critic, n-step TD targets with
 //! r̂ = r + λ·log D(p, Δp, g).
-use super::features::{ACT_DIM, DISC_DIM, OBS_DIM, Spaces};
-use super::nets::{Critic, Discriminator, Policy, PolicyConfig, scalar, soft_update, tensor2};
-use super::replay::{NStep, Transition, n_step};
-use crate::train::Adam;
+use super::agent::{Acting, AdamSteps, Agent, AgentKind, Decision, UpdateStats, explore_noise};
+use super::features::{ACT_DIM, OBS_DIM, Spaces};
+use super::nets::{Critic, Discriminator, Policy, PolicyConfig, scalar, soft_update};
+use super::replay::{Batch, Replay, SampleConfig};
+use crate::optim::Adam;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -66,6 +67,18 @@ pub struct IbrlConfig {
 
 fn default_disc_recent() -> usize {
     5000
+}
+
+impl IbrlConfig {
+    /// What sampling a batch needs.
+    pub fn sample_config(&self) -> SampleConfig {
+        SampleConfig {
+            batch: self.batch,
+            n_step: self.n_step,
+            gamma: self.gamma,
+            disc_recent: self.disc_recent,
+        }
+    }
 }
 
 impl Default for IbrlConfig {
@@ -134,149 +147,12 @@ pub fn td_target(
     (ret + boot_discount * q_next, il)
 }
 
-/// One training batch (CPU tensors).
-pub struct Batch {
-    /// `[B, OBS_DIM]`.
-    pub obs: Tensor,
-    /// `[B, ACT_DIM]`.
-    pub act: Tensor,
-    /// n-step environment return `[B]`.
-    pub env_ret: Tensor,
-    /// Discriminator features of every step used `[B·n, DISC_DIM]`.
-    pub disc_f: Tensor,
-    /// γ^k of each of those steps, 0 where unused `[B, n]`.
-    pub disc_w: Tensor,
-    /// Bootstrap observation `[B, OBS_DIM]`.
-    pub boot_obs: Tensor,
-    /// γ^m or 0 `[B]`.
-    pub boot_discount: Tensor,
-    /// Demo features (discriminator positives) `[B, DISC_DIM]`.
-    pub pos: Tensor,
-    /// Policy features (negatives) `[B, DISC_DIM]`; empty without online data.
-    pub neg: Option<Tensor>,
-}
-
-/// Demos and online transitions, each in episode order.
-#[derive(Default)]
-pub struct Replay {
-    /// The demo transitions (replay initialised with them).
-    pub demos: Vec<Transition>,
-    /// The online transitions (persisted in `replay.bin`).
-    pub online: Vec<Transition>,
-}
-
-impl Replay {
-    /// Transitions in all.
-    pub fn len(&self) -> usize {
-        self.demos.len() + self.online.len()
-    }
-
-    /// No transitions.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Uniform sample over demos ∪ online, n-step, with the discriminator
-    /// positives from the demos and negatives from the newest
-    /// `cfg.disc_recent` online transitions.
-    pub fn sample(&self, sp: &Spaces, cfg: &IbrlConfig, rng: &mut impl Rng) -> Option<Batch> {
-        if self.is_empty() || self.demos.is_empty() {
-            return None;
-        }
-        let b = cfg.batch;
-        let n = cfg.n_step.max(1);
-        let mut obs = Vec::with_capacity(b * OBS_DIM);
-        let mut act = Vec::with_capacity(b * ACT_DIM);
-        let mut ret = Vec::with_capacity(b);
-        let mut df = Vec::with_capacity(b * n * DISC_DIM);
-        let mut dw = Vec::with_capacity(b * n);
-        let mut bo = Vec::with_capacity(b * OBS_DIM);
-        let mut bd = Vec::with_capacity(b);
-        for _ in 0..b {
-            let k = rng.random_range(0..self.len());
-            let (v, i) = if k < self.demos.len() {
-                (&self.demos, k)
-            } else {
-                (&self.online, k - self.demos.len())
-            };
-            let t = &v[i];
-            let s: NStep = n_step(v, i, n, cfg.gamma);
-            obs.extend_from_slice(&sp.obs(&t.prop, &t.goal));
-            act.extend_from_slice(&t.action);
-            ret.push(s.env_return as f32);
-            for j in 0..n {
-                match s.steps.get(j) {
-                    Some(&(idx, w)) => {
-                        let u = &v[idx];
-                        df.extend_from_slice(&sp.disc_features(&u.prop, &u.next_prop, &u.goal));
-                        dw.push(w as f32);
-                    }
-                    None => {
-                        df.extend_from_slice(&[0.0; DISC_DIM]);
-                        dw.push(0.0);
-                    }
-                }
-            }
-            let e = &v[s.boot_from];
-            bo.extend_from_slice(&sp.obs(&e.next_prop, &e.goal));
-            bd.push(s.boot_discount as f32);
-        }
-        let feats = |v: &[Transition], rng: &mut dyn rand::RngCore| {
-            let mut f = Vec::with_capacity(b * DISC_DIM);
-            for _ in 0..b {
-                let t = &v[rng.random_range(0..v.len())];
-                f.extend_from_slice(&sp.disc_features(&t.prop, &t.next_prop, &t.goal));
-            }
-            tensor2(&f, DISC_DIM)
-        };
-        let pos = feats(&self.demos, rng);
-        let neg = if self.online.is_empty() {
-            None
-        } else {
-            let recent = self.online.len().saturating_sub(cfg.disc_recent.max(1));
-            Some(feats(&self.online[recent..], rng))
-        };
-        Some(Batch {
-            obs: tensor2(&obs, OBS_DIM),
-            act: tensor2(&act, ACT_DIM),
-            env_ret: Tensor::from_slice(&ret),
-            disc_f: tensor2(&df, DISC_DIM),
-            disc_w: tensor2(&dw, n),
-            boot_obs: tensor2(&bo, OBS_DIM),
-            boot_discount: Tensor::from_slice(&bd),
-            pos,
-            neg,
-        })
-    }
-}
-
-/// Losses of one update.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct UpdateStats {
-    /// Critic loss (sum over heads of the MSE).
-    pub critic_loss: f64,
-    /// Actor loss (−min_e Q).
-    pub actor_loss: f64,
-    /// Discriminator BCE (NaN when not trained).
-    pub disc_loss: f64,
-    /// Mean λ·Σγ^k log D over the batch.
-    pub disc_reward: f64,
-    /// Fraction of TD targets that bootstrapped from the IL action.
-    pub il_target_frac: f64,
-}
-
-/// What `act` decided.
-#[derive(Debug, Clone, Copy)]
-pub struct Decision {
-    /// The action sent.
-    pub action: [f32; ACT_DIM],
-    /// π_IL's proposal was taken.
-    pub il: bool,
-}
-
-/// The learner state: actor, critics, their targets, π_IL, the discriminator
-/// and the optimisers.
-pub struct Agent {
+/// The IBRL agent: actor, critics, their targets, π_IL, the discriminator
+/// and the optimisers. With `use_il` off it is TD3 alone (π_IL acts only
+/// during the warm-up and is never bootstrapped from).
+pub struct Ibrl {
+    /// π_IL takes part in selection and TD targets (IBRL); off: TD3.
+    pub use_il: bool,
     /// Hyper-parameters.
     pub cfg: IbrlConfig,
     /// RL actor.
@@ -299,18 +175,92 @@ pub struct Agent {
     pub opt_disc: Adam,
 }
 
-fn to_arr(t: &Tensor) -> [f32; ACT_DIM] {
-    let v: Vec<f32> = Vec::try_from(t.view([-1]).to_kind(Kind::Float)).unwrap_or_default();
-    let mut a = [f32::NAN; ACT_DIM];
-    for (d, s) in a.iter_mut().zip(v) {
-        *d = s;
+/// IBRL's acting rule over the given weights: π_IL during the warm-up,
+/// else the RL proposal (+ noise when exploring) or π_IL's, whichever the
+/// target critic's min over heads values more (TD3: always the RL one).
+#[allow(clippy::too_many_arguments)]
+fn ibrl_act(
+    cfg: &IbrlConfig,
+    use_il: bool,
+    actor: &Policy,
+    critic_t: &Critic,
+    bc: &Policy,
+    obs: &[f32; OBS_DIM],
+    explore: bool,
+    warmup: bool,
+    rng: &mut impl Rng,
+) -> Decision {
+    let noise = |a: [f32; ACT_DIM], rng: &mut _| {
+        if explore {
+            explore_noise(a, cfg.sigma, rng)
+        } else {
+            a
+        }
+    };
+    if warmup {
+        return Decision {
+            action: noise(bc.act(obs), rng),
+            il: true,
+        };
     }
-    a
+    let a_rl = noise(actor.act(obs), rng);
+    if !use_il {
+        return Decision {
+            action: a_rl,
+            il: false,
+        };
+    }
+    let a_il = bc.act(obs);
+    tch::no_grad(|| {
+        let o = Tensor::from_slice(obs).view([1, -1]);
+        let t_rl = Tensor::from_slice(&a_rl).view([1, -1]);
+        let t_il = Tensor::from_slice(&a_il).view([1, -1]);
+        let q_rl = critic_t.forward(&o, &t_rl).min_dim(0, false).0;
+        let q_il = critic_t.forward(&o, &t_il).min_dim(0, false).0;
+        let u = Tensor::from_slice(&[rng.random::<f32>()]);
+        let il = choose_il(&q_rl, &q_il, cfg.mode, cfg.beta, &u).int64_value(&[0]) != 0;
+        Decision {
+            action: if il { a_il } else { a_rl },
+            il,
+        }
+    })
 }
 
-impl Agent {
-    /// Fresh networks (the actor is NOT initialised from π_IL), targets as copies.
-    pub fn new(cfg: IbrlConfig, mut bc: Policy) -> Self {
+/// The weights IBRL acts with (actor, target critic, π_IL), copied.
+pub struct IbrlSnapshot {
+    cfg: IbrlConfig,
+    use_il: bool,
+    actor: Policy,
+    critic_t: Critic,
+    bc: Policy,
+}
+
+impl Acting for IbrlSnapshot {
+    fn act(
+        &self,
+        obs: &[f32; OBS_DIM],
+        explore: bool,
+        warmup: bool,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Decision {
+        ibrl_act(
+            &self.cfg,
+            self.use_il,
+            &self.actor,
+            &self.critic_t,
+            &self.bc,
+            obs,
+            explore,
+            warmup,
+            rng,
+        )
+    }
+}
+
+impl Ibrl {
+    /// Fresh networks (the actor is NOT initialised from π_IL), targets as
+    /// copies; `kind` [`AgentKind::Td3`] switches π_IL out of selection.
+    pub fn new(cfg: IbrlConfig, mut bc: Policy, kind: AgentKind) -> Self {
         bc.vs.freeze();
         let actor = Policy::new(&cfg.actor);
         let actor_t = Policy::new(&cfg.actor);
@@ -323,6 +273,7 @@ impl Agent {
         let opt_critic = Adam::new(&critic.vs, cfg.lr);
         let opt_disc = Adam::new(&disc.vs, cfg.lr);
         Self {
+            use_il: kind != AgentKind::Td3,
             cfg,
             actor,
             actor_t,
@@ -345,39 +296,22 @@ impl Agent {
         warmup: bool,
         rng: &mut impl Rng,
     ) -> Decision {
-        tch::no_grad(|| {
-            let o = Tensor::from_slice(obs).view([1, -1]);
-            let noise = |a: Tensor| {
-                if explore {
-                    (a + Tensor::randn([1, ACT_DIM as i64], tch::kind::FLOAT_CPU) * self.cfg.sigma)
-                        .clamp(-1.0, 1.0)
-                } else {
-                    a
-                }
-            };
-            let a_il = self.bc.forward(&o, false);
-            if warmup {
-                return Decision {
-                    action: to_arr(&noise(a_il)),
-                    il: true,
-                };
-            }
-            let a_rl = noise(self.actor.forward(&o, false));
-            let q_rl = self.critic_t.forward(&o, &a_rl).min_dim(0, false).0;
-            let q_il = self.critic_t.forward(&o, &a_il).min_dim(0, false).0;
-            let u = Tensor::from_slice(&[rng.random::<f32>()]);
-            let il =
-                choose_il(&q_rl, &q_il, self.cfg.mode, self.cfg.beta, &u).int64_value(&[0]) != 0;
-            Decision {
-                action: to_arr(if il { &a_il } else { &a_rl }),
-                il,
-            }
-        })
+        ibrl_act(
+            &self.cfg,
+            self.use_il,
+            &self.actor,
+            &self.critic_t,
+            &self.bc,
+            obs,
+            explore,
+            warmup,
+            rng,
+        )
     }
 
     /// One update: critic (n-step TD with the discriminator reward), actor
     /// (−min over all heads), targets (EMA), discriminator (BCE).
-    pub fn update(&mut self, b: &Batch, rng: &mut impl Rng) -> UpdateStats {
+    pub fn update_batch(&mut self, b: &Batch, rng: &mut impl Rng) -> UpdateStats {
         let cfg = self.cfg.clone();
         let bsz = b.obs.size()[0];
         let n = b.disc_w.size()[1];
@@ -410,6 +344,11 @@ impl Agent {
                     .min_dim(0, false)
                     .0
             };
+            if !self.use_il {
+                // TD3: bootstrap from the RL proposal only.
+                let y = &ret + &b.boot_discount * q(&b.boot_obs, &a_rl);
+                return (y, 0.0);
+            }
             let (y, il) = td_target(
                 &ret,
                 &b.boot_discount,
@@ -481,7 +420,7 @@ impl Agent {
         })
     }
 
-    /// Loads what [`Agent::save`] wrote; every file must be there.
+    /// Loads what [`Ibrl::save`] wrote; every file must be there.
     pub fn load(&mut self, dir: &Path, t: &AdamSteps) -> crate::Result<()> {
         let need = |name: &str| -> crate::Result<std::path::PathBuf> {
             let p = dir.join(name);
@@ -517,15 +456,65 @@ impl Agent {
     }
 }
 
-/// Adam step counters (bias correction) of a checkpoint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct AdamSteps {
-    /// Actor.
-    pub actor: i64,
-    /// Critic.
-    pub critic: i64,
-    /// Discriminator.
-    pub disc: i64,
+impl Acting for Ibrl {
+    fn act(
+        &self,
+        obs: &[f32; OBS_DIM],
+        explore: bool,
+        warmup: bool,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Decision {
+        Ibrl::act(self, obs, explore, warmup, rng)
+    }
+}
+
+impl Agent for Ibrl {
+    type Snapshot = IbrlSnapshot;
+
+    fn snapshot(&self) -> IbrlSnapshot {
+        IbrlSnapshot {
+            cfg: self.cfg.clone(),
+            use_il: self.use_il,
+            actor: self.actor.copy(),
+            critic_t: self.critic_t.copy(),
+            bc: self.bc.copy(),
+        }
+    }
+
+    fn learns(&self) -> bool {
+        true
+    }
+
+    fn update_every(&self) -> u64 {
+        self.cfg.update_every.max(1)
+    }
+
+    fn warmup_episodes(&self) -> u32 {
+        self.cfg.warmup_episodes
+    }
+
+    fn update(
+        &mut self,
+        replay: &Replay,
+        online: usize,
+        sp: &Spaces,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Option<UpdateStats> {
+        let b = replay.sample_first(online, sp, &self.cfg.sample_config(), rng)?;
+        Some(self.update_batch(&b, rng))
+    }
+
+    fn save(&self, dir: &Path) -> crate::Result<AdamSteps> {
+        Ibrl::save(self, dir)
+    }
+
+    fn load(&mut self, dir: &Path, steps: &AdamSteps) -> crate::Result<()> {
+        Ibrl::load(self, dir, steps)
+    }
+
+    fn actor(&self) -> Option<(&Policy, &PolicyConfig)> {
+        Some((&self.actor, &self.cfg.actor))
+    }
 }
 
 #[cfg(test)]
@@ -538,6 +527,7 @@ mod tests {
     #[test]
     fn ibrl_checkpoint_round_trip_and_missing_file_is_named() {
         use super::super::features::test_spaces;
+        use super::super::replay::Transition;
         use rand::SeedableRng;
         let _g = crate::torch_rng_lock();
         let cfg = IbrlConfig {
@@ -572,9 +562,9 @@ mod tests {
         };
         let sp = test_spaces();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut a = Agent::new(cfg.clone(), bc());
-        let b = replay.sample(&sp, &cfg, &mut rng).unwrap();
-        let st = a.update(&b, &mut rng);
+        let mut a = Ibrl::new(cfg.clone(), bc(), AgentKind::Ibrl);
+        let b = replay.sample(&sp, &cfg.sample_config(), &mut rng).unwrap();
+        let st = a.update_batch(&b, &mut rng);
         assert!(
             st.critic_loss.is_finite() && st.disc_loss.is_finite(),
             "{st:?}"
@@ -589,13 +579,13 @@ mod tests {
                 disc: 1
             }
         );
-        let mut c = Agent::new(cfg.clone(), bc());
+        let mut c = Ibrl::new(cfg.clone(), bc(), AgentKind::Ibrl);
         c.load(dir.path(), &steps).unwrap();
         let o = sp.obs(&[-0.28, -0.1, 0.1, 0.0], &[-0.3, -0.1, 0.03]);
         assert_eq!(a.actor.act(&o), c.actor.act(&o));
         assert_eq!(c.opt_critic.t, 1);
         std::fs::remove_file(dir.path().join("critic_target.safetensors")).unwrap();
-        let e = Agent::new(cfg, bc())
+        let e = Ibrl::new(cfg, bc(), AgentKind::Ibrl)
             .load(dir.path(), &steps)
             .err()
             .unwrap()

@@ -10,18 +10,27 @@
 //! * [`features`] — observation, action and discriminator-input construction.
 //! * [`nets`] — LayerNorm MLP policy (π_IL and the actor), critic ensemble,
 //!   discriminator, soft target update.
-//! * [`replay`] — the persisted, crash-safe replay file and n-step returns.
-//! * [`ibrl`] — action selection, TD targets, the update, checkpoints of the agent.
+//! * [`replay`] — the replay: the persisted, crash-safe file, the in-memory
+//!   demos ∪ online transitions, n-step returns and batch sampling.
+//! * [`agent`] — `trait Agent` (act, update, save, load): what the one RL
+//!   loop is generic over; the BC-only agent.
+//! * [`ibrl`] — the IBRL agent (and TD3-only, its `--agent td3` variant):
+//!   action selection, TD targets, the update, checkpoints.
 //! * [`bc`] — demos → transitions, BC training, policy folders, roll-outs.
-//! * [`env`] — episodes through the controller.
+//! * [`env`] — episodes through the controller (the client's episode loop
+//!   driven by a policy over normalised observations and actions).
+//! * [`session`] — the online session generic over the agent: acting,
+//!   the learner thread, checkpoints, resume.
 //! * [`curve`] — episode log, learning-curve CSV/JSON/SVG.
-//! * [`run`] — `rl run`: the online loop with checkpoints and resume.
+//! * [`run`] — the `bc` and `rl` subcommands.
 //!
 //! File formats: `learner/FORMATS.md`; measurements: `learner/RL_BENCHMARKS.md`.
 use crate::LearnerError;
-use crate::collect::CollectError;
+use crate::client::ClientError;
+use crate::demo::DemoError;
 use std::path::{Path, PathBuf};
 
+pub mod agent;
 pub mod bc;
 pub mod curve;
 pub mod env;
@@ -30,13 +39,17 @@ pub mod ibrl;
 pub mod nets;
 pub mod replay;
 pub mod run;
+pub mod session;
 
 /// Errors of BC and RL.
 #[derive(Debug, thiserror::Error)]
 pub enum RlError {
     /// Talking to the controller (no controller, timeouts, refused commands, faults).
     #[error(transparent)]
-    Collect(#[from] CollectError),
+    Client(#[from] ClientError),
+    /// Reading demo files.
+    #[error(transparent)]
+    Demo(#[from] DemoError),
     /// Learner file or libtorch error.
     #[error(transparent)]
     Learner(#[from] LearnerError),

@@ -83,6 +83,13 @@ impl Policy {
         self.net.forward_t(obs, train).tanh()
     }
 
+    /// A copy with the same weights (dropout still as configured).
+    pub fn copy(&self) -> Self {
+        let p = Self::new(&self.cfg);
+        soft_update(&p.vs, &self.vs, 1.0);
+        p
+    }
+
     /// One action, no gradient, dropout off.
     pub fn act(&self, obs: &[f32; OBS_DIM]) -> [f32; ACT_DIM] {
         let t = tch::no_grad(|| self.forward(&Tensor::from_slice(obs).view([1, -1]), false));
@@ -100,6 +107,7 @@ pub struct Critic {
     /// Its variables.
     pub vs: nn::VarStore,
     heads: Vec<nn::SequentialT>,
+    hidden: Vec<i64>,
 }
 
 impl Critic {
@@ -117,7 +125,18 @@ impl Critic {
                 )
             })
             .collect();
-        Self { vs, heads }
+        Self {
+            vs,
+            heads,
+            hidden: hidden.to_vec(),
+        }
+    }
+
+    /// A copy with the same weights.
+    pub fn copy(&self) -> Self {
+        let c = Self::new(self.heads.len(), &self.hidden);
+        soft_update(&c.vs, &self.vs, 1.0);
+        c
     }
 
     /// Number of heads.

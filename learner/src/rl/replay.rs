@@ -1,14 +1,19 @@
-//! The replay buffer: transitions in memory, the online ones also persisted
-//! to an append-only, crash-safe file (`replay.bin`, format in
-//! `learner/FORMATS.md`), and n-step returns over episode boundaries.
+//! The replay: transitions in memory ([`Replay`]: the demos and the online
+//! transitions, uniform n-step batch sampling), the online ones also
+//! persisted to an append-only, crash-safe file ([`ReplayFile`],
+//! `replay.bin`, format in `learner/FORMATS.md`), and n-step returns over
+//! episode boundaries.
 //!
 //! Each record is fixed-size with a CRC-32 over its bytes. On open, a short
 //! or CRC-failing *last* record (a write torn by `kill -9` or power loss) is
 //! dropped with a warning naming the file and the byte offset, and the file
 //! is truncated there so that later appends stay aligned; a bad record
 //! anywhere else is an error ([`ReplayError::Corrupt`]): never silently used.
-use super::features::{ACT_DIM, Prop};
+use super::features::{ACT_DIM, DISC_DIM, OBS_DIM, Prop, Spaces};
+use super::nets::tensor2;
+use rand::Rng;
 use std::io::{Read, Seek, SeekFrom, Write};
+use tch::Tensor;
 use std::path::{Path, PathBuf};
 
 /// First 8 bytes of a replay file.
@@ -309,6 +314,19 @@ impl ReplayFile {
         })
     }
 
+    /// A second handle on the file that fsyncs it from another thread (the
+    /// learner thread's checkpoints) while this one appends.
+    pub fn sync_handle(&self) -> Result<ReplaySync, ReplayError> {
+        let io = |source| ReplayError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        Ok(ReplaySync {
+            file: self.file.try_clone().map_err(io)?,
+            path: self.path.clone(),
+        })
+    }
+
     /// Records in the file.
     pub fn records(&self) -> u64 {
         self.records
@@ -365,6 +383,170 @@ pub fn n_step(v: &[Transition], i: usize, n: usize, gamma: f64) -> NStep {
         j += 1;
     }
 }
+
+
+/// fsyncs a replay file from another thread ([`ReplayFile::sync_handle`]).
+pub struct ReplaySync {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl ReplaySync {
+    /// fsyncs every record written so far (by any handle).
+    pub fn sync(&self) -> Result<(), ReplayError> {
+        self.file.sync_data().map_err(|source| ReplayError::Io {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}
+
+// ---------------------------------------------------------------- in memory
+
+/// What sampling a batch needs to know.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleConfig {
+    /// Batch size.
+    pub batch: usize,
+    /// n of the n-step return.
+    pub n_step: usize,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Discriminator negatives: the newest this many online transitions.
+    pub disc_recent: usize,
+}
+
+/// One training batch (CPU tensors).
+pub struct Batch {
+    /// `[B, OBS_DIM]`.
+    pub obs: Tensor,
+    /// `[B, ACT_DIM]`.
+    pub act: Tensor,
+    /// n-step environment return `[B]`.
+    pub env_ret: Tensor,
+    /// Discriminator features of every step used `[B·n, DISC_DIM]`.
+    pub disc_f: Tensor,
+    /// γ^k of each of those steps, 0 where unused `[B, n]`.
+    pub disc_w: Tensor,
+    /// Bootstrap observation `[B, OBS_DIM]`.
+    pub boot_obs: Tensor,
+    /// γ^m or 0 `[B]`.
+    pub boot_discount: Tensor,
+    /// Demo features (discriminator positives) `[B, DISC_DIM]`.
+    pub pos: Tensor,
+    /// Policy features (negatives) `[B, DISC_DIM]`; empty without online data.
+    pub neg: Option<Tensor>,
+}
+
+/// Demos and online transitions, each in episode order.
+#[derive(Default)]
+pub struct Replay {
+    /// The demo transitions (replay initialised with them).
+    pub demos: Vec<Transition>,
+    /// The online transitions (persisted in `replay.bin`).
+    pub online: Vec<Transition>,
+}
+
+impl Replay {
+    /// Transitions in all.
+    pub fn len(&self) -> usize {
+        self.demos.len() + self.online.len()
+    }
+
+    /// No transitions.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Uniform sample over demos ∪ online, n-step, with the discriminator
+    /// positives from the demos and negatives from the newest
+    /// `cfg.disc_recent` online transitions.
+    pub fn sample(&self, sp: &Spaces, cfg: &SampleConfig, rng: &mut impl Rng) -> Option<Batch> {
+        self.sample_first(self.online.len(), sp, cfg, rng)
+    }
+
+    /// As [`Replay::sample`], over the demos and the first `online`
+    /// online transitions only (what an update scheduled at that env step
+    /// sees, whatever was appended since: reproducible).
+    pub fn sample_first(
+        &self,
+        online: usize,
+        sp: &Spaces,
+        cfg: &SampleConfig,
+        rng: &mut impl Rng,
+    ) -> Option<Batch> {
+        let on = &self.online[..online.min(self.online.len())];
+        if self.demos.is_empty() {
+            return None;
+        }
+        let total = self.demos.len() + on.len();
+        let b = cfg.batch;
+        let n = cfg.n_step.max(1);
+        let mut obs = Vec::with_capacity(b * OBS_DIM);
+        let mut act = Vec::with_capacity(b * ACT_DIM);
+        let mut ret = Vec::with_capacity(b);
+        let mut df = Vec::with_capacity(b * n * DISC_DIM);
+        let mut dw = Vec::with_capacity(b * n);
+        let mut bo = Vec::with_capacity(b * OBS_DIM);
+        let mut bd = Vec::with_capacity(b);
+        for _ in 0..b {
+            let k = rng.random_range(0..total);
+            let (v, i) = if k < self.demos.len() {
+                (&self.demos[..], k)
+            } else {
+                (on, k - self.demos.len())
+            };
+            let t = &v[i];
+            let s: NStep = n_step(v, i, n, cfg.gamma);
+            obs.extend_from_slice(&sp.obs(&t.prop, &t.goal));
+            act.extend_from_slice(&t.action);
+            ret.push(s.env_return as f32);
+            for j in 0..n {
+                match s.steps.get(j) {
+                    Some(&(idx, w)) => {
+                        let u = &v[idx];
+                        df.extend_from_slice(&sp.disc_features(&u.prop, &u.next_prop, &u.goal));
+                        dw.push(w as f32);
+                    }
+                    None => {
+                        df.extend_from_slice(&[0.0; DISC_DIM]);
+                        dw.push(0.0);
+                    }
+                }
+            }
+            let e = &v[s.boot_from];
+            bo.extend_from_slice(&sp.obs(&e.next_prop, &e.goal));
+            bd.push(s.boot_discount as f32);
+        }
+        let feats = |v: &[Transition], rng: &mut dyn rand::RngCore| {
+            let mut f = Vec::with_capacity(b * DISC_DIM);
+            for _ in 0..b {
+                let t = &v[rng.random_range(0..v.len())];
+                f.extend_from_slice(&sp.disc_features(&t.prop, &t.next_prop, &t.goal));
+            }
+            tensor2(&f, DISC_DIM)
+        };
+        let pos = feats(&self.demos, rng);
+        let neg = if on.is_empty() {
+            None
+        } else {
+            let recent = on.len().saturating_sub(cfg.disc_recent.max(1));
+            Some(feats(&on[recent..], rng))
+        };
+        Some(Batch {
+            obs: tensor2(&obs, OBS_DIM),
+            act: tensor2(&act, ACT_DIM),
+            env_ret: Tensor::from_slice(&ret),
+            disc_f: tensor2(&df, DISC_DIM),
+            disc_w: tensor2(&dw, n),
+            boot_obs: tensor2(&bo, OBS_DIM),
+            boot_discount: Tensor::from_slice(&bd),
+            pos,
+            neg,
+        })
+    }
+}
+
 
 #[cfg(test)]
 mod tests {

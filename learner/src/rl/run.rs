@@ -1,25 +1,26 @@
-//! The `bc` and `rl` subcommands. `rl run` is the online IBRL loop: episodes
-//! through the controller, an update every `update_every` env steps done
-//! while the simulator computes the tick, every transition appended to
-//! `replay.bin`, a checkpoint every `--ckpt-every` env steps, and `--resume`
-//! after a crash or kill from the latest checkpoint plus the replay file.
+//! The `bc` and `rl` subcommands. `rl run` sets up (or resumes) a run
+//! folder and runs the online session ([`super::session`]) with the agent
+//! `--agent` names: episodes through the controller, updates on the
+//! learner thread (one every `update_every` env steps), every transition
+//! appended to `replay.bin`, a checkpoint every `--ckpt-every` env steps,
+//! and `--resume` after a crash or kill from the latest checkpoint plus the
+//! replay file.
+use super::agent::{Agent, AgentKind, BcOnly, UpdateStats};
 use super::bc::{self, BcConfig, EvalEpisode, PolicyFile};
 use super::curve::{self, EpisodeLog};
 use super::env::{Env, EpisodeEnd};
 use super::features::{ACT_DIM, OBS_DIM};
-use super::ibrl::{AdamSteps, Agent, IbrlConfig, Replay, SelectMode, UpdateStats};
+use super::ibrl::{Ibrl, IbrlConfig, SelectMode};
 use super::nets::PolicyConfig;
-use super::replay::{ReplayFile, Transition};
+use super::replay::{Replay, ReplayFile, Transition};
+pub use super::session::{CheckpointState, Latest, Pace, RUN_FORMAT_VERSION};
+use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
 use super::{RlError, parse_xyz};
-use crate::collect::{CollectError, write_atomic};
 use crate::error::{read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-/// Version of `run.json` / checkpoint `state.json`.
-pub const RUN_FORMAT_VERSION: u32 = 1;
 
 // ---------------------------------------------------------------- CLI
 
@@ -167,6 +168,15 @@ pub struct RlRunArgs {
     /// Checkpoint every this many env steps.
     #[arg(long, default_value_t = 500)]
     pub ckpt_every: u64,
+    /// The agent (new runs only; a resume uses the run's): IBRL, TD3
+    /// alone, or π_IL alone (no updates).
+    #[arg(long, value_enum, default_value = "ibrl")]
+    pub agent: AgentKind,
+    /// How acting waits for updates: `lockstep` (the action at env step t
+    /// uses every update requested up to t − U: reproducible, for lockstep
+    /// simulators) or `realtime` (never waits: the real robot).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub pace: Pace,
     /// Selection rule.
     #[arg(long, value_enum, default_value = "ibrl")]
     pub mode: SelectMode,
@@ -342,7 +352,7 @@ pub fn bc_main(a: BcArgs) -> Result<(), RlError> {
             let (p, meta) = bc::load_policy(&a.policy)?;
             let mut env = connect(&a.ctl)?;
             check_spaces(&env, &meta, &a.policy)?;
-            let eps = bc::rollout(&mut env, &meta.goal, a.episodes, |o| p.act(o), "policy")?;
+            let eps = bc::rollout(&mut env, &meta.goal, a.episodes, |o| p.act(o), "policy", 1)?;
             let r = eval_report(a.policy.display().to_string(), eps);
             print_eval(&r);
             if let Some(o) = &a.out {
@@ -376,6 +386,9 @@ fn check_spaces(env: &Env, meta: &PolicyFile, dir: &Path) -> Result<(), RlError>
 pub struct RunFile {
     /// [`RUN_FORMAT_VERSION`].
     pub version: u32,
+    /// The agent (absent: IBRL).
+    #[serde(default)]
+    pub agent: AgentKind,
     /// Hyper-parameters.
     pub ibrl: IbrlConfig,
     /// π_IL folder.
@@ -386,30 +399,6 @@ pub struct RunFile {
     pub goal: [f64; 3],
     /// Seed.
     pub seed: u64,
-}
-
-/// `state.json` of a checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointState {
-    /// [`RUN_FORMAT_VERSION`].
-    pub version: u32,
-    /// Online env steps (= replay records) at the checkpoint.
-    pub env_steps: u64,
-    /// Updates done.
-    pub updates: u64,
-    /// Next learner episode index.
-    pub next_episode: u32,
-    /// Adam step counters.
-    pub adam: AdamSteps,
-}
-
-/// `latest.json`: the checkpoint to resume from.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Latest {
-    /// Folder name inside the run folder.
-    pub dir: String,
-    /// Its env steps.
-    pub env_steps: u64,
 }
 
 /// Latency statistics, ms.
@@ -453,12 +442,20 @@ pub struct RunSummary {
     pub successes: usize,
     /// Success rate of the last `window` training episodes.
     pub final_success_rate: f64,
-    /// Act latency this session (policy + critics + selection, obs → action sent).
+    /// Answer latency this session: observation received → action sent
+    /// (snapshot refresh, policy + critics + selection, send).
     pub act: Timing,
-    /// Update time this session.
+    /// Update time this session (learner thread, incl. sampling and the
+    /// snapshot copy).
     pub update: Timing,
     /// Wall seconds this session.
     pub wall_s: f64,
+    /// Online env steps per wall second of the training episodes this session.
+    #[serde(default)]
+    pub env_steps_per_s: f64,
+    /// Seconds the actor waited for updates (lockstep pace) this session.
+    #[serde(default)]
+    pub waited_s: f64,
     /// Ticks the controller held this session.
     pub holds: u64,
     /// Resumed from a checkpoint.
@@ -467,200 +464,6 @@ pub struct RunSummary {
     pub last_update: Option<UpdateStats>,
     /// Greedy evaluation at the end.
     pub eval: Option<EvalReport>,
-}
-
-fn latest_path(out: &Path) -> PathBuf {
-    out.join("latest.json")
-}
-
-struct Session {
-    out: PathBuf,
-    agent: Agent,
-    replay: Replay,
-    file: ReplayFile,
-    env: Env,
-    goal: [f64; 3],
-    env_steps: u64,
-    updates: u64,
-    next_episode: u32,
-    act_ms: Vec<f64>,
-    update_ms: Vec<f64>,
-    last: Option<UpdateStats>,
-    rng: rand_chacha::ChaCha8Rng,
-    episodes_this_run: u32,
-    /// Env steps of the checkpoint `latest.json` names.
-    last_ckpt: Option<u64>,
-}
-
-/// fsyncs every file in `dir`, then `dir` itself.
-fn sync_dir(dir: &Path) -> Result<(), RlError> {
-    let rd = std::fs::read_dir(dir).map_err(|e| RlError::io(dir, e))?;
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_file() {
-            std::fs::File::open(&p)
-                .and_then(|f| f.sync_all())
-                .map_err(|e| RlError::io(&p, e))?;
-        }
-    }
-    std::fs::File::open(dir)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| RlError::io(dir, e))
-}
-
-impl Session {
-    fn checkpoint(&mut self) -> Result<(), RlError> {
-        self.file.sync()?;
-        // Same env steps, same state: the checkpoint `latest.json` names is
-        // never removed to be rewritten (a crash in between would leave it
-        // naming nothing).
-        if self.last_ckpt == Some(self.env_steps) {
-            return Ok(());
-        }
-        let name = format!("ckpt-{:08}", self.env_steps);
-        let dir = self.out.join(&name);
-        let tmp = self.out.join(format!("{name}.part"));
-        let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| RlError::io(&tmp, e))?;
-        let adam = self.agent.save(&tmp)?;
-        write_json(
-            &tmp.join("state.json"),
-            &CheckpointState {
-                version: RUN_FORMAT_VERSION,
-                env_steps: self.env_steps,
-                updates: self.updates,
-                next_episode: self.next_episode,
-                adam,
-            },
-        )?;
-        sync_dir(&tmp)?;
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::rename(&tmp, &dir).map_err(|e| RlError::io(&dir, e))?;
-        sync_dir(&self.out)?;
-        let text = serde_json::to_string_pretty(&Latest {
-            dir: name.clone(),
-            env_steps: self.env_steps,
-        })
-        .map_err(|e| RlError::Invalid(e.to_string()))?;
-        write_atomic(&latest_path(&self.out), &text)?;
-        sync_dir(&self.out)?;
-        self.last_ckpt = Some(self.env_steps);
-        // Older checkpoints go once the new one is the latest.
-        if let Ok(rd) = std::fs::read_dir(&self.out) {
-            for e in rd.flatten() {
-                let n = e.file_name().to_string_lossy().to_string();
-                if n.starts_with("ckpt-") && n != name {
-                    let _ = std::fs::remove_dir_all(e.path());
-                }
-            }
-        }
-        tracing::info!(
-            env_steps = self.env_steps,
-            updates = self.updates,
-            "checkpoint {name}"
-        );
-        Ok(())
-    }
-
-    fn warmup(&self) -> bool {
-        self.next_episode < self.agent.cfg.warmup_episodes
-    }
-
-    /// One training episode.
-    fn episode(&mut self, ckpt_every: u64) -> Result<EpisodeLog, RlError> {
-        let warmup = self.warmup();
-        let mut prop = self.env.reset()?;
-        let episode = self.next_episode;
-        let mut steps = 0u32;
-        let mut ret = 0.0;
-        let mut il = 0u32;
-        loop {
-            let t0 = Instant::now();
-            let obs = self.env.spaces.obs(&prop, &self.goal);
-            let d = self.agent.act(&obs, true, warmup, &mut self.rng);
-            let who = if d.il { "BC policy" } else { "RL actor" };
-            self.env.send(&d.action, who)?;
-            self.act_ms.push(t0.elapsed().as_secs_f64() * 1e3);
-            il += u32::from(d.il);
-            // Learn while the simulator computes the tick.
-            if !warmup
-                && self
-                    .env_steps
-                    .is_multiple_of(self.agent.cfg.update_every.max(1))
-            {
-                let t1 = Instant::now();
-                if let Some(b) =
-                    self.replay
-                        .sample(&self.env.spaces, &self.agent.cfg, &mut self.rng)
-                {
-                    let s = self.agent.update(&b, &mut self.rng);
-                    if !(s.critic_loss.is_finite() && s.actor_loss.is_finite()) {
-                        return Err(RlError::NonFinite(format!(
-                            "update {}: critic loss {}, actor loss {}",
-                            self.updates, s.critic_loss, s.actor_loss
-                        )));
-                    }
-                    self.last = Some(s);
-                    self.updates += 1;
-                    self.update_ms.push(t1.elapsed().as_secs_f64() * 1e3);
-                }
-            }
-            let s = self.env.observe()?;
-            // Reset or homed by someone else: the next observation belongs to
-            // another episode or to the homing motion, not to this action.
-            // Nothing is recorded; the episode's last recorded transition
-            // bootstraps like a run cut mid-episode.
-            let aborted = s.end == Some(EpisodeEnd::Aborted);
-            let t = Transition {
-                episode,
-                step: steps,
-                prop,
-                goal: self.goal,
-                action: d.action,
-                reward: s.reward as f32,
-                next_prop: s.prop,
-                terminal: s.end.is_some_and(EpisodeEnd::terminal),
-                last: s.end.is_some(),
-            };
-            if !aborted {
-                self.file.append(&t)?;
-                self.replay.online.push(t);
-                self.env_steps += 1;
-                steps += 1;
-                ret += s.reward;
-                prop = s.prop;
-            }
-            let mut log = None;
-            if let Some(end) = s.end {
-                self.next_episode += 1;
-                self.episodes_this_run += 1;
-                let g = &self.goal;
-                let dist = ((prop[0] - g[0]).powi(2)
-                    + (prop[1] - g[1]).powi(2)
-                    + (prop[2] - g[2]).powi(2))
-                .sqrt();
-                let e = EpisodeLog {
-                    episode,
-                    env_steps: self.env_steps,
-                    steps,
-                    env_return: ret,
-                    end,
-                    il_frac: f64::from(il) / f64::from(steps.max(1)),
-                    updates: self.updates,
-                    warmup,
-                    final_goal_dist: dist,
-                };
-                curve::append_episode(&self.out.join("episodes.jsonl"), &e)?;
-                log = Some(e);
-            }
-            if self.env_steps.is_multiple_of(ckpt_every) {
-                self.checkpoint()?;
-            }
-            if let Some(e) = log {
-                return Ok(e);
-            }
-        }
-    }
 }
 
 fn write_curves(
@@ -711,6 +514,7 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         std::fs::create_dir_all(out).map_err(|e| RlError::io(out, e))?;
         let r = RunFile {
             version: RUN_FORMAT_VERSION,
+            agent: a.agent,
             ibrl: IbrlConfig {
                 mode: a.mode,
                 sigma: a.sigma,
@@ -736,6 +540,7 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         };
         if r.ibrl.critic_heads == 0
             || r.ibrl.batch == 0
+            || r.ibrl.update_every == 0
             || r.ibrl.disc_weight.is_nan()
             || r.ibrl.disc_weight < 0.0
         {
@@ -754,11 +559,37 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         });
     }
     let (bc_policy, meta) = bc::load_policy(&run.bc)?;
-    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
-    let env = connect(&a.ctl)?;
-    check_spaces(&env, &meta, &run.bc)?;
     tch::manual_seed(run.seed as i64);
-    let mut agent = Agent::new(run.ibrl.clone(), bc_policy);
+    match run.agent {
+        AgentKind::Ibrl | AgentKind::Td3 => {
+            let agent = Ibrl::new(run.ibrl.clone(), bc_policy, run.agent);
+            rl_run_with(a, &run, &meta, agent, t_start)
+        }
+        AgentKind::Bc => {
+            let agent = BcOnly {
+                cfg: meta.policy.clone(),
+                bc: bc_policy,
+                sigma: run.ibrl.sigma,
+            };
+            rl_run_with(a, &run, &meta, agent, t_start)
+        }
+    }
+}
+
+/// `rl run` with its agent: resume state, the BC baseline, the session,
+/// the greedy evaluation, curves and the summary.
+fn rl_run_with<A: Agent>(
+    a: &RlRunArgs,
+    run: &RunFile,
+    meta: &PolicyFile,
+    mut agent: A,
+    t_start: Instant,
+) -> Result<RunSummary, RlError> {
+    let out = &a.out;
+    let latest = latest_path(out);
+    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
+    let mut env = connect(&a.ctl)?;
+    check_spaces(&env, meta, &run.bc)?;
     // On resume, the checkpoint says how many records were fsynced: every
     // write after them may be torn (power loss), not only the last.
     let ckpt = if a.resume {
@@ -769,14 +600,14 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         None
     };
     let replay_path = out.join("replay.bin");
-    let (file, online, torn) = match &ckpt {
+    let (mut file, online, torn) = match &ckpt {
         Some((_, st)) => ReplayFile::open_synced(&replay_path, st.env_steps)?,
         None => ReplayFile::open(&replay_path)?,
     };
     if let Some(t) = torn {
         println!(
             "replay {}: dropped a torn tail at byte offset {} ({} bytes)",
-            out.join("replay.bin").display(),
+            replay_path.display(),
             t.offset,
             t.bytes
         );
@@ -789,7 +620,7 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         agent.load(&dir, &st.adam)?;
         if (online.len() as u64) < st.env_steps {
             return Err(RlError::Checkpoint {
-                path: out.join("replay.bin"),
+                path: replay_path,
                 msg: format!(
                     "holds {} transitions but checkpoint {} was taken at {} env steps: the replay lost data",
                     online.len(),
@@ -814,65 +645,78 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         next_episode = next_episode.max(t.episode + 1);
     }
     let env_steps = online.len() as u64;
-    let mut s = Session {
-        out: out.clone(),
-        agent,
-        replay: Replay {
-            demos: demos.transitions.clone(),
-            online,
-        },
-        file,
-        env,
-        goal: run.goal,
+    let mut resumed_from_ckpt = resumed_from;
+    println!(
+        "{:?} ({:?}, λ = {}, E = {}, pace {:?}) from {} demo transitions; goal g = ({:.4}, {:.4}, {:.4}); {} of {} env steps done",
+        run.agent,
+        run.ibrl.mode,
+        run.ibrl.disc_weight,
+        run.ibrl.critic_heads,
+        a.pace,
+        demos.transitions.len(),
+        run.goal[0],
+        run.goal[1],
+        run.goal[2],
         env_steps,
-        updates,
-        next_episode,
-        act_ms: Vec::new(),
-        update_ms: Vec::new(),
-        last: None,
-        rng: rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ (env_steps << 20)),
-        episodes_this_run: 0,
-        last_ckpt: resumed_from,
+        a.env_steps
+    );
+    let cfg = SessionConfig {
+        out: out.clone(),
+        goal: run.goal,
+        ckpt_every: a.ckpt_every,
+        pace: a.pace,
+        seed: run.seed,
+    };
+    let replay = Replay {
+        demos: demos.transitions.clone(),
+        online,
     };
     if !a.resume {
         // Checkpoint 0 at once: a crash from here on (even during the BC
         // evaluation) leaves a run that `--resume` continues.
-        s.checkpoint()?;
+        checkpoint_now(out, &file, &agent, env_steps, updates, next_episode)?;
+        resumed_from_ckpt = Some(env_steps);
     }
-    s.env.policy_version = u64::from(s.next_episode) + 1;
-    println!(
-        "IBRL ({:?}, λ = {}, E = {}) from {} demo transitions; goal g = ({:.4}, {:.4}, {:.4}); {} of {} env steps done",
-        run.ibrl.mode,
-        run.ibrl.disc_weight,
-        run.ibrl.critic_heads,
-        s.replay.demos.len(),
-        run.goal[0],
-        run.goal[1],
-        run.goal[2],
-        s.env_steps,
-        a.env_steps
-    );
     // The BC baseline, once per run.
     let bc_eval_path = out.join("bc_eval.json");
+    let mut bc_rate = read_json::<EvalReport>(&bc_eval_path)
+        .ok()
+        .map(|r| r.success_rate);
+    let start = SessionStart {
+        env_steps,
+        updates,
+        next_episode,
+        last_ckpt: resumed_from_ckpt,
+    };
+    let holds_before = env.holds;
+    let _ = env.take_answer_ms();
     if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
-        let bcp = &s.agent.bc;
+        let (bcp, _) = bc::load_policy(&run.bc)?;
         let eps = bc::rollout(
-            &mut s.env,
+            &mut env,
             &run.goal,
             a.bc_eval_episodes,
             |o| bcp.act(o),
             "BC policy",
+            0,
         )?;
         let r = eval_report("BC alone (π_IL)".into(), eps);
         print_eval(&r);
         write_json(&bc_eval_path, &r)?;
+        bc_rate = Some(r.success_rate);
+        let _ = env.take_answer_ms();
     }
-    let bc_rate = read_json::<EvalReport>(&bc_eval_path)
-        .ok()
-        .map(|r| r.success_rate);
-    let result = (|| -> Result<(), RlError> {
-        while s.env_steps < a.env_steps {
-            let e = s.episode(a.ckpt_every)?;
+    let t_train = Instant::now();
+    let steps_before = env_steps;
+    let s = run_session(
+        &cfg,
+        agent,
+        replay,
+        &mut file,
+        &mut env,
+        start,
+        a.env_steps,
+        |e| {
             println!(
                 "episode {}: {:?} after {} steps, return {:.1}, IL share {:.2}, {:.1} mm from g; env steps {}/{}, updates {}",
                 e.episode,
@@ -885,43 +729,38 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
                 a.env_steps,
                 e.updates
             );
-        }
-        Ok(())
-    })();
-    if let Err(e) = result {
-        if matches!(e, RlError::Collect(CollectError::Interrupted)) {
-            // SIGINT/SIGTERM: keep what was learned.
-            s.checkpoint()?;
-        }
-        return Err(e);
-    }
-    s.checkpoint()?;
-    // The RL actor alone, as a policy folder (`bc eval --policy DIR/actor`).
-    bc::save_policy(
-        &out.join("actor"),
-        &s.agent.actor,
-        &PolicyFile {
-            version: bc::POLICY_FORMAT_VERSION,
-            kind: "ibrl-actor".into(),
-            policy: s.agent.cfg.actor.clone(),
-            spaces: s.env.spaces.clone(),
-            goal: run.goal,
         },
     )?;
+    let train_s = t_train.elapsed().as_secs_f64();
+    let act_ms = env.take_answer_ms();
+    if let Some(e) = s.error {
+        return Err(e);
+    }
+    let agent = s.agent;
+    // The RL actor alone, as a policy folder (`bc eval --policy DIR/actor`).
+    if let Some((actor, pcfg)) = agent.actor() {
+        bc::save_policy(
+            &out.join("actor"),
+            actor,
+            &PolicyFile {
+                version: bc::POLICY_FORMAT_VERSION,
+                kind: "ibrl-actor".into(),
+                policy: pcfg.clone(),
+                spaces: env.spaces.clone(),
+                goal: run.goal,
+            },
+        )?;
+    }
     let eval = if a.eval_episodes > 0 {
-        let mut eps = Vec::new();
-        for _ in 0..a.eval_episodes {
-            let agent = &s.agent;
-            let rng = &mut s.rng;
-            let mut e = bc::rollout(
-                &mut s.env,
-                &run.goal,
-                1,
-                |o| agent.act(o, false, false, rng).action,
-                "IBRL greedy",
-            )?;
-            eps.append(&mut e);
-        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ 0xe7a1);
+        let eps = bc::rollout(
+            &mut env,
+            &run.goal,
+            a.eval_episodes,
+            |o| agent.act(o, false, false, &mut rng).action,
+            "IBRL greedy",
+            s.updates + 1,
+        )?;
         let r = eval_report("IBRL (greedy selection, no noise)".into(), eps);
         print_eval(&r);
         write_json(&out.join("eval.json"), &r)?;
@@ -945,17 +784,19 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
                 .count() as f64
                 / last_w.len() as f64
         },
-        act: timing(&s.act_ms),
+        act: timing(&act_ms),
         update: timing(&s.update_ms),
         wall_s: t_start.elapsed().as_secs_f64(),
-        holds: s.env.holds,
+        env_steps_per_s: (s.env_steps - steps_before) as f64 / train_s.max(1e-9),
+        waited_s: s.waited_s,
+        holds: env.holds - holds_before,
         resumed_from,
         last_update: s.last,
         eval,
     };
     write_json(&out.join("summary.json"), &sum)?;
     println!(
-        "done: {} env steps, {} updates, {} episodes ({} successful, last {} episodes {:.2}); act {:.2} ms, update {:.1} ms (mean); {}",
+        "done: {} env steps, {} updates, {} episodes ({} successful, last {} episodes {:.2}); answer {:.2} ms (p99 {:.2}), update {:.1} ms (mean); {:.2} env steps/s; {}",
         sum.env_steps,
         sum.updates,
         sum.episodes,
@@ -963,7 +804,9 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
         last_w.len(),
         sum.final_success_rate,
         sum.act.mean_ms,
+        sum.act.p99_ms,
         sum.update.mean_ms,
+        sum.env_steps_per_s,
         out.join("curve.svg").display()
     );
     Ok(sum)
@@ -1046,9 +889,10 @@ fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
         demos: (0..3).flat_map(fake).collect(),
         online: (3..30).flat_map(fake).collect(),
     };
-    let mut agent = Agent::new(
+    let mut agent = Ibrl::new(
         cfg.clone(),
         super::nets::Policy::new(&PolicyConfig::default()),
+        AgentKind::Ibrl,
     );
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut act = Vec::new();
@@ -1059,9 +903,9 @@ fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
         let _ = agent.act(&o, true, false, &mut rng);
         let t1 = Instant::now();
         let batch = replay
-            .sample(&sp, &cfg, &mut rng)
+            .sample(&sp, &cfg.sample_config(), &mut rng)
             .ok_or_else(|| RlError::Invalid("empty replay".into()))?;
-        let _ = agent.update(&batch, &mut rng);
+        let _ = agent.update_batch(&batch, &mut rng);
         if i >= 5 {
             act.push((t1 - t0).as_secs_f64() * 1e3);
             upd.push(t1.elapsed().as_secs_f64() * 1e3);

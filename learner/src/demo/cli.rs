@@ -1,0 +1,160 @@
+//! The `collect` subcommands' arguments and dispatch.
+use super::plan::GripperRule;
+use super::{Outcome, Result, record, report, sketch};
+use std::path::PathBuf;
+
+/// `s2s-learner collect …`.
+#[derive(Debug, clap::Args)]
+pub struct CollectArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub cmd: CollectCmd,
+}
+
+/// The collect subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum CollectCmd {
+    /// Execute generated trajectories through a running controller and record demos.
+    Run(RunArgs),
+    /// Scripted sketch pair for an unattended demo (nobody draws).
+    Sketch(SketchArgs),
+    /// Summarise demo files and plot generated vs executed paths.
+    Report(ReportArgs),
+}
+
+/// `collect run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// Controller namespace (iceoryx2 services `<ns>/…`).
+    #[arg(long)]
+    pub namespace: String,
+    /// Generated-trajectory JSON (`generate --out`).
+    #[arg(long)]
+    pub trajectories: PathBuf,
+    /// Output folder: `demo-NNN.jsonl` per trajectory, `collect.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Gripper opening held during the demo, m (button/toast press: 0, closed);
+    /// with `--gripper-rule pick-place`, the opening while the gripper is open.
+    #[arg(long, default_value_t = 0.0)]
+    pub gripper: f64,
+    /// When the gripper moves during a demo (FORMATS.md, "gripper rule"):
+    /// `hold` keeps `--gripper`; `pick-place` opens it, closes it at the
+    /// path's first low point (held there `--grip-ticks` ticks while the
+    /// fingers close) and opens it again at the end.
+    #[arg(long, value_enum, default_value = "hold")]
+    pub gripper_rule: GripperRule,
+    /// Ticks the pick-place rule waits at the grasp point.
+    #[arg(long, default_value_t = 8)]
+    pub grip_ticks: usize,
+    /// Waypoint spacing, m per tick (default and maximum: 0.9 × the
+    /// controller's step_max).
+    #[arg(long)]
+    pub max_step: Option<f64>,
+    /// Ticks to hold the last waypoint before the demo counts as complete.
+    #[arg(long, default_value_t = 15)]
+    pub settle_ticks: u32,
+    /// Wall seconds to wait for the controller's status or next observation.
+    #[arg(long, default_value_t = 10.0)]
+    pub timeout: f64,
+    /// Wall seconds an episode reset (home + scene reset) may take.
+    #[arg(long, default_value_t = 120.0)]
+    pub reset_timeout: f64,
+    /// Collect at most this many demos (default: one per trajectory).
+    #[arg(long)]
+    pub limit: Option<usize>,
+}
+
+/// `collect sketch`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SketchArgs {
+    /// calibration.json of the cameras.
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// Start of the path (the TCP at home), `x,y,z` m.
+    #[arg(long, allow_hyphen_values = true)]
+    pub start: String,
+    /// Press point (end of the path), `x,y,z` m.
+    #[arg(long, allow_hyphen_values = true)]
+    pub end: String,
+    /// Height above the press point the path comes down from, m.
+    #[arg(long, default_value_t = 0.08)]
+    pub approach: f64,
+    /// Points the path visits on the way, `x,y,z` m, each reached from above
+    /// and left upwards (e.g. a grasp before the place); repeatable.
+    #[arg(long = "via", allow_hyphen_values = true)]
+    pub via: Vec<String>,
+    /// Draw like a person: pass each view's projected stroke through the
+    /// hand-drawn-like family (uneven speed, tremor, a small rotation and
+    /// shift; `augment::hand_drawn`) with this seed. Without it the sketch
+    /// is the exact projection.
+    #[arg(long)]
+    pub hand_drawn_seed: Option<u64>,
+    /// Output sketch JSON (user-sketch format).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Output 3D path (generated-trajectory format, one trajectory).
+    #[arg(long)]
+    pub path_out: PathBuf,
+    /// Folder with `<camera>.png` snapshots to draw the sketch over.
+    #[arg(long)]
+    pub snapshots: Option<PathBuf>,
+    /// Where the overlays go (`<camera>-sketch.png`); default: --snapshots.
+    #[arg(long)]
+    pub overlay_dir: Option<PathBuf>,
+}
+
+/// `collect report`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReportArgs {
+    /// Folder of demo files (`collect run --out`).
+    #[arg(long)]
+    pub dir: PathBuf,
+    /// Reference 3D path (e.g. `collect sketch --path-out`).
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Write a PNG plot here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Write the summary JSON here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// A `bc eval --out` file to summarise in the report.
+    #[arg(long)]
+    pub bc_eval: Option<PathBuf>,
+    /// An `rl run --out` folder (episodes.jsonl, eval.json) to summarise.
+    #[arg(long)]
+    pub rl_dir: Option<PathBuf>,
+}
+
+/// Runs a `collect` subcommand.
+pub fn main(args: CollectArgs) -> Result<()> {
+    match args.cmd {
+        CollectCmd::Run(a) => {
+            let s = record::run(&a)?;
+            for d in &s.demos {
+                println!(
+                    "demo {}: {} after {} steps (episode {}, reward {})",
+                    d.demo, d.outcome, d.steps, d.episode_id, d.reward
+                );
+            }
+            println!(
+                "collected {} demos ({} successful) into {}",
+                s.demos.len(),
+                s.demos
+                    .iter()
+                    .filter(|d| d.outcome == Outcome::Success)
+                    .count(),
+                a.out.display()
+            );
+            Ok(())
+        }
+        CollectCmd::Sketch(a) => sketch::sketch(&a),
+        CollectCmd::Report(a) => {
+            let r = report::report(&a)?;
+            print!("{}", r.text());
+            Ok(())
+        }
+    }
+}
+

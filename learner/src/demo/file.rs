@@ -1,0 +1,476 @@
+//! The demo file format (learner/FORMATS.md, "demo files"): one
+//! append-only JSON-lines file per demo — a header, one line per step
+//! (observation, the action sent, the controller's step record), an end
+//! line — and the generated-trajectory files demos are planned from.
+use super::plan::{GripperRule, StepLimits};
+use super::{DemoError, Result, io, json_err};
+pub use crate::client::EpisodeEnd as Outcome;
+use crate::eval::GeneratedFile;
+use s2s_shm::{ControllerStatus, Observation, StepRecord};
+#[cfg(test)]
+use s2s_shm::ControllerState;
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+
+/// Version of the demo file format.
+pub const DEMO_FORMAT_VERSION: u32 = 1;
+
+// ---------------------------------------------------------------- demo file
+
+/// Controller limits and rate, as recorded in a demo header.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerInfo {
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// Step limits.
+    pub step_max: StepLimits,
+    /// 0 clamp, 1 reject.
+    pub step_mode: u32,
+    /// Workspace box.
+    pub box_min: [f64; 3],
+    /// Workspace box.
+    pub box_max: [f64; 3],
+    /// Target floor.
+    pub z_min: f64,
+    /// Gripper range.
+    pub gripper_min: f64,
+    /// Gripper range.
+    pub gripper_max: f64,
+    /// Step limit per episode (0: none).
+    pub max_episode_steps: u32,
+    /// Action deadline after the observation, s.
+    pub action_deadline_s: f64,
+}
+
+impl ControllerInfo {
+    /// From the controller status.
+    pub fn of(s: &ControllerStatus) -> Self {
+        Self {
+            rate_hz: s.rate_hz,
+            step_max: StepLimits::of(s),
+            step_mode: s.step_mode,
+            box_min: s.box_min,
+            box_max: s.box_max,
+            z_min: s.z_min,
+            gripper_min: s.gripper_min,
+            gripper_max: s.gripper_max,
+            max_episode_steps: s.max_episode_steps,
+            action_deadline_s: s.action_deadline_s,
+        }
+    }
+}
+
+/// First line of a demo file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoHeader {
+    /// [`DEMO_FORMAT_VERSION`].
+    pub version: u32,
+    /// Demo index in the collection run (= trajectory index).
+    pub demo: usize,
+    /// Controller namespace.
+    pub namespace: String,
+    /// The generated-trajectory file.
+    pub trajectory_file: String,
+    /// The trajectory as generated (base frame, m).
+    pub trajectory: Vec<[f64; 3]>,
+    /// The per-tick targets planned from the start TCP through the trajectory.
+    pub waypoints: Vec<[f64; 3]>,
+    /// Measured TCP position at the first observation of the episode.
+    pub start_tcp: [f64; 3],
+    /// Gripper opening held, m (the open opening under a gripper rule).
+    pub gripper: f64,
+    /// The gripper rule (absent: `hold`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper_rule: Option<GripperRule>,
+    /// Waypoint spacing, m per tick.
+    pub step: f64,
+    /// Controller episode id.
+    pub episode_id: u64,
+    /// The controller's limits and rate.
+    pub controller: ControllerInfo,
+}
+
+/// The observation fields recorded per step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObsRec {
+    /// Observation sequence number.
+    pub seq: u64,
+    /// Controller tick.
+    pub tick: u64,
+    /// Robot time, s.
+    pub robot_time_s: f64,
+    /// Episode id.
+    pub episode_id: u64,
+    /// Step in the episode.
+    pub episode_step: u32,
+    /// StatusFlags bits.
+    pub status_flags: u32,
+    /// ControllerState.
+    pub state: u8,
+    /// Measured TCP pose x y z rx ry rz.
+    pub tcp_pose: [f64; 6],
+    /// Measured TCP velocity.
+    pub tcp_speed: [f64; 6],
+    /// Measured TCP wrench.
+    pub tcp_force: [f64; 6],
+    /// Joint positions.
+    pub q: [f64; 6],
+    /// Joint velocities.
+    pub qd: [f64; 6],
+    /// Last commanded target.
+    pub target_xyz: [f64; 3],
+    /// Measured gripper opening, m.
+    pub gripper_opening: f64,
+    /// Reward.
+    pub reward: f64,
+    /// Executed Δxyz + gripper of the previous tick.
+    pub last_action: [f64; 4],
+    /// Success.
+    pub terminal: bool,
+    /// Step limit reached.
+    pub truncated: bool,
+}
+
+impl From<&Observation> for ObsRec {
+    fn from(o: &Observation) -> Self {
+        Self {
+            seq: o.seq,
+            tick: o.tick,
+            robot_time_s: o.robot_time_s,
+            episode_id: o.episode_id,
+            episode_step: o.episode_step,
+            status_flags: o.status_flags,
+            state: o.state,
+            tcp_pose: o.tcp_pose,
+            tcp_speed: o.tcp_speed,
+            tcp_force: o.tcp_force,
+            q: o.q,
+            qd: o.qd,
+            target_xyz: o.target_xyz,
+            gripper_opening: o.gripper_opening,
+            reward: o.reward,
+            last_action: o.last_action,
+            terminal: o.terminal == 1,
+            truncated: o.truncated == 1,
+        }
+    }
+}
+
+/// The action sent for a step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActionRec {
+    /// Step of the target, m.
+    pub delta_xyz: [f64; 3],
+    /// Gripper opening target, m.
+    pub gripper: f64,
+    /// The waypoint this step aimed at.
+    pub waypoint: [f64; 3],
+    /// policy_version sent (demo index + 1).
+    pub policy_version: u64,
+}
+
+/// The controller's record of the tick (from `<ns>/step`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRec {
+    /// Controller tick.
+    pub tick: u64,
+    /// obs_seq of the action received (0 none).
+    pub action_obs_seq: u64,
+    /// LimitFlags bits.
+    pub limit_flags: u32,
+    /// Δxyz + gripper as received.
+    pub proposed: [f64; 4],
+    /// Δxyz + gripper after the safety filter.
+    pub executed: [f64; 4],
+    /// Target after the tick.
+    pub target_xyz: [f64; 3],
+    /// Measured TCP at tick start.
+    pub measured_xyz: [f64; 3],
+    /// ControllerState after the tick.
+    pub state: u8,
+}
+
+impl From<&StepRecord> for StepRec {
+    fn from(r: &StepRecord) -> Self {
+        Self {
+            tick: r.tick,
+            action_obs_seq: r.action_obs_seq,
+            limit_flags: r.limit_flags,
+            proposed: r.proposed,
+            executed: r.executed,
+            target_xyz: r.target_xyz,
+            measured_xyz: r.measured_xyz,
+            state: r.state,
+        }
+    }
+}
+
+/// One step: the observation, the action sent for it (none on the last
+/// observation of a demo), and the controller's step record of that tick
+/// (none if it did not arrive in time).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoStep {
+    /// The observation.
+    pub obs: ObsRec,
+    /// The action, if one was sent.
+    pub action: Option<ActionRec>,
+    /// The controller's record of the tick.
+    pub record: Option<StepRec>,
+}
+/// Last line of a complete demo file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoEnd {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Steps recorded.
+    pub steps: usize,
+    /// Reward of the last observation.
+    pub reward: f64,
+    /// Measured TCP at the last observation.
+    pub final_tcp: [f64; 3],
+}
+
+/// One line of a demo file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+// One line is built, written and dropped at a time: variant sizes do not matter.
+#[allow(clippy::large_enum_variant)]
+pub enum DemoLine {
+    /// First line.
+    Header(DemoHeader),
+    /// One per step.
+    Step(DemoStep),
+    /// Last line (missing if collection died mid-demo).
+    End(DemoEnd),
+}
+
+/// Appends demo lines to a file, flushing each one (a crash loses at most
+/// the line being written; [`read_demo`] skips a torn last line).
+pub struct DemoWriter {
+    file: std::io::BufWriter<std::fs::File>,
+    path: PathBuf,
+}
+
+impl DemoWriter {
+    /// Creates (truncates) `path`.
+    pub fn create(path: &Path) -> Result<Self> {
+        let f = std::fs::File::create(path).map_err(io(path))?;
+        Ok(Self {
+            file: std::io::BufWriter::new(f),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Appends one line and flushes it to the OS.
+    pub fn push(&mut self, line: &DemoLine) -> Result<()> {
+        let mut s = serde_json::to_string(line).map_err(json_err(&self.path))?;
+        s.push('\n');
+        self.file.write_all(s.as_bytes()).map_err(io(&self.path))?;
+        self.file.flush().map_err(io(&self.path))
+    }
+
+    /// Flushes and fsyncs.
+    pub fn sync(&mut self) -> Result<()> {
+        self.file.flush().map_err(io(&self.path))?;
+        self.file.get_ref().sync_all().map_err(io(&self.path))
+    }
+}
+
+/// A demo file read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Demo {
+    /// The header.
+    pub header: DemoHeader,
+    /// The steps.
+    pub steps: Vec<DemoStep>,
+    /// The end line (None: collection stopped mid-demo).
+    pub end: Option<DemoEnd>,
+}
+
+/// Reads a demo file. A torn (unparseable) last line is ignored; a bad line
+/// elsewhere is an error.
+pub fn read_demo(path: &Path) -> Result<Demo> {
+    let f = std::fs::File::open(path).map_err(io(path))?;
+    let lines: Vec<String> = std::io::BufReader::new(f)
+        .lines()
+        .collect::<std::result::Result<_, _>>()
+        .map_err(io(path))?;
+    let mut header = None;
+    let mut steps = Vec::new();
+    let mut end = None;
+    let n = lines.len();
+    for (i, l) in lines.iter().enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let line: DemoLine = match serde_json::from_str(l) {
+            Ok(x) => x,
+            Err(_) if i + 1 == n => break, // torn last line
+            Err(e) => return Err(json_err(path)(e)),
+        };
+        match line {
+            DemoLine::Header(h) => header = Some(h),
+            DemoLine::Step(s) => steps.push(s),
+            DemoLine::End(e) => end = Some(e),
+        }
+    }
+    let header = header
+        .ok_or_else(|| DemoError::Invalid(format!("{}: no header line", path.display())))?;
+    Ok(Demo { header, steps, end })
+}
+
+/// The demo files of a folder, in order.
+pub fn demo_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io(dir))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("demo-") && n.ends_with(".jsonl"))
+        })
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+
+/// Reads a generated-trajectory file (`generate --out`): base frame, metres, every trajectory ≥ 2 finite points.
+pub fn load_trajectories(path: &Path) -> Result<Vec<Vec<[f64; 3]>>> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    let f: GeneratedFile = serde_json::from_str(&text).map_err(json_err(path))?;
+    if f.frame != "base" || f.units != "m" {
+        return Err(DemoError::Invalid(format!(
+            "{}: frame {:?} units {:?}; expected base / m",
+            path.display(),
+            f.frame,
+            f.units
+        )));
+    }
+    if f.trajectories.is_empty() {
+        return Err(DemoError::Invalid(format!(
+            "{}: no trajectories",
+            path.display()
+        )));
+    }
+    for (i, t) in f.trajectories.iter().enumerate() {
+        if t.len() < 2 || t.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(DemoError::Invalid(format!(
+                "{}: trajectory {i} has < 2 points or non-finite values",
+                path.display()
+            )));
+        }
+    }
+    Ok(f.trajectories)
+}
+
+/// Wall-clock bounds of talking to the controller.
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs(seq: u64) -> Observation {
+        Observation {
+            seq,
+            tick: seq + 10,
+            episode_id: 2,
+            episode_step: seq as u32,
+            tcp_pose: [-0.3, -0.2, 0.2 - 0.001 * seq as f64, 0.0, 3.0, 0.0],
+            target_xyz: [-0.3, -0.2, 0.19],
+            state: ControllerState::Servo as u8,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn collect_demo_file_round_trip_and_torn_last_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("demo-000.jsonl");
+        let header = DemoHeader {
+            version: DEMO_FORMAT_VERSION,
+            demo: 0,
+            namespace: "ns".into(),
+            trajectory_file: "gen.json".into(),
+            trajectory: vec![[0.0, 0.0, 0.1], [0.0, 0.0, 0.0]],
+            waypoints: vec![[0.0, 0.0, 0.05], [0.0, 0.0, 0.0]],
+            start_tcp: [0.0, 0.0, 0.1],
+            gripper: 0.0,
+            gripper_rule: None,
+            step: 0.009,
+            episode_id: 2,
+            controller: ControllerInfo::of(&ControllerStatus {
+                rate_hz: 7.5,
+                step_max_axis: [0.01; 3],
+                step_max_norm: 0.015,
+                ..Default::default()
+            }),
+        };
+        let rec = StepRecord {
+            tick: 11,
+            obs_seq: 1,
+            action_obs_seq: 1,
+            limit_flags: 2,
+            proposed: [0.0, 0.0, -0.009, 0.0],
+            executed: [0.0, 0.0, -0.009, 0.0],
+            ..Default::default()
+        };
+        let steps = vec![
+            DemoStep {
+                obs: ObsRec::from(&obs(1)),
+                action: Some(ActionRec {
+                    delta_xyz: [0.0, 0.0, -0.009],
+                    gripper: 0.0,
+                    waypoint: [0.0, 0.0, 0.05],
+                    policy_version: 1,
+                }),
+                record: Some(StepRec::from(&rec)),
+            },
+            DemoStep {
+                obs: ObsRec::from(&Observation {
+                    terminal: 1,
+                    reward: 1.0,
+                    ..obs(2)
+                }),
+                action: None,
+                record: None,
+            },
+        ];
+        let end = DemoEnd {
+            outcome: Outcome::Success,
+            steps: 2,
+            reward: 1.0,
+            final_tcp: [-0.3, -0.2, 0.198],
+        };
+        {
+            let mut w = DemoWriter::create(&path).unwrap();
+            w.push(&DemoLine::Header(header.clone())).unwrap();
+            for s in &steps {
+                w.push(&DemoLine::Step(s.clone())).unwrap();
+            }
+            w.push(&DemoLine::End(end.clone())).unwrap();
+            w.sync().unwrap();
+        }
+        let d = read_demo(&path).unwrap();
+        assert_eq!(d.header, header);
+        assert_eq!(d.steps, steps);
+        assert_eq!(d.end, Some(end));
+        assert!(d.steps[1].obs.terminal);
+        assert_eq!(demo_files(dir.path()).unwrap(), vec![path.clone()]);
+
+        // A crash mid-line: the steps written before it survive.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut lines: Vec<&str> = text.lines().collect();
+        lines.pop();
+        let torn = format!(
+            "{}\n{{\"type\":\"step\",\"obs\":{{\"seq\":",
+            lines.join("\n")
+        );
+        std::fs::write(&path, torn).unwrap();
+        let d = read_demo(&path).unwrap();
+        assert_eq!(d.steps.len(), 2);
+        assert_eq!(d.end, None);
+    }
+
+}

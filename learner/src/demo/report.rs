@@ -1,0 +1,385 @@
+//! `collect report`: demo files summarised (outcome, steps, final TCP
+//! error against a reference path; a BC evaluation and an RL run folder
+//! alongside) and a plot of generated vs executed paths.
+use super::cli::ReportArgs;
+use super::file::{Demo, Outcome, demo_files, load_trajectories, read_demo};
+use super::plan::{dist, mean_dist};
+use super::{DemoError, Result, io, json_err};
+use crate::error::{LearnerError, write_atomic};
+use crate::raster;
+use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Per-demo numbers of a report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoReport {
+    /// Demo index.
+    pub demo: usize,
+    /// Outcome (None: the file has no end line).
+    pub outcome: Option<Outcome>,
+    /// Steps recorded.
+    pub steps: usize,
+    /// Final measured TCP.
+    pub final_tcp: [f64; 3],
+    /// Final TCP to the end of the reference path, mm.
+    pub final_error_mm: Option<f64>,
+    /// Mean distance of the executed TCP path to the reference path, mm.
+    pub path_error_mm: Option<f64>,
+    /// Final TCP to the end of the generated trajectory, mm.
+    pub final_vs_generated_mm: f64,
+    /// Mean distance of the executed path to the generated trajectory, mm.
+    pub tracking_error_mm: f64,
+}
+
+/// Demo-level numbers of the report (so that a reader needs no log).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoTotals {
+    /// Demos recorded.
+    pub demos: usize,
+    /// Of which ended in the task's success.
+    pub successes: usize,
+    /// Mean of `final_error_mm` over the demos that have it.
+    pub mean_final_error_mm: Option<f64>,
+}
+
+/// A BC evaluation, summarised (`bc eval --out`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BcSummary {
+    /// The evaluation file.
+    pub file: String,
+    /// Evaluation episodes.
+    pub episodes: usize,
+    /// Successful episodes.
+    pub successes: usize,
+    /// successes / episodes.
+    pub success_rate: f64,
+}
+
+/// An IBRL run, summarised (`rl run --out`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RlSummary {
+    /// The run folder.
+    pub dir: String,
+    /// Training episodes (episodes.jsonl lines).
+    pub episodes: usize,
+    /// Training episodes that ended in success.
+    pub successes: usize,
+    /// Success rate of the last 10 training episodes.
+    pub last10_success_rate: Option<f64>,
+    /// Greedy evaluation episodes (eval.json), if it ran.
+    pub greedy_episodes: Option<usize>,
+    /// Greedy evaluation success rate.
+    pub greedy_success_rate: Option<f64>,
+}
+
+/// `collect report`'s result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// One per demo file.
+    pub demos: Vec<DemoReport>,
+    /// Totals over `demos`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub totals: Option<DemoTotals>,
+    /// The BC evaluation (`--bc-eval`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bc: Option<BcSummary>,
+    /// The IBRL run (`--rl-dir`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rl: Option<RlSummary>,
+}
+
+fn read_value(path: &Path) -> Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    serde_json::from_str(&text).map_err(json_err(path))
+}
+
+/// Episodes and successes of an evaluation file's `episodes` list.
+fn eval_counts(v: &serde_json::Value, path: &Path) -> Result<(usize, usize)> {
+    let eps = v["episodes"].as_array().ok_or_else(|| {
+        DemoError::Invalid(format!("{}: no \"episodes\" list", path.display()))
+    })?;
+    let ok = eps.iter().filter(|e| e["end"] == "success").count();
+    Ok((eps.len(), ok))
+}
+
+/// Summarises a `bc eval --out` file.
+pub fn bc_summary(path: &Path) -> Result<BcSummary> {
+    let v = read_value(path)?;
+    let (n, ok) = eval_counts(&v, path)?;
+    Ok(BcSummary {
+        file: path.display().to_string(),
+        episodes: n,
+        successes: ok,
+        success_rate: if n > 0 { ok as f64 / n as f64 } else { 0.0 },
+    })
+}
+
+/// Summarises an `rl run --out` folder.
+pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
+    let log = dir.join("episodes.jsonl");
+    let text = std::fs::read_to_string(&log).map_err(io(&log))?;
+    // a torn last line (a crash mid-write) is not an episode
+    let ends: Vec<bool> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .map(|v| v["end"] == "success")
+        .collect();
+    let tail = &ends[ends.len().saturating_sub(10)..];
+    let eval = dir.join("eval.json");
+    let greedy = if eval.is_file() {
+        Some(eval_counts(&read_value(&eval)?, &eval)?)
+    } else {
+        None
+    };
+    Ok(RlSummary {
+        dir: dir.display().to_string(),
+        episodes: ends.len(),
+        successes: ends.iter().filter(|s| **s).count(),
+        last10_success_rate: (!tail.is_empty())
+            .then(|| tail.iter().filter(|s| **s).count() as f64 / tail.len() as f64),
+        greedy_episodes: greedy.map(|g| g.0),
+        greedy_success_rate: greedy.map(|(n, ok)| if n > 0 { ok as f64 / n as f64 } else { 0.0 }),
+    })
+}
+
+impl Report {
+    /// Human-readable summary.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        let ok = self
+            .demos
+            .iter()
+            .filter(|d| d.outcome == Some(Outcome::Success))
+            .count();
+        s.push_str(&format!(
+            "demos collected: {} ({} successful)\n",
+            self.demos.len(),
+            ok
+        ));
+        for d in &self.demos {
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1} mm"));
+            s.push_str(&format!(
+                "  demo {}: {:<9} {:>3} steps; final TCP vs sketch end {}, path vs sketch path {}; tracking of the generated path {:.1} mm (end {:.1} mm)\n",
+                d.demo,
+                d.outcome.map_or("unfinished".into(), |o| o.to_string()),
+                d.steps,
+                f(d.final_error_mm),
+                f(d.path_error_mm),
+                d.tracking_error_mm,
+                d.final_vs_generated_mm,
+            ));
+        }
+        if let Some(e) = self.totals.as_ref().and_then(|t| t.mean_final_error_mm) {
+            s.push_str(&format!("  mean final TCP vs sketch end: {e:.1} mm\n"));
+        }
+        if let Some(b) = &self.bc {
+            s.push_str(&format!(
+                "BC alone: {}/{} successful ({:.2})\n",
+                b.successes, b.episodes, b.success_rate
+            ));
+        }
+        if let Some(r) = &self.rl {
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+            s.push_str(&format!(
+                "IBRL: {} successes in {} training episodes (last 10: {}); greedy {} over {} episodes\n",
+                r.successes,
+                r.episodes,
+                f(r.last10_success_rate),
+                f(r.greedy_success_rate),
+                r.greedy_episodes.unwrap_or(0)
+            ));
+        }
+        s
+    }
+}
+
+/// Distance from `p` to the polyline `path`.
+fn executed(d: &Demo) -> Vec<[f64; 3]> {
+    d.steps
+        .iter()
+        .map(|s| [s.obs.tcp_pose[0], s.obs.tcp_pose[1], s.obs.tcp_pose[2]])
+        .collect()
+}
+
+
+/// `collect report`.
+pub fn report(a: &ReportArgs) -> Result<Report> {
+    let files = demo_files(&a.dir)?;
+    if files.is_empty() {
+        return Err(DemoError::Invalid(format!(
+            "no demo-*.jsonl in {}",
+            a.dir.display()
+        )));
+    }
+    let demos: Vec<Demo> = files.iter().map(|f| read_demo(f)).collect::<Result<_>>()?;
+    let reference = match &a.reference {
+        Some(p) => load_trajectories(p)?.into_iter().next(),
+        None => None,
+    };
+    let mut out = Vec::new();
+    for d in &demos {
+        let ex = executed(d);
+        let fin = d
+            .end
+            .as_ref()
+            .map(|e| e.final_tcp)
+            .or(ex.last().copied())
+            .unwrap_or(d.header.start_tcp);
+        let gen_path = &d.header.trajectory;
+        out.push(DemoReport {
+            demo: d.header.demo,
+            outcome: d.end.as_ref().map(|e| e.outcome),
+            steps: d.steps.len(),
+            final_tcp: fin,
+            final_error_mm: reference
+                .as_ref()
+                .and_then(|r| r.last())
+                .map(|e| dist(fin, *e) * 1e3),
+            path_error_mm: reference.as_ref().map(|r| mean_dist(&ex, r) * 1e3),
+            final_vs_generated_mm: gen_path.last().map_or(f64::NAN, |e| dist(fin, *e) * 1e3),
+            tracking_error_mm: mean_dist(&ex, &d.header.waypoints) * 1e3,
+        });
+    }
+    let with_err: Vec<f64> = out.iter().filter_map(|d| d.final_error_mm).collect();
+    let totals = DemoTotals {
+        demos: out.len(),
+        successes: out
+            .iter()
+            .filter(|d| d.outcome == Some(Outcome::Success))
+            .count(),
+        mean_final_error_mm: (!with_err.is_empty())
+            .then(|| with_err.iter().sum::<f64>() / with_err.len() as f64),
+    };
+    let rep = Report {
+        demos: out,
+        totals: Some(totals),
+        bc: a.bc_eval.as_deref().map(bc_summary).transpose()?,
+        rl: a.rl_dir.as_deref().map(rl_summary).transpose()?,
+    };
+    if let Some(o) = &a.out {
+        let text = serde_json::to_string_pretty(&rep).map_err(json_err(o))?;
+        write_atomic(o, &text)?;
+    }
+    if let Some(p) = &a.plot {
+        plot(p, &demos, reference.as_deref())?;
+    }
+    Ok(rep)
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(220, 0, 0),
+    RGBColor(0, 90, 220),
+    RGBColor(200, 0, 200),
+    RGBColor(0, 170, 170),
+    RGBColor(255, 140, 0),
+    RGBColor(0, 150, 0),
+];
+
+/// Two panels (top view x–y, side view x–z): reference (black), generated
+/// trajectories (thin), executed TCP paths (thick, same colour).
+fn plot(path: &Path, demos: &[Demo], reference: Option<&[[f64; 3]]>) -> Result<()> {
+    let e = |m: String| {
+        DemoError::Learner(LearnerError::Plot {
+            path: path.to_path_buf(),
+            msg: m,
+        })
+    };
+    let mut all: Vec<[f64; 3]> = Vec::new();
+    for d in demos {
+        all.extend(&d.header.trajectory);
+        all.extend(executed(d));
+    }
+    if let Some(r) = reference {
+        all.extend(r);
+    }
+    let range = |i: usize| {
+        let lo = all.iter().map(|p| p[i]).fold(f64::INFINITY, f64::min);
+        let hi = all.iter().map(|p| p[i]).fold(f64::NEG_INFINITY, f64::max);
+        let pad = ((hi - lo) * 0.08).max(0.01);
+        (lo - pad)..(hi + pad)
+    };
+    let size = (1200u32, 560u32);
+    let mut buf = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let areas = root.split_evenly((1, 2));
+        for (area, (ax, name)) in areas
+            .iter()
+            .zip([(1usize, "top view: y"), (2, "side view: z")])
+        {
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!(
+                        "{name} vs x (m); black: sketch path, thin: generated, thick: executed"
+                    ),
+                    ("sans-serif", 14),
+                )
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(50)
+                .build_cartesian_2d(range(0), range(ax))
+                .map_err(|x| e(x.to_string()))?;
+            chart
+                .configure_mesh()
+                .light_line_style(BLACK.mix(0.06))
+                .label_style(("sans-serif", 11))
+                .draw()
+                .map_err(|x| e(x.to_string()))?;
+            if let Some(r) = reference {
+                chart
+                    .draw_series(LineSeries::new(
+                        r.iter().map(|p| (p[0], p[ax])),
+                        BLACK.stroke_width(2),
+                    ))
+                    .map_err(|x| e(x.to_string()))?;
+            }
+            for (k, d) in demos.iter().enumerate() {
+                let c = COLOURS[k % COLOURS.len()];
+                chart
+                    .draw_series(LineSeries::new(
+                        d.header.trajectory.iter().map(|p| (p[0], p[ax])),
+                        c.mix(0.6).stroke_width(1),
+                    ))
+                    .map_err(|x| e(x.to_string()))?
+                    .label(format!(
+                        "demo {}: {}",
+                        d.header.demo,
+                        d.end
+                            .as_ref()
+                            .map_or("unfinished".into(), |x| x.outcome.to_string())
+                    ))
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 16, y)], c.stroke_width(3))
+                    });
+                let ex = executed(d);
+                chart
+                    .draw_series(LineSeries::new(
+                        ex.iter().map(|p| (p[0], p[ax])),
+                        c.stroke_width(3),
+                    ))
+                    .map_err(|x| e(x.to_string()))?;
+                if let Some(s) = ex.first() {
+                    chart
+                        .draw_series(std::iter::once(Circle::new(
+                            (s[0], s[ax]),
+                            4,
+                            GREEN.filled(),
+                        )))
+                        .map_err(|x| e(x.to_string()))?;
+                }
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK.mix(0.3))
+                .label_font(("sans-serif", 11))
+                .draw()
+                .map_err(|x| e(x.to_string()))?;
+        }
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
+    raster::write_png(path, &buf, size.0 as usize, size.1 as usize, 1)?;
+    Ok(())
+}

@@ -1,0 +1,233 @@
+//! `collect sketch`: the scripted "person who draws" of the simulator
+//! demo — a smooth 3D path from the TCP to a press point (optionally via
+//! grasp points), projected with `calibration.json` into both sketch views
+//! (user-sketch JSON), optionally hand-drawn-like, drawn over the camera
+//! snapshots.
+use super::cli::SketchArgs;
+use super::plan::dist;
+use super::{DemoError, Result, io, json_err};
+use crate::camera::Calibration;
+use crate::eval::GeneratedFile;
+use crate::raster;
+use crate::sketch::{SketchFile, SketchView};
+
+/// The scripted path: a quadratic Bézier from `start` via the point
+/// `approach` m above `end` to `end` (arrives vertically), `n` points.
+pub fn scripted_path(start: [f64; 3], end: [f64; 3], approach: f64, n: usize) -> Vec<[f64; 3]> {
+    let c = [end[0], end[1], end[2] + approach.max(start[2] - end[2])];
+    (0..n)
+        .map(|i| {
+            let t = i as f64 / (n.max(2) - 1) as f64;
+            let (a, b, cc) = ((1.0 - t) * (1.0 - t), 2.0 * (1.0 - t) * t, t * t);
+            [
+                a * start[0] + b * c[0] + cc * end[0],
+                a * start[1] + b * c[1] + cc * end[1],
+                a * start[2] + b * c[2] + cc * end[2],
+            ]
+        })
+        .collect()
+}
+
+fn draw_disc(rgb: &mut [u8], w: usize, h: usize, c: [f64; 2], r: f64, col: [u8; 3]) {
+    let ri = r.ceil() as i64;
+    for dy in -ri..=ri {
+        for dx in -ri..=ri {
+            if ((dx * dx + dy * dy) as f64) > r * r {
+                continue;
+            }
+            let (x, y) = (c[0].round() as i64 + dx, c[1].round() as i64 + dy);
+            if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                let i = (y as usize * w + x as usize) * 3;
+                rgb[i..i + 3].copy_from_slice(&col);
+            }
+        }
+    }
+}
+
+/// Draws the polyline (yellow, green start, red end) over an RGB image.
+pub fn overlay(rgb: &mut [u8], w: usize, h: usize, pts: &[[f64; 2]]) {
+    for s in pts.windows(2) {
+        let n = (dist([s[0][0], s[0][1], 0.0], [s[1][0], s[1][1], 0.0]).ceil() as usize).max(1);
+        for j in 0..=n {
+            let t = j as f64 / n as f64;
+            let p = [
+                s[0][0] + (s[1][0] - s[0][0]) * t,
+                s[0][1] + (s[1][1] - s[0][1]) * t,
+            ];
+            draw_disc(rgb, w, h, p, 2.0, [255, 230, 0]);
+        }
+    }
+    if let (Some(a), Some(b)) = (pts.first(), pts.last()) {
+        draw_disc(rgb, w, h, *a, 6.0, [0, 200, 0]);
+        draw_disc(rgb, w, h, *b, 6.0, [230, 0, 0]);
+    }
+}
+
+fn vec3(v: &str, what: &str) -> Result<[f64; 3]> {
+    let p: Vec<f64> = v
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| DemoError::Invalid(format!("{what} {v:?}: {e}")))?;
+    match p[..] {
+        [x, y, z] if p.iter().all(|x| x.is_finite()) => Ok([x, y, z]),
+        _ => Err(DemoError::Invalid(format!("{what} {v:?}: need x,y,z"))),
+    }
+}
+
+/// The scripted path through waypoints: from `start` down onto each of
+/// `vias` in turn (reached from `approach` m above it and left upwards) and
+/// then onto `end` (arrives vertically): a clamped cubic B-spline whose
+/// control points are the start, a point above each target and each via
+/// twice (so the spline passes within millimetres of it), resampled to `n`
+/// points evenly in arc length. Without vias, [`scripted_path`].
+pub fn scripted_path_via(
+    start: [f64; 3],
+    vias: &[[f64; 3]],
+    end: [f64; 3],
+    approach: f64,
+    n: usize,
+) -> Vec<[f64; 3]> {
+    if vias.is_empty() {
+        return scripted_path(start, end, approach, n);
+    }
+    let up = |p: [f64; 3]| [p[0], p[1], p[2] + approach];
+    let mut cps = vec![start];
+    for v in vias {
+        cps.extend([up(*v), *v, *v, up(*v)]);
+    }
+    cps.extend([up(end), end]);
+    let dense = crate::bspline::evaluate(&cps, 800, 3);
+    crate::bspline::resample_uniform(&dense, n)
+}
+
+/// `collect sketch`.
+pub fn sketch(a: &SketchArgs) -> Result<()> {
+    let cal = Calibration::load(&a.calibration)?;
+    let start = vec3(&a.start, "--start")?;
+    let end = vec3(&a.end, "--end")?;
+    let vias = a
+        .via
+        .iter()
+        .map(|v| vec3(v, "--via"))
+        .collect::<Result<Vec<_>>>()?;
+    let path = scripted_path_via(start, &vias, end, a.approach, 100);
+    let mut rng = a
+        .hand_drawn_seed
+        .map(<rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64);
+    let mut views = Vec::new();
+    for cam in cal.sketch_views() {
+        let mut pts: Vec<[f64; 2]> = path
+            .iter()
+            .map(|p| {
+                cam.project(*p).ok_or_else(|| {
+                    DemoError::Invalid(format!("{p:?} is behind camera {}", cam.name))
+                })
+            })
+            .collect::<Result<_>>()?;
+        if let Some(rng) = rng.as_mut() {
+            // The family works in sketch pixels (it is the one the
+            // generator is evaluated on); back to image pixels after, kept
+            // inside the image.
+            let poly: Vec<[f32; 2]> = pts
+                .iter()
+                .map(|p| {
+                    crate::camera::image_to_sketch(*p, cam.width, cam.height, raster::SKETCH_SIZE)
+                })
+                .collect();
+            let (drawn, _style) = crate::augment::hand_drawn(&poly, false, rng);
+            let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
+            pts = drawn
+                .iter()
+                .map(|q| {
+                    let p = crate::camera::sketch_to_image(
+                        *q,
+                        cam.width,
+                        cam.height,
+                        raster::SKETCH_SIZE,
+                    );
+                    [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
+                })
+                .collect();
+        }
+        views.push(SketchView {
+            camera: cam.name.clone(),
+            width: cam.width,
+            height: cam.height,
+            points: pts,
+        });
+    }
+    let file = SketchFile {
+        gradient: false,
+        views,
+    };
+    // The learner's own validation: in both images, right sizes.
+    file.validate(&cal)?;
+    let text = serde_json::to_string_pretty(&file).map_err(json_err(&a.out))?;
+    std::fs::write(&a.out, text).map_err(io(&a.out))?;
+    let g = GeneratedFile {
+        frame: "base".into(),
+        units: "m".into(),
+        n_points: path.len(),
+        m: 1,
+        noise: 0.0,
+        gradient: false,
+        trajectories: vec![path],
+        anchor: None,
+    };
+    g.save(&a.path_out)?;
+    println!("wrote {} and {}", a.out.display(), a.path_out.display());
+    if let Some(dir) = &a.snapshots {
+        let out_dir = a.overlay_dir.as_ref().unwrap_or(dir);
+        std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
+        for v in &file.views {
+            let src = dir.join(format!("{}.png", v.camera));
+            if !src.is_file() {
+                println!("no snapshot {} (EGL off?): no overlay", src.display());
+                continue;
+            }
+            let (w, h, mut rgb) = raster::read_png(&src)?;
+            overlay(&mut rgb, w, h, &v.points);
+            let dst = out_dir.join(format!("{}-sketch.png", v.camera));
+            raster::write_png(&dst, &rgb, w, h, 1)?;
+            println!("wrote {}", dst.display());
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::plan::{first_low_point, sub};
+    use super::*;
+
+    #[test]
+    fn scripted_path_via_visits_the_grasp_and_ends_on_the_place() {
+        let (start, via, end) = ([-0.3, -0.1, 0.25], [-0.33, -0.2, 0.14], [-0.3, 0.06, 0.1]);
+        let p = scripted_path_via(start, &[via], end, 0.1, 100);
+        assert_eq!(p.len(), 100);
+        assert!(dist(p[0], start) < 1e-9 && dist(p[99], end) < 1e-9);
+        let near = p
+            .iter()
+            .map(|q| dist(*q, via))
+            .fold(f64::INFINITY, f64::min);
+        assert!(near < 0.01, "passes {near} m from the via point");
+        // the rule finds the grasp at the via point
+        let g = first_low_point(&p).unwrap();
+        assert!(dist(p[g], via) < 0.01);
+        // it comes down onto the place from above
+        assert!(p[95][2] > p[99][2] && (p[95][0] - end[0]).abs() < 0.01);
+    }
+
+
+    #[test]
+    fn collect_scripted_path_goes_from_start_down_onto_the_end() {
+        let p = scripted_path([-0.3, -0.2, 0.2], [-0.3, -0.05, 0.025], 0.08, 100);
+        assert_eq!(p.len(), 100);
+        assert_eq!(p[0], [-0.3, -0.2, 0.2]);
+        assert!(dist(p[99], [-0.3, -0.05, 0.025]) < 1e-12);
+        // Arrives (nearly) vertically: the last 10 points move mostly in z.
+        let d = sub(p[99], p[90]);
+        assert!(d[2].abs() > 2.0 * (d[0].abs() + d[1].abs()), "{d:?}");
+    }
+}
