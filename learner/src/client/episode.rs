@@ -336,9 +336,8 @@ pub fn run_episode<D: Driver>(
         if state_of(next.state) == Some(ControllerState::Hold) {
             holds += 1;
         }
-        end = controller_end(&next, episode).or(
-            (max_steps > 0 && steps >= max_steps).then_some(EpisodeEnd::StepLimit),
-        );
+        end = controller_end(&next, episode)
+            .or((max_steps > 0 && steps >= max_steps).then_some(EpisodeEnd::StepLimit));
         driver.step(client, &obs, &a, &next, end)?;
         obs = next;
     }

@@ -157,4 +157,3 @@ pub fn main(args: CollectArgs) -> Result<()> {
         }
     }
 }
-

@@ -6,9 +6,9 @@ use super::plan::{GripperRule, StepLimits};
 use super::{DemoError, Result, io, json_err};
 pub use crate::client::EpisodeEnd as Outcome;
 use crate::eval::GeneratedFile;
-use s2s_shm::{ControllerStatus, Observation, StepRecord};
 #[cfg(test)]
 use s2s_shm::ControllerState;
+use s2s_shm::{ControllerStatus, Observation, StepRecord};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
@@ -315,8 +315,8 @@ pub fn read_demo(path: &Path) -> Result<Demo> {
             DemoLine::End(e) => end = Some(e),
         }
     }
-    let header = header
-        .ok_or_else(|| DemoError::Invalid(format!("{}: no header line", path.display())))?;
+    let header =
+        header.ok_or_else(|| DemoError::Invalid(format!("{}: no header line", path.display())))?;
     Ok(Demo { header, steps, end })
 }
 
@@ -334,7 +334,6 @@ pub fn demo_files(dir: &Path) -> Result<Vec<PathBuf>> {
     v.sort();
     Ok(v)
 }
-
 
 /// Reads a generated-trajectory file (`generate --out`): base frame, metres, every trajectory ≥ 2 finite points.
 pub fn load_trajectories(path: &Path) -> Result<Vec<Vec<[f64; 3]>>> {
@@ -472,5 +471,4 @@ mod tests {
         assert_eq!(d.steps.len(), 2);
         assert_eq!(d.end, None);
     }
-
 }

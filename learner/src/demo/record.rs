@@ -230,10 +230,7 @@ impl Driver for Follower<'_> {
 }
 
 /// Executes one trajectory as one episode and records it.
-fn record_demo(
-    c: &mut Client,
-    f: &mut Follower<'_>,
-) -> Result<(u64, Outcome, Observation)> {
+fn record_demo(c: &mut Client, f: &mut Follower<'_>) -> Result<(u64, Outcome, Observation)> {
     let stats = match run_episode(c, f, 0) {
         Ok(s) => s,
         Err(e) => {

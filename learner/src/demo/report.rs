@@ -96,9 +96,9 @@ fn read_value(path: &Path) -> Result<serde_json::Value> {
 
 /// Episodes and successes of an evaluation file's `episodes` list.
 fn eval_counts(v: &serde_json::Value, path: &Path) -> Result<(usize, usize)> {
-    let eps = v["episodes"].as_array().ok_or_else(|| {
-        DemoError::Invalid(format!("{}: no \"episodes\" list", path.display()))
-    })?;
+    let eps = v["episodes"]
+        .as_array()
+        .ok_or_else(|| DemoError::Invalid(format!("{}: no \"episodes\" list", path.display())))?;
     let ok = eps.iter().filter(|e| e["end"] == "success").count();
     Ok((eps.len(), ok))
 }
@@ -201,7 +201,6 @@ fn executed(d: &Demo) -> Vec<[f64; 3]> {
         .map(|s| [s.obs.tcp_pose[0], s.obs.tcp_pose[1], s.obs.tcp_pose[2]])
         .collect()
 }
-
 
 /// `collect report`.
 pub fn report(a: &ReportArgs) -> Result<Report> {

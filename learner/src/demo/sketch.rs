@@ -219,7 +219,6 @@ mod tests {
         assert!(p[95][2] > p[99][2] && (p[95][0] - end[0]).abs() < 0.01);
     }
 
-
     #[test]
     fn collect_scripted_path_goes_from_start_down_onto_the_end() {
         let p = scripted_path([-0.3, -0.2, 0.2], [-0.3, -0.05, 0.025], 0.08, 100);

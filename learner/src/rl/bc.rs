@@ -353,8 +353,8 @@ pub fn rollout(
             st.last.tcp_pose[2],
             st.last.gripper_opening,
         ]);
-        let d = ((p[0] - goal[0]).powi(2) + (p[1] - goal[1]).powi(2) + (p[2] - goal[2]).powi(2))
-            .sqrt();
+        let d =
+            ((p[0] - goal[0]).powi(2) + (p[1] - goal[1]).powi(2) + (p[2] - goal[2]).powi(2)).sqrt();
         tracing::info!(?end, steps, ret, goal_dist_mm = d * 1e3, "{who} episode");
         out.push(EvalEpisode {
             end,

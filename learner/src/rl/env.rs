@@ -12,8 +12,8 @@
 //! the faults), or a reset by someone else (aborted).
 use super::RlError;
 use super::features::{ACT_DIM, OBS_DIM, Prop, Spaces};
-use crate::client::{Client, Driver, EpisodeStats, Waits, run_episode};
 pub use crate::client::EpisodeEnd;
+use crate::client::{Client, Driver, EpisodeStats, Waits, run_episode};
 use s2s_shm::{Action, ControllerStatus, Observation};
 
 /// What a policy proposes for one observation.

@@ -13,8 +13,8 @@ use super::features::{ACT_DIM, DISC_DIM, OBS_DIM, Prop, Spaces};
 use super::nets::tensor2;
 use rand::Rng;
 use std::io::{Read, Seek, SeekFrom, Write};
-use tch::Tensor;
 use std::path::{Path, PathBuf};
+use tch::Tensor;
 
 /// First 8 bytes of a replay file.
 pub const MAGIC: &[u8; 8] = b"S2SRPLY\0";
@@ -384,7 +384,6 @@ pub fn n_step(v: &[Transition], i: usize, n: usize, gamma: f64) -> NStep {
     }
 }
 
-
 /// fsyncs a replay file from another thread ([`ReplayFile::sync_handle`]).
 pub struct ReplaySync {
     file: std::fs::File,
@@ -546,7 +545,6 @@ impl Replay {
         })
     }
 }
-
 
 #[cfg(test)]
 mod tests {

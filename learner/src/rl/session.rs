@@ -36,9 +36,7 @@ use std::time::{Duration, Instant};
 pub const RUN_FORMAT_VERSION: u32 = 1;
 
 /// How acting waits for updates.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Pace {
     /// The action at env step t uses every update requested up to t − U
@@ -403,7 +401,10 @@ impl<A: Agent> ActorSide<'_, A> {
                 if let Some((&v, _)) = g.snapshots.last_key_value()
                     && v > self.version
                 {
-                    let s = g.snapshots.remove(&v).ok_or_else(|| RlError::Invalid("snapshot".into()))?;
+                    let s = g
+                        .snapshots
+                        .remove(&v)
+                        .ok_or_else(|| RlError::Invalid("snapshot".into()))?;
                     g.snapshots.clear();
                     self.snapshot = s;
                     self.version = v;
@@ -618,8 +619,8 @@ pub fn run_session<A: Agent>(
                     st.last.gripper_opening,
                 ]);
                 let g = &cfg.goal;
-                let dist = ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2))
-                    .sqrt();
+                let dist =
+                    ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt();
                 let e = EpisodeLog {
                     episode: a.episode,
                     env_steps: a.env_steps,
