@@ -698,7 +698,7 @@ fn rl_run_with<A: Agent>(
             a.bc_eval_episodes,
             |o| bcp.act(o),
             "BC policy",
-            0,
+            1,
         )?;
         let r = eval_report("BC alone (π_IL)".into(), eps);
         print_eval(&r);
