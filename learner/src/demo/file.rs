@@ -364,8 +364,6 @@ pub fn load_trajectories(path: &Path) -> Result<Vec<Vec<[f64; 3]>>> {
     Ok(f.trajectories)
 }
 
-/// Wall-clock bounds of talking to the controller.
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -59,8 +59,6 @@ pub fn gripper_plan(
     }
 }
 
-/// `collect sketch`.
-
 /// The per-tick step limits the controller publishes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StepLimits {

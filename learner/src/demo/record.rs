@@ -45,8 +45,6 @@ pub struct CollectSummary {
     pub demos: Vec<DemoSummary>,
 }
 
-/// The learner's iceoryx2 ports to one controller (observations, actions,
-
 /// How demos are executed (what `collect run` takes besides the files and
 /// the controller).
 #[derive(Debug, Clone, PartialEq)]
