@@ -32,6 +32,8 @@
 //!   format, the scripted sketch, reports and plots.
 //! * [`rl`] — behaviour cloning, IBRL / TD3 / BC-only agents of one online
 //!   loop (actor and learner threads), persisted replay, checkpoints, resume.
+//! * [`pad`] — the browser sketch pad (`s2s-learner pad`, axum): draw on the
+//!   two camera views, preview the trajectories, record the demos.
 //!
 //! File formats are described in `learner/FORMATS.md`, measured results in
 //! `learner/BENCHMARKS.md`. The binary `s2s-learner` wraps all of it
@@ -77,6 +79,7 @@ pub mod error;
 pub mod eval;
 pub mod model;
 pub mod optim;
+pub mod pad;
 pub mod raster;
 pub mod rl;
 pub mod sketch;

@@ -125,6 +125,15 @@ pub struct ReportArgs {
     /// An `rl run --out` folder (episodes.jsonl, eval.json) to summarise.
     #[arg(long)]
     pub rl_dir: Option<PathBuf>,
+    /// The sketch the demos were generated from (with `--calibration`): its
+    /// end dots are triangulated, so the end error splits into the
+    /// sketch's own offset from `--reference` and the demos' offset from
+    /// the sketch.
+    #[arg(long, requires = "calibration")]
+    pub sketch: Option<PathBuf>,
+    /// calibration.json of the cameras the sketch was drawn on.
+    #[arg(long, requires = "sketch")]
+    pub calibration: Option<PathBuf>,
 }
 
 /// Runs a `collect` subcommand.
