@@ -95,7 +95,10 @@ impl AppState {
                 .filter(|p| p.is_file())
         });
         let (cal, cal_name) = match &cal_path {
-            Some(p) => (Calibration::load(p)?, p.display().to_string()),
+            Some(p) => (
+                Calibration::load(p).map_err(crate::error::LearnerError::from)?,
+                p.display().to_string(),
+            ),
             None => (
                 Calibration::default_ur3e(),
                 "the stand-in calibration".to_string(),
