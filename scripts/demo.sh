@@ -27,6 +27,10 @@
 #   S2S_DEMO_PRESS_Z   button-press: the TCP height the person's sketch ends at
 #                      (default 0.020, 1 cm under the pressed height; see below)
 #   S2S_DEMO_THREADS   libtorch threads (default 2)
+#   S2S_DEMO_REALTIME  1: the simulator in real time (no lockstep), the
+#                      controller on its wall clock at 7.5 Hz and IBRL with
+#                      `--pace realtime` (the actor never waits for an update),
+#                      as on the robot; default 0 (lockstep, reproducible)
 #   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000; 0 stops after
 #                      the demos: no BC, no IBRL)
 #   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 10)
@@ -69,6 +73,8 @@ rl_eval=${S2S_DEMO_RL_EVAL:-5}
 rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
 anchor=${S2S_DEMO_ANCHOR:-ends}
 hand=${S2S_DEMO_HAND:-1}
+realtime=${S2S_DEMO_REALTIME:-0}
+if [ "$realtime" = 1 ]; then sim_clock=(); pace=realtime; else sim_clock=(--lockstep); pace=lockstep; fi
 shipped_model=$root/learner/models/sim-reach-v1
 # The box the generator's task-shaped training paths live in (the model's
 # normalisation; its floor 3 cm below the press height) and the home TCP they
@@ -142,8 +148,8 @@ say "run folder: $out"
 
 # ---- 1. simulator -------------------------------------------------------
 say "task: $task"
-say "1/9 simulator: s2s-hil-sim --lockstep --task $task --seed $seed"
-"$bin/s2s-hil-sim" --lockstep --task "$task" --seed "$seed" \
+say "1/9 simulator: s2s-hil-sim ${sim_clock[*]:-(real time)} --task $task --seed $seed"
+"$bin/s2s-hil-sim" "${sim_clock[@]}" --task "$task" --seed "$seed" \
   --rtde-port 0 --script-port 0 --dashboard-port 0 --gripper-port 0 \
   --out-dir "$out/sim" >"$out/sim.stdout" 2>"$out/sim.log" &
 sim_pid=$!
@@ -168,6 +174,10 @@ sed -e "s|^namespace = .*|namespace = \"$ns\"|" \
   -e "s|^scene_reset_command = .*|scene_reset_command = \"sim reset $seed\"|" \
   -e "s|^allow_learner_clear_pose_limit = .*|allow_learner_clear_pose_limit = true|" \
   controller/config/sim.toml >"$out/controller.toml"
+if [ "$realtime" = 1 ]; then
+  sed -i -E 's|^clock = "lockstep"|clock = "wall"|' "$out/controller.toml"
+  grep -q '^clock = "wall"' "$out/controller.toml" || die "could not set clock = \"wall\" in the demo config"
+fi
 grep -q "^allow_learner_clear_pose_limit = true" "$out/controller.toml" || die "could not set allow_learner_clear_pose_limit in the demo config"
 grep -q "sim reset $seed" "$out/controller.toml" || die "could not set scene_reset_command in the demo config"
 say "2/9 controller: s2s-controller run --config $out/controller.toml (namespace $ns)"
@@ -286,11 +296,11 @@ fi
 
 # ---- 8. IBRL + discriminator ---------------------------------------------
 if [ "$rl_steps" -gt 0 ]; then
-  say "8/9 IBRL (TD3 + π_IL + discriminator reward λ 0.1): $rl_steps env steps online, lockstep (S2S_DEMO_RL_STEPS)"
+  say "8/9 IBRL (TD3 + π_IL + discriminator reward λ 0.1): $rl_steps env steps online, pace $pace (S2S_DEMO_RL_STEPS)"
   rl_run() { # out-dir log extra-args...
     local dir=$1 log=$2; shift 2
     "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
-      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" "$@" \
+      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "$pace" "$@" \
       2>"$log" | sed 's/^/    /' && return 0
     # An IBRL run that stops (e.g. the arm cannot be homed: a fault the
     # learner may not clear, or a reset that times out) keeps what it
