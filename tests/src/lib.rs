@@ -318,3 +318,42 @@ pub fn run_to_end(
         te.join().unwrap_or_default(),
     )
 }
+
+/// Records straight-line demos with `s2s-learner collect run` under
+/// namespace `ns`: one trajectory of `n` points from `home` by each of
+/// `deltas` (collect plans from the measured start TCP, so `home` need not
+/// be exact), written to `dir/lines.json`, the demos into `dir/demos`.
+/// Returns the demos folder and the run's (exited successfully, stdout,
+/// stderr).
+pub fn collect_line_demos(
+    dir: &std::path::Path,
+    ns: &str,
+    home: [f64; 3],
+    deltas: &[[f64; 3]],
+    n: usize,
+) -> (PathBuf, bool, String, String) {
+    let line = |d: &[f64; 3]| -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64 / (n - 1) as f64;
+                [home[0] + d[0] * t, home[1] + d[1] * t, home[2] + d[2] * t]
+            })
+            .collect()
+    };
+    let traj = dir.join("lines.json");
+    let f = serde_json::json!({
+        "frame": "base", "units": "m", "n_points": n, "m": deltas.len(), "noise": 0.0,
+        "gradient": false, "trajectories": deltas.iter().map(line).collect::<Vec<_>>(),
+    });
+    std::fs::write(&traj, f.to_string()).expect("write lines.json");
+    let demos = dir.join("demos");
+    let mut c = Command::new(bin("s2s-learner"));
+    c.args(["--threads", "1", "collect", "run", "--namespace", ns])
+        .args(["--timeout", "30", "--settle-ticks", "3"])
+        .arg("--trajectories")
+        .arg(&traj)
+        .arg("--out")
+        .arg(&demos);
+    let (ok, so, se) = run_to_end(c, "collect run", std::time::Duration::from_secs(300));
+    (demos, ok, so, se)
+}

@@ -96,34 +96,13 @@ fn learner_killed_ten_times_in_real_time_loses_nothing_and_the_arm_holds() {
     let watch = Watch::open(&ns);
 
     // Two short demos and a BC policy, as the demo pipeline makes them.
-    let home = [-0.30, -0.13, 0.153];
-    let line = |d: [f64; 3]| -> Vec<[f64; 3]> {
-        (0..15)
-            .map(|i| {
-                let t = i as f64 / 14.0;
-                [home[0] + d[0] * t, home[1] + d[1] * t, home[2] + d[2] * t]
-            })
-            .collect()
-    };
-    let traj = dir.join("lines.json");
-    let f = serde_json::json!({
-        "frame": "base", "units": "m", "n_points": 15, "m": 2, "noise": 0.0, "gradient": false,
-        "trajectories": [line([0.03, -0.02, -0.04]), line([0.04, -0.01, -0.04])],
-    });
-    std::fs::write(&traj, f.to_string()).unwrap();
-    let demos = dir.join("demos");
-    let mut c = learner(&[
-        "collect",
-        "run",
-        "--namespace",
+    let (demos, ok, so, se) = s2s_tests::collect_line_demos(
+        &dir,
         &ns,
-        "--timeout",
-        "30",
-        "--settle-ticks",
-        "3",
-    ]);
-    c.arg("--trajectories").arg(&traj).arg("--out").arg(&demos);
-    let (ok, so, se) = s2s_tests::run_to_end(c, "collect run", Duration::from_secs(300));
+        [-0.30, -0.13, 0.153],
+        &[[0.03, -0.02, -0.04], [0.04, -0.01, -0.04]],
+        15,
+    );
     assert!(ok, "collect failed:\n{so}\n{se}\n{}", log());
     let bc = dir.join("bc");
     let mut c = learner(&["bc", "train", "--steps", "100", "--batch", "64"]);

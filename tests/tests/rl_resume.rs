@@ -80,34 +80,13 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
 
     // Two demos: straight lines from (near) home down and sideways; collect
     // plans from the measured start TCP, so the guess need not be exact.
-    let home = [-0.30, -0.13, 0.153];
-    let line = |d: [f64; 3]| -> Vec<[f64; 3]> {
-        (0..20)
-            .map(|i| {
-                let t = i as f64 / 19.0;
-                [home[0] + d[0] * t, home[1] + d[1] * t, home[2] + d[2] * t]
-            })
-            .collect()
-    };
-    let traj = dir.join("lines.json");
-    let f = serde_json::json!({
-        "frame": "base", "units": "m", "n_points": 20, "m": 2, "noise": 0.0, "gradient": false,
-        "trajectories": [line([0.03, -0.02, -0.05]), line([0.04, -0.01, -0.05])],
-    });
-    std::fs::write(&traj, f.to_string()).unwrap();
-    let demos = dir.join("demos");
-    let mut c = learner(&[
-        "collect",
-        "run",
-        "--namespace",
+    let (demos, ok, so, se) = s2s_tests::collect_line_demos(
+        &dir,
         &ns,
-        "--timeout",
-        "30",
-        "--settle-ticks",
-        "3",
-    ]);
-    c.arg("--trajectories").arg(&traj).arg("--out").arg(&demos);
-    let (ok, so, se) = run(c, "collect run");
+        [-0.30, -0.13, 0.153],
+        &[[0.03, -0.02, -0.05], [0.04, -0.01, -0.05]],
+        20,
+    );
     assert!(ok, "collect failed:\n{so}\n{se}\n{}", controller_log());
     assert!(so.contains("collected 2 demos"), "{so}");
 
