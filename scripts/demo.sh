@@ -38,6 +38,9 @@
 #   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60; pick-place 120)
 #   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training (default 5)
 #   S2S_DEMO_RL_ABLATION  1: also run IBRL without the discriminator (λ = 0), same budget
+#   S2S_DEMO_PACE_AB   1 (lockstep only): also run IBRL with `--pace inline` (every
+#                      update on the act path, the loop before the actor/learner
+#                      split) into rl-inline/, same budget: the pace benchmark
 #   S2S_DEMO_DEMOS_FROM   generator (default) | sketch: record the demo along the
 #                      scripted 3D sketch path instead (a benchmark of BC/IBRL
 #                      from a demo that presses the button)
@@ -71,6 +74,7 @@ rl_steps=${S2S_DEMO_RL_STEPS:-1200}
 if [ "$task" = pick-place ]; then max_steps=${S2S_DEMO_MAX_STEPS:-120}; else max_steps=${S2S_DEMO_MAX_STEPS:-60}; fi
 rl_eval=${S2S_DEMO_RL_EVAL:-5}
 rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
+pace_ab=${S2S_DEMO_PACE_AB:-0}
 anchor=${S2S_DEMO_ANCHOR:-ends}
 hand=${S2S_DEMO_HAND:-1}
 realtime=${S2S_DEMO_REALTIME:-0}
@@ -300,7 +304,7 @@ if [ "$rl_steps" -gt 0 ]; then
   rl_run() { # out-dir log extra-args...
     local dir=$1 log=$2; shift 2
     "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
-      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "$pace" "$@" \
+      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "${rl_pace:-$pace}" "$@" \
       2>"$log" | sed 's/^/    /' && return 0
     # An IBRL run that stops (e.g. the arm cannot be homed: a fault the
     # learner may not clear, or a reset that times out) keeps what it
@@ -317,6 +321,11 @@ if [ "$rl_steps" -gt 0 ]; then
     say "    ablation: IBRL without the discriminator (λ = 0), $rl_steps env steps"
     rl_run "$out/rl-no-disc" "$out/rl-no-disc.log" --disc-weight 0
     plot_args+=(--run "IBRL without discriminator=$out/rl-no-disc")
+  fi
+  if [ "$pace_ab" = 1 ] && [ "$pace" = lockstep ]; then
+    say "    pace baseline: IBRL with --pace inline (updates on the act path), $rl_steps env steps"
+    rl_pace=inline rl_run "$out/rl-inline" "$out/rl-inline.log"
+    plot_args+=(--run "IBRL, updates inline=$out/rl-inline")
   fi
   [ -f "$out/bc/eval.json" ] && plot_args+=(--bc "BC alone=$out/bc/eval.json")
   "$bin/s2s-learner" rl plot "${plot_args[@]}" | sed 's/^/    /' || say "    no learning curve (the run logged no episode)"

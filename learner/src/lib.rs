@@ -87,6 +87,7 @@
 #![warn(missing_docs)]
 
 pub mod anchor;
+pub mod args;
 pub mod augment;
 pub mod bspline;
 pub mod camera;

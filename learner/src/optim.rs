@@ -58,23 +58,29 @@ impl Adam {
         }
     }
 
-    /// One update from the current gradients.
+    /// One update from the current gradients, in place (PyTorch's
+    /// single-tensor Adam: `m ← lerp(m, g, 1−β1)`, `v ← lerp(v, g², 1−β2)`,
+    /// `p ← p − (lr/(1−β1^t))·m / (√v/√(1−β2^t) + ε)`; two temporaries per
+    /// variable).
     pub fn step(&mut self) {
         self.t += 1;
         let bc1 = 1.0 - self.b1.powi(self.t as i32);
         let bc2 = 1.0 - self.b2.powi(self.t as i32);
+        let step_size = self.lr / bc1;
         tch::no_grad(|| {
             for (_, p, m, v) in self.params.iter_mut() {
                 let g = p.grad();
                 if !g.defined() {
                     continue;
                 }
-                let nm = &*m * self.b1 + &g * (1.0 - self.b1);
-                m.copy_(&nm);
-                let nv = &*v * self.b2 + (&g * &g) * (1.0 - self.b2);
-                v.copy_(&nv);
-                let upd = (&*m / bc1) / ((&*v / bc2).sqrt() + self.eps) * self.lr;
-                let _ = p.shallow_clone().g_sub_(&upd);
+                let _ = m.lerp_(&g, 1.0 - self.b1);
+                let _ = v.lerp_(&(&g * &g), 1.0 - self.b2);
+                let mut denom = v.sqrt();
+                let _ = denom.g_div_scalar_(bc2.sqrt());
+                let _ = denom.g_add_scalar_(self.eps);
+                // p + m / (−denom/step_size) = p − step_size·m/denom
+                let _ = denom.g_mul_scalar_(-1.0 / step_size);
+                let _ = p.shallow_clone().addcdiv_(m, &denom);
             }
         });
     }
@@ -106,5 +112,51 @@ impl Adam {
         }
         self.t = t;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    /// Two steps on `f(p) = Σ c·p²` against Adam computed by hand in f64.
+    #[test]
+    fn adam_matches_the_textbook_update() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let p = vs.root().var("p", &[3], nn::Init::Const(0.0));
+        let p0 = [1.0f64, -2.0, 0.5];
+        let c = [1.0f64, 0.1, 3.0];
+        tch::no_grad(|| {
+            p.shallow_clone()
+                .copy_(&Tensor::from_slice(&p0).to_kind(Kind::Float));
+        });
+        let (lr, b1, b2, eps) = (0.01, 0.9, 0.999, 1e-8);
+        let mut opt = Adam::new(&vs, lr);
+        let (mut want, mut m, mut v) = (p0, [0.0f64; 3], [0.0f64; 3]);
+        for t in 1..=2 {
+            opt.zero_grad();
+            let ct = Tensor::from_slice(&c).to_kind(Kind::Float);
+            (&ct * &p * &p).sum(Kind::Float).backward();
+            opt.step();
+            for i in 0..3 {
+                let g = 2.0 * c[i] * want[i];
+                m[i] = b1 * m[i] + (1.0 - b1) * g;
+                v[i] = b2 * v[i] + (1.0 - b2) * g * g;
+                let mh = m[i] / (1.0 - b1.powi(t));
+                let vh = v[i] / (1.0 - b2.powi(t));
+                want[i] -= lr * mh / (vh.sqrt() + eps);
+            }
+        }
+        let got: Vec<f32> = Vec::try_from(&p).unwrap();
+        for i in 0..3 {
+            assert!(
+                (f64::from(got[i]) - want[i]).abs() < 1e-6,
+                "p[{i}] = {} want {}",
+                got[i],
+                want[i]
+            );
+        }
+        assert_eq!(opt.t, 2);
     }
 }

@@ -285,6 +285,49 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
     assert!(sum0["env_steps"].as_u64().unwrap() >= target0, "{sum0}");
     assert!(replay_records(&replay0) >= target0);
 
+    // The other agents of the same loop: TD3 alone never takes π_IL's
+    // action after the warm-up; BC alone never updates and always acts with
+    // π_IL. (That lockstep is reproducible is a unit test of the session,
+    // `lockstep_sessions_are_reproducible_whatever_the_thread_timing`: here
+    // each run starts from wherever the last one left the arm.)
+    let fresh = |name: &str, extra: &[&str]| -> PathBuf {
+        let out = dir.join(name);
+        let mut e = vec![
+            "--env-steps",
+            "40",
+            "--ckpt-every",
+            "500",
+            "--bc-eval-episodes",
+            "0",
+            "--eval-episodes",
+            "0",
+        ];
+        e.extend_from_slice(extra);
+        let (ok, so, se) = run(rl_run(&out, &e), name);
+        assert!(ok, "{name} failed:\n{so}\n{se}\n{}", controller_log());
+        out
+    };
+    let td3 = fresh("td3", &["--agent", "td3"]);
+    let eps = episodes(&td3.join("episodes.jsonl"));
+    assert!(eps.iter().any(|e| e["warmup"] == false), "{eps:?}");
+    for e in &eps {
+        let il = e["il_frac"].as_f64().unwrap();
+        if e["warmup"] == true {
+            assert_eq!(il, 1.0, "{e}");
+        } else {
+            assert_eq!(il, 0.0, "TD3 took π_IL's action: {e}");
+        }
+    }
+    assert!(json(&td3.join("summary.json"))["updates"].as_u64().unwrap() > 0);
+
+    let bc_only = fresh("bc-only", &["--agent", "bc"]);
+    let sum_bc = json(&bc_only.join("summary.json"));
+    assert_eq!(sum_bc["updates"].as_u64(), Some(0), "{sum_bc}");
+    assert!(sum_bc["env_steps"].as_u64().unwrap() >= 40, "{sum_bc}");
+    for e in episodes(&bc_only.join("episodes.jsonl")) {
+        assert_eq!(e["il_frac"].as_f64(), Some(1.0), "{e}");
+    }
+
     // Bad input: resuming a folder without a run names the missing file.
     let (ok, _, se) = run(
         {

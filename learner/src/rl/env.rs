@@ -42,6 +42,34 @@ pub struct Step {
     pub end: Option<EpisodeEnd>,
 }
 
+/// What an online session runs its episodes in: the controller ([`Env`]);
+/// unit tests use a fake.
+pub trait Environment {
+    /// The normalisation of observations and actions.
+    fn spaces(&self) -> &Spaces;
+    /// One episode: `actor` answers every (normalised) observation of it
+    /// with g = `goal` and sees every step.
+    fn episode<A: Actor>(
+        &mut self,
+        goal: &[f64; 3],
+        actor: &mut A,
+    ) -> Result<EpisodeStats, RlError>;
+}
+
+impl Environment for Env {
+    fn spaces(&self) -> &Spaces {
+        &self.spaces
+    }
+
+    fn episode<A: Actor>(
+        &mut self,
+        goal: &[f64; 3],
+        actor: &mut A,
+    ) -> Result<EpisodeStats, RlError> {
+        Env::episode(self, goal, actor)
+    }
+}
+
 /// The controller as an environment.
 pub struct Env {
     client: Client,

@@ -140,8 +140,13 @@ pub fn td_target(
     beta: f64,
     u: &Tensor,
 ) -> (Tensor, Tensor) {
-    let q_rl = q(next_obs, a_rl);
-    let q_il = q(next_obs, a_il);
+    // Both proposals through the critic in one batch of 2B.
+    let bsz = next_obs.size()[0];
+    let both = q(
+        &Tensor::cat(&[next_obs, next_obs], 0),
+        &Tensor::cat(&[a_rl, a_il], 0),
+    );
+    let (q_rl, q_il) = (both.narrow(0, 0, bsz), both.narrow(0, bsz, bsz));
     let il = choose_il(&q_rl, &q_il, mode, beta, u);
     let q_next = q_il.where_self(&il, &q_rl);
     (ret + boot_discount * q_next, il)
@@ -212,11 +217,11 @@ fn ibrl_act(
     }
     let a_il = bc.act(obs);
     tch::no_grad(|| {
-        let o = Tensor::from_slice(obs).view([1, -1]);
-        let t_rl = Tensor::from_slice(&a_rl).view([1, -1]);
-        let t_il = Tensor::from_slice(&a_il).view([1, -1]);
-        let q_rl = critic_t.forward(&o, &t_rl).min_dim(0, false).0;
-        let q_il = critic_t.forward(&o, &t_il).min_dim(0, false).0;
+        // Both proposals in one batch of two through the ensemble.
+        let o = Tensor::from_slice(obs).view([1, -1]).repeat([2, 1]);
+        let a = Tensor::from_slice(&[a_rl, a_il].concat()).view([2, -1]);
+        let q = critic_t.forward(&o, &a).min_dim(0, false).0;
+        let (q_rl, q_il) = (q.narrow(0, 0, 1), q.narrow(0, 1, 1));
         let u = Tensor::from_slice(&[rng.random::<f32>()]);
         let il = choose_il(&q_rl, &q_il, cfg.mode, cfg.beta, &u).int64_value(&[0]) != 0;
         Decision {
@@ -374,7 +379,7 @@ impl Ibrl {
         // Actor: maximise the min over all heads.
         self.opt_actor.zero_grad();
         let a = self.actor.forward(&b.obs, true);
-        let qa = self.critic.forward(&b.obs, &a).min_dim(0, false).0;
+        let qa = self.critic.forward_frozen(&b.obs, &a).min_dim(0, false).0;
         let actor_loss = -qa.mean(Kind::Float);
         actor_loss.backward();
         self.opt_actor.step();

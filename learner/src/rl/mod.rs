@@ -95,15 +95,3 @@ impl RlError {
         }
     }
 }
-
-/// Parses `x,y,z`.
-pub fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}")))
-        .collect::<Result<_, _>>()?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|x| x.is_finite()) => Ok([x, y, z]),
-        _ => Err(format!("{s:?}: need x,y,z")),
-    }
-}

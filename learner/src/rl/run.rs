@@ -5,6 +5,7 @@
 //! appended to `replay.bin`, a checkpoint every `--ckpt-every` env steps,
 //! and `--resume` after a crash or kill from the latest checkpoint plus the
 //! replay file.
+use super::RlError;
 use super::agent::{Agent, AgentKind, BcOnly, UpdateStats};
 use super::bc::{self, BcConfig, EvalEpisode, PolicyFile};
 use super::curve::{self, EpisodeLog};
@@ -15,7 +16,7 @@ use super::nets::PolicyConfig;
 use super::replay::{Replay, ReplayFile, Transition};
 pub use super::session::{CheckpointState, Latest, Pace, RUN_FORMAT_VERSION};
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
-use super::{RlError, parse_xyz};
+use crate::args::parse_xyz;
 use crate::error::{read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -141,6 +142,31 @@ pub struct BenchArgs {
     /// Updates to time (after 5 untimed).
     #[arg(long, default_value_t = 50)]
     pub updates: usize,
+    /// Also write the numbers as JSON here (the schema
+    /// `learner/bench/ibrl_update.py` writes, for the side-by-side table).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// What `rl bench-update --json` writes (and the PyTorch script beside it).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// `"s2s-learner (tch)"`.
+    pub implementation: String,
+    /// How the critic ensemble is computed (`"batched"`).
+    pub critic: String,
+    /// Critic heads E.
+    pub critic_heads: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// libtorch intra-op threads.
+    pub threads: i32,
+    /// One act (actor, π_IL, target-critic selection).
+    pub act: Timing,
+    /// Drawing a batch from the synthetic replay.
+    pub sample: Timing,
+    /// One update on a drawn batch (critic, actor, targets, discriminator).
+    pub update: Timing,
 }
 
 /// `rl run`.
@@ -895,34 +921,51 @@ fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
         AgentKind::Ibrl,
     );
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let mut act = Vec::new();
-    let mut upd = Vec::new();
+    let (mut act, mut smp, mut upd) = (Vec::new(), Vec::new(), Vec::new());
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     for i in 0..b.updates + 5 {
         let o = sp.obs(&[-0.3, -0.13, 0.1, 0.0], &goal);
         let t0 = Instant::now();
         let _ = agent.act(&o, true, false, &mut rng);
+        let a_ms = ms(t0);
         let t1 = Instant::now();
         let batch = replay
             .sample(&sp, &cfg.sample_config(), &mut rng)
             .ok_or_else(|| RlError::Invalid("empty replay".into()))?;
+        let s_ms = ms(t1);
+        let t2 = Instant::now();
         let _ = agent.update_batch(&batch, &mut rng);
         if i >= 5 {
-            act.push((t1 - t0).as_secs_f64() * 1e3);
-            upd.push(t1.elapsed().as_secs_f64() * 1e3);
+            act.push(a_ms);
+            smp.push(s_ms);
+            upd.push(ms(t2));
         }
     }
-    let (a, u) = (timing(&act), timing(&upd));
+    let rep = BenchReport {
+        implementation: "s2s-learner (tch)".into(),
+        critic: "batched".into(),
+        critic_heads: b.critic_heads,
+        batch: b.batch,
+        threads: tch::get_num_threads(),
+        act: timing(&act),
+        sample: timing(&smp),
+        update: timing(&upd),
+    };
     println!(
-        "E = {}, batch {}, {} threads: act {:.2} ms (p50 {:.2}, p99 {:.2}); update incl. sampling {:.1} ms (p50 {:.1}, p99 {:.1})",
-        b.critic_heads,
-        b.batch,
-        tch::get_num_threads(),
-        a.mean_ms,
-        a.p50_ms,
-        a.p99_ms,
-        u.mean_ms,
-        u.p50_ms,
-        u.p99_ms
+        "E = {}, batch {}, {} threads: act {:.2} ms (p50 {:.2}, p99 {:.2}); sample {:.2} ms; update {:.1} ms (p50 {:.1}, p99 {:.1})",
+        rep.critic_heads,
+        rep.batch,
+        rep.threads,
+        rep.act.mean_ms,
+        rep.act.p50_ms,
+        rep.act.p99_ms,
+        rep.sample.mean_ms,
+        rep.update.mean_ms,
+        rep.update.p50_ms,
+        rep.update.p99_ms
     );
+    if let Some(p) = &b.json {
+        write_json(p, &rep)?;
+    }
     Ok(())
 }

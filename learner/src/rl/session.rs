@@ -21,7 +21,7 @@
 use super::RlError;
 use super::agent::{Acting, AdamSteps, Agent, UpdateStats};
 use super::curve::{self, EpisodeLog};
-use super::env::{Actor, Env, EpisodeEnd, Proposal, Step};
+use super::env::{Actor, Environment, EpisodeEnd, Proposal, Step};
 use super::features::{OBS_DIM, Spaces};
 use super::replay::{Replay, ReplayFile, ReplaySync, Transition};
 use crate::error::{write_atomic, write_json};
@@ -32,8 +32,10 @@ use std::sync::mpsc;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-/// Version of `run.json` / checkpoint `state.json`.
-pub const RUN_FORMAT_VERSION: u32 = 1;
+/// Version of `run.json` / checkpoint `state.json` and the checkpoint's
+/// tensors. 2: the critic ensemble is stacked (`q.l{i}.w [E, in, out]`),
+/// no longer one `q{e}` MLP per head; a version-1 run is refused by name.
+pub const RUN_FORMAT_VERSION: u32 = 2;
 
 /// How acting waits for updates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -45,6 +47,11 @@ pub enum Pace {
     Lockstep,
     /// The actor never waits for an update (the real robot, real-time simulators).
     Realtime,
+    /// The update requested at env step t finishes before the action at
+    /// t + 1 is answered: the inline loop (update between the action and
+    /// the next observation) on the learner thread. A baseline for the
+    /// benchmarks, not for the robot.
+    Inline,
 }
 
 /// `state.json` of a checkpoint.
@@ -392,6 +399,10 @@ impl<A: Agent> ActorSide<'_, A> {
                 break;
             }
         }
+        if self.cfg.pace == Pace::Inline {
+            self.pending.clear();
+            need = self.requested;
+        }
         let mut g = self.shared.lock();
         if let Some(e) = g.error.take() {
             return Err(e);
@@ -410,7 +421,7 @@ impl<A: Agent> ActorSide<'_, A> {
                     self.version = v;
                 }
             }
-            Pace::Lockstep => {
+            Pace::Lockstep | Pace::Inline => {
                 if need > self.version {
                     let t0 = Instant::now();
                     while g.updates < need {
@@ -511,12 +522,12 @@ impl<A: Agent> Actor for ActorSide<'_, A> {
 /// A new run (`start.last_ckpt` None) writes checkpoint 0 first. The agent
 /// comes back in [`SessionOut`] whatever happened.
 #[allow(clippy::too_many_arguments)]
-pub fn run_session<A: Agent>(
+pub fn run_session<A: Agent, E: Environment>(
     cfg: &SessionConfig,
     agent: A,
     replay: Replay,
     file: &mut ReplayFile,
-    env: &mut Env,
+    env: &mut E,
     start: SessionStart,
     env_steps: u64,
     mut on_episode: impl FnMut(&EpisodeLog),
@@ -542,7 +553,7 @@ pub fn run_session<A: Agent>(
     let mut learner = Learner {
         agent,
         replay,
-        spaces: env.spaces.clone(),
+        spaces: env.spaces().clone(),
         rng: rand_chacha::ChaCha8Rng::seed_from_u64(
             cfg.seed ^ 0x4c45_4152_4e45_5200 ^ (start.env_steps << 20),
         ),
@@ -676,4 +687,180 @@ pub fn run_session<A: Agent>(
         waited_s: waited.as_secs_f64(),
         error,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::client::EpisodeStats;
+    use crate::rl::agent::AgentKind;
+    use crate::rl::features::test_spaces;
+    use crate::rl::ibrl::{Ibrl, IbrlConfig};
+    use crate::rl::nets::{Policy, PolicyConfig};
+    use s2s_shm::Observation;
+
+    /// A fake environment (not the robot): a point that moves by the
+    /// commanded step, 12 steps an episode, reward 1 within 2 cm of g. Each
+    /// step sleeps a varying 0–3 ms so that the learner thread's progress
+    /// relative to the actor differs from run to run.
+    struct PointEnv {
+        spaces: Spaces,
+        episodes: u64,
+    }
+
+    impl Environment for PointEnv {
+        fn spaces(&self) -> &Spaces {
+            &self.spaces
+        }
+
+        fn episode<A: Actor>(
+            &mut self,
+            goal: &[f64; 3],
+            actor: &mut A,
+        ) -> Result<EpisodeStats, RlError> {
+            self.episodes += 1;
+            let mut p = [-0.3, -0.13, 0.15, 0.0];
+            let mut end = EpisodeEnd::Truncated;
+            let mut steps = 0;
+            for s in 0..12u32 {
+                let pr = actor.propose(&self.spaces.obs(&p, goal))?;
+                let (d, g) = self.spaces.to_robot(&pr.action, pr.who)?;
+                let next = [p[0] + d[0], p[1] + d[1], p[2] + d[2], g];
+                let dist = (0..3)
+                    .map(|i| (next[i] - goal[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let done = if dist < 0.02 {
+                    Some(EpisodeEnd::Success)
+                } else if s == 11 {
+                    Some(EpisodeEnd::Truncated)
+                } else {
+                    None
+                };
+                let jitter = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .unwrap_or_default()
+                    .subsec_nanos()
+                    % 3_000_000;
+                std::thread::sleep(Duration::from_nanos(u64::from(jitter)));
+                actor.record(Step {
+                    prop: p,
+                    action: pr.action,
+                    reward: f64::from(u8::from(dist < 0.02)),
+                    next_prop: next,
+                    end: done,
+                })?;
+                p = next;
+                steps += 1;
+                if let Some(e) = done {
+                    end = e;
+                    break;
+                }
+            }
+            let mut last = Observation::default();
+            last.tcp_pose[..3].copy_from_slice(&p[..3]);
+            last.gripper_opening = p[3];
+            Ok(EpisodeStats {
+                episode: self.episodes,
+                end,
+                steps,
+                holds: 0,
+                last,
+            })
+        }
+    }
+
+    fn demo(e: u32) -> Vec<Transition> {
+        (0..10)
+            .map(|s| {
+                let z = 0.15 - 0.01 * f64::from(s);
+                Transition {
+                    episode: e,
+                    step: s,
+                    prop: [-0.3, -0.13, z, 0.0],
+                    goal: [-0.3, -0.13, 0.05],
+                    action: [0.0, 0.0, -0.5, -1.0],
+                    reward: f32::from(u8::from(s == 9)),
+                    next_prop: [-0.3, -0.13, z - 0.01, 0.0],
+                    terminal: s == 9,
+                    last: s == 9,
+                }
+            })
+            .collect()
+    }
+
+    /// One fresh session of 60 env steps; the replay file's bytes and the
+    /// updates done.
+    fn session(dir: &Path, pace: Pace, kind: AgentKind) -> (Vec<u8>, u64) {
+        std::fs::create_dir_all(dir).unwrap();
+        tch::manual_seed(11);
+        let cfg = IbrlConfig {
+            batch: 16,
+            critic_heads: 3,
+            critic_hidden: vec![32],
+            actor: PolicyConfig {
+                hidden: vec![32],
+                dropout: 0.1,
+            },
+            warmup_episodes: 1,
+            ..Default::default()
+        };
+        let bc = Policy::new(&cfg.actor);
+        let agent = Ibrl::new(cfg, bc, kind);
+        let replay = Replay {
+            demos: (0..2).flat_map(demo).collect(),
+            online: Vec::new(),
+        };
+        let (mut file, _, _) = ReplayFile::open(&dir.join("replay.bin")).unwrap();
+        let mut env = PointEnv {
+            spaces: test_spaces(),
+            episodes: 0,
+        };
+        let scfg = SessionConfig {
+            out: dir.to_path_buf(),
+            goal: [-0.3, -0.13, 0.05],
+            ckpt_every: 1000,
+            pace,
+            seed: 3,
+        };
+        let start = SessionStart {
+            env_steps: 0,
+            updates: 0,
+            next_episode: 0,
+            last_ckpt: None,
+        };
+        let out =
+            run_session(&scfg, agent, replay, &mut file, &mut env, start, 60, |_| {}).unwrap();
+        assert!(out.error.is_none(), "{:?}", out.error);
+        drop(file);
+        (std::fs::read(dir.join("replay.bin")).unwrap(), out.updates)
+    }
+
+    /// In lockstep the action at env step t uses exactly the updates
+    /// requested up to t − U, however the learner thread's timing falls:
+    /// two runs with the same seeds write the same replay, byte for byte
+    /// (IBRL, and TD3 whose every action comes from the changing actor).
+    /// Inline (every update before the next action) is reproducible too,
+    /// and acts on fresher weights, so its data differs from lockstep's.
+    #[test]
+    fn lockstep_sessions_are_reproducible_whatever_the_thread_timing() {
+        let _g = crate::torch_rng_lock();
+        let base = std::env::temp_dir().join(format!("s2s-session-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let run = |name: &str, pace, kind| session(&base.join(name), pace, kind);
+        let (a, ua) = run("a", Pace::Lockstep, AgentKind::Ibrl);
+        let (b, ub) = run("b", Pace::Lockstep, AgentKind::Ibrl);
+        assert!(ua > 10, "{ua} updates");
+        assert_eq!(ua, ub);
+        assert!(a.len() > 16 + 50 * 122, "{} bytes", a.len());
+        assert!(a == b, "IBRL lockstep runs differ");
+        let (t1, _) = run("t1", Pace::Lockstep, AgentKind::Td3);
+        let (t2, _) = run("t2", Pace::Lockstep, AgentKind::Td3);
+        assert!(t1 == t2, "TD3 lockstep runs differ");
+        let (i1, _) = run("i1", Pace::Inline, AgentKind::Td3);
+        let (i2, _) = run("i2", Pace::Inline, AgentKind::Td3);
+        assert!(i1 == i2, "TD3 inline runs differ");
+        assert!(i1 != t1, "inline acted like lockstep");
+        let _ = std::fs::remove_dir_all(&base);
+    }
 }
