@@ -240,6 +240,62 @@ pub fn plot(
     Ok(())
 }
 
+/// The answer latencies (observation received → action sent, ms) as one
+/// value per line (`answer_ms.csv`, header `answer_ms`) and an SVG
+/// histogram with p50/p99/max in its caption.
+pub fn write_latencies(csv: &Path, svg: &Path, ms: &[f64]) -> Result<(), RlError> {
+    let mut t = String::from("answer_ms\n");
+    for v in ms {
+        t.push_str(&format!("{v:.4}\n"));
+    }
+    std::fs::write(csv, t).map_err(|x| RlError::io(csv, x))?;
+    if ms.is_empty() {
+        return Ok(());
+    }
+    let e = |m: String| RlError::Invalid(format!("plot {}: {m}", svg.display()));
+    let mut s = ms.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+    let max = s[s.len() - 1].max(1e-3);
+    let bins = 60usize;
+    let w = max / bins as f64;
+    let mut count = vec![0u32; bins];
+    for v in &s {
+        count[((v / w) as usize).min(bins - 1)] += 1;
+    }
+    let top = f64::from(*count.iter().max().unwrap_or(&1)).max(1.0);
+    let root = SVGBackend::new(svg, (900, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+    let mut ch = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "answer latency, observation → action: {} answers, p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                s.len(),
+                q(0.5),
+                q(0.99),
+                max
+            ),
+            ("sans-serif", 15),
+        )
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..max * 1.02, (0.8f64..top * 1.5).log_scale())
+        .map_err(|x| e(x.to_string()))?;
+    ch.configure_mesh()
+        .x_desc("ms")
+        .y_desc("answers (log)")
+        .draw()
+        .map_err(|x| e(x.to_string()))?;
+    ch.draw_series(count.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, c)| {
+        let x0 = i as f64 * w;
+        Rectangle::new([(x0, 0.8), (x0 + w, f64::from(*c))], COLOURS[0].filled())
+    }))
+    .map_err(|x| e(x.to_string()))?;
+    root.present().map_err(|x| e(x.to_string()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -759,6 +759,11 @@ fn rl_run_with<A: Agent>(
     )?;
     let train_s = t_train.elapsed().as_secs_f64();
     let act_ms = env.take_answer_ms();
+    curve::write_latencies(
+        &out.join("answer_ms.csv"),
+        &out.join("answer-latency.svg"),
+        &act_ms,
+    )?;
     if let Some(e) = s.error {
         return Err(e);
     }
