@@ -41,6 +41,9 @@
 #   S2S_DEMO_PACE_AB   1 (lockstep only): also run IBRL with `--pace inline` (every
 #                      update on the act path, the loop before the actor/learner
 #                      split) into rl-inline/, same budget: the pace benchmark
+#   S2S_DEMO_LOCKSTEP_LAG  L of `--pace lockstep` (the action at env step t uses the
+#                      updates requested up to t − L; default U = 2); about an
+#                      episode (60) lets updates run during the resets
 #   S2S_DEMO_DEMOS_FROM   generator (default) | sketch: record the demo along the
 #                      scripted 3D sketch path instead (a benchmark of BC/IBRL
 #                      from a demo that presses the button)
@@ -75,6 +78,8 @@ if [ "$task" = pick-place ]; then max_steps=${S2S_DEMO_MAX_STEPS:-120}; else max
 rl_eval=${S2S_DEMO_RL_EVAL:-5}
 rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
 pace_ab=${S2S_DEMO_PACE_AB:-0}
+lag_args=()
+[ -n "${S2S_DEMO_LOCKSTEP_LAG:-}" ] && lag_args=(--lockstep-lag "$S2S_DEMO_LOCKSTEP_LAG")
 anchor=${S2S_DEMO_ANCHOR:-ends}
 hand=${S2S_DEMO_HAND:-1}
 realtime=${S2S_DEMO_REALTIME:-0}
@@ -303,8 +308,10 @@ if [ "$rl_steps" -gt 0 ]; then
   say "8/9 IBRL (TD3 + π_IL + discriminator reward λ 0.1): $rl_steps env steps online, pace $pace (S2S_DEMO_RL_STEPS)"
   rl_run() { # out-dir log extra-args...
     local dir=$1 log=$2; shift 2
+    local p=${rl_pace:-$pace}
+    if [ "$p" = lockstep ]; then set -- "${lag_args[@]}" "$@"; fi
     "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
-      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "${rl_pace:-$pace}" "$@" \
+      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "$p" "$@" \
       2>"$log" | sed 's/^/    /' && return 0
     # An IBRL run that stops (e.g. the arm cannot be homed: a fault the
     # learner may not clear, or a reset that times out) keeps what it

@@ -39,6 +39,7 @@
 //! * [`train`] — loss, Adam, checkpoints, resumption, metrics.
 //! * [`eval`] — error metrics, timing, generated-trajectory files, plots.
 //! * [`optim`] — Adam, shared by the generator's and the RL trainers.
+//! * [`args`] — command-line value parsers the subcommands share.
 //!
 //! The robot half, each layer depending only on those above it:
 //! * [`client`] — the controller client: iceoryx2 ports, the episode

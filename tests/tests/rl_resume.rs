@@ -241,15 +241,17 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
     // Killed before its first periodic checkpoint: the run still resumes
     // (checkpoint 0 is written at the start) and keeps what it recorded.
     let rl0 = dir.join("rl0");
+    // Checkpoints only at the start and the end; no evaluation episodes.
+    const QUIET: [&str; 6] = [
+        "--ckpt-every",
+        "500",
+        "--bc-eval-episodes",
+        "0",
+        "--eval-episodes",
+        "0",
+    ];
     let rl0_args = |extra: &[&str]| {
-        let mut e = vec![
-            "--ckpt-every",
-            "500",
-            "--bc-eval-episodes",
-            "0",
-            "--eval-episodes",
-            "0",
-        ];
+        let mut e = QUIET.to_vec();
         e.extend_from_slice(extra);
         rl_run(&rl0, &e)
     };
@@ -292,16 +294,8 @@ fn rl_run_killed_with_sigkill_resumes_from_checkpoint_and_replay() {
     // each run starts from wherever the last one left the arm.)
     let fresh = |name: &str, extra: &[&str]| -> PathBuf {
         let out = dir.join(name);
-        let mut e = vec![
-            "--env-steps",
-            "40",
-            "--ckpt-every",
-            "500",
-            "--bc-eval-episodes",
-            "0",
-            "--eval-episodes",
-            "0",
-        ];
+        let mut e = vec!["--env-steps", "40"];
+        e.extend_from_slice(&QUIET);
         e.extend_from_slice(extra);
         let (ok, so, se) = run(rl_run(&out, &e), name);
         assert!(ok, "{name} failed:\n{so}\n{se}\n{}", controller_log());

@@ -169,7 +169,17 @@ impl Client {
                     state,
                 });
             }
-            std::thread::sleep(Duration::from_millis(10));
+            // The new episode's first observation comes before the status
+            // that shows it (the status is published at the end of the
+            // tick, after the action deadline): watch the observations too,
+            // woken by the controller, so that the first one is answered
+            // within its tick.
+            if let Some(o) = self.peek_obs(Duration::from_millis(10))
+                && o.episode_id > before
+                && running(u32::from(o.state))
+            {
+                return Ok(o.episode_id);
+            }
         }
     }
 
@@ -303,7 +313,9 @@ pub struct EpisodeStats {
     pub end: EpisodeEnd,
     /// Actions answered with a next observation.
     pub steps: u32,
-    /// Observations in which the controller held (an answer missed its deadline).
+    /// Observations of the running episode in which the controller held
+    /// (an answer missed its deadline); the episode's last observation,
+    /// which holds by design, is not counted.
     pub holds: u32,
     /// The last observation.
     pub last: Observation,
@@ -333,11 +345,20 @@ pub fn run_episode<D: Driver>(
         client.send(a)?;
         let next = client.next_obs(obs.seq)?;
         steps += 1;
-        if state_of(next.state) == Some(ControllerState::Hold) {
-            holds += 1;
-        }
         end = controller_end(&next, episode)
             .or((max_steps > 0 && steps >= max_steps).then_some(EpisodeEnd::StepLimit));
+        // Held although the episode goes on: the answer missed the tick's
+        // deadline. (The last observation of a finished episode holds by
+        // design, as terminal and truncated observations want no action.)
+        if end.is_none() && state_of(next.state) == Some(ControllerState::Hold) {
+            holds += 1;
+            tracing::warn!(
+                tick = next.tick,
+                step = steps,
+                "the controller held mid-episode: the answer to observation {} missed its deadline",
+                obs.seq
+            );
+        }
         driver.step(client, &obs, &a, &next, end)?;
         obs = next;
     }

@@ -38,6 +38,9 @@ pub struct Client {
     answer_ms: Vec<f64>,
     /// Tick of the observation that ended the last episode in a fault.
     pub(super) faulted_at: Option<u64>,
+    /// An observation already taken off the bus (while waiting for an
+    /// episode reset) that `next_obs` hands out first.
+    peeked: Option<Observation>,
 }
 
 impl Client {
@@ -104,6 +107,7 @@ impl Client {
             obs_at: None,
             answer_ms: Vec::new(),
             faulted_at: None,
+            peeked: None,
         })
     }
 
@@ -172,7 +176,7 @@ impl Client {
         let until = Instant::now() + Duration::from_secs_f64(timeout);
         loop {
             self.check_signal()?;
-            let mut latest = None;
+            let mut latest = self.peeked.take().filter(|o| o.seq > after_seq);
             while let Ok(Some(o)) = self.obs.receive() {
                 if o.seq > after_seq {
                     latest = Some(*o);
@@ -194,6 +198,22 @@ impl Client {
                 .obs_listener
                 .timed_wait(|_| {}, Duration::from_millis(20));
         }
+    }
+
+    /// The newest observation on the bus, waiting at most `wait` for one
+    /// (woken by the controller's notification), without consuming it:
+    /// the next [`Client::next_obs`] returns it (or a newer one).
+    pub fn peek_obs(&mut self, wait: Duration) -> Option<Observation> {
+        if self.peeked.is_none() {
+            let _ = self.obs_listener.timed_wait(|_| {}, wait);
+        }
+        while let Ok(Some(o)) = self.obs.receive() {
+            if self.peeked.is_none_or(|p| o.seq > p.seq) {
+                self.peeked = Some(*o);
+                self.obs_at = Some(Instant::now());
+            }
+        }
+        self.peeked
     }
 
     /// Sends an action (and wakes the controller's listener); records the

@@ -287,10 +287,16 @@ pub fn write_latencies(csv: &Path, svg: &Path, ms: &[f64]) -> Result<(), RlError
         .y_desc("answers (log)")
         .draw()
         .map_err(|x| e(x.to_string()))?;
-    ch.draw_series(count.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, c)| {
-        let x0 = i as f64 * w;
-        Rectangle::new([(x0, 0.8), (x0 + w, f64::from(*c))], COLOURS[0].filled())
-    }))
+    ch.draw_series(
+        count
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c > 0)
+            .map(|(i, c)| {
+                let x0 = i as f64 * w;
+                Rectangle::new([(x0, 0.8), (x0 + w, f64::from(*c))], COLOURS[0].filled())
+            }),
+    )
     .map_err(|x| e(x.to_string()))?;
     root.present().map_err(|x| e(x.to_string()))?;
     Ok(())

@@ -199,10 +199,16 @@ pub struct RlRunArgs {
     #[arg(long, value_enum, default_value = "ibrl")]
     pub agent: AgentKind,
     /// How acting waits for updates: `lockstep` (the action at env step t
-    /// uses every update requested up to t − U: reproducible, for lockstep
-    /// simulators) or `realtime` (never waits: the real robot).
+    /// uses every update requested up to t − L: reproducible, for lockstep
+    /// simulators), `realtime` (never waits: the real robot) or `inline`
+    /// (every update before the next action: the benchmarks' baseline).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub pace: Pace,
+    /// L of `--pace lockstep`, env steps (default: U, one update interval).
+    /// A lag of about an episode lets the updates of one episode run during
+    /// the next reset; the update count per env step stays U.
+    #[arg(long)]
+    pub lockstep_lag: Option<u64>,
     /// Selection rule.
     #[arg(long, value_enum, default_value = "ibrl")]
     pub mode: SelectMode,
@@ -482,7 +488,9 @@ pub struct RunSummary {
     /// Seconds the actor waited for updates (lockstep pace) this session.
     #[serde(default)]
     pub waited_s: f64,
-    /// Ticks the controller held this session.
+    /// Ticks the controller held in the middle of an episode this session
+    /// (an answer missed its deadline; the held last observation of a
+    /// finished episode is not counted).
     pub holds: u64,
     /// Resumed from a checkpoint.
     pub resumed_from: Option<u64>,
@@ -691,6 +699,7 @@ fn rl_run_with<A: Agent>(
         goal: run.goal,
         ckpt_every: a.ckpt_every,
         pace: a.pace,
+        lockstep_lag: a.lockstep_lag,
         seed: run.seed,
     };
     let replay = Replay {

@@ -308,6 +308,9 @@ pub struct SessionConfig {
     pub ckpt_every: u64,
     /// How acting waits for updates.
     pub pace: Pace,
+    /// Lockstep: the action at env step t uses the updates requested up to
+    /// t − this (None: U).
+    pub lockstep_lag: Option<u64>,
     /// Seed of the acting and learning random streams.
     pub seed: u64,
 }
@@ -389,10 +392,11 @@ impl<A: Agent> ActorSide<'_, A> {
 
     /// Takes the snapshot acting at this env step uses.
     fn refresh(&mut self) -> Result<(), RlError> {
-        // Lockstep: every update requested at or before env_steps − U.
+        // Lockstep: every update requested at or before env_steps − L.
+        let lag = self.cfg.lockstep_lag.unwrap_or(self.update_every);
         let mut need = self.version;
         while let Some(&(at, n)) = self.pending.front() {
-            if at + self.update_every <= self.env_steps {
+            if at + lag <= self.env_steps {
                 need = need.max(n);
                 self.pending.pop_front();
             } else {
@@ -791,7 +795,7 @@ mod tests {
 
     /// One fresh session of 60 env steps; the replay file's bytes and the
     /// updates done.
-    fn session(dir: &Path, pace: Pace, kind: AgentKind) -> (Vec<u8>, u64) {
+    fn session(dir: &Path, pace: Pace, kind: AgentKind, lag: Option<u64>) -> (Vec<u8>, u64) {
         std::fs::create_dir_all(dir).unwrap();
         tch::manual_seed(11);
         let cfg = IbrlConfig {
@@ -821,6 +825,7 @@ mod tests {
             goal: [-0.3, -0.13, 0.05],
             ckpt_every: 1000,
             pace,
+            lockstep_lag: lag,
             seed: 3,
         };
         let start = SessionStart {
@@ -841,13 +846,14 @@ mod tests {
     /// two runs with the same seeds write the same replay, byte for byte
     /// (IBRL, and TD3 whose every action comes from the changing actor).
     /// Inline (every update before the next action) is reproducible too,
-    /// and acts on fresher weights, so its data differs from lockstep's.
+    /// and acts on fresher weights, so its data differs from lockstep's; so
+    /// is a longer lockstep lag L, with the same update count.
     #[test]
     fn lockstep_sessions_are_reproducible_whatever_the_thread_timing() {
         let _g = crate::torch_rng_lock();
         let base = std::env::temp_dir().join(format!("s2s-session-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&base);
-        let run = |name: &str, pace, kind| session(&base.join(name), pace, kind);
+        let run = |name: &str, pace, kind| session(&base.join(name), pace, kind, None);
         let (a, ua) = run("a", Pace::Lockstep, AgentKind::Ibrl);
         let (b, ub) = run("b", Pace::Lockstep, AgentKind::Ibrl);
         assert!(ua > 10, "{ua} updates");
@@ -861,6 +867,13 @@ mod tests {
         let (i2, _) = run("i2", Pace::Inline, AgentKind::Td3);
         assert!(i1 == i2, "TD3 inline runs differ");
         assert!(i1 != t1, "inline acted like lockstep");
+        // A longer lag (updates of one episode done during the next) is
+        // just as reproducible, and acts on staler weights than L = U.
+        let (l1, u1) = session(&base.join("l1"), Pace::Lockstep, AgentKind::Td3, Some(12));
+        let (l2, _) = session(&base.join("l2"), Pace::Lockstep, AgentKind::Td3, Some(12));
+        assert!(l1 == l2, "TD3 lockstep runs with L = 12 differ");
+        assert!(l1 != t1, "L = 12 acted like L = U");
+        assert_eq!(u1, ua, "the lag changed the update count");
         let _ = std::fs::remove_dir_all(&base);
     }
 }
