@@ -204,16 +204,25 @@ impl Client {
     /// (woken by the controller's notification), without consuming it:
     /// the next [`Client::next_obs`] returns it (or a newer one).
     pub fn peek_obs(&mut self, wait: Duration) -> Option<Observation> {
-        if self.peeked.is_none() {
+        if !self.take_newer() {
             let _ = self.obs_listener.timed_wait(|_| {}, wait);
+            self.take_newer();
         }
+        self.peeked
+    }
+
+    /// Moves every observation on the bus newer than the peeked one into
+    /// it; whether there was one.
+    fn take_newer(&mut self) -> bool {
+        let mut newer = false;
         while let Ok(Some(o)) = self.obs.receive() {
             if self.peeked.is_none_or(|p| o.seq > p.seq) {
                 self.peeked = Some(*o);
                 self.obs_at = Some(Instant::now());
+                newer = true;
             }
         }
-        self.peeked
+        newer
     }
 
     /// Sends an action (and wakes the controller's listener); records the
