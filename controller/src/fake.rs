@@ -285,11 +285,13 @@ impl Bus for FakeBus {
                 fresh: Some(a),
                 stale: None,
                 waited_ns: 1_000,
+                by_command: false,
             },
             Some(a) => ActionWait {
                 fresh: None,
                 stale: Some(a),
                 waited_ns: 0,
+                by_command: false,
             },
             None => ActionWait::default(),
         }

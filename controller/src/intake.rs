@@ -7,9 +7,17 @@
 //! time (lockstep). A publisher that lives less than the poll period can
 //! still be missed: `shm/LAYOUT.md` asks senders to keep theirs until the
 //! answer (or ≥ 5 ms).
+//!
+//! A command on the learner channel also answers the tick's observation: a
+//! learner that resets, homes, stops or clears a fault sends no action for
+//! it. So the intake notifies `<ns>/action` after queueing commands, and
+//! [`Intake::pending`] tells the loop's action wait to end (the tick holds;
+//! the next one applies the command). Without this a lockstep tick waited
+//! the whole `lockstep_action_timeout` (2 s) for an action that was never
+//! coming, at every episode the learner ended itself.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::Duration;
 
@@ -27,6 +35,8 @@ pub const POLL: Duration = Duration::from_micros(200);
 pub struct Intake {
     rx: Receiver<Command>,
     stop: Arc<AtomicBool>,
+    /// Commands queued and not yet taken by [`Intake::poll`].
+    queued: Arc<AtomicUsize>,
 }
 
 /// Starting the intake failed.
@@ -41,13 +51,14 @@ impl Intake {
         let (tx, rx) = sync_channel::<Command>(QUEUE);
         let (ready_tx, ready_rx) = sync_channel::<Result<(), String>>(1);
         let stop = Arc::new(AtomicBool::new(false));
-        let (config, ns, st) = (config.clone(), ns.to_string(), stop.clone());
+        let queued = Arc::new(AtomicUsize::new(0));
+        let (config, ns, st, q) = (config.clone(), ns.to_string(), stop.clone(), queued.clone());
         std::thread::Builder::new()
             .name("command-intake".into())
-            .spawn(move || run(config, ns, tx, ready_tx, st))
+            .spawn(move || run(config, ns, tx, ready_tx, st, q))
             .map_err(|e| IntakeStartError(e.to_string()))?;
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Intake { rx, stop }),
+            Ok(Ok(())) => Ok(Intake { rx, stop, queued }),
             Ok(Err(e)) => Err(IntakeStartError(e)),
             Err(_) => Err(IntakeStartError("the thread died at start".into())),
         }
@@ -55,7 +66,17 @@ impl Intake {
 
     /// The next queued command (never blocks).
     pub fn poll(&self) -> Option<Command> {
-        self.rx.try_recv().ok()
+        let c = self.rx.try_recv().ok();
+        if c.is_some() {
+            self.queued.fetch_sub(1, Ordering::AcqRel);
+        }
+        c
+    }
+
+    /// Whether a command is queued that [`Intake::poll`] has not taken yet
+    /// (the learner answered with a command instead of an action).
+    pub fn pending(&self) -> bool {
+        self.queued.load(Ordering::Acquire) > 0
     }
 }
 
@@ -71,6 +92,7 @@ fn run(
     tx: SyncSender<Command>,
     ready: SyncSender<Result<(), String>>,
     stop: Arc<AtomicBool>,
+    queued: Arc<AtomicUsize>,
 ) {
     let setup = || -> Result<_, String> {
         let name = NodeName::new("s2s-controller-intake").map_err(|e| format!("{e:?}"))?;
@@ -86,9 +108,14 @@ fn run(
             .buffer_size(services::COMMAND_MAX_BUFFER)
             .create()
             .map_err(|e| format!("command subscriber: {e:?}"))?;
-        Ok((node, sub))
+        let wake = services::action_event(&node, &ns)
+            .map_err(|e| e.to_string())?
+            .notifier_builder()
+            .create()
+            .map_err(|e| format!("action notifier: {e:?}"))?;
+        Ok((node, sub, wake))
     };
-    let (_node, sub) = match setup() {
+    let (_node, sub, wake) = match setup() {
         Ok(x) => {
             let _ = ready.send(Ok(()));
             x
@@ -99,13 +126,18 @@ fn run(
         }
     };
     while !stop.load(Ordering::Relaxed) {
+        let mut any = false;
         loop {
             match sub.receive() {
                 Ok(Some(s)) => {
+                    // Counted before it is queued, so that `pending` is
+                    // never behind `poll`.
+                    queued.fetch_add(1, Ordering::AcqRel);
                     // Blocks only when the loop has QUEUE commands unread.
                     if tx.send(*s).is_err() {
                         return;
                     }
+                    any = true;
                 }
                 Ok(None) => break,
                 Err(e) => {
@@ -113,6 +145,10 @@ fn run(
                     break;
                 }
             }
+        }
+        // Wake the loop's action wait (see the module doc).
+        if any && let Err(e) = wake.notify() {
+            tracing::warn!("command intake: notify the action wait: {e:?}");
         }
         std::thread::sleep(POLL);
     }

@@ -149,6 +149,9 @@ pub struct ActionWait {
     pub stale: Option<Action>,
     /// Wall ns from the start of the wait to the receipt of `fresh`.
     pub waited_ns: u64,
+    /// The wait ended because a learner command arrived instead of an
+    /// action (the command answers the observation; see `intake`).
+    pub by_command: bool,
 }
 
 /// The learner side.
@@ -156,7 +159,8 @@ pub trait Bus {
     /// Publishes the observation (and notifies listeners).
     fn publish_observation(&mut self, obs: &Observation);
     /// Waits up to `timeout_ns` (wall) for an action with `obs_seq == seq`,
-    /// draining everything older. Must not busy-poll.
+    /// draining everything older; a learner command ends the wait too
+    /// (`by_command`). Must not busy-poll.
     fn wait_action(&mut self, seq: u64, timeout_ns: u64) -> ActionWait;
     /// Drains actions without waiting (so stale ones never pile up).
     fn drain_actions(&mut self);

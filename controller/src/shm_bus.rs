@@ -200,7 +200,13 @@ impl Bus for ShmBus {
         let mut out = ActionWait::default();
         loop {
             self.drain(seq, &mut out, t0);
+            // An action, or a command that answers instead of one (the
+            // intake's module doc): stop waiting.
             if out.fresh.is_some() {
+                return out;
+            }
+            if self.intake.pending() {
+                out.by_command = true;
                 return out;
             }
             let now = monotonic_ns();

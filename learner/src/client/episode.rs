@@ -319,6 +319,11 @@ pub struct EpisodeStats {
     pub holds: u32,
     /// The last observation.
     pub last: Observation,
+    /// Wall time the episode's start took (reset: home + scene reset), s.
+    pub reset_s: f64,
+    /// Wall time spent waiting for the next observation after each action
+    /// (the controller's tick and the robot's motion), s.
+    pub wait_s: f64,
 }
 
 /// Runs one episode: start it, then answer every observation with the
@@ -330,7 +335,10 @@ pub fn run_episode<D: Driver>(
     driver: &mut D,
     max_steps: u32,
 ) -> std::result::Result<EpisodeStats, D::Error> {
+    let t_reset = std::time::Instant::now();
     let (episode, first) = client.start_episode()?;
+    let reset_s = t_reset.elapsed().as_secs_f64();
+    let mut wait = std::time::Duration::ZERO;
     driver.begin(client, episode, &first)?;
     let mut obs = first;
     let mut steps = 0u32;
@@ -343,7 +351,9 @@ pub fn run_episode<D: Driver>(
         };
         a.obs_seq = obs.seq;
         client.send(a)?;
+        let t_wait = std::time::Instant::now();
         let next = client.next_obs(obs.seq)?;
+        wait += t_wait.elapsed();
         steps += 1;
         end = controller_end(&next, episode)
             .or((max_steps > 0 && steps >= max_steps).then_some(EpisodeEnd::StepLimit));
@@ -373,5 +383,7 @@ pub fn run_episode<D: Driver>(
         steps,
         holds,
         last: obs,
+        reset_s,
+        wait_s: wait.as_secs_f64(),
     })
 }

@@ -80,6 +80,10 @@ pub struct Env {
     max_steps: u32,
     /// Ticks the controller held during episodes (an answer missed the deadline).
     pub holds: u64,
+    /// Wall time in episode starts (home + scene reset), s.
+    pub reset_s: f64,
+    /// Wall time waiting for the next observation after an action, s.
+    pub wait_s: f64,
 }
 
 fn prop_of(o: &Observation) -> Prop {
@@ -189,6 +193,8 @@ impl Env {
             spaces,
             max_steps,
             holds: 0,
+            reset_s: 0.0,
+            wait_s: 0.0,
         })
     }
 
@@ -207,6 +213,8 @@ impl Env {
         };
         let s = run_episode(&mut self.client, &mut d, self.max_steps)?;
         self.holds += u64::from(s.holds);
+        self.reset_s += s.reset_s;
+        self.wait_s += s.wait_s;
         Ok(s)
     }
 

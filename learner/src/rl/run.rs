@@ -488,6 +488,13 @@ pub struct RunSummary {
     /// Seconds the actor waited for updates (lockstep pace) this session.
     #[serde(default)]
     pub waited_s: f64,
+    /// Seconds in episode starts (home + scene reset) this session.
+    #[serde(default)]
+    pub reset_s: f64,
+    /// Seconds waiting for the next observation after an action (the
+    /// controller's tick, the simulator's physics) this session.
+    #[serde(default)]
+    pub env_wait_s: f64,
     /// Ticks the controller held in the middle of an episode this session
     /// (an answer missed its deadline; the held last observation of a
     /// finished episode is not counted).
@@ -742,6 +749,7 @@ fn rl_run_with<A: Agent>(
         let _ = env.take_answer_ms();
     }
     let t_train = Instant::now();
+    let (reset_before, wait_before) = (env.reset_s, env.wait_s);
     let steps_before = env_steps;
     let s = run_session(
         &cfg,
@@ -829,6 +837,8 @@ fn rl_run_with<A: Agent>(
         wall_s: t_start.elapsed().as_secs_f64(),
         env_steps_per_s: (s.env_steps - steps_before) as f64 / train_s.max(1e-9),
         waited_s: s.waited_s,
+        reset_s: env.reset_s - reset_before,
+        env_wait_s: env.wait_s - wait_before,
         holds: env.holds - holds_before,
         resumed_from,
         last_update: s.last,

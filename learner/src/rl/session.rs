@@ -770,6 +770,8 @@ mod tests {
                 steps,
                 holds: 0,
                 last,
+                reset_s: 0.0,
+                wait_s: 0.0,
             })
         }
     }
