@@ -96,6 +96,7 @@ pub mod client;
 pub mod dataset;
 pub mod demo;
 pub mod error;
+pub mod heap;
 pub mod eval;
 pub mod model;
 pub mod optim;

@@ -270,12 +270,16 @@ fn load_cal(p: &Option<PathBuf>) -> anyhow::Result<Calibration> {
 }
 
 fn main() -> anyhow::Result<()> {
+    let refused = s2s_learner::heap::tune_for_tensors();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
+    if !refused.is_empty() {
+        tracing::debug!(?refused, "the allocator refused these settings (see heap.rs)");
+    }
     let cli = Cli::parse();
     tch::set_num_threads(cli.threads);
     match cli.cmd {

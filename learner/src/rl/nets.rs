@@ -25,12 +25,40 @@ impl Default for PolicyConfig {
     }
 }
 
-fn mlp(p: &nn::Path, inp: i64, hidden: &[i64], out: i64, dropout: f64) -> nn::SequentialT {
+/// How a network's weights start: `Random` (nn::linear's initialisation),
+/// or `Blank` (zeros, for a copy about to be overwritten: no random draws).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Init {
+    Random,
+    Blank,
+}
+
+impl Init {
+    fn linear(self) -> nn::LinearConfig {
+        match self {
+            Init::Random => Default::default(),
+            Init::Blank => nn::LinearConfig {
+                ws_init: nn::Init::Const(0.0),
+                bs_init: Some(nn::Init::Const(0.0)),
+                bias: true,
+            },
+        }
+    }
+}
+
+fn mlp(
+    p: &nn::Path,
+    inp: i64,
+    hidden: &[i64],
+    out: i64,
+    dropout: f64,
+    init: Init,
+) -> nn::SequentialT {
     let mut s = nn::seq_t();
     let mut d = inp;
     for (i, h) in hidden.iter().enumerate() {
         s = s
-            .add(nn::linear(p / format!("l{i}"), d, *h, Default::default()))
+            .add(nn::linear(p / format!("l{i}"), d, *h, init.linear()))
             .add(nn::layer_norm(
                 p / format!("ln{i}"),
                 vec![*h],
@@ -38,7 +66,7 @@ fn mlp(p: &nn::Path, inp: i64, hidden: &[i64], out: i64, dropout: f64) -> nn::Se
             ))
             .add_fn(|x| x.relu());
         if dropout > 0.0 {
-            s = s.add_fn_t(move |x, train| x.dropout(dropout, train));
+            s = s.add_fn_t(move |x, train| dropout_t(x, dropout, train));
         }
         d = *h;
     }
@@ -46,7 +74,7 @@ fn mlp(p: &nn::Path, inp: i64, hidden: &[i64], out: i64, dropout: f64) -> nn::Se
         p / format!("l{}", hidden.len()),
         d,
         out,
-        Default::default(),
+        init.linear(),
     ))
 }
 
@@ -62,6 +90,10 @@ pub struct Policy {
 impl Policy {
     /// A freshly initialised policy.
     pub fn new(cfg: &PolicyConfig) -> Self {
+        Self::build(cfg, Init::Random)
+    }
+
+    fn build(cfg: &PolicyConfig, init: Init) -> Self {
         let vs = nn::VarStore::new(Device::Cpu);
         let net = mlp(
             &(vs.root() / "pi"),
@@ -69,6 +101,7 @@ impl Policy {
             &cfg.hidden,
             ACT_DIM as i64,
             cfg.dropout,
+            init,
         );
         Self {
             vs,
@@ -85,7 +118,7 @@ impl Policy {
 
     /// A copy with the same weights (dropout still as configured).
     pub fn copy(&self) -> Self {
-        let p = Self::new(&self.cfg);
+        let p = Self::build(&self.cfg, Init::Blank);
         soft_update(&p.vs, &self.vs, 1.0);
         p
     }
@@ -100,6 +133,40 @@ impl Policy {
         }
         a
     }
+}
+
+/// Inverted dropout, the same function as `Tensor::dropout`: in training
+/// each element is kept with probability 1 − p and scaled by 1/(1 − p). On
+/// the CPU the mask comes from a ChaCha8 stream seeded by one draw of
+/// libtorch's generator (so `tch::manual_seed` still fixes it): libtorch's
+/// CPU Bernoulli kernel draws one 64-bit number per element serially (7 %
+/// of an IBRL update, `perf record`, 2026-12-18).
+pub fn dropout_t(x: &Tensor, p: f64, train: bool) -> Tensor {
+    use rand::{Rng, SeedableRng};
+    if !train || p <= 0.0 {
+        return x.shallow_clone();
+    }
+    if p >= 1.0 {
+        return x.zeros_like();
+    }
+    if x.device() != Device::Cpu || x.kind() != Kind::Float {
+        return x.dropout(p, train);
+    }
+    let n = x.numel();
+    let seed = Tensor::randint(i64::MAX, [1], (Kind::Int64, Device::Cpu)).int64_value(&[0]);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed as u64);
+    // Keep where a uniform u32 < (1 − p)·2³².
+    let keep_below = ((1.0 - p) * 4_294_967_296.0).min(4_294_967_295.0) as u32;
+    let scale = ((1.0 / (1.0 - p)) as f32).to_bits();
+    let mask = Tensor::empty(x.size(), (Kind::Float, Device::Cpu));
+    // SAFETY: `mask` is a fresh contiguous CPU f32 tensor of n elements,
+    // owned here; it is written as n u32 bit patterns (0.0 or the scale).
+    let bits = unsafe { std::slice::from_raw_parts_mut(mask.data_ptr() as *mut u32, n) };
+    rng.fill(bits);
+    for b in bits.iter_mut() {
+        *b = if *b < keep_below { scale } else { 0 };
+    }
+    x * mask
 }
 
 /// An ensemble of E Q heads Q_e(s, a), each a LayerNorm MLP, computed
@@ -120,6 +187,10 @@ pub struct Critic {
 impl Critic {
     /// `heads` LayerNorm MLPs of `hidden` widths.
     pub fn new(heads: usize, hidden: &[i64]) -> Self {
+        Self::build(heads, hidden, Init::Random)
+    }
+
+    fn build(heads: usize, hidden: &[i64], init: Init) -> Self {
         let vs = nn::VarStore::new(Device::Cpu);
         let p = vs.root() / "q";
         let e = heads as i64;
@@ -132,8 +203,15 @@ impl Critic {
             let wb = (6.0 / d as f64).sqrt();
             let bb = 1.0 / (d as f64).sqrt();
             let l = &p / format!("l{i}");
-            let w = l.var("w", &[e, d, h], nn::Init::Uniform { lo: -wb, up: wb });
-            let b = l.var("b", &[e, 1, h], nn::Init::Uniform { lo: -bb, up: bb });
+            let (wi, bi) = match init {
+                Init::Random => (
+                    nn::Init::Uniform { lo: -wb, up: wb },
+                    nn::Init::Uniform { lo: -bb, up: bb },
+                ),
+                Init::Blank => (nn::Init::Const(0.0), nn::Init::Const(0.0)),
+            };
+            let w = l.var("w", &[e, d, h], wi);
+            let b = l.var("b", &[e, 1, h], bi);
             layers.push((w, b));
             if i < hidden.len() {
                 let ln = &p / format!("ln{i}");
@@ -154,7 +232,7 @@ impl Critic {
 
     /// A copy with the same weights.
     pub fn copy(&self) -> Self {
-        let c = Self::new(self.heads, &self.hidden);
+        let c = Self::build(self.heads, &self.hidden, Init::Blank);
         soft_update(&c.vs, &self.vs, 1.0);
         c
     }
@@ -307,7 +385,14 @@ mod tests {
         let vars = c.vs.variables();
         for e in 0..heads as i64 {
             let vs = nn::VarStore::new(Device::Cpu);
-            let net = mlp(&vs.root(), (OBS_DIM + ACT_DIM) as i64, &hidden, 1, 0.0);
+            let net = mlp(
+                &vs.root(),
+                (OBS_DIM + ACT_DIM) as i64,
+                &hidden,
+                1,
+                0.0,
+                Init::Random,
+            );
             let mut plain = vs.variables();
             tch::no_grad(|| {
                 for i in 0..=hidden.len() {
@@ -381,5 +466,59 @@ mod tests {
         for (k, v) in b.vs.variables() {
             assert_eq!(scalar(&(&v - &av[&k]).abs().max()), 0.0, "{k}");
         }
+        // Copies (built blank, then overwritten) carry every weight.
+        let c = a.copy();
+        for (k, v) in c.vs.variables() {
+            assert_eq!(scalar(&(&v - &av[&k]).abs().max()), 0.0, "critic copy {k}");
+        }
+        let pi = Policy::new(&PolicyConfig::default());
+        let pv = pi.vs.variables();
+        let pc = pi.copy();
+        assert_eq!(pc.vs.variables().len(), pv.len());
+        for (k, v) in pc.vs.variables() {
+            assert_eq!(scalar(&(&v - &pv[&k]).abs().max()), 0.0, "policy copy {k}");
+        }
+        let o = Tensor::rand([5, OBS_DIM as i64], tch::kind::FLOAT_CPU);
+        assert_eq!(
+            scalar(&(pi.forward(&o, false) - pc.forward(&o, false)).abs().max()),
+            0.0
+        );
+    }
+
+    /// `dropout_t` is inverted dropout: identity out of training; in
+    /// training every element is 0 or x/(1 − p), kept at rate 1 − p, the
+    /// gradient masked the same way; fixed by `tch::manual_seed`.
+    #[test]
+    fn dropout_keeps_1_minus_p_scaled_and_follows_the_seed() {
+        let _g = crate::torch_rng_lock();
+        let n = 200_000i64;
+        let x = Tensor::ones([n], tch::kind::FLOAT_CPU).set_requires_grad(true);
+        assert_eq!(scalar(&(dropout_t(&x, 0.3, false) - &x).abs().max()), 0.0);
+        for p in [0.25f64, 0.5, 0.9] {
+            tch::manual_seed(11);
+            let y = dropout_t(&x, p, true);
+            let scale = 1.0 / (1.0 - p);
+            let kept = scalar(&y.gt(0.0).to_kind(Kind::Float).mean(Kind::Float));
+            // Binomial(n, 1 − p): 5 σ is below 0.006 here.
+            assert!((kept - (1.0 - p)).abs() < 0.006, "p {p}: kept {kept}");
+            let off = scalar(
+                &(&y.gt(0.0).to_kind(Kind::Float) * (&y - scale)).abs().max(),
+            );
+            assert!(off < 1e-5, "p {p}: a kept value is not x/(1-p) ({off})");
+            let mut xg = x.grad();
+            if xg.defined() {
+                let _ = xg.zero_();
+            }
+            y.sum(Kind::Float).backward();
+            let d = scalar(&(x.grad() - &y).abs().max());
+            assert!(d < 1e-6, "p {p}: the gradient is not the mask ({d})");
+            tch::manual_seed(11);
+            let again = dropout_t(&x, p, true);
+            assert_eq!(scalar(&(&again - &y).abs().max()), 0.0, "p {p}: not reproducible");
+            tch::manual_seed(12);
+            let other = dropout_t(&x, p, true);
+            assert!(scalar(&(&other - &y).abs().max()) > 0.0, "p {p}: the seed changes nothing");
+        }
+        assert_eq!(scalar(&dropout_t(&x, 1.0, true).abs().max()), 0.0);
     }
 }
