@@ -211,6 +211,31 @@ pub enum IoRequest {
     ResetScene,
 }
 
+/// The cold-path requests: at most one queued for the runner and the one
+/// its worker is running (a recover can be queued while a scene reset still
+/// runs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+struct Requests {
+    queued: IoRequest,
+    running: Option<IoRequest>,
+}
+
+impl Requests {
+    /// Something queued or running.
+    fn pending(&self) -> bool {
+        self.queued != IoRequest::None || self.running.is_some()
+    }
+}
+
+/// What a homing is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum HomeGoal {
+    /// A `Home` command: hold at home in the same episode.
+    Home,
+    /// A `ResetEpisode`: then the scene reset and a new episode.
+    NewEpisode,
+}
+
 /// Counters published in the status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Counters {
@@ -252,11 +277,9 @@ pub struct Core {
     truncated: bool,
     last_exec: [f64; 4],
     heartbeat: Heartbeat,
-    home_then_episode: bool,
-    request: IoRequest,
-    request_in_flight: bool,
+    home_goal: HomeGoal,
+    requests: Requests,
     counters: Counters,
-    wants_action: bool,
     flags: LimitFlags,
     home_phase: HomePhase,
     watch: PoseWatch,
@@ -293,11 +316,9 @@ impl Core {
             truncated: false,
             last_exec: [0.0; 4],
             heartbeat: Heartbeat::Unseen,
-            home_then_episode: false,
-            request: IoRequest::None,
-            request_in_flight: false,
+            home_goal: HomeGoal::Home,
+            requests: Requests::default(),
             counters: Counters::default(),
-            wants_action: false,
             flags: LimitFlags::EMPTY,
             home_phase: HomePhase::Joint,
             watch: PoseWatch::new(p.region(), p.limits.watch_margin),
@@ -351,9 +372,12 @@ impl Core {
     pub fn tick_count(&self) -> u64 {
         self.tick
     }
-    /// True when this tick waits for an action.
+    /// True when this tick waits for an action: the episode runs (Hold or
+    /// Servo) and has not ended (terminal or truncated).
     pub fn wants_action(&self) -> bool {
-        self.wants_action
+        matches!(self.state, ControllerState::Hold | ControllerState::Servo)
+            && !self.terminal
+            && !self.truncated
     }
 
     fn enter(&mut self, s: ControllerState, now_ns: u64) {
@@ -480,7 +504,11 @@ impl Core {
             }
             CommandKind::ResetEpisode | CommandKind::Home => match self.state {
                 S::Hold | S::Servo | S::Homing | S::SceneReset => {
-                    self.home_then_episode = kind == CommandKind::ResetEpisode;
+                    self.home_goal = if kind == CommandKind::ResetEpisode {
+                        HomeGoal::NewEpisode
+                    } else {
+                        HomeGoal::Home
+                    };
                     self.enter(S::Homing, now_ns);
                     self.state_since_ns = now_ns;
                     self.seeded = false;
@@ -529,7 +557,7 @@ impl Core {
                             | FaultFlags::PROGRAM_FAULT
                             | FaultFlags::STARTUP,
                     );
-                self.request = if unlock || upload {
+                self.requests.queued = if unlock || upload {
                     IoRequest::Recover { unlock, upload }
                 } else {
                     IoRequest::None
@@ -620,12 +648,11 @@ impl Core {
                 }
             }
             S::Recovering => {
-                let pending = self.request_in_flight || self.request != IoRequest::None;
-                if !pending && health.is_empty() {
+                if !self.requests.pending() && health.is_empty() {
                     self.fault = FaultFlags::EMPTY;
                     self.enter(S::Hold, now_ns);
                 } else if in_state > self.p.startup_timeout_ns {
-                    self.request = IoRequest::None;
+                    self.requests.queued = IoRequest::None;
                     self.enter_fault(health, now_ns);
                 }
             }
@@ -665,13 +692,14 @@ impl Core {
                 if self.state != S::Homing {
                     // Refused the joint move above (HOME_UNSAFE).
                 } else if at_home {
-                    if self.home_then_episode {
-                        self.enter(S::SceneReset, now_ns);
-                        if self.p.scene_reset == SceneReset::Dashboard {
-                            self.request = IoRequest::ResetScene;
+                    match self.home_goal {
+                        HomeGoal::NewEpisode => {
+                            self.enter(S::SceneReset, now_ns);
+                            if self.p.scene_reset == SceneReset::Dashboard {
+                                self.requests.queued = IoRequest::ResetScene;
+                            }
                         }
-                    } else {
-                        self.enter(S::Hold, now_ns);
+                        HomeGoal::Home => self.enter(S::Hold, now_ns),
                     }
                 } else if in_state > self.p.home_timeout_ns {
                     self.enter_fault(FaultFlags::RESET_TIMEOUT, now_ns);
@@ -679,9 +707,7 @@ impl Core {
             }
             S::SceneReset => {
                 let done = match self.p.scene_reset {
-                    SceneReset::Dashboard => {
-                        self.request == IoRequest::None && !self.request_in_flight
-                    }
+                    SceneReset::Dashboard => !self.requests.pending(),
                     SceneReset::Di1 => r.digital_inputs & DI_SCENE_RESET_DONE != 0,
                 };
                 // The first snapshot after the reset reply may still be from
@@ -708,7 +734,6 @@ impl Core {
                 self.truncated = true;
             }
         }
-        self.wants_action = active && !self.terminal && !self.truncated;
 
         self.obs_seq += 1;
         let mut status = StatusFlags::EMPTY;
@@ -837,7 +862,7 @@ impl Core {
         }
         let mode = match self.state {
             S::Hold | S::Servo => {
-                if self.wants_action && wait.fresh.is_some() {
+                if self.wants_action() && wait.fresh.is_some() {
                     if !self.seeded {
                         self.reseed(r);
                     }
@@ -850,7 +875,7 @@ impl Core {
                     Mode::Servo
                 } else {
                     self.flags.insert(LimitFlags::HOLD);
-                    if !self.wants_action {
+                    if !self.wants_action() {
                         self.flags.insert(LimitFlags::EPISODE_ENDED);
                     }
                     self.counters.holds += 1;
@@ -1014,9 +1039,9 @@ impl Core {
     /// Takes the pending cold-path request (the runner executes it and
     /// reports with [`Core::request_done`]).
     pub fn take_request(&mut self) -> IoRequest {
-        let r = core::mem::take(&mut self.request);
+        let r = core::mem::take(&mut self.requests.queued);
         if r != IoRequest::None {
-            self.request_in_flight = true;
+            self.requests.running = Some(r);
         }
         r
     }
@@ -1024,9 +1049,9 @@ impl Core {
     /// The runner could not finish the request yet: it stays pending and is
     /// retried after the next tick (the state's timeout still runs).
     pub fn request_retry(&mut self, req: IoRequest) {
-        self.request_in_flight = false;
+        self.requests.running = None;
         if self.expects(req) {
-            self.request = req;
+            self.requests.queued = req;
         }
     }
 
@@ -1044,7 +1069,7 @@ impl Core {
     /// state has moved on (its timeout fired while the request ran on the
     /// worker thread) changes nothing but the in-flight mark.
     pub fn request_done(&mut self, req: IoRequest, ok: bool, now_ns: u64) {
-        self.request_in_flight = false;
+        self.requests.running = None;
         if !self.expects(req) {
             return;
         }

@@ -278,7 +278,10 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     if !refused.is_empty() {
-        tracing::debug!(?refused, "the allocator refused these settings (see heap.rs)");
+        tracing::debug!(
+            ?refused,
+            "the allocator refused these settings (see heap.rs)"
+        );
     }
     let cli = Cli::parse();
     tch::set_num_threads(cli.threads);

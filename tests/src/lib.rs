@@ -198,6 +198,18 @@ pub struct Watch {
     pub results: Subscriber<s2s_shm::CommandResult>,
 }
 
+/// What a test has seen of a controller: the newest status and step
+/// record, and every step record by `obs_seq` ([`Watch::poll`]).
+#[derive(Debug, Default)]
+pub struct Seen {
+    /// The newest `<ns>/status`.
+    pub status: Option<s2s_shm::ControllerStatus>,
+    /// The newest `<ns>/step`.
+    pub step: Option<s2s_shm::StepRecord>,
+    /// Every step record received, by `obs_seq`.
+    pub records: std::collections::BTreeMap<u64, s2s_shm::StepRecord>,
+}
+
 /// A subscriber of one of the controller's services.
 pub type Subscriber<T> =
     iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, T, ()>;
@@ -241,6 +253,54 @@ impl Watch {
             steps,
             observations,
             results,
+        }
+    }
+
+    /// Takes every status and step record that has arrived into `seen`.
+    pub fn poll(&self, seen: &mut Seen) {
+        while let Ok(Some(s)) = self.status.receive() {
+            seen.status = Some(*s);
+        }
+        while let Ok(Some(r)) = self.steps.receive() {
+            seen.records.insert(r.obs_seq, *r);
+            seen.step = Some(*r);
+        }
+    }
+
+    /// Polls until `f` holds for the newest status and step record. Fails
+    /// when `controller` exits or after `secs` (a watchdog against hangs,
+    /// not a timing assertion), with the controller's log (`log`).
+    pub fn wait_until(
+        &self,
+        seen: &mut Seen,
+        controller: &mut ChildGuard,
+        log: &std::path::Path,
+        what: &str,
+        secs: f64,
+        mut f: impl FnMut(&s2s_shm::ControllerStatus, &s2s_shm::StepRecord) -> bool,
+    ) -> (s2s_shm::ControllerStatus, s2s_shm::StepRecord) {
+        let until = std::time::Instant::now() + std::time::Duration::from_secs_f64(secs);
+        let log = || std::fs::read_to_string(log).unwrap_or_default();
+        loop {
+            self.poll(seen);
+            if let (Some(st), Some(r)) = (seen.status, seen.step)
+                && f(&st, &r)
+            {
+                return (st, r);
+            }
+            assert!(
+                controller.is_running(),
+                "controller exited while waiting for {what}:\n{}",
+                log()
+            );
+            assert!(
+                std::time::Instant::now() < until,
+                "timed out waiting for {what}; last status {:?}, last step {:?}\ncontroller log:\n{}",
+                seen.status,
+                seen.step,
+                log()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
         }
     }
 }

@@ -6,9 +6,8 @@
 //!
 //! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
 
-use iceoryx2::prelude::*;
 use s2s_shm::{ControllerState, ControllerStatus, StepRecord, services};
-use s2s_tests::{ChildGuard, Sim, Subscriber, Watch, bin, test_dir, unique_namespace};
+use s2s_tests::{ChildGuard, Seen, Sim, Watch, bin, test_dir, unique_namespace};
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::process::{Command, Stdio};
@@ -20,11 +19,8 @@ struct Stack {
     _sim: Sim,
     controller: ChildGuard,
     _dir: std::path::PathBuf,
-    node: Node<ipc::Service>,
-    status: Subscriber<ControllerStatus>,
-    steps: Subscriber<StepRecord>,
-    last_status: Option<ControllerStatus>,
-    last_step: Option<StepRecord>,
+    watch: Watch,
+    seen: Seen,
 }
 
 /// The stack's config: no learner clear, no step limit per episode.
@@ -51,64 +47,35 @@ fn spawn_stack_with(test: &str, sim_args: &[&str], config: &str) -> Stack {
         _sim: sim,
         controller,
         _dir: dir,
-        node: w.node,
-        status: w.status,
-        steps: w.steps,
-        last_status: None,
-        last_step: None,
+        watch: w,
+        seen: Seen::default(),
     }
 }
 
 impl Stack {
     fn poll(&mut self) {
-        while let Ok(Some(s)) = self.status.receive() {
-            self.last_status = Some(*s);
-        }
-        while let Ok(Some(s)) = self.steps.receive() {
-            self.last_step = Some(*s);
-        }
+        self.watch.poll(&mut self.seen);
     }
 
     fn log(&self) -> String {
         std::fs::read_to_string(self._dir.join("controller.log")).unwrap_or_default()
     }
 
-    /// Polls until `f` holds, failing after `secs` of wall time (a
-    /// watchdog against hangs, not a timing assertion).
+    /// Polls until `f` holds ([`Watch::wait_until`]).
     fn wait_until(
         &mut self,
         what: &str,
         secs: f64,
-        mut f: impl FnMut(&ControllerStatus, &StepRecord) -> bool,
+        f: impl FnMut(&ControllerStatus, &StepRecord) -> bool,
     ) -> (ControllerStatus, StepRecord) {
-        let until = Instant::now() + Duration::from_secs_f64(secs);
-        loop {
-            self.poll();
-            if let (Some(st), Some(sr)) = (self.last_status, self.last_step)
-                && f(&st, &sr)
-            {
-                return (st, sr);
-            }
-            assert!(
-                self.controller.is_running(),
-                "controller exited while waiting for {what}:\n{}",
-                self.log()
-            );
-            if Instant::now() > until {
-                panic!(
-                    "timed out waiting for {what}; last status {:?}, last step {:?}\ncontroller log:\n{}",
-                    self.last_status,
-                    self.last_step,
-                    self.log()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let log = self._dir.join("controller.log");
+        self.watch
+            .wait_until(&mut self.seen, &mut self.controller, &log, what, secs, f)
     }
 
     fn ticks_later(&mut self, n: u64, secs: f64) -> (ControllerStatus, StepRecord) {
         self.poll();
-        let t0 = self.last_status.map(|s| s.ticks).unwrap_or(0);
+        let t0 = self.seen.status.map(|s| s.ticks).unwrap_or(0);
         self.wait_until("ticks", secs, |s, _| s.ticks >= t0 + n)
     }
 
@@ -251,7 +218,7 @@ fn controller_protective_stop_stops_until_ctl_clear_fault_and_reset_goes_home() 
     });
 
     // Reset: home, scene reset, new episode.
-    let ep = st.last_status.unwrap().episode_id;
+    let ep = st.seen.status.unwrap().episode_id;
     let out = st.ctl("reset");
     assert!(
         out.status.success(),
@@ -266,7 +233,7 @@ fn controller_protective_stop_stops_until_ctl_clear_fault_and_reset_goes_home() 
         text.contains(&format!("episode:          {}", ep + 1)),
         "{text}"
     );
-    let _ = &st.node;
+    let _ = &st.watch.node;
 }
 
 fn libc_kill(pid: i32) {
@@ -364,13 +331,13 @@ fn skipped_periods_reach_the_learner_in_the_step_record_after_an_overrun() {
     };
     // Drain what was published so far.
     st.poll();
-    let missed_before = st.last_status.map(|s| s.missed_periods).unwrap_or(0);
+    let missed_before = st.seen.status.map(|s| s.missed_periods).unwrap_or(0);
     signal("-STOP");
     std::thread::sleep(Duration::from_secs_f64(8.0 / 7.5));
     signal("-CONT");
     let until = Instant::now() + Duration::from_secs(30);
     let rec = loop {
-        if let Ok(Some(r)) = st.steps.receive()
+        if let Ok(Some(r)) = st.watch.steps.receive()
             && r.skipped_periods > 0
         {
             break *r;
@@ -463,12 +430,12 @@ fn only_a_configured_operator_may_clear_a_fault_through_the_socket() {
     );
 
     // A learner that claims to be the operator on the learner channel.
-    let results = services::command_result(&st.node, &st.ns)
+    let results = services::command_result(&st.watch.node, &st.ns)
         .unwrap()
         .subscriber_builder()
         .create()
         .unwrap();
-    let publisher = services::command(&st.node, &st.ns)
+    let publisher = services::command(&st.watch.node, &st.ns)
         .unwrap()
         .publisher_builder()
         .create()

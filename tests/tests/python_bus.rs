@@ -7,11 +7,8 @@
 //!
 //! Build the binaries first: `cargo build --workspace --bins` (./dev test does).
 
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use s2s_shm::{ControllerState, ControllerStatus, LimitFlags, StepRecord, services};
-use s2s_tests::{ChildGuard, Sim, bin, free_port, unique_namespace};
-use std::collections::BTreeMap;
+use s2s_shm::{ControllerState, ControllerStatus, LimitFlags, StepRecord};
+use s2s_tests::{ChildGuard, Seen, Sim, Watch, bin, free_port, unique_namespace};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -146,12 +143,8 @@ struct Stack {
     dir: PathBuf,
     _sim: Sim,
     controller: ChildGuard,
-    _node: Node<ipc::Service>,
-    status: Subscriber<ipc::Service, ControllerStatus, ()>,
-    steps: Subscriber<ipc::Service, StepRecord, ()>,
-    last_status: Option<ControllerStatus>,
-    records: BTreeMap<u64, StepRecord>,
-    last_record: Option<StepRecord>,
+    watch: Watch,
+    seen: Seen,
 }
 
 fn spawn_stack(test: &str, episode: &str) -> Stack {
@@ -165,81 +158,36 @@ fn spawn_stack(test: &str, episode: &str) -> Stack {
     let sim = Sim::spawn(&dir, &["--lockstep", "--lockstep-rate", "7.5"]);
     let config = s2s_tests::lockstep_config(false, 0.3, episode);
     let controller = sim.spawn_controller(&dir, &config, &ns);
-    let cfg = services::config(None);
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .create::<ipc::Service>()
-        .unwrap();
-    let status = services::status(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let steps = services::step(&node, &ns)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(services::STEP_MAX_BUFFER)
-        .create()
-        .unwrap();
+    let watch = Watch::open(&ns);
     Stack {
         ns,
         dir,
         _sim: sim,
         controller,
-        _node: node,
-        status,
-        steps,
-        last_status: None,
-        records: BTreeMap::new(),
-        last_record: None,
+        watch,
+        seen: Seen::default(),
     }
 }
 
 impl Stack {
     fn poll(&mut self) {
-        while let Ok(Some(s)) = self.status.receive() {
-            self.last_status = Some(*s);
-        }
-        while let Ok(Some(r)) = self.steps.receive() {
-            self.records.insert(r.obs_seq, *r);
-            self.last_record = Some(*r);
-        }
+        self.watch.poll(&mut self.seen);
     }
 
     fn log(&self) -> String {
         std::fs::read_to_string(self.dir.join("controller.log")).unwrap_or_default()
     }
 
-    /// Polls until `f` holds; fails after `secs` (a watchdog against hangs,
-    /// not a timing assertion).
+    /// Polls until `f` holds ([`Watch::wait_until`]).
     fn wait_until(
         &mut self,
         what: &str,
         secs: f64,
-        mut f: impl FnMut(&ControllerStatus, &StepRecord) -> bool,
+        f: impl FnMut(&ControllerStatus, &StepRecord) -> bool,
     ) -> (ControllerStatus, StepRecord) {
-        let until = Instant::now() + Duration::from_secs_f64(secs);
-        loop {
-            self.poll();
-            if let (Some(st), Some(r)) = (self.last_status, self.last_record)
-                && f(&st, &r)
-            {
-                return (st, r);
-            }
-            assert!(
-                self.controller.is_running(),
-                "controller exited while waiting for {what}:\n{}",
-                self.log()
-            );
-            assert!(
-                Instant::now() < until,
-                "timed out waiting for {what}; last status {:?}, last record {:?}\ncontroller log:\n{}",
-                self.last_status,
-                self.last_record,
-                self.log()
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let log = self.dir.join("controller.log");
+        self.watch
+            .wait_until(&mut self.seen, &mut self.controller, &log, what, secs, f)
     }
 
     /// A Python learner (`python/tests/learner.py ARGS…`) whose stdout lines
@@ -357,7 +305,7 @@ fn python_learner_runs_two_episodes_through_s2senv_and_its_observations_match_th
     let want: Vec<u64> = obs.iter().map(|o| o["seq"].as_u64().unwrap()).collect();
     st.wait_until("the last step records", 30.0, |_, _| true);
     let until = Instant::now() + Duration::from_secs(30);
-    while !want.iter().all(|s| st.records.contains_key(s)) && Instant::now() < until {
+    while !want.iter().all(|s| st.seen.records.contains_key(s)) && Instant::now() < until {
         st.poll();
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -375,6 +323,7 @@ fn python_learner_runs_two_episodes_through_s2senv_and_its_observations_match_th
     for (i, o) in obs.iter().enumerate() {
         let seq = o["seq"].as_u64().unwrap();
         let rec = st
+            .seen
             .records
             .get(&seq)
             .unwrap_or_else(|| panic!("no step record for observation {seq}"));
@@ -403,7 +352,7 @@ fn python_learner_runs_two_episodes_through_s2senv_and_its_observations_match_th
         // previous observation, and the controller executed that action.
         let prev = obs[i - 1]["seq"].as_u64().unwrap();
         assert_eq!(o["answered_obs_seq"].as_u64(), Some(prev), "{o}");
-        let r = &st.records[&prev];
+        let r = &st.seen.records[&prev];
         assert_eq!(
             r.action_obs_seq, prev,
             "the action answering {prev} arrived in time"
@@ -498,6 +447,7 @@ fn python_learner_killed_mid_episode_leaves_the_arm_held_and_a_new_one_takes_ove
         dist(&r.measured_xyz, &goal) < 0.004
     });
     let after: Vec<StepRecord> = st
+        .seen
         .records
         .values()
         .filter(|r| r.tick > kill_tick)

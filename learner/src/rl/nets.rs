@@ -501,9 +501,7 @@ mod tests {
             let kept = scalar(&y.gt(0.0).to_kind(Kind::Float).mean(Kind::Float));
             // Binomial(n, 1 − p): 5 σ is below 0.006 here.
             assert!((kept - (1.0 - p)).abs() < 0.006, "p {p}: kept {kept}");
-            let off = scalar(
-                &(&y.gt(0.0).to_kind(Kind::Float) * (&y - scale)).abs().max(),
-            );
+            let off = scalar(&(&y.gt(0.0).to_kind(Kind::Float) * (&y - scale)).abs().max());
             assert!(off < 1e-5, "p {p}: a kept value is not x/(1-p) ({off})");
             let mut xg = x.grad();
             if xg.defined() {
@@ -514,10 +512,17 @@ mod tests {
             assert!(d < 1e-6, "p {p}: the gradient is not the mask ({d})");
             tch::manual_seed(11);
             let again = dropout_t(&x, p, true);
-            assert_eq!(scalar(&(&again - &y).abs().max()), 0.0, "p {p}: not reproducible");
+            assert_eq!(
+                scalar(&(&again - &y).abs().max()),
+                0.0,
+                "p {p}: not reproducible"
+            );
             tch::manual_seed(12);
             let other = dropout_t(&x, p, true);
-            assert!(scalar(&(&other - &y).abs().max()) > 0.0, "p {p}: the seed changes nothing");
+            assert!(
+                scalar(&(&other - &y).abs().max()) > 0.0,
+                "p {p}: the seed changes nothing"
+            );
         }
         assert_eq!(scalar(&dropout_t(&x, 1.0, true).abs().max()), 0.0);
     }
