@@ -180,55 +180,63 @@ pub struct Ibrl {
     pub opt_disc: Adam,
 }
 
-/// IBRL's acting rule over the given weights: π_IL during the warm-up,
-/// else the RL proposal (+ noise when exploring) or π_IL's, whichever the
-/// target critic's min over heads values more (TD3: always the RL one).
-#[allow(clippy::too_many_arguments)]
-fn ibrl_act(
-    cfg: &IbrlConfig,
+/// The weights and settings IBRL acts with, borrowed from the agent or
+/// from a snapshot (one acting rule for both).
+struct ActingRef<'a> {
+    cfg: &'a IbrlConfig,
     use_il: bool,
-    actor: &Policy,
-    critic_t: &Critic,
-    bc: &Policy,
-    obs: &[f32; OBS_DIM],
-    explore: bool,
-    warmup: bool,
-    rng: &mut impl Rng,
-) -> Decision {
-    let noise = |a: [f32; ACT_DIM], rng: &mut _| {
-        if explore {
-            explore_noise(a, cfg.sigma, rng)
-        } else {
-            a
-        }
-    };
-    if warmup {
-        return Decision {
-            action: noise(bc.act(obs), rng),
-            il: true,
+    actor: &'a Policy,
+    critic_t: &'a Critic,
+    bc: &'a Policy,
+}
+
+impl ActingRef<'_> {
+    /// IBRL's acting rule: π_IL during the warm-up, else the RL proposal (+
+    /// noise when exploring) or π_IL's, whichever the target critic's min
+    /// over heads values more (TD3: always the RL one).
+    fn act(
+        &self,
+        obs: &[f32; OBS_DIM],
+        explore: bool,
+        warmup: bool,
+        rng: &mut impl Rng,
+    ) -> Decision {
+        let noise = |a: [f32; ACT_DIM], rng: &mut _| {
+            if explore {
+                explore_noise(a, self.cfg.sigma, rng)
+            } else {
+                a
+            }
         };
-    }
-    let a_rl = noise(actor.act(obs), rng);
-    if !use_il {
-        return Decision {
-            action: a_rl,
-            il: false,
-        };
-    }
-    let a_il = bc.act(obs);
-    tch::no_grad(|| {
-        // Both proposals in one batch of two through the ensemble.
-        let o = Tensor::from_slice(obs).view([1, -1]).repeat([2, 1]);
-        let a = Tensor::from_slice(&[a_rl, a_il].concat()).view([2, -1]);
-        let q = critic_t.forward(&o, &a).min_dim(0, false).0;
-        let (q_rl, q_il) = (q.narrow(0, 0, 1), q.narrow(0, 1, 1));
-        let u = Tensor::from_slice(&[rng.random::<f32>()]);
-        let il = choose_il(&q_rl, &q_il, cfg.mode, cfg.beta, &u).int64_value(&[0]) != 0;
-        Decision {
-            action: if il { a_il } else { a_rl },
-            il,
+        if warmup {
+            return Decision {
+                action: noise(self.bc.act(obs), rng),
+                il: true,
+            };
         }
-    })
+        let a_rl = noise(self.actor.act(obs), rng);
+        if !self.use_il {
+            return Decision {
+                action: a_rl,
+                il: false,
+            };
+        }
+        let a_il = self.bc.act(obs);
+        tch::no_grad(|| {
+            // Both proposals in one batch of two through the ensemble.
+            let o = Tensor::from_slice(obs).view([1, -1]).repeat([2, 1]);
+            let a = Tensor::from_slice(&[a_rl, a_il].concat()).view([2, -1]);
+            let q = self.critic_t.forward(&o, &a).min_dim(0, false).0;
+            let (q_rl, q_il) = (q.narrow(0, 0, 1), q.narrow(0, 1, 1));
+            let u = Tensor::from_slice(&[rng.random::<f32>()]);
+            let il =
+                choose_il(&q_rl, &q_il, self.cfg.mode, self.cfg.beta, &u).int64_value(&[0]) != 0;
+            Decision {
+                action: if il { a_il } else { a_rl },
+                il,
+            }
+        })
+    }
 }
 
 /// The weights IBRL acts with (actor, target critic, π_IL), copied.
@@ -248,17 +256,14 @@ impl Acting for IbrlSnapshot {
         warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
     ) -> Decision {
-        ibrl_act(
-            &self.cfg,
-            self.use_il,
-            &self.actor,
-            &self.critic_t,
-            &self.bc,
-            obs,
-            explore,
-            warmup,
-            rng,
-        )
+        ActingRef {
+            cfg: &self.cfg,
+            use_il: self.use_il,
+            actor: &self.actor,
+            critic_t: &self.critic_t,
+            bc: &self.bc,
+        }
+        .act(obs, explore, warmup, rng)
     }
 }
 
@@ -301,17 +306,14 @@ impl Ibrl {
         warmup: bool,
         rng: &mut impl Rng,
     ) -> Decision {
-        ibrl_act(
-            &self.cfg,
-            self.use_il,
-            &self.actor,
-            &self.critic_t,
-            &self.bc,
-            obs,
-            explore,
-            warmup,
-            rng,
-        )
+        ActingRef {
+            cfg: &self.cfg,
+            use_il: self.use_il,
+            actor: &self.actor,
+            critic_t: &self.critic_t,
+            bc: &self.bc,
+        }
+        .act(obs, explore, warmup, rng)
     }
 
     /// One update: critic (n-step TD with the discriminator reward), actor
