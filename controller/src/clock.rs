@@ -5,10 +5,11 @@
 use std::cell::Cell;
 use std::rc::Rc;
 
-/// Monotonic time in ns and sleeping to an absolute deadline.
-pub trait Clock {
-    /// Now, ns, on this clock.
-    fn now_ns(&self) -> u64;
+pub use s2s_rtde::clock::Now;
+
+/// The tick's clock: a monotonic reading ([`Now`], the one the RTDE side
+/// reads too) and sleeping to an absolute deadline.
+pub trait Clock: Now {
     /// Blocks until `deadline_ns` (absolute). Returns immediately if past.
     fn sleep_until(&mut self, deadline_ns: u64);
 }
@@ -56,12 +57,14 @@ pub struct MonotonicClock {
     pub spin_ns: u64,
 }
 
-impl Clock for MonotonicClock {
+impl Now for MonotonicClock {
     #[inline]
     fn now_ns(&self) -> u64 {
         monotonic_ns()
     }
+}
 
+impl Clock for MonotonicClock {
     #[inline]
     fn sleep_until(&mut self, deadline_ns: u64) {
         let coarse = deadline_ns.saturating_sub(self.spin_ns);
@@ -101,10 +104,13 @@ impl FakeClock {
     }
 }
 
-impl Clock for FakeClock {
+impl Now for FakeClock {
     fn now_ns(&self) -> u64 {
         self.now.get()
     }
+}
+
+impl Clock for FakeClock {
     fn sleep_until(&mut self, deadline_ns: u64) {
         if self.now.get() < deadline_ns {
             self.now.set(deadline_ns + self.late_ns.get());

@@ -124,6 +124,13 @@ impl CoreParams {
 
 /// Measured TCP within this of home ends the planned home path, m.
 pub const HOME_ARRIVE: f64 = 0.01;
+/// Homing from further than this below the home height lifts straight up
+/// first (the planned path), whatever the joint move would do, m: a joint
+/// move from a contact pose (a pressed button) drags the tool sideways
+/// through the object. In IBRL runs on the simulator, every second to
+/// third reset after a pressed button ended in a protective stop (external
+/// force > 150 N) on the first homing tick.
+pub const HOME_LIFT_BELOW: f64 = 0.05;
 /// A planned-path step shorter than this counts as no progress (the region
 /// holds the target back): go on to the next waypoint, m.
 const HOME_STALL: f64 = 1e-4;
@@ -573,7 +580,15 @@ impl Core {
     /// stays inside the region along its path, else the planned path.
     fn plan_home(&mut self, r: &RobotSnapshot) {
         let region = self.p.region();
+        let p = if r.valid && r.tcp_pose[..3].iter().all(|x| x.is_finite()) {
+            [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]]
+        } else {
+            self.target
+        };
+        let h = self.p.home_xyz;
+        let high = p[2] >= h[2] - HOME_LIFT_BELOW;
         let joint_ok = r.valid
+            && high
             && region
                 .check_home_move(&r.q, &self.p.home_q, HOME_MARGIN)
                 .is_ok();
@@ -581,12 +596,6 @@ impl Core {
             self.home_phase = HomePhase::Joint;
             return;
         }
-        let p = if r.valid && r.tcp_pose[..3].iter().all(|x| x.is_finite()) {
-            [r.tcp_pose[0], r.tcp_pose[1], r.tcp_pose[2]]
-        } else {
-            self.target
-        };
-        let h = self.p.home_xyz;
         let zs = p[2].max(h[2]).clamp(region.lo[2], region.hi[2]);
         // The two via points moved into the region the filter commands
         // targets into: straight above a point near the wall's corner can be

@@ -1,7 +1,7 @@
 //! Fakes for tests and benchmarks. **These are fakes, not the robot:** a
 //! kinematic point that follows the servo target, and an in-process learner.
 
-use crate::clock::{Clock, FakeClock};
+use crate::clock::{FakeClock, Now};
 use crate::core::codes::DI_SUCCESS;
 use crate::io::{
     ActionWait, Bus, ColdIo, RobotCommand, RobotIo, RobotRequestError, RobotSnapshot,

@@ -3,7 +3,7 @@
 //! overrun skipping. Behaviour only, on a fake clock.
 use s2s_controller::clock::FakeClock;
 use s2s_controller::config::Config;
-use s2s_controller::core::CoreParams;
+use s2s_controller::core::{CoreParams, HOME_LIFT_BELOW};
 use s2s_controller::fake::{FakeBus, FakeRobot};
 use s2s_controller::operator::{self, OperatorPeer};
 use s2s_controller::runner::{Runner, RunnerParams};
@@ -705,6 +705,67 @@ fn homing_from_a_low_far_corner_does_not_creep_along_the_reach() {
         }
     }
     assert!(done, "{:?} {:?}", r.core.state(), r.core.fault());
+}
+
+#[test]
+fn homing_from_a_pressed_button_lifts_straight_up_before_any_joint_move() {
+    // The joint move home from a contact pose (the TCP low on a pressed
+    // button) would drag the tool sideways through the object: even where
+    // it stays inside the box, homing from well below the home height
+    // lifts straight up first.
+    let c = cfg();
+    let h = CoreParams::from_config(&c).home_xyz;
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    // The joints of home (so the joint move itself would be allowed), the
+    // TCP down on the button.
+    r.robot.state.q = c.robot.home_q;
+    let start = [h[0] + 0.02, h[1] - 0.03, h[2] - HOME_LIFT_BELOW - 0.03];
+    r.robot.state.tcp_pose[..3].copy_from_slice(&start);
+    // The fake servos toward its last target on every read: make that the
+    // pose it is at (the arm came down here).
+    r.robot.last_cmd.target_pose[..3].copy_from_slice(&start);
+    r.bus
+        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    let mut last_z = start[2];
+    for k in 0..3 {
+        let rep = r.tick();
+        assert_eq!(
+            r.core.state(),
+            ControllerState::Homing,
+            "tick {k}: {:?} from {start:?}, home {h:?}",
+            r.core.fault()
+        );
+        assert_eq!(
+            rep.command.mode,
+            Mode::Servo,
+            "tick {k}: no joint move from down here"
+        );
+        assert!(rep.record.limits().contains(LimitFlags::HOME_PATH));
+        let t = &rep.command.target_pose;
+        assert!(
+            (t[0] - start[0]).abs() < 1e-6 && (t[1] - start[1]).abs() < 1e-6,
+            "tick {k}: the lift moved sideways: {t:?} from {start:?}"
+        );
+        assert!(
+            t[2] > last_z,
+            "tick {k}: not rising ({} after {last_z})",
+            t[2]
+        );
+        last_z = t[2];
+    }
+    // From the home height itself the joint move goes at once.
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    r.robot.state.q = c.robot.home_q;
+    let near = [h[0] + 0.02, h[1], h[2] - 0.01];
+    r.robot.state.tcp_pose[..3].copy_from_slice(&near);
+    r.robot.last_cmd.target_pose[..3].copy_from_slice(&near);
+    r.bus
+        .push_command(Command::new(2, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    assert_eq!(r.tick().command.mode, Mode::MoveHome);
 }
 
 #[test]

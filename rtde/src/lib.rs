@@ -125,6 +125,7 @@
 #![warn(missing_docs)]
 
 pub mod client;
+pub mod clock;
 pub mod codec;
 pub mod latest;
 mod plan;

@@ -62,10 +62,11 @@ use crate::codec::{
 use crate::recipe::{InputRecipe, OutputRecipe};
 use crate::vars::{InputState, InputVar, OutputVar, RobotState, StdInput};
 
-/// A monotonic time source in nanoseconds.
-pub trait Clock: Send + Sync + 'static {
-    /// Current time, ns (any fixed origin).
-    fn now_ns(&self) -> u64;
+pub use crate::clock::Now;
+
+/// The server's time source: a monotonic reading ([`Now`]) that streamer
+/// threads share, and, where known, how far away a time is in wall time.
+pub trait Clock: Now + Send + Sync + 'static {
     /// How long to sleep in wall time until the clock reads `until_ns`, if
     /// known (a wall clock knows; a simulated clock does not and returns
     /// `None`: streamers then wake on each publish, or after
@@ -90,10 +91,13 @@ impl Default for WallClock {
     }
 }
 
-impl Clock for WallClock {
+impl Now for WallClock {
     fn now_ns(&self) -> u64 {
         self.origin.elapsed().as_nanos() as u64
     }
+}
+
+impl Clock for WallClock {
     fn wall_until(&self, until_ns: u64) -> Option<Duration> {
         Some(Duration::from_nanos(until_ns.saturating_sub(self.now_ns())))
     }
@@ -124,11 +128,13 @@ impl ManualClock {
     }
 }
 
-impl Clock for ManualClock {
+impl Now for ManualClock {
     fn now_ns(&self) -> u64 {
         self.ns.load(Ordering::Acquire)
     }
 }
+
+impl Clock for ManualClock {}
 
 /// Server settings.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,7 +10,12 @@ use crate::flags::{FaultFlags, LimitFlags, StatusFlags};
 
 /// One observation per controller tick, published before the controller waits
 /// for the answering [`Action`].
+///
+/// With the `serde` feature it is also the record of an observation in the
+/// learner's demo files (`learner/FORMATS.md`): every field but `mono_ns`
+/// and the padding, `terminal`/`truncated` as booleans.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[type_name("s2s::Observation/v1")]
 #[repr(C)]
 pub struct Observation {
@@ -22,6 +27,7 @@ pub struct Observation {
     /// Robot controller time (RTDE `timestamp`), s.
     pub robot_time_s: f64,
     /// Controller CLOCK_MONOTONIC when published, ns.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub mono_ns: u64,
     /// Episode id (starts at 1, +1 on every reset).
     pub episode_id: u64,
@@ -49,13 +55,27 @@ pub struct Observation {
     /// Δx, Δy, Δz (m), gripper opening target (m). Zeros on hold.
     pub last_action: [f64; 4],
     /// 1 when the task succeeded (DI 0): the episode is over.
+    #[cfg_attr(feature = "serde", serde(with = "flag"))]
     pub terminal: u8,
     /// 1 when the step limit was reached: the episode is over.
+    #[cfg_attr(feature = "serde", serde(with = "flag"))]
     pub truncated: u8,
     /// [`ControllerState`] as u8.
     pub state: u8,
     /// Padding, always zero.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub _pad: [u8; 5],
+}
+
+/// A 0/1 byte as a JSON boolean (serde).
+#[cfg(feature = "serde")]
+mod flag {
+    pub fn serialize<S: serde::Serializer>(v: &u8, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bool(*v != 0)
+    }
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u8, D::Error> {
+        <bool as serde::Deserialize>::deserialize(d).map(u8::from)
+    }
 }
 
 impl Observation {

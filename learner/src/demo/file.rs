@@ -91,72 +91,6 @@ pub struct DemoHeader {
     pub controller: ControllerInfo,
 }
 
-/// The observation fields recorded per step.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ObsRec {
-    /// Observation sequence number.
-    pub seq: u64,
-    /// Controller tick.
-    pub tick: u64,
-    /// Robot time, s.
-    pub robot_time_s: f64,
-    /// Episode id.
-    pub episode_id: u64,
-    /// Step in the episode.
-    pub episode_step: u32,
-    /// StatusFlags bits.
-    pub status_flags: u32,
-    /// ControllerState.
-    pub state: u8,
-    /// Measured TCP pose x y z rx ry rz.
-    pub tcp_pose: [f64; 6],
-    /// Measured TCP velocity.
-    pub tcp_speed: [f64; 6],
-    /// Measured TCP wrench.
-    pub tcp_force: [f64; 6],
-    /// Joint positions.
-    pub q: [f64; 6],
-    /// Joint velocities.
-    pub qd: [f64; 6],
-    /// Last commanded target.
-    pub target_xyz: [f64; 3],
-    /// Measured gripper opening, m.
-    pub gripper_opening: f64,
-    /// Reward.
-    pub reward: f64,
-    /// Executed Δxyz + gripper of the previous tick.
-    pub last_action: [f64; 4],
-    /// Success.
-    pub terminal: bool,
-    /// Step limit reached.
-    pub truncated: bool,
-}
-
-impl From<&Observation> for ObsRec {
-    fn from(o: &Observation) -> Self {
-        Self {
-            seq: o.seq,
-            tick: o.tick,
-            robot_time_s: o.robot_time_s,
-            episode_id: o.episode_id,
-            episode_step: o.episode_step,
-            status_flags: o.status_flags,
-            state: o.state,
-            tcp_pose: o.tcp_pose,
-            tcp_speed: o.tcp_speed,
-            tcp_force: o.tcp_force,
-            q: o.q,
-            qd: o.qd,
-            target_xyz: o.target_xyz,
-            gripper_opening: o.gripper_opening,
-            reward: o.reward,
-            last_action: o.last_action,
-            terminal: o.terminal == 1,
-            truncated: o.truncated == 1,
-        }
-    }
-}
-
 /// The action sent for a step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActionRec {
@@ -212,7 +146,7 @@ impl From<&StepRecord> for StepRec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DemoStep {
     /// The observation.
-    pub obs: ObsRec,
+    pub obs: Observation,
     /// The action, if one was sent.
     pub action: Option<ActionRec>,
     /// The controller's record of the tick.
@@ -415,7 +349,7 @@ mod tests {
         };
         let steps = vec![
             DemoStep {
-                obs: ObsRec::from(&obs(1)),
+                obs: obs(1),
                 action: Some(ActionRec {
                     delta_xyz: [0.0, 0.0, -0.009],
                     gripper: 0.0,
@@ -425,11 +359,11 @@ mod tests {
                 record: Some(StepRec::from(&rec)),
             },
             DemoStep {
-                obs: ObsRec::from(&Observation {
+                obs: Observation {
                     terminal: 1,
                     reward: 1.0,
                     ..obs(2)
-                }),
+                },
                 action: None,
                 record: None,
             },
@@ -453,7 +387,7 @@ mod tests {
         assert_eq!(d.header, header);
         assert_eq!(d.steps, steps);
         assert_eq!(d.end, Some(end));
-        assert!(d.steps[1].obs.terminal);
+        assert_eq!(d.steps[1].obs.terminal, 1);
         assert_eq!(demo_files(dir.path()).unwrap(), vec![path.clone()]);
 
         // A crash mid-line: the steps written before it survive.

@@ -5,7 +5,7 @@
 use super::cli::RunArgs;
 use super::file::{
     ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
-    DemoWriter, ObsRec, Outcome, StepRec, load_trajectories,
+    DemoWriter, Outcome, StepRec, load_trajectories,
 };
 use super::plan::{GripperRule, PlanTick, StepLimits, delta_towards, gripper_plan, plan_waypoints};
 use super::{DemoError, Result, io, json_err};
@@ -124,7 +124,7 @@ impl Follower<'_> {
             }
             let (o, act) = self.pending.remove(0);
             let line = DemoLine::Step(DemoStep {
-                obs: ObsRec::from(&o),
+                obs: o,
                 action: act,
                 record: rec.as_ref().map(StepRec::from),
             });

@@ -6,7 +6,7 @@ use super::env::{Env, EpisodeEnd, FnActor, Proposal};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig, scalar, tensor2};
 use super::replay::Transition;
-use crate::demo::file::{ControllerInfo, ObsRec, Outcome, demo_files, read_demo};
+use crate::demo::file::{ControllerInfo, Outcome, demo_files, read_demo};
 use crate::optim::Adam;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -74,7 +74,7 @@ pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> 
         for i in 0..n.saturating_sub(1) {
             let (s, nx) = (&d.steps[i], &d.steps[i + 1]);
             let Some(a) = &s.action else { continue };
-            let p = |o: &ObsRec| {
+            let p = |o: &s2s_shm::Observation| {
                 [
                     o.tcp_pose[0],
                     o.tcp_pose[1],
@@ -93,8 +93,8 @@ pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> 
                 action: sp.from_robot(a.delta_xyz, a.gripper),
                 reward: nx.obs.reward as f32,
                 next_prop: p(&nx.obs),
-                terminal: nx.obs.terminal,
-                last: i + 2 == n || nx.obs.terminal || nx.obs.truncated,
+                terminal: nx.obs.terminal != 0,
+                last: i + 2 == n || nx.obs.terminal != 0 || nx.obs.truncated != 0,
             });
         }
     }

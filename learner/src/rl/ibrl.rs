@@ -156,20 +156,15 @@ pub fn td_target(
 /// and the optimisers. With `use_il` off it is TD3 alone (π_IL acts only
 /// during the warm-up and is never bootstrapped from).
 pub struct Ibrl {
-    /// π_IL takes part in selection and TD targets (IBRL); off: TD3.
-    pub use_il: bool,
     /// Hyper-parameters.
     pub cfg: IbrlConfig,
-    /// RL actor.
-    pub actor: Policy,
+    /// What it acts with: the RL actor, the target critic, π_IL (a snapshot
+    /// is a copy of it).
+    pub acting: IbrlActing,
     /// Target actor.
     pub actor_t: Policy,
     /// Critic ensemble.
     pub critic: Critic,
-    /// Target critic.
-    pub critic_t: Critic,
-    /// Frozen BC policy π_IL.
-    pub bc: Policy,
     /// Discriminator.
     pub disc: Discriminator,
     /// Adam of the actor.
@@ -180,22 +175,36 @@ pub struct Ibrl {
     pub opt_disc: Adam,
 }
 
-/// The weights and settings IBRL acts with, borrowed from the agent or
-/// from a snapshot (one acting rule for both).
-struct ActingRef<'a> {
-    cfg: &'a IbrlConfig,
-    use_il: bool,
-    actor: &'a Policy,
-    critic_t: &'a Critic,
-    bc: &'a Policy,
+/// The weights IBRL acts with: held by the agent (and trained there),
+/// copied into each snapshot; one acting rule for both.
+pub struct IbrlActing {
+    /// π_IL takes part in selection and TD targets (IBRL); off: TD3.
+    pub use_il: bool,
+    /// RL actor.
+    pub actor: Policy,
+    /// Target critic.
+    pub critic_t: Critic,
+    /// Frozen BC policy π_IL.
+    pub bc: Policy,
 }
 
-impl ActingRef<'_> {
+impl IbrlActing {
+    /// A copy of every weight.
+    fn copy(&self) -> Self {
+        Self {
+            use_il: self.use_il,
+            actor: self.actor.copy(),
+            critic_t: self.critic_t.copy(),
+            bc: self.bc.copy(),
+        }
+    }
+
     /// IBRL's acting rule: π_IL during the warm-up, else the RL proposal (+
     /// noise when exploring) or π_IL's, whichever the target critic's min
     /// over heads values more (TD3: always the RL one).
     fn act(
         &self,
+        cfg: &IbrlConfig,
         obs: &[f32; OBS_DIM],
         explore: bool,
         warmup: bool,
@@ -203,7 +212,7 @@ impl ActingRef<'_> {
     ) -> Decision {
         let noise = |a: [f32; ACT_DIM], rng: &mut _| {
             if explore {
-                explore_noise(a, self.cfg.sigma, rng)
+                explore_noise(a, cfg.sigma, rng)
             } else {
                 a
             }
@@ -229,8 +238,7 @@ impl ActingRef<'_> {
             let q = self.critic_t.forward(&o, &a).min_dim(0, false).0;
             let (q_rl, q_il) = (q.narrow(0, 0, 1), q.narrow(0, 1, 1));
             let u = Tensor::from_slice(&[rng.random::<f32>()]);
-            let il =
-                choose_il(&q_rl, &q_il, self.cfg.mode, self.cfg.beta, &u).int64_value(&[0]) != 0;
+            let il = choose_il(&q_rl, &q_il, cfg.mode, cfg.beta, &u).int64_value(&[0]) != 0;
             Decision {
                 action: if il { a_il } else { a_rl },
                 il,
@@ -239,13 +247,10 @@ impl ActingRef<'_> {
     }
 }
 
-/// The weights IBRL acts with (actor, target critic, π_IL), copied.
+/// A copy of what IBRL acts with, for the actor thread.
 pub struct IbrlSnapshot {
     cfg: IbrlConfig,
-    use_il: bool,
-    actor: Policy,
-    critic_t: Critic,
-    bc: Policy,
+    acting: IbrlActing,
 }
 
 impl Acting for IbrlSnapshot {
@@ -256,14 +261,7 @@ impl Acting for IbrlSnapshot {
         warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
     ) -> Decision {
-        ActingRef {
-            cfg: &self.cfg,
-            use_il: self.use_il,
-            actor: &self.actor,
-            critic_t: &self.critic_t,
-            bc: &self.bc,
-        }
-        .act(obs, explore, warmup, rng)
+        self.acting.act(&self.cfg, obs, explore, warmup, rng)
     }
 }
 
@@ -283,13 +281,15 @@ impl Ibrl {
         let opt_critic = Adam::new(&critic.vs, cfg.lr);
         let opt_disc = Adam::new(&disc.vs, cfg.lr);
         Self {
-            use_il: kind != AgentKind::Td3,
             cfg,
-            actor,
+            acting: IbrlActing {
+                use_il: kind != AgentKind::Td3,
+                actor,
+                critic_t,
+                bc,
+            },
             actor_t,
             critic,
-            critic_t,
-            bc,
             disc,
             opt_actor,
             opt_critic,
@@ -306,14 +306,7 @@ impl Ibrl {
         warmup: bool,
         rng: &mut impl Rng,
     ) -> Decision {
-        ActingRef {
-            cfg: &self.cfg,
-            use_il: self.use_il,
-            actor: &self.actor,
-            critic_t: &self.critic_t,
-            bc: &self.bc,
-        }
-        .act(obs, explore, warmup, rng)
+        self.acting.act(&self.cfg, obs, explore, warmup, rng)
     }
 
     /// One update: critic (n-step TD with the discriminator reward), actor
@@ -334,24 +327,25 @@ impl Ibrl {
         };
         let ret = &b.env_ret + &disc_ret;
         // Random subset of the target heads.
-        let mut heads: Vec<usize> = (0..self.critic_t.len()).collect();
+        let mut heads: Vec<usize> = (0..self.acting.critic_t.len()).collect();
         for i in (1..heads.len()).rev() {
             heads.swap(i, rng.random_range(0..=i));
         }
-        heads.truncate(cfg.critic_subset.clamp(1, self.critic_t.len()));
+        heads.truncate(cfg.critic_subset.clamp(1, self.acting.critic_t.len()));
         let (y, il_frac) = tch::no_grad(|| {
             let a_t = self.actor_t.forward(&b.boot_obs, false);
             let noise = Tensor::randn([bsz, ACT_DIM as i64], tch::kind::FLOAT_CPU) * cfg.sigma;
             let a_rl = target_action(&a_t, &noise, cfg.noise_clip);
-            let a_il = self.bc.forward(&b.boot_obs, false);
+            let a_il = self.acting.bc.forward(&b.boot_obs, false);
             let u = Tensor::rand([bsz], tch::kind::FLOAT_CPU);
             let q = |o: &Tensor, a: &Tensor| {
-                self.critic_t
+                self.acting
+                    .critic_t
                     .forward_heads(o, a, &heads)
                     .min_dim(0, false)
                     .0
             };
-            if !self.use_il {
+            if !self.acting.use_il {
                 // TD3: bootstrap from the RL proposal only.
                 let y = &ret + &b.boot_discount * q(&b.boot_obs, &a_rl);
                 return (y, 0.0);
@@ -380,14 +374,14 @@ impl Ibrl {
         self.opt_critic.step();
         // Actor: maximise the min over all heads.
         self.opt_actor.zero_grad();
-        let a = self.actor.forward(&b.obs, true);
+        let a = self.acting.actor.forward(&b.obs, true);
         let qa = self.critic.forward_frozen(&b.obs, &a).min_dim(0, false).0;
         let actor_loss = -qa.mean(Kind::Float);
         actor_loss.backward();
         self.opt_actor.step();
         self.opt_critic.zero_grad();
-        soft_update(&self.critic_t.vs, &self.critic.vs, cfg.tau);
-        soft_update(&self.actor_t.vs, &self.actor.vs, cfg.tau);
+        soft_update(&self.acting.critic_t.vs, &self.critic.vs, cfg.tau);
+        soft_update(&self.actor_t.vs, &self.acting.actor.vs, cfg.tau);
         // Discriminator: demos vs the current policy's data.
         let mut disc_loss = f64::NAN;
         if cfg.disc_weight > 0.0
@@ -410,10 +404,11 @@ impl Ibrl {
 
     /// Writes every network and optimiser moment into `dir` (which exists).
     pub fn save(&self, dir: &Path) -> crate::Result<AdamSteps> {
-        self.actor.vs.save(dir.join("actor.safetensors"))?;
+        self.acting.actor.vs.save(dir.join("actor.safetensors"))?;
         self.actor_t.vs.save(dir.join("actor_target.safetensors"))?;
         self.critic.vs.save(dir.join("critic.safetensors"))?;
-        self.critic_t
+        self.acting
+            .critic_t
             .vs
             .save(dir.join("critic_target.safetensors"))?;
         self.disc.vs.save(dir.join("disc.safetensors"))?;
@@ -445,10 +440,10 @@ impl Ibrl {
             msg: e.to_string(),
         };
         for (name, vs) in [
-            ("actor.safetensors", &mut self.actor.vs),
+            ("actor.safetensors", &mut self.acting.actor.vs),
             ("actor_target.safetensors", &mut self.actor_t.vs),
             ("critic.safetensors", &mut self.critic.vs),
-            ("critic_target.safetensors", &mut self.critic_t.vs),
+            ("critic_target.safetensors", &mut self.acting.critic_t.vs),
             ("disc.safetensors", &mut self.disc.vs),
         ] {
             vs.load(need(name)?).map_err(|e| ck(name, e))?;
@@ -481,10 +476,7 @@ impl Agent for Ibrl {
     fn snapshot(&self) -> IbrlSnapshot {
         IbrlSnapshot {
             cfg: self.cfg.clone(),
-            use_il: self.use_il,
-            actor: self.actor.copy(),
-            critic_t: self.critic_t.copy(),
-            bc: self.bc.copy(),
+            acting: self.acting.copy(),
         }
     }
 
@@ -520,7 +512,7 @@ impl Agent for Ibrl {
     }
 
     fn actor(&self) -> Option<(&Policy, &PolicyConfig)> {
-        Some((&self.actor, &self.cfg.actor))
+        Some((&self.acting.actor, &self.cfg.actor))
     }
 }
 
@@ -589,7 +581,7 @@ mod tests {
         let mut c = Ibrl::new(cfg.clone(), bc(), AgentKind::Ibrl);
         c.load(dir.path(), &steps).unwrap();
         let o = sp.obs(&[-0.28, -0.1, 0.1, 0.0], &[-0.3, -0.1, 0.03]);
-        assert_eq!(a.actor.act(&o), c.actor.act(&o));
+        assert_eq!(a.acting.actor.act(&o), c.acting.actor.act(&o));
         assert_eq!(c.opt_critic.t, 1);
         std::fs::remove_file(dir.path().join("critic_target.safetensors")).unwrap();
         let e = Ibrl::new(cfg, bc(), AgentKind::Ibrl)
