@@ -14,17 +14,8 @@ pub trait Clock: Now {
     fn sleep_until(&mut self, deadline_ns: u64);
 }
 
-/// CLOCK_MONOTONIC now, ns.
-#[inline]
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+/// CLOCK_MONOTONIC now, ns (the messages' `mono_ns` clock).
+pub use s2s_shm::monotonic_ns;
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`, retrying on EINTR.
 #[inline]

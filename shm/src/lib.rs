@@ -44,3 +44,18 @@ pub use msg::{
 
 /// Version of the message schema; part of every iceoryx2 type name.
 pub const SCHEMA_VERSION: u32 = 1;
+
+/// CLOCK_MONOTONIC now, ns: the clock of every `mono_ns` field of these
+/// messages, which the controller stamps and a learner compares against (an
+/// observation's age). One definition for both sides.
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always
+    // exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}

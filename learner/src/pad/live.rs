@@ -54,16 +54,6 @@ fn names<T: Copy>(
         .collect()
 }
 
-fn mono_now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 /// The live view of one status (and the latest step record's limit flags).
 pub fn of_status(ns: &str, s: &ControllerStatus, limit_flags: u32, now_ns: u64) -> Live {
     let age = now_ns.saturating_sub(s.mono_ns) as f64 * 1e-9;
@@ -161,7 +151,7 @@ fn watch_loop(ns: &str, tx: &watch::Sender<Live>) -> Result<(), String> {
             limit_flags = r.limit_flags;
         }
         let live = match &last {
-            Some(s) => of_status(ns, s, limit_flags, mono_now_ns()),
+            Some(s) => of_status(ns, s, limit_flags, s2s_shm::monotonic_ns()),
             None => Live {
                 namespace: Some(ns.to_string()),
                 message: Some(format!(
