@@ -102,7 +102,13 @@ pub struct Action {
 }
 
 /// One record per tick: what was proposed, what was executed and why.
+///
+/// With the `serde` feature it is also the record of a tick in the
+/// learner's demo files (every field but the padding; a field missing from
+/// an older file reads as 0).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default))]
 #[type_name("s2s::StepRecord/v1")]
 #[repr(C)]
 pub struct StepRecord {
@@ -141,6 +147,7 @@ pub struct StepRecord {
     /// [`ControllerState`] after the tick, as u8.
     pub state: u8,
     /// Padding, always zero.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub _pad: [u8; 3],
 }
 

@@ -104,42 +104,6 @@ pub struct ActionRec {
     pub policy_version: u64,
 }
 
-/// The controller's record of the tick (from `<ns>/step`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StepRec {
-    /// Controller tick.
-    pub tick: u64,
-    /// obs_seq of the action received (0 none).
-    pub action_obs_seq: u64,
-    /// LimitFlags bits.
-    pub limit_flags: u32,
-    /// Δxyz + gripper as received.
-    pub proposed: [f64; 4],
-    /// Δxyz + gripper after the safety filter.
-    pub executed: [f64; 4],
-    /// Target after the tick.
-    pub target_xyz: [f64; 3],
-    /// Measured TCP at tick start.
-    pub measured_xyz: [f64; 3],
-    /// ControllerState after the tick.
-    pub state: u8,
-}
-
-impl From<&StepRecord> for StepRec {
-    fn from(r: &StepRecord) -> Self {
-        Self {
-            tick: r.tick,
-            action_obs_seq: r.action_obs_seq,
-            limit_flags: r.limit_flags,
-            proposed: r.proposed,
-            executed: r.executed,
-            target_xyz: r.target_xyz,
-            measured_xyz: r.measured_xyz,
-            state: r.state,
-        }
-    }
-}
-
 /// One step: the observation, the action sent for it (none on the last
 /// observation of a demo), and the controller's step record of that tick
 /// (none if it did not arrive in time).
@@ -150,7 +114,7 @@ pub struct DemoStep {
     /// The action, if one was sent.
     pub action: Option<ActionRec>,
     /// The controller's record of the tick.
-    pub record: Option<StepRec>,
+    pub record: Option<StepRecord>,
 }
 /// Last line of a complete demo file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -315,6 +279,30 @@ mod tests {
         }
     }
 
+    /// A step line as files before the shared-memory records were the
+    /// file's records wrote it (`state` after `status_flags`, the step
+    /// record's eight fields): it reads, the missing fields as 0.
+    #[test]
+    fn an_older_step_line_reads_with_missing_record_fields_as_zero() {
+        let line = r#"{"type":"step","obs":{"seq":15,"tick":15,"robot_time_s":2.0,"episode_id":3,"episode_step":0,"status_flags":162,"state":1,"tcp_pose":[-0.3,-0.1,0.25,3.14,0.0,0.0],"tcp_speed":[0,0,0,0,0,0],"tcp_force":[0,0,0,0,0,0],"q":[0,0,0,0,0,0],"qd":[0,0,0,0,0,0],"target_xyz":[-0.3,-0.1,0.25],"gripper_opening":0.0,"reward":0.0,"last_action":[0,0,0,0],"terminal":true,"truncated":false},"action":null,"record":{"tick":15,"action_obs_seq":15,"limit_flags":512,"proposed":[0.001,0,0,0],"executed":[0.001,0,0,0],"target_xyz":[-0.3,-0.1,0.25],"measured_xyz":[-0.3,-0.1,0.25],"state":2}}"#;
+        let DemoLine::Step(st) = serde_json::from_str::<DemoLine>(line).unwrap() else {
+            panic!("not a step line");
+        };
+        assert_eq!((st.obs.seq, st.obs.state, st.obs.terminal), (15, 1, 1));
+        assert_eq!((st.obs.mono_ns, st.obs.truncated), (0, 0));
+        let r = st.record.expect("the record");
+        assert_eq!(
+            (r.tick, r.action_obs_seq, r.limit_flags, r.state),
+            (15, 15, 512, 2)
+        );
+        assert_eq!((r.obs_seq, r.cycle_ns, r.skipped_periods), (0, 0, 0));
+        // And what is written now reads back the same.
+        let back: DemoLine =
+            serde_json::from_str(&serde_json::to_string(&DemoLine::Step(st.clone())).unwrap())
+                .unwrap();
+        assert_eq!(back, DemoLine::Step(st));
+    }
+
     #[test]
     fn collect_demo_file_round_trip_and_torn_last_line() {
         let dir = tempfile::tempdir().unwrap();
@@ -356,7 +344,7 @@ mod tests {
                     waypoint: [0.0, 0.0, 0.05],
                     policy_version: 1,
                 }),
-                record: Some(StepRec::from(&rec)),
+                record: Some(rec),
             },
             DemoStep {
                 obs: Observation {

@@ -5,7 +5,7 @@
 use super::cli::RunArgs;
 use super::file::{
     ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
-    DemoWriter, Outcome, StepRec, load_trajectories,
+    DemoWriter, Outcome, load_trajectories,
 };
 use super::plan::{GripperRule, PlanTick, StepLimits, delta_towards, gripper_plan, plan_waypoints};
 use super::{DemoError, Result, io, json_err};
@@ -126,7 +126,7 @@ impl Follower<'_> {
             let line = DemoLine::Step(DemoStep {
                 obs: o,
                 action: act,
-                record: rec.as_ref().map(StepRec::from),
+                record: rec,
             });
             self.writer()?.push(&line)?;
             self.written += 1;
