@@ -273,6 +273,11 @@ impl RtdeRobot {
         (wall > 0.0 && robot.is_finite() && robot > 0.0).then(|| robot / wall)
     }
 
+    /// Data packages received so far.
+    pub fn packets(&self) -> u64 {
+        self.client.packets()
+    }
+
     /// Sets the time scale the heartbeat thread refreshes at
     /// (`heartbeat_hz` × `time_scale` in wall time).
     pub fn set_time_scale(&self, time_scale: f64) {
@@ -408,7 +413,17 @@ impl RobotIo for RtdeRobot {
 
     fn wait_robot_time(&mut self, t_s: f64, wall_timeout_ns: u64) -> bool {
         let deadline = Instant::now() + Duration::from_nanos(wall_timeout_ns);
-        let mut after = self.client.packets();
+        // The newest package first: the one that reaches `t_s` may have
+        // arrived since the caller's read. Waiting only for packages newer
+        // than the count taken now would then wait for one that never comes
+        // (a lockstep simulator sends nothing more until the next tick) and
+        // stall the whole `robot_clock_timeout`: 2.0 s about once per 2 000
+        // Python env steps (python/bench, 2026-12-18).
+        let mut after = match self.client.latest(&mut self.raw) {
+            Some(_) if self.raw.timestamp >= t_s => return true,
+            Some(s) => s.seq,
+            None => 0,
+        };
         loop {
             let now = Instant::now();
             if now >= deadline {

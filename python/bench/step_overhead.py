@@ -39,14 +39,25 @@ def python_env(ns, steps):
     env = S2SEnv(namespace=ns, timeout_s=60)
     obs, info = env.reset()
     g = float(np.mean(env.gripper_range))
-    over, wait, total = [], [], []
+    over, wait, total, slow = [], [], [], []
     sign = 1.0
     for t in range(steps + 20):
         sign = -sign  # back and forth 1 mm: stays where it is
         a = np.array([0.001 * sign, 0.0, 0.0, g])
+        before = env._obs
         t0 = time.perf_counter_ns()
         obs, r, term, trunc, info = env.step(a)
         t1 = time.perf_counter_ns()
+        if t1 - t0 > 500_000_000:  # a step over 0.5 s: say what it answered
+            after = env._obs
+            slow.append({
+                "step": t, "ms": round((t1 - t0) / 1e6, 1),
+                "answered": {"seq": before.seq, "episode": before.episode_id, "episode_step": before.episode_step,
+                             "state": before.state, "status_flags": before.status_flags},
+                "next": {"seq": after.seq, "episode": after.episode_id, "episode_step": after.episode_step,
+                         "state": after.state, "status_flags": after.status_flags},
+                "step_record": info.get("step_record"),
+            })
         if t >= 20:  # warm-up
             over.append(info["overhead_ns"])
             total.append(t1 - t0)
@@ -55,7 +66,7 @@ def python_env(ns, steps):
         if term or trunc:
             obs, info = env.reset()
     env.close()
-    return {"overhead_us": pct(over), "action_wait_us": pct(wait), "step_total_us": pct(total)}
+    return {"overhead_us": pct(over), "action_wait_us": pct(wait), "step_total_us": pct(total), "slow_steps": slow}
 
 
 def rust_learner(ns, steps, exe):
