@@ -66,7 +66,7 @@ fn mlp(
             ))
             .add_fn(|x| x.relu());
         if dropout > 0.0 {
-            s = s.add_fn_t(move |x, train| dropout_t(x, dropout, train));
+            s = s.add_fn_t(move |x, train| x.dropout(dropout, train));
         }
         d = *h;
     }
@@ -133,40 +133,6 @@ impl Policy {
         }
         a
     }
-}
-
-/// Inverted dropout, the same function as `Tensor::dropout`: in training
-/// each element is kept with probability 1 − p and scaled by 1/(1 − p). On
-/// the CPU the mask comes from a ChaCha8 stream seeded by one draw of
-/// libtorch's generator (so `tch::manual_seed` still fixes it): libtorch's
-/// CPU Bernoulli kernel draws one 64-bit number per element serially (7 %
-/// of an IBRL update, `perf record`, 2026-12-18).
-pub fn dropout_t(x: &Tensor, p: f64, train: bool) -> Tensor {
-    use rand::{Rng, SeedableRng};
-    if !train || p <= 0.0 {
-        return x.shallow_clone();
-    }
-    if p >= 1.0 {
-        return x.zeros_like();
-    }
-    if x.device() != Device::Cpu || x.kind() != Kind::Float {
-        return x.dropout(p, train);
-    }
-    let n = x.numel();
-    let seed = Tensor::randint(i64::MAX, [1], (Kind::Int64, Device::Cpu)).int64_value(&[0]);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed as u64);
-    // Keep where a uniform u32 < (1 − p)·2³².
-    let keep_below = ((1.0 - p) * 4_294_967_296.0).min(4_294_967_295.0) as u32;
-    let scale = ((1.0 / (1.0 - p)) as f32).to_bits();
-    let mask = Tensor::empty(x.size(), (Kind::Float, Device::Cpu));
-    // SAFETY: `mask` is a fresh contiguous CPU f32 tensor of n elements,
-    // owned here; it is written as n u32 bit patterns (0.0 or the scale).
-    let bits = unsafe { std::slice::from_raw_parts_mut(mask.data_ptr() as *mut u32, n) };
-    rng.fill(bits);
-    for b in bits.iter_mut() {
-        *b = if *b < keep_below { scale } else { 0 };
-    }
-    x * mask
 }
 
 /// An ensemble of E Q heads Q_e(s, a), each a LayerNorm MLP, computed
@@ -483,47 +449,5 @@ mod tests {
             scalar(&(pi.forward(&o, false) - pc.forward(&o, false)).abs().max()),
             0.0
         );
-    }
-
-    /// `dropout_t` is inverted dropout: identity out of training; in
-    /// training every element is 0 or x/(1 − p), kept at rate 1 − p, the
-    /// gradient masked the same way; fixed by `tch::manual_seed`.
-    #[test]
-    fn dropout_keeps_1_minus_p_scaled_and_follows_the_seed() {
-        let _g = crate::torch_rng_lock();
-        let n = 200_000i64;
-        let x = Tensor::ones([n], tch::kind::FLOAT_CPU).set_requires_grad(true);
-        assert_eq!(scalar(&(dropout_t(&x, 0.3, false) - &x).abs().max()), 0.0);
-        for p in [0.25f64, 0.5, 0.9] {
-            tch::manual_seed(11);
-            let y = dropout_t(&x, p, true);
-            let scale = 1.0 / (1.0 - p);
-            let kept = scalar(&y.gt(0.0).to_kind(Kind::Float).mean(Kind::Float));
-            // Binomial(n, 1 − p): 5 σ is below 0.006 here.
-            assert!((kept - (1.0 - p)).abs() < 0.006, "p {p}: kept {kept}");
-            let off = scalar(&(&y.gt(0.0).to_kind(Kind::Float) * (&y - scale)).abs().max());
-            assert!(off < 1e-5, "p {p}: a kept value is not x/(1-p) ({off})");
-            let mut xg = x.grad();
-            if xg.defined() {
-                let _ = xg.zero_();
-            }
-            y.sum(Kind::Float).backward();
-            let d = scalar(&(x.grad() - &y).abs().max());
-            assert!(d < 1e-6, "p {p}: the gradient is not the mask ({d})");
-            tch::manual_seed(11);
-            let again = dropout_t(&x, p, true);
-            assert_eq!(
-                scalar(&(&again - &y).abs().max()),
-                0.0,
-                "p {p}: not reproducible"
-            );
-            tch::manual_seed(12);
-            let other = dropout_t(&x, p, true);
-            assert!(
-                scalar(&(&other - &y).abs().max()) > 0.0,
-                "p {p}: the seed changes nothing"
-            );
-        }
-        assert_eq!(scalar(&dropout_t(&x, 1.0, true).abs().max()), 0.0);
     }
 }
