@@ -549,12 +549,15 @@ impl Core {
                     return Err(CommandRefusal::StateStale);
                 }
                 if channel == CommandSource::Operator {
-                    // The operator saw it: release the robot side's
-                    // pose-limit hold too (it re-arms once the TCP is back
-                    // inside).
                     self.operator_latch = false;
-                    self.pose_ack = self.pose_seen;
                 }
+                // An accepted clear (the operator's, or the learner's where
+                // `allow_learner_clear_pose_limit` let it through the latch
+                // check above) releases the robot side's pose-limit hold
+                // too; it re-arms once the TCP is back inside. (A learner
+                // clear used to leave it on: every write held, and the
+                // homing after it timed out, RESET_TIMEOUT, three times.)
+                self.pose_ack = self.pose_seen;
                 let unlock = r.safety_mode == SafetyMode::ProtectiveStop.code();
                 let upload = self.state == S::Stopped
                     || r.runtime_state != RuntimeState::Playing.code()

@@ -11,7 +11,8 @@
 //! `limits.watch_margin` ([`crate::region::PoseWatch`]), the thread writes
 //! hold (mode 0, a sequence number of its own) at once, and every later
 //! write is held too until the loop acknowledges the violation
-//! ([`RobotCommand::pose_ack`], after an operator clear); the loop sees it in
+//! ([`RobotCommand::pose_ack`], after an accepted clear: the operator's, or the
+//! learner's where `allow_learner_clear_pose_limit`); the loop sees it in
 //! [`RobotSnapshot::pose_violations`] and faults (`POSE_LIMIT`).
 
 use std::io::{BufRead, BufReader, Write};
@@ -396,7 +397,7 @@ impl RobotIo for RtdeRobot {
         sc::GRIPPER_TARGET.set(&mut i, cmd.gripper);
         sc::TRACK_MAX.set(&mut i, cmd.track_max);
         if self.shared.violations.load(Ordering::SeqCst) > cmd.pose_ack {
-            // The pose watch holds until an operator clear acknowledges it.
+            // The pose watch holds until an accepted clear acknowledges it.
             sc::MODE.set(&mut i, sc::Mode::Hold as i32);
             sc::COMMAND_SEQ.set(&mut i, self.shared.override_seq.load(Ordering::SeqCst));
         } else {

@@ -634,6 +634,9 @@ fn in_simulation_the_learner_may_be_allowed_to_clear_a_pose_limit_fault() {
     ticks(&mut r, 3);
     r.robot.speed_per_read = 0.0;
     r.robot.state.tcp_pose[2] = c.limits.z_min - 2.0 * c.limits.watch_margin;
+    // The robot side's pose watch saw it too (and holds every write until
+    // a clear acknowledges it).
+    r.robot.state.pose_violations = 1;
     let rep = r.tick();
     assert!(r.core.fault().contains(FaultFlags::POSE_LIMIT));
     assert!(
@@ -654,6 +657,10 @@ fn in_simulation_the_learner_may_be_allowed_to_clear_a_pose_limit_fault() {
     let res = r.bus.results.iter().find(|x| x.seq == 4).unwrap();
     assert_eq!(res.accepted, 1, "refused: {}", res.reason);
     assert_ne!(r.core.state(), ControllerState::Fault);
+    assert_eq!(
+        r.robot.last_cmd.pose_ack, 1,
+        "the learner's clear left the robot side holding every write"
+    );
 }
 
 #[test]
