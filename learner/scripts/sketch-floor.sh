@@ -5,18 +5,25 @@
 # is the floor of any "demo end vs intended end" error for a system that
 # goes where the sketch says (BENCHMARKS.md, "The main job").
 #
-#   learner/scripts/sketch-floor.sh [N]     N sketches (default 48)
+#   learner/scripts/sketch-floor.sh [N] [ZOOM]   N sketches (default 48);
+#       ZOOM: the person then places the end dot in the pad's magnifier,
+#       enlarged ZOOM times (`collect sketch --end-dot-zoom`; `./dev demo`
+#       uses 4); without it the end dot is where the stroke ended.
 #
 # The button-press sketch of the demo (home → down onto a button placed over
 # the scene's range, press height 0.020 m) on the simulator's own cameras;
 # the shipped generator with `--anchor ends` does the triangulation (its
 # generated.json records the triangulated dots). Writes runs/floor/rows.csv
-# (seed, intended x/y, dx/dy/dz mm, 3D mm, horizontal mm) and prints the summary.
+# (seed, intended x/y, dx/dy/dz mm, 3D mm, horizontal mm; runs/floor-zoomZ/ with a
+# zoom) and prints the summary.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 n=${1:-48}
-cargo build -p s2s-learner -p s2s-hil-sim --bins
+zoom=${2:-}
+zoom_args=()
 out=runs/floor
+if [ -n "$zoom" ]; then zoom_args=(--end-dot-zoom "$zoom"); out=runs/floor-zoom$zoom; fi
+cargo build -p s2s-learner -p s2s-hil-sim --bins
 mkdir -p "$out"
 b=target/debug/s2s-learner
 cal=$out/calibration.json
@@ -35,7 +42,7 @@ for s in $(seq 1 "$n"); do
   ex=$(awk -v s="$s" 'BEGIN { srand(s); printf "%.4f", -0.27 + 0.07 * rand() }')
   ey=$(awk -v s="$s" 'BEGIN { srand(s * 7 + 1); printf "%.4f", -0.19 + 0.16 * rand() }')
   $b collect sketch --calibration "$cal" --start=-0.30,-0.10,0.25 --end="$ex,$ey,0.020" \
-    --hand-drawn-seed "$s" --out "$out/sketch.json" --path-out "$out/path.json" >/dev/null
+    --hand-drawn-seed "$s" "${zoom_args[@]}" --out "$out/sketch.json" --path-out "$out/path.json" >/dev/null
   $b --threads 1 generate --model learner/models/sim-reach-v1 --calibration "$cal" \
     --sketch "$out/sketch.json" --m 1 --seed "$s" --anchor ends --out "$out/generated.json" >/dev/null
   python3 - "$s" "$out" <<'PY'

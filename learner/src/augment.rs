@@ -130,6 +130,27 @@ pub fn paired_aug<R: Rng>(
     Some((new, imgs))
 }
 
+/// The hand-drawn-like family's global shift: up to this many sketch pixels
+/// per axis, uniform.
+pub const HAND_SHIFT_PX: f32 = 1.5;
+/// The hand-drawn-like family's per-point jitter (σ, sketch pixels).
+pub const HAND_JITTER_PX: f32 = 0.15;
+
+/// Where a person's click lands when they place a dot meant for `at`
+/// (sketch pixels) in a magnifier that enlarges the view `zoom` times (the
+/// pad's "Place end dot"): the family's shift and jitter, but in the
+/// magnifier's pixels, so `zoom` times smaller on the sketch. A click is
+/// one point, so the family's rotation, speed and tremor do not apply.
+pub fn placed_dot<R: Rng>(at: [f32; 2], zoom: f32, rng: &mut R) -> [f32; 2] {
+    let jitter = Normal::new(0.0f32, HAND_JITTER_PX).expect("sigma");
+    let mut p = at;
+    for v in p.iter_mut() {
+        let e = rng.random_range(-HAND_SHIFT_PX..HAND_SHIFT_PX) + jitter.sample(rng);
+        *v += e / zoom.max(1.0);
+    }
+    p
+}
+
 /// Which parts of the hand-drawn-like family to apply. The random draws are
 /// the same whichever parts are on, so each part alone deforms a sketch
 /// exactly as it does inside the full family (for the per-part breakdown).
@@ -253,7 +274,7 @@ pub fn hand_drawn_parts<R: Rng>(
     };
     // tremor: a few high-frequency modes along the path plus jitter
     let mut out: Vec<[f32; 2]> = warped.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
-    let jitter = Normal::new(0.0f32, 0.15).expect("sigma");
+    let jitter = Normal::new(0.0f32, HAND_JITTER_PX).expect("sigma");
     let modes: Vec<(f32, f32, f32, f32)> = (0..3)
         .map(|_| {
             (
@@ -279,8 +300,8 @@ pub fn hand_drawn_parts<R: Rng>(
     let th = rng.random_range(-3f32..3.0).to_radians();
     let a = [[th.cos(), -th.sin()], [th.sin(), th.cos()]];
     let t = [
-        rng.random_range(-1.5f32..1.5),
-        rng.random_range(-1.5f32..1.5),
+        rng.random_range(-HAND_SHIFT_PX..HAND_SHIFT_PX),
+        rng.random_range(-HAND_SHIFT_PX..HAND_SHIFT_PX),
     ];
     let out = if parts.rigid { affine(&out, a, t) } else { out };
     let (line_radius, dot_radius) = (rng.random_range(0.5..1.5), rng.random_range(1.5..2.8));

@@ -180,9 +180,100 @@ pub fn load_png_pair(paths: [&Path; 2], cal: &Calibration) -> Result<[Vec<u8>; 2
     Ok(out)
 }
 
+/// How many times the pad's magnifier enlarges the camera image when a
+/// person places a start or end dot ("Place end dot" in the pad; the
+/// scripted person's `collect sketch --end-dot-zoom`). A click in the
+/// magnifier lands `DOT_ZOOM` times more finely than one on the view.
+pub const DOT_ZOOM: f64 = 4.0;
+
+/// The part of a stroke (fraction of its arc length, from the moved end)
+/// that follows a moved dot.
+pub const DOT_BLEND: f64 = 0.25;
+
+/// Which dot of a stroke.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dot {
+    /// The first point (green).
+    Start,
+    /// The last point (red).
+    End,
+}
+
+/// Moves a stroke's start or end dot onto `to` (the same pixels as the
+/// points), pulling the stroke along: each point moves by the dot's
+/// displacement times a smoothstep weight that is 1 at the dot and falls to
+/// 0 at [`DOT_BLEND`] of the arc length away, so the rest of the stroke
+/// keeps its shape. One definition for the pad (`POST /api/dot`) and the
+/// scripted person. A stroke of fewer than 2 points, or one of zero length,
+/// only has its dot moved.
+pub fn move_dot(points: &mut [[f64; 2]], which: Dot, to: [f64; 2]) {
+    let n = points.len();
+    if n == 0 {
+        return;
+    }
+    let k = match which {
+        Dot::Start => 0,
+        Dot::End => n - 1,
+    };
+    let d = [to[0] - points[k][0], to[1] - points[k][1]];
+    // arc length from the moved dot
+    let mut s = vec![0.0f64; n];
+    let order: Vec<usize> = match which {
+        Dot::Start => (0..n).collect(),
+        Dot::End => (0..n).rev().collect(),
+    };
+    for w in 1..n {
+        let (a, b) = (points[order[w - 1]], points[order[w]]);
+        s[order[w]] = s[order[w - 1]] + (b[0] - a[0]).hypot(b[1] - a[1]);
+    }
+    let total = s[order[n - 1]];
+    for (i, p) in points.iter_mut().enumerate() {
+        let w = if i == k {
+            1.0
+        } else if total <= 0.0 {
+            0.0
+        } else {
+            let x = (1.0 - s[i] / (DOT_BLEND * total)).clamp(0.0, 1.0);
+            x * x * (3.0 - 2.0 * x)
+        };
+        p[0] += w * d[0];
+        p[1] += w * d[1];
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn move_dot_puts_the_end_on_the_click_and_keeps_the_first_three_quarters() {
+        let pts: Vec<[f64; 2]> = (0..101).map(|i| [i as f64, 0.0]).collect();
+        let mut moved = pts.clone();
+        move_dot(&mut moved, Dot::End, [100.0, 8.0]);
+        assert_eq!(moved[100], [100.0, 8.0]);
+        // untouched before the last quarter, smooth and monotone within it
+        for i in 0..=75 {
+            assert_eq!(moved[i], pts[i], "point {i}");
+        }
+        for i in 76..=100 {
+            assert!(moved[i][1] >= moved[i - 1][1], "point {i} {:?}", moved[i]);
+            assert_eq!(moved[i][0], pts[i][0]);
+        }
+        assert!((moved[88][1] - 4.0).abs() < 0.5, "{:?}", moved[88]);
+        let mut start = pts.clone();
+        move_dot(&mut start, Dot::Start, [-2.0, -3.0]);
+        assert_eq!(start[0], [-2.0, -3.0]);
+        assert_eq!(start[30], pts[30]);
+        assert_eq!(start[100], pts[100]);
+        // degenerate strokes: only the dot moves
+        let mut one = vec![[5.0, 5.0]];
+        move_dot(&mut one, Dot::End, [6.0, 7.0]);
+        assert_eq!(one, vec![[6.0, 7.0]]);
+        let mut still = vec![[5.0, 5.0]; 3];
+        move_dot(&mut still, Dot::Start, [6.0, 7.0]);
+        assert_eq!(still, vec![[6.0, 7.0], [5.0, 5.0], [5.0, 5.0]]);
+    }
 
     fn good() -> SketchFile {
         let line = |a: f64| {

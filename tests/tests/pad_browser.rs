@@ -4,7 +4,8 @@
 //! sketch JSON holds exactly the drawn points; presses generate and checks
 //! the overlays appear on the canvases and that `generated.json` is what
 //! `s2s-learner generate --sketch` writes for the saved sketch; checks that
-//! bad input is refused with a message and changes nothing. The camera
+//! bad input is refused with a message and changes nothing; places an end
+//! dot in the magnifier and checks where it lands. The camera
 //! images and calibration are the simulator's (`s2s-hil-sim` started just
 //! for its snapshots). A screenshot of the page with the overlays is written
 //! to `$S2S_PAD_SCREENSHOT` when set (how `docs/pad.png` was made).
@@ -297,6 +298,69 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         "{}",
         msg(&mut b)
     );
+
+    // The end dot of view 0, placed in the magnifier: a click near the end
+    // opens it, a click in it moves the dot there, DOT_ZOOM times finer
+    // than a click on the view, and pulls the stroke's tail along.
+    b.click("dot-end");
+    let end0 = *want0.last().unwrap();
+    let (near, _) = cdp::stroke_for(r0, &[end0]);
+    b.mouse_stroke(&near);
+    b.wait_for(
+        "!document.getElementById('zoombox').hidden",
+        Duration::from_secs(10),
+    );
+    let z = b.eval("[pad.zoom.ox, pad.zoom.oy, pad.zoom.size, pad.cfg.dot_zoom]");
+    let z: Vec<f64> = z.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let (ox, oy, size, zoom) = (z[0], z[1], z[2], z[3]);
+    assert_eq!(zoom, 4.0, "the pad's magnifier is sketch::DOT_ZOOM");
+    let zr = b.eval(
+        "(() => { const c = document.getElementById('zoom'); const r = c.getBoundingClientRect(); return [r.left, r.top, r.width / c.width, r.height / c.height, c.width / pad.zoom.size]; })()",
+    );
+    let zr: Vec<f64> = zr.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let k = zr[4];
+    assert!((k - zoom).abs() < 1e-9, "magnifier scale {k}");
+    // where the person means the dot to be: 3.3 px right of and 2.1 px
+    // above the stroke's end (image px)
+    let meant = [end0[0] + 3.3, end0[1] - 2.1];
+    let client = [
+        (zr[0] + (meant[0] + 0.5 - ox) * k * zr[2]).round(),
+        (zr[1] + (meant[1] + 0.5 - oy) * k * zr[3]).round(),
+    ];
+    let placed = [
+        ox + (client[0] - zr[0]) / zr[2] / k - 0.5,
+        oy + (client[1] - zr[1]) / zr[3] / k - 0.5,
+    ];
+    b.mouse_stroke(&[client]);
+    b.wait_for(
+        "document.getElementById('msg').textContent.includes('dot of')",
+        Duration::from_secs(20),
+    );
+    assert!(msg(&mut b).contains("end dot of"), "{}", msg(&mut b));
+    let after = points(&b.eval("pad.strokes[0]"));
+    assert_eq!(after.len(), want0.len());
+    let last = *after.last().unwrap();
+    assert!(
+        (last[0] - placed[0]).abs() < 1e-9 && (last[1] - placed[1]).abs() < 1e-9,
+        "end dot {last:?}, clicked {placed:?}"
+    );
+    // a click in the magnifier lands within 1/k px (one CSS px) of the meant point
+    assert!(
+        (placed[0] - meant[0]).abs() <= 0.5 / (k * zr[2]) + 1e-9
+            && (placed[1] - meant[1]).abs() <= 0.5 / (k * zr[3]) + 1e-9,
+        "placed {placed:?} meant {meant:?}"
+    );
+    assert_same_points(&after[..18], &want0[..18], "the stroke before its last quarter");
+    assert_eq!(b.eval("pad.preview === null && document.getElementById('record').disabled"), true);
+    assert!(size > 0.0 && b.eval("document.getElementById('zoombox').hidden") == true);
+    // Undo takes the dot back.
+    b.click("undo");
+    assert_same_points(&points(&b.eval("pad.strokes[0]")), &want0, "undo of the dot");
+    // A dot off the image: refused, naming it.
+    let off = b.eval(
+        "fetch('/api/dot', {method: 'POST', body: JSON.stringify({camera: pad.cfg.views[0].camera, points: pad.strokes[0], dot: 'end', to: [9999, 3]})}).then(r => r.json())",
+    );
+    assert!(off["error"].as_str().unwrap().contains("outside"), "{off}");
 
     let png = b.screenshot();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");

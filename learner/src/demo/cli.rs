@@ -90,6 +90,14 @@ pub struct SketchArgs {
     /// is the exact projection.
     #[arg(long)]
     pub hand_drawn_seed: Option<u64>,
+    /// With --hand-drawn-seed: the person then places the end dot in the
+    /// pad's magnifier, enlarged this many times (`sketch::DOT_ZOOM` is the
+    /// pad's): the click lands with the family's shift and jitter divided
+    /// by the zoom (`augment::placed_dot`), and the stroke's tail follows it
+    /// (`sketch::move_dot`). Without it the end dot is where the drawn
+    /// stroke ended.
+    #[arg(long, requires = "hand_drawn_seed")]
+    pub end_dot_zoom: Option<f64>,
     /// Output sketch JSON (user-sketch format).
     #[arg(long)]
     pub out: PathBuf,

@@ -476,6 +476,7 @@ mod tests {
                 approach: 0.08,
                 via: vec![],
                 hand_drawn_seed: seed,
+                end_dot_zoom: None,
                 out: d.join(format!("{name}.json")),
                 path_out: d.join(format!("{name}-path.json")),
                 snapshots: None,

@@ -138,18 +138,22 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
                 .collect();
             let (drawn, _style) = crate::augment::hand_drawn(&poly, false, rng);
             let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
-            pts = drawn
-                .iter()
-                .map(|q| {
-                    let p = crate::camera::sketch_to_image(
-                        *q,
-                        cam.width,
-                        cam.height,
-                        raster::SKETCH_SIZE,
-                    );
-                    [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
-                })
-                .collect();
+            let to_image = |q: [f32; 2]| {
+                let p =
+                    crate::camera::sketch_to_image(q, cam.width, cam.height, raster::SKETCH_SIZE);
+                [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
+            };
+            pts = drawn.iter().map(|q| to_image(*q)).collect();
+            if let Some(zoom) = a.end_dot_zoom {
+                if !(zoom.is_finite() && zoom >= 1.0) {
+                    return Err(DemoError::Invalid(format!(
+                        "--end-dot-zoom {zoom}: need a finite zoom ≥ 1"
+                    )));
+                }
+                let meant = *poly.last().expect("a path of 100 points");
+                let click = crate::augment::placed_dot(meant, zoom as f32, rng);
+                crate::sketch::move_dot(&mut pts, crate::sketch::Dot::End, to_image(click));
+            }
         }
         views.push(SketchView {
             camera: cam.name.clone(),

@@ -8,6 +8,7 @@
 //! | `GET /api/sketch` | the saved `<out>/sketch.json` (else `--sketch`) |
 //! | `POST /api/sketch` | validate and save a sketch (user-sketch JSON) |
 //! | `POST /api/validate` | validate only (a file the page loads) |
+//! | `POST /api/dot` | `{camera, points, dot: "start"\|"end", to: [u, v]}`: the stroke with that dot moved onto `to` ([`move_dot`]; the magnifier's click) |
 //! | `POST /api/generate` | sketch → [`Preview`](super::preview::Preview); writes `<out>/generated.json` |
 //! | `POST /api/record` | `{id, confirm: true}`: run `collect run` on generation `id` |
 //! | `POST /api/stop` | SIGINT to the running `collect run` |
@@ -21,7 +22,7 @@ use super::record::{self, CollectOptions, Recorder};
 use super::{PadArgs, PadError};
 use crate::camera::Calibration;
 use crate::model::Generator;
-use crate::sketch::SketchFile;
+use crate::sketch::{DOT_ZOOM, Dot, SketchFile, move_dot};
 use axum::extract::{Path as UrlPath, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -201,6 +202,7 @@ pub fn router(state: Shared) -> Router {
         .route("/api/image/{view}", get(image))
         .route("/api/sketch", get(get_sketch).post(save_sketch))
         .route("/api/validate", post(validate))
+        .route("/api/dot", post(place_dot))
         .route("/api/generate", post(generate))
         .route("/api/record", post(record_start))
         .route("/api/stop", post(record_stop))
@@ -266,6 +268,7 @@ async fn config(State(s): State<Shared>) -> impl IntoResponse {
         "namespace": s.namespace,
         "m": s.gen_opts.m,
         "anchor": s.gen_opts.anchor,
+        "dot_zoom": DOT_ZOOM,
         "out": s.out.display().to_string(),
     }))
 }
@@ -314,6 +317,62 @@ async fn validate(State(s): State<Shared>, body: String) -> Result<Response, Ref
     let f = parse_sketch(&body)?;
     f.validate(&s.cal).map_err(|e| bad(e.to_string()))?;
     Ok(Json(f).into_response())
+}
+
+/// `POST /api/dot`: one stroke and where its start or end dot goes.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DotRequest {
+    camera: String,
+    points: Vec<[f64; 2]>,
+    dot: Dot,
+    to: [f64; 2],
+}
+
+async fn place_dot(State(s): State<Shared>, body: String) -> Result<Response, Refused> {
+    let r: DotRequest = serde_json::from_str(&body).map_err(|e| {
+        bad(format!(
+            "not a dot request ({{camera, points, dot: \"start\"|\"end\", to: [u, v]}}): {e}"
+        ))
+    })?;
+    let Some(cam) = s.cal.sketch_views().into_iter().find(|c| c.name == r.camera) else {
+        return Err(bad(format!(
+            "{:?} is not a sketch view (views are {:?} and {:?})",
+            r.camera,
+            s.cal.sketch_views()[0].name,
+            s.cal.sketch_views()[1].name
+        )));
+    };
+    if r.points.is_empty() {
+        return Err(bad(format!(
+            "view {:?} has no stroke: draw one before placing its dots",
+            r.camera
+        )));
+    }
+    let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
+    let inside = |p: [f64; 2]| {
+        p[0].is_finite() && p[1].is_finite() && p[0] >= -0.5 && p[1] >= -0.5 && p[0] <= w && p[1] <= h
+    };
+    if !inside(r.to) {
+        return Err(bad(format!(
+            "the dot ({}, {}) lies outside the {}x{} image of {:?}",
+            r.to[0], r.to[1], cam.width, cam.height, r.camera
+        )));
+    }
+    if let Some(i) = r.points.iter().position(|p| !inside(*p)) {
+        return Err(bad(format!(
+            "view {:?}: point {i} ({}, {}) lies outside the {}x{} image",
+            r.camera, r.points[i][0], r.points[i][1], cam.width, cam.height
+        )));
+    }
+    let mut points = r.points;
+    move_dot(&mut points, r.dot, r.to);
+    // A tail pulled across the border is kept inside the image.
+    for p in points.iter_mut() {
+        p[0] = p[0].clamp(-0.5, w);
+        p[1] = p[1].clamp(-0.5, h);
+    }
+    Ok(Json(json!({ "points": points })).into_response())
 }
 
 async fn save_sketch(State(s): State<Shared>, body: String) -> Result<Response, Refused> {

@@ -15,6 +15,8 @@ const pad = {
   canvases: [],
   preview: null,         // the last /api/generate answer (null: none / stale)
   live: null,
+  placing: null,         // 'start' | 'end' while a dot is being placed
+  zoom: null,            // the open magnifier: {view, ox, oy, size} (image px)
 };
 window.pad = pad;
 
@@ -139,6 +141,7 @@ function attach(canvas, i) {
   canvas.addEventListener('pointerdown', (e) => {
     if (active !== null) return;           // one pointer draws at a time
     e.preventDefault();
+    if (pad.placing) { openZoom(i, toImage(canvas, e)); return; }
     canvas.setPointerCapture(e.pointerId);
     active = e.pointerId;
     // One stroke per view: a new stroke replaces the view's old one.
@@ -162,6 +165,81 @@ function attach(canvas, i) {
   };
   canvas.addEventListener('pointerup', end);
   canvas.addEventListener('pointercancel', end);
+}
+
+// Placing a dot: a click on a view opens a magnifier (cfg.dot_zoom times,
+// sketch::DOT_ZOOM) around it; a click in the magnifier is where the dot
+// goes, DOT_ZOOM times finer than a click on the view. The server moves the
+// dot and pulls the stroke along (POST /api/dot, sketch::move_dot).
+function startPlacing(which) {
+  if (!pad.strokes.some((s) => s.length > 0)) { say(`draw a stroke first, then place its ${which} dot`, 'err'); return; }
+  pad.placing = which;
+  say(`click near the ${which} dot in a view: a ${pad.cfg.dot_zoom}× magnifier opens there`);
+}
+
+function closeZoom() {
+  pad.placing = null;
+  pad.zoom = null;
+  $('zoombox').hidden = true;
+}
+
+function drawZoom(cross) {
+  const z = pad.zoom, c = $('zoom'), ctx = c.getContext('2d');
+  ctx.imageSmoothingEnabled = false;
+  ctx.fillStyle = '#000';
+  ctx.fillRect(0, 0, c.width, c.height);
+  ctx.drawImage(pad.canvases[z.view], z.ox, z.oy, z.size, z.size, 0, 0, c.width, c.height);
+  if (cross) {
+    ctx.strokeStyle = '#f0c070';
+    ctx.lineWidth = 1;
+    ctx.beginPath();
+    ctx.moveTo(cross[0], 0); ctx.lineTo(cross[0], c.height);
+    ctx.moveTo(0, cross[1]); ctx.lineTo(c.width, cross[1]);
+    ctx.stroke();
+  }
+}
+
+function openZoom(i, at) {
+  const v = pad.cfg.views[i];
+  if (pad.strokes[i].length === 0) { say(`view "${v.camera}" has no stroke: draw one before placing its dots`, 'err'); return; }
+  const size = v.width / pad.cfg.dot_zoom;
+  const clamp = (x, hi) => Math.min(Math.max(x, 0), hi);
+  pad.zoom = { view: i, ox: clamp(at[0] + 0.5 - size / 2, v.width - size), oy: clamp(at[1] + 0.5 - size / 2, v.height - size), size };
+  const c = $('zoom');
+  c.width = v.width;
+  c.height = v.width;
+  $('zoomcap').textContent = `view ${i} (${v.camera}), ${pad.cfg.dot_zoom}×: click where the ${pad.placing} dot goes`;
+  $('zoombox').hidden = false;
+  drawZoom(null);
+  say(`place the ${pad.placing} dot in the magnifier (or Cancel)`);
+}
+
+// Magnifier position → image px (pixel centres at integers, as toImage).
+function zoomToImage(e) {
+  const z = pad.zoom, c = $('zoom'), r = c.getBoundingClientRect();
+  const cx = (e.clientX - r.left) * c.width / r.width, cy = (e.clientY - r.top) * c.height / r.height;
+  const k = c.width / z.size;
+  return { canvas: [cx, cy], image: [z.ox + cx / k - 0.5, z.oy + cy / k - 0.5] };
+}
+
+function attachZoom() {
+  const c = $('zoom');
+  c.addEventListener('pointermove', (e) => { if (pad.zoom) drawZoom(zoomToImage(e).canvas); });
+  c.addEventListener('pointerdown', async (e) => {
+    e.preventDefault();
+    if (!pad.zoom) return;
+    const z = pad.zoom, which = pad.placing, v = pad.cfg.views[z.view];
+    const to = zoomToImage(e).image;
+    try {
+      const r = await api('/api/dot', { camera: v.camera, points: pad.strokes[z.view], dot: which, to });
+      const next = pad.strokes.map((x) => x.slice());
+      next[z.view] = r.points;
+      setStrokes(next);
+      say(`${which} dot of "${v.camera}" placed at (${to[0].toFixed(2)}, ${to[1].toFixed(2)})`, 'ok');
+    } catch (err) { say(`dot not placed: ${err.message}`, 'err'); }
+    closeZoom();
+  });
+  $('zoom-cancel').onclick = () => { closeZoom(); say('no dot placed'); };
 }
 
 function loadImage(i) {
@@ -259,6 +337,9 @@ async function init() {
     loadImage(i);
   });
   redrawAll();
+  attachZoom();
+  $('dot-start').onclick = () => startPlacing('start');
+  $('dot-end').onclick = () => startPlacing('end');
 
   $('undo').onclick = () => {
     if (!pad.history.length) { say('nothing to undo'); return; }
