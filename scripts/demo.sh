@@ -24,8 +24,12 @@
 #   S2S_DEMO_HAND      1 (default): the scripted sketch is drawn like a person
 #                      (hand-drawn-like family, the demo's seed); 0: the exact
 #                      projection
+#   S2S_DEMO_END_ZOOM  with S2S_DEMO_HAND=1: the person places the end dot in
+#                      the pad's magnifier, enlarged this many times (default 4,
+#                      the pad's "Place end dot"); 0: the end dot is where the
+#                      drawn stroke ended
 #   S2S_DEMO_PRESS_Z   button-press: the TCP height the person's sketch ends at
-#                      (default 0.020, 1 cm under the pressed height; see below)
+#                      (default 0.024, 6 mm under the pressed height; see below)
 #   S2S_DEMO_THREADS   libtorch threads (default 2)
 #   S2S_DEMO_REALTIME  1: the simulator in real time (no lockstep), the
 #                      controller on its wall clock at 7.5 Hz and IBRL with
@@ -82,6 +86,7 @@ lag_args=()
 [ -n "${S2S_DEMO_LOCKSTEP_LAG:-}" ] && lag_args=(--lockstep-lag "$S2S_DEMO_LOCKSTEP_LAG")
 anchor=${S2S_DEMO_ANCHOR:-ends}
 hand=${S2S_DEMO_HAND:-1}
+end_zoom=${S2S_DEMO_END_ZOOM:-4}
 realtime=${S2S_DEMO_REALTIME:-0}
 if [ "$realtime" = 1 ]; then sim_clock=(); pace=realtime; else sim_clock=(--lockstep); pace=lockstep; fi
 shipped_model=$root/learner/models/sim-reach-v1
@@ -93,11 +98,12 @@ gen_box_max=-0.18,0.10,0.28
 gen_home=-0.30,-0.10,0.25
 # Where the person's sketch ends, per task (TCP heights; the TCP is 1 cm above
 # the finger tips):
-press_z=${S2S_DEMO_PRESS_Z:-0.020}  # button: cap top 0.03 m, 8 mm travel; the finger tips sit ≈ 6 mm under the TCP, so the
-               # button counts as pressed (6 mm) at TCP ≈ 0.030 and bottoms out at ≈ 0.028. Aiming
-               # 1 cm under the press height, a person's end dot drawn up to 1 cm too high (the
-               # hand-drawn family's shift, triangulated) still presses; the controller's lowest
-               # target is 0.017 (sim.toml z_min 0.012 + its 5 mm inset)
+press_z=${S2S_DEMO_PRESS_Z:-0.024}  # button: cap top 0.03 m, 8 mm travel; the finger tips sit ≈ 6 mm under the TCP, so the
+               # button counts as pressed (6 mm, where the episode ends) at TCP ≈ 0.030 and bottoms out
+               # at ≈ 0.028. Aiming 6 mm under the press height, an end dot placed in the pad's 4x
+               # magnifier up to 4 mm too high (the worst of 48 sketches, learner/scripts/sketch-floor.sh
+               # 48 4) still presses, with 2 mm left for the generator; the controller's lowest target is
+               # 0.017 (sim.toml z_min 0.012 + its 5 mm inset)
 lever_z=0.075  # toaster lever: top 0.108 m, 40 mm travel; success past 30 mm
 grasp_z=0.135  # pick-place: bread top 0.161 m (in the toaster's slot; finger tips 1.5 cm above the toaster's top)
 place_z=0.105  # pick-place: bread resting on the plate, top at 0.111 m
@@ -235,6 +241,10 @@ hand_args=()
 if [ "$hand" = 1 ]; then
   hand_args=(--hand-drawn-seed "$seed")
   drawn="drawn like a person (hand-drawn-like family, seed $seed)"
+  if [ "$end_zoom" != 0 ]; then
+    hand_args+=(--end-dot-zoom "$end_zoom")
+    drawn="$drawn, the end dot placed in the pad's ${end_zoom}x magnifier"
+  fi
 else
   drawn="the exact projection (S2S_DEMO_HAND=0)"
 fi
