@@ -311,13 +311,23 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         Duration::from_secs(10),
     );
     let z = b.eval("[pad.zoom.ox, pad.zoom.oy, pad.zoom.size, pad.cfg.dot_zoom]");
-    let z: Vec<f64> = z.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let z: Vec<f64> = z
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     let (ox, oy, size, zoom) = (z[0], z[1], z[2], z[3]);
     assert_eq!(zoom, 4.0, "the pad's magnifier is sketch::DOT_ZOOM");
     let zr = b.eval(
         "(() => { const c = document.getElementById('zoom'); const r = c.getBoundingClientRect(); return [r.left, r.top, r.width / c.width, r.height / c.height, c.width / pad.zoom.size]; })()",
     );
-    let zr: Vec<f64> = zr.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let zr: Vec<f64> = zr
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     let k = zr[4];
     assert!((k - zoom).abs() < 1e-9, "magnifier scale {k}");
     // where the person means the dot to be: 3.3 px right of and 2.1 px
@@ -350,12 +360,23 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
             && (placed[1] - meant[1]).abs() <= 0.5 / (k * zr[3]) + 1e-9,
         "placed {placed:?} meant {meant:?}"
     );
-    assert_same_points(&after[..18], &want0[..18], "the stroke before its last quarter");
-    assert_eq!(b.eval("pad.preview === null && document.getElementById('record').disabled"), true);
+    assert_same_points(
+        &after[..18],
+        &want0[..18],
+        "the stroke before its last quarter",
+    );
+    assert_eq!(
+        b.eval("pad.preview === null && document.getElementById('record').disabled"),
+        true
+    );
     assert!(size > 0.0 && b.eval("document.getElementById('zoombox').hidden") == true);
     // Undo takes the dot back.
     b.click("undo");
-    assert_same_points(&points(&b.eval("pad.strokes[0]")), &want0, "undo of the dot");
+    assert_same_points(
+        &points(&b.eval("pad.strokes[0]")),
+        &want0,
+        "undo of the dot",
+    );
     // A dot off the image: refused, naming it.
     let off = b.eval(
         "fetch('/api/dot', {method: 'POST', body: JSON.stringify({camera: pad.cfg.views[0].camera, points: pad.strokes[0], dot: 'end', to: [9999, 3]})}).then(r => r.json())",

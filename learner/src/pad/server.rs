@@ -335,7 +335,12 @@ async fn place_dot(State(s): State<Shared>, body: String) -> Result<Response, Re
             "not a dot request ({{camera, points, dot: \"start\"|\"end\", to: [u, v]}}): {e}"
         ))
     })?;
-    let Some(cam) = s.cal.sketch_views().into_iter().find(|c| c.name == r.camera) else {
+    let Some(cam) = s
+        .cal
+        .sketch_views()
+        .into_iter()
+        .find(|c| c.name == r.camera)
+    else {
         return Err(bad(format!(
             "{:?} is not a sketch view (views are {:?} and {:?})",
             r.camera,
@@ -351,7 +356,12 @@ async fn place_dot(State(s): State<Shared>, body: String) -> Result<Response, Re
     }
     let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
     let inside = |p: [f64; 2]| {
-        p[0].is_finite() && p[1].is_finite() && p[0] >= -0.5 && p[1] >= -0.5 && p[0] <= w && p[1] <= h
+        p[0].is_finite()
+            && p[1].is_finite()
+            && p[0] >= -0.5
+            && p[1] >= -0.5
+            && p[0] <= w
+            && p[1] <= h
     };
     if !inside(r.to) {
         return Err(bad(format!(
