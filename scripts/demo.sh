@@ -45,6 +45,13 @@
 #   S2S_DEMO_PACE_AB   1 (lockstep only): also run IBRL with `--pace inline` (every
 #                      update on the act path, the loop before the actor/learner
 #                      split) into rl-inline/, same budget: the pace benchmark
+#   S2S_DEMO_PIN       1: the simulator and the controller on one CPU, IBRL's
+#                      updates on another (`rl run --update-cpu`, one intra-op
+#                      thread; S2S_DEMO_ACTOR_CPU=N also pins its acting); the
+#                      inline baseline stays unpinned. Default 0: the scheduler
+#                      places everything and IBRL updates with S2S_DEMO_THREADS
+#                      (pinned: ≈ 9 % more lockstep env steps/s on the 2-core VM,
+#                      learner/RL_BENCHMARKS.md)
 #   S2S_DEMO_LOCKSTEP_LAG  L of `--pace lockstep` (the action at env step t uses the
 #                      updates requested up to t − L; default U = 2); about an
 #                      episode (60) lets updates run during the resets
@@ -113,6 +120,17 @@ t_start=$(date +%s)
 say() { printf '\033[1m[demo %4ss]\033[0m %s\n' "$(($(date +%s) - t_start))" "$*"; }
 die() { say "FAILED: $*"; exit 1; }
 
+# Two CPUs this process may use (its affinity), for S2S_DEMO_PIN.
+read -r cpu_a cpu_b < <(python3 -c 'import os; a = sorted(os.sched_getaffinity(0)); print(a[0], a[1] if len(a) > 1 else "")')
+pin=${S2S_DEMO_PIN:-0}
+if [ "$pin" = 1 ]; then
+  [ -n "$cpu_b" ] || die "S2S_DEMO_PIN=1 needs two CPUs; this process may use only CPU $cpu_a"
+  command -v taskset >/dev/null || die "S2S_DEMO_PIN=1 needs taskset (util-linux)"
+  on_env_cpu=(taskset -c "$cpu_a")
+else
+  on_env_cpu=()
+fi
+
 rm -rf "$out"
 mkdir -p "$out"
 out=$(cd "$out" && pwd)
@@ -163,8 +181,8 @@ say "run folder: $out"
 
 # ---- 1. simulator -------------------------------------------------------
 say "task: $task"
-say "1/9 simulator: s2s-hil-sim ${sim_clock[*]:-(real time)} --task $task --seed $seed"
-"$bin/s2s-hil-sim" "${sim_clock[@]}" --task "$task" --seed "$seed" \
+say "1/9 simulator: s2s-hil-sim ${sim_clock[*]:-(real time)} --task $task --seed $seed${on_env_cpu:+ (on CPU $cpu_a, S2S_DEMO_PIN)}"
+"${on_env_cpu[@]}" "$bin/s2s-hil-sim" "${sim_clock[@]}" --task "$task" --seed "$seed" \
   --rtde-port 0 --script-port 0 --dashboard-port 0 --gripper-port 0 \
   --out-dir "$out/sim" >"$out/sim.stdout" 2>"$out/sim.log" &
 sim_pid=$!
@@ -196,7 +214,7 @@ fi
 grep -q "^allow_learner_clear_pose_limit = true" "$out/controller.toml" || die "could not set allow_learner_clear_pose_limit in the demo config"
 grep -q "sim reset $seed" "$out/controller.toml" || die "could not set scene_reset_command in the demo config"
 say "2/9 controller: s2s-controller run --config $out/controller.toml (namespace $ns)"
-"$bin/s2s-controller" run --config "$out/controller.toml" \
+"${on_env_cpu[@]}" "$bin/s2s-controller" run --config "$out/controller.toml" \
   --ports "$rtde_port" "$script_port" "$dash_port" >"$out/controller.stdout" 2>"$out/controller.log" &
 ctl_pid=$!
 healthy=""
@@ -316,11 +334,16 @@ fi
 # ---- 8. IBRL + discriminator ---------------------------------------------
 if [ "$rl_steps" -gt 0 ]; then
   say "8/9 IBRL (TD3 + π_IL + discriminator reward λ 0.1): $rl_steps env steps online, pace $pace (S2S_DEMO_RL_STEPS)"
+  [ "$pin" = 1 ] && say "    updates on CPU $cpu_b, the simulator and the controller on CPU $cpu_a (S2S_DEMO_PIN)"
   rl_run() { # out-dir log extra-args...
     local dir=$1 log=$2; shift 2
     local p=${rl_pace:-$pace}
     if [ "$p" = lockstep ]; then set -- "${lag_args[@]}" "$@"; fi
-    "$bin/s2s-learner" --threads "$threads" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
+    local t=$threads
+    # acting beside the simulator and the controller, updates on the other
+    # CPU (inline has no update thread: it runs where the scheduler puts it)
+    if [ "$pin" = 1 ] && [ "$p" != inline ]; then t=1; set -- ${S2S_DEMO_ACTOR_CPU:+--actor-cpu "$S2S_DEMO_ACTOR_CPU"} --update-cpu "$cpu_b" "$@"; fi
+    "$bin/s2s-learner" --threads "$t" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
       --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "$p" "$@" \
       2>"$log" | sed 's/^/    /' && return 0
     # An IBRL run that stops (e.g. the arm cannot be homed: a fault the

@@ -209,6 +209,15 @@ pub struct RlRunArgs {
     /// the next reset; the update count per env step stays U.
     #[arg(long)]
     pub lockstep_lag: Option<u64>,
+    /// Pin the acting thread to this CPU (with `--update-cpu`: acting and
+    /// the simulator's physics on one core, updates on the other).
+    #[arg(long)]
+    pub actor_cpu: Option<usize>,
+    /// Pin the update thread to this CPU. Needs `--threads 1` (an intra-op
+    /// team would share the pinned core); not with `--pace inline`, which
+    /// updates on the acting thread.
+    #[arg(long)]
+    pub update_cpu: Option<usize>,
     /// Selection rule.
     #[arg(long, value_enum, default_value = "ibrl")]
     pub mode: SelectMode,
@@ -530,6 +539,23 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
     if a.ckpt_every == 0 {
         return Err(RlError::Invalid("--ckpt-every must be > 0".into()));
     }
+    if let Some(cpu) = a.actor_cpu {
+        super::session::check_cpu(cpu, "--actor-cpu")?;
+    }
+    if let Some(cpu) = a.update_cpu {
+        super::session::check_cpu(cpu, "--update-cpu")?;
+        if a.pace == Pace::Inline {
+            return Err(RlError::Invalid(
+                "--update-cpu with --pace inline: inline updates run on the acting thread (use --actor-cpu)".into(),
+            ));
+        }
+        let t = tch::get_num_threads();
+        if t != 1 {
+            return Err(RlError::Invalid(format!(
+                "--update-cpu pins the update thread to one core, but --threads is {t}: its intra-op threads would share that core (use --threads 1)"
+            )));
+        }
+    }
     let out = &a.out;
     let latest = latest_path(out);
     let run_json = out.join("run.json");
@@ -708,6 +734,8 @@ fn rl_run_with<A: Agent>(
         pace: a.pace,
         lockstep_lag: a.lockstep_lag,
         seed: run.seed,
+        actor_cpu: a.actor_cpu,
+        update_cpu: a.update_cpu,
     };
     let replay = Replay {
         demos: demos.transitions.clone(),

@@ -313,6 +313,62 @@ pub struct SessionConfig {
     pub lockstep_lag: Option<u64>,
     /// Seed of the acting and learning random streams.
     pub seed: u64,
+    /// Pin the acting thread (this one) to this CPU.
+    pub actor_cpu: Option<usize>,
+    /// Pin the update thread to this CPU (acting and physics on one core,
+    /// updates on the other; with one intra-op thread, see `rl run
+    /// --update-cpu`).
+    pub update_cpu: Option<usize>,
+}
+
+/// Checks that this process may run on `cpu` (its affinity mask, e.g. under
+/// `taskset`), naming the CPUs it may use when not.
+pub fn check_cpu(cpu: usize, what: &str) -> Result<(), RlError> {
+    // SAFETY: a zeroed cpu_set_t is valid; sched_getaffinity fills it and
+    // CPU_ISSET reads within it (cpu checked against the set size).
+    let allowed: Vec<usize> = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Err(RlError::Invalid(format!(
+                "{what} {cpu}: cannot read this process's CPUs ({})",
+                std::io::Error::last_os_error()
+            )));
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    };
+    if allowed.contains(&cpu) {
+        Ok(())
+    } else {
+        Err(RlError::Invalid(format!(
+            "{what} {cpu}: this process may only run on CPUs {allowed:?}"
+        )))
+    }
+}
+
+/// Pins the calling thread to one CPU; the error names the CPU and why.
+pub fn pin_thread(cpu: usize) -> Result<(), RlError> {
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cpu >= libc::CPU_SETSIZE as usize {
+        return Err(RlError::Invalid(format!(
+            "CPU {cpu}: beyond the CPU set size"
+        )));
+    }
+    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it (checked
+    // above); sched_setaffinity(0, …) applies to the calling thread.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        return Err(RlError::Invalid(format!(
+            "cannot pin a thread to CPU {cpu} ({}; this process may use {n} CPUs)",
+            std::io::Error::last_os_error()
+        )));
+    }
+    Ok(())
 }
 
 /// Where a session starts (a new run or a checkpoint).
@@ -568,12 +624,24 @@ pub fn run_session<A: Agent, E: Environment>(
         },
         updates: start.updates,
     };
+    if let Some(cpu) = cfg.actor_cpu {
+        pin_thread(cpu)?;
+    }
     let (tx, rx) = mpsc::channel::<Cmd>();
     let shared = Arc::new(shared);
     let out = std::thread::scope(|sc| {
         let sh = shared.clone();
+        let update_cpu = cfg.update_cpu;
         let h = sc.spawn(move || {
-            learner.run(&rx, &sh);
+            match update_cpu.map(pin_thread) {
+                Some(Err(e)) => {
+                    let mut g = sh.lock();
+                    g.error = Some(e);
+                    g.gone = true;
+                    sh.cv.notify_all();
+                }
+                _ => learner.run(&rx, &sh),
+            }
             learner
         });
         let mut a = ActorSide::<A> {
@@ -703,6 +771,26 @@ mod tests {
     use crate::rl::nets::{Policy, PolicyConfig};
     use s2s_shm::Observation;
 
+    #[test]
+    fn pinning_names_the_cpu_it_cannot_use_and_pins_one_it_can() {
+        let e = check_cpu(1000, "--update-cpu").unwrap_err().to_string();
+        assert!(
+            e.contains("--update-cpu 1000") && e.contains("may only run on CPUs"),
+            "{e}"
+        );
+        // The first CPU this process may use: pinning a fresh thread to it
+        // works, and the thread then runs there only.
+        let first = (0..1024).find(|&c| check_cpu(c, "cpu").is_ok()).unwrap();
+        let on = std::thread::spawn(move || {
+            pin_thread(first).unwrap();
+            // SAFETY: plain syscall.
+            unsafe { libc::sched_getcpu() }
+        })
+        .join()
+        .unwrap();
+        assert_eq!(on, first as i32);
+    }
+
     /// A fake environment (not the robot): a point that moves by the
     /// commanded step, 12 steps an episode, reward 1 within 2 cm of g. Each
     /// step sleeps a varying 0–3 ms so that the learner thread's progress
@@ -829,6 +917,8 @@ mod tests {
             pace,
             lockstep_lag: lag,
             seed: 3,
+            actor_cpu: None,
+            update_cpu: None,
         };
         let start = SessionStart {
             env_steps: 0,
