@@ -299,6 +299,12 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         msg(&mut b)
     );
 
+    let png = b.screenshot();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    if let Ok(p) = std::env::var("S2S_PAD_SCREENSHOT") {
+        std::fs::write(&p, &png).unwrap();
+        println!("screenshot: {p}");
+    }
     // The end dot of view 0, placed in the magnifier: a click near the end
     // opens it, a click in it moves the dot there, DOT_ZOOM times finer
     // than a click on the view, and pulls the stroke's tail along.
@@ -369,6 +375,13 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         b.eval("pad.preview === null && document.getElementById('record').disabled"),
         true
     );
+    assert!(
+        b.eval("document.getElementById('stats').textContent")
+            .as_str()
+            .unwrap()
+            .contains("press Generate again"),
+        "a stale preview says so"
+    );
     assert!(size > 0.0 && b.eval("document.getElementById('zoombox').hidden") == true);
     // Undo takes the dot back.
     b.click("undo");
@@ -383,11 +396,5 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
     );
     assert!(off["error"].as_str().unwrap().contains("outside"), "{off}");
 
-    let png = b.screenshot();
-    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    if let Ok(p) = std::env::var("S2S_PAD_SCREENSHOT") {
-        std::fs::write(&p, &png).unwrap();
-        println!("screenshot: {p}");
-    }
     let _ = std::fs::remove_dir_all(&dir);
 }

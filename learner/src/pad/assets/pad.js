@@ -68,6 +68,7 @@ function setStrokes(s) {
 }
 
 function stale() {
+  if (pad.preview) $('stats').textContent = 'The drawing changed since the last preview: press Generate again.';
   pad.preview = null;
   $('record').disabled = true;
   redrawAll();
