@@ -317,23 +317,13 @@ fn pad_draws_saves_the_stroke_and_shows_the_generated_overlays() {
         Duration::from_secs(10),
     );
     let z = b.eval("[pad.zoom.ox, pad.zoom.oy, pad.zoom.size, pad.cfg.dot_zoom]");
-    let z: Vec<f64> = z
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let z = cdp::f64s(&z);
     let (ox, oy, size, zoom) = (z[0], z[1], z[2], z[3]);
     assert_eq!(zoom, 4.0, "the pad's magnifier is sketch::DOT_ZOOM");
     let zr = b.eval(
         "(() => { const c = document.getElementById('zoom'); const r = c.getBoundingClientRect(); return [r.left, r.top, r.width / c.width, r.height / c.height, c.width / pad.zoom.size]; })()",
     );
-    let zr: Vec<f64> = zr
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let zr = cdp::f64s(&zr);
     let k = zr[4];
     assert!((k - zoom).abs() < 1e-9, "magnifier scale {k}");
     // where the person means the dot to be: 3.3 px right of and 2.1 px

@@ -307,13 +307,17 @@ pub fn canvas_rect(b: &mut Browser, i: usize) -> [f64; 4] {
     let r = b.eval(&format!(
         "(() => {{ const c = document.getElementById('view{i}'); const r = c.getBoundingClientRect(); return [r.left, r.top, r.width / c.width, r.height / c.height]; }})()"
     ));
-    let a: Vec<f64> = r
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let a = f64s(&r);
     [a[0], a[1], a[2], a[3]]
+}
+
+/// A JSON array of numbers (what a page's `eval` returned).
+pub fn f64s(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not an array: {v}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or_else(|| panic!("not a number: {x}")))
+        .collect()
 }
 
 /// A drawn stroke: the client positions to send (whole CSS px) and the image
