@@ -1205,12 +1205,19 @@ mod tests {
         });
         // Once a package cannot go out whole (or, from the streamer, within
         // its write timeout) the client is dropped; the publisher goes on.
+        // Time keeps moving, so packages keep falling due: the streamer may
+        // have caught up above by skipping periods, leaving the buffers not
+        // quite full, and with a stopped clock nothing would fill them.
         let t0 = Instant::now();
+        let mut k = 100_000u64;
         while s.clients() > 0 && t0.elapsed() < Duration::from_secs(30) {
-            s.update_and_send(|st| st.timestamp += 0.002);
-            std::thread::sleep(Duration::from_millis(10));
+            k += 1;
+            s.update_and_send(|_| clock.set_ns(k * 2_000_000));
+            if k % 1000 == 0 {
+                std::thread::sleep(Duration::from_millis(10));
+            }
         }
-        assert_eq!(s.clients(), 0);
+        assert_eq!(s.clients(), 0, "{:?}", s.stats());
         drop(c);
     }
 }
