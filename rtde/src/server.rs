@@ -1213,7 +1213,7 @@ mod tests {
         while s.clients() > 0 && t0.elapsed() < Duration::from_secs(30) {
             k += 1;
             s.update_and_send(|_| clock.set_ns(k * 2_000_000));
-            if k % 1000 == 0 {
+            if k.is_multiple_of(1000) {
                 std::thread::sleep(Duration::from_millis(10));
             }
         }
