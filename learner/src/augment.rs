@@ -412,4 +412,29 @@ mod tests {
         let min = steps.iter().cloned().fold(f32::MAX, f32::min);
         assert!(max > 1.5 * min);
     }
+
+    #[test]
+    fn a_dot_placed_in_the_magnifier_lands_zoom_times_closer() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let at = [30.0f32, 40.0];
+        let err = |zoom: f32, rng: &mut rand_chacha::ChaCha8Rng| -> (f32, f32) {
+            let (mut worst, mut sum) = (0.0f32, 0.0f32);
+            for _ in 0..2000 {
+                let p = placed_dot(at, zoom, rng);
+                let e = (p[0] - at[0]).abs().max((p[1] - at[1]).abs());
+                worst = worst.max(e);
+                sum += e;
+            }
+            (worst, sum / 2000.0)
+        };
+        let (w1, m1) = err(1.0, &mut rng);
+        let (w4, m4) = err(4.0, &mut rng);
+        // the family's shift (±1.5 px) plus jitter (σ 0.15 px, < 5σ here)
+        assert!(
+            w1 > 1.2 && w1 < HAND_SHIFT_PX + 5.0 * HAND_JITTER_PX,
+            "{w1}"
+        );
+        assert!(w4 < (HAND_SHIFT_PX + 5.0 * HAND_JITTER_PX) / 4.0, "{w4}");
+        assert!((m1 / m4 - 4.0).abs() < 0.4, "mean {m1} vs {m4}");
+    }
 }

@@ -95,7 +95,8 @@ pub struct SketchArgs {
     /// pad's): the click lands with the family's shift and jitter divided
     /// by the zoom (`augment::placed_dot`), and the stroke's tail follows it
     /// (`sketch::move_dot`). Without it the end dot is where the drawn
-    /// stroke ended.
+    /// stroke ended. The click's draws continue the seed's random stream,
+    /// so view 1's stroke is another draw of the family than without it.
     #[arg(long, requires = "hand_drawn_seed")]
     pub end_dot_zoom: Option<f64>,
     /// Output sketch JSON (user-sketch format).

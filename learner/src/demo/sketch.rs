@@ -207,6 +207,65 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_end_dot_placed_in_the_magnifier_is_near_the_meant_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let cal = dir.path().join("calibration.json");
+        Calibration::default_ur3e().save(&cal).unwrap();
+        let end = [-0.25, -0.05, 0.03];
+        let run = |seed: u64, zoom: Option<f64>| {
+            let a = SketchArgs {
+                calibration: cal.clone(),
+                start: "-0.30,-0.10,0.25".into(),
+                end: format!("{},{},{}", end[0], end[1], end[2]),
+                approach: 0.08,
+                via: vec![],
+                hand_drawn_seed: Some(seed),
+                end_dot_zoom: zoom,
+                out: dir.path().join("s.json"),
+                path_out: dir.path().join("p.json"),
+                snapshots: None,
+                overlay_dir: None,
+            };
+            sketch(&a).unwrap();
+            SketchFile::load(&a.out).unwrap()
+        };
+        let c = Calibration::load(&cal).unwrap();
+        let views = c.sketch_views();
+        let mut worst_zoomed = 0.0f64;
+        let mut worst_drawn = 0.0f64;
+        for seed in 1..=12 {
+            let (drawn, zoomed) = (run(seed, None), run(seed, Some(4.0)));
+            for (i, cam) in views.iter().enumerate() {
+                let meant = cam.project(end).unwrap();
+                let off = |f: &SketchFile| {
+                    let q = f.views[i].points.last().unwrap();
+                    (q[0] - meant[0]).hypot(q[1] - meant[1])
+                };
+                worst_zoomed = worst_zoomed.max(off(&zoomed));
+                worst_drawn = worst_drawn.max(off(&drawn));
+                // view 0's stroke is the drawn one up to its tail (the
+                // dot's draws then continue the seed's stream, so view 1's
+                // stroke is another draw of the family)
+                if i == 0 {
+                    assert_eq!(zoomed.views[0].points[0], drawn.views[0].points[0]);
+                }
+            }
+        }
+        // image px per sketch px
+        let k = f64::from(views[0].width) / crate::raster::SKETCH_SIZE as f64;
+        let bound =
+            k * f64::from(crate::augment::HAND_SHIFT_PX + 5.0 * crate::augment::HAND_JITTER_PX);
+        assert!(
+            worst_zoomed < bound / 4.0 * 2f64.sqrt(),
+            "{worst_zoomed} px"
+        );
+        assert!(
+            worst_drawn > 2.0 * worst_zoomed,
+            "{worst_drawn} vs {worst_zoomed}"
+        );
+    }
+
+    #[test]
     fn scripted_path_via_visits_the_grasp_and_ends_on_the_place() {
         let (start, via, end) = ([-0.3, -0.1, 0.25], [-0.33, -0.2, 0.14], [-0.3, 0.06, 0.1]);
         let p = scripted_path_via(start, &[via], end, 0.1, 100);
