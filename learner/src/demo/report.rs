@@ -450,11 +450,10 @@ fn plot(path: &Path, demos: &[Demo], reference: Option<&[[f64; 3]]>) -> Result<(
 
 #[cfg(test)]
 mod tests {
-    use super::super::cli::SketchArgs;
     use super::super::file::{
         ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoWriter,
     };
-    use super::super::sketch::sketch;
+    use super::super::sketch::{sketch, test_args};
     use super::*;
     use s2s_shm::ControllerStatus;
 
@@ -469,19 +468,7 @@ mod tests {
         Calibration::default_ur3e().save(&cal).unwrap();
         let end = [-0.25, -0.05, 0.03];
         let sketch_for = |seed: Option<u64>, name: &str| {
-            let a = SketchArgs {
-                calibration: cal.clone(),
-                start: "-0.30,-0.10,0.25".into(),
-                end: format!("{},{},{}", end[0], end[1], end[2]),
-                approach: 0.08,
-                via: vec![],
-                hand_drawn_seed: seed,
-                end_dot_zoom: None,
-                out: d.join(format!("{name}.json")),
-                path_out: d.join(format!("{name}-path.json")),
-                snapshots: None,
-                overlay_dir: None,
-            };
+            let a = test_args(&cal, end, seed, None, d, name);
             sketch(&a).unwrap();
             (a.out, a.path_out)
         };

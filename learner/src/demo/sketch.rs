@@ -201,6 +201,33 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Test set-up: `collect sketch` arguments for a path from the home TCP
+/// (−0.30, −0.10, 0.25) down to `end`, written as `<dir>/<name>.json` and
+/// `<dir>/<name>-path.json`.
+#[cfg(test)]
+pub(super) fn test_args(
+    calibration: &std::path::Path,
+    end: [f64; 3],
+    hand_drawn_seed: Option<u64>,
+    end_dot_zoom: Option<f64>,
+    dir: &std::path::Path,
+    name: &str,
+) -> SketchArgs {
+    SketchArgs {
+        calibration: calibration.to_path_buf(),
+        start: "-0.30,-0.10,0.25".into(),
+        end: format!("{},{},{}", end[0], end[1], end[2]),
+        approach: 0.08,
+        via: vec![],
+        hand_drawn_seed,
+        end_dot_zoom,
+        out: dir.join(format!("{name}.json")),
+        path_out: dir.join(format!("{name}-path.json")),
+        snapshots: None,
+        overlay_dir: None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::plan::{first_low_point, sub};
@@ -213,19 +240,7 @@ mod tests {
         Calibration::default_ur3e().save(&cal).unwrap();
         let end = [-0.25, -0.05, 0.03];
         let run = |seed: u64, zoom: Option<f64>| {
-            let a = SketchArgs {
-                calibration: cal.clone(),
-                start: "-0.30,-0.10,0.25".into(),
-                end: format!("{},{},{}", end[0], end[1], end[2]),
-                approach: 0.08,
-                via: vec![],
-                hand_drawn_seed: Some(seed),
-                end_dot_zoom: zoom,
-                out: dir.path().join("s.json"),
-                path_out: dir.path().join("p.json"),
-                snapshots: None,
-                overlay_dir: None,
-            };
+            let a = test_args(&cal, end, Some(seed), zoom, dir.path(), "s");
             sketch(&a).unwrap();
             SketchFile::load(&a.out).unwrap()
         };
