@@ -127,9 +127,9 @@ pub const HOME_ARRIVE: f64 = 0.01;
 /// Homing from further than this below the home height lifts straight up
 /// first (the planned path), whatever the joint move would do, m: a joint
 /// move from a contact pose (a pressed button) drags the tool sideways
-/// through the object. In IBRL runs on the simulator, every second to
-/// third reset after a pressed button ended in a protective stop (external
-/// force > 150 N) on the first homing tick.
+/// through the object: on the simulator, without the lift, every second to
+/// third reset after a pressed button is a protective stop (external force
+/// > 150 N) on the first homing tick.
 pub const HOME_LIFT_BELOW: f64 = 0.05;
 /// A planned-path step shorter than this counts as no progress (the region
 /// holds the target back): go on to the next waypoint, m.
@@ -554,9 +554,9 @@ impl Core {
                 // An accepted clear (the operator's, or the learner's where
                 // `allow_learner_clear_pose_limit` let it through the latch
                 // check above) releases the robot side's pose-limit hold
-                // too; it re-arms once the TCP is back inside. (A learner
-                // clear used to leave it on: every write held, and the
-                // homing after it timed out, RESET_TIMEOUT, three times.)
+                // too; it re-arms once the TCP is back inside. (Left on,
+                // every later write stays held and the homing after the
+                // clear times out.)
                 self.pose_ack = self.pose_seen;
                 let unlock = r.safety_mode == SafetyMode::ProtectiveStop.code();
                 let upload = self.state == S::Stopped

@@ -418,8 +418,8 @@ impl RobotIo for RtdeRobot {
         // arrived since the caller's read. Waiting only for packages newer
         // than the count taken now would then wait for one that never comes
         // (a lockstep simulator sends nothing more until the next tick) and
-        // stall the whole `robot_clock_timeout`: 2.0 s about once per 2 000
-        // Python env steps (python/bench, 2026-12-18).
+        // stall the whole `robot_clock_timeout` (2.0 s, about once per
+        // 2 000 lockstep env steps in `python/bench`).
         let mut after = match self.client.latest(&mut self.raw) {
             Some(_) if self.raw.timestamp >= t_s => return true,
             Some(s) => s.seq,
