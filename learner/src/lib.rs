@@ -99,6 +99,7 @@ pub mod error;
 pub mod eval;
 pub mod heap;
 pub mod model;
+pub mod omp;
 pub mod optim;
 pub mod pad;
 pub mod raster;

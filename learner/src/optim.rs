@@ -58,21 +58,34 @@ impl Adam {
         }
     }
 
-    /// One update from the current gradients, in place (PyTorch's
-    /// single-tensor Adam: `m ← lerp(m, g, 1−β1)`, `v ← lerp(v, g², 1−β2)`,
-    /// `p ← p − (lr/(1−β1^t))·m / (√v/√(1−β2^t) + ε)`; two temporaries per
-    /// variable).
+    /// One update from the current gradients (`.grad()` of each variable),
+    /// in place (PyTorch's single-tensor Adam: `m ← lerp(m, g, 1−β1)`,
+    /// `v ← lerp(v, g², 1−β2)`, `p ← p − (lr/(1−β1^t))·m / (√v/√(1−β2^t) + ε)`;
+    /// two temporaries per variable).
     pub fn step(&mut self) {
+        self.step_from(|_, p| {
+            let g = p.grad();
+            g.defined().then_some(g)
+        })
+    }
+
+    /// One update from gradients computed without autograd (the critic's
+    /// hand-written backward), by variable name; a variable without one
+    /// is left as it is, like one whose `.grad()` is undefined.
+    pub fn step_with(&mut self, grads: &BTreeMap<String, Tensor>) {
+        self.step_from(|k, _| grads.get(k).map(|g| g.shallow_clone()))
+    }
+
+    fn step_from(&mut self, grad: impl Fn(&str, &Tensor) -> Option<Tensor>) {
         self.t += 1;
         let bc1 = 1.0 - self.b1.powi(self.t as i32);
         let bc2 = 1.0 - self.b2.powi(self.t as i32);
         let step_size = self.lr / bc1;
         tch::no_grad(|| {
-            for (_, p, m, v) in self.params.iter_mut() {
-                let g = p.grad();
-                if !g.defined() {
+            for (k, p, m, v) in self.params.iter_mut() {
+                let Some(g) = grad(k, p) else {
                     continue;
-                }
+                };
                 let _ = m.lerp_(&g, 1.0 - self.b1);
                 let _ = v.lerp_(&(&g * &g), 1.0 - self.b2);
                 let mut denom = v.sqrt();

@@ -3,8 +3,9 @@
 //! actor, action selection by the target critic, n-step TD targets with
 //! r̂ = r + λ·log D(p, Δp, g).
 use super::agent::{Acting, AdamSteps, Agent, AgentKind, Decision, UpdateStats, explore_noise};
+use super::critic::{Critic, Want};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
-use super::nets::{Critic, Discriminator, Policy, PolicyConfig, scalar, soft_update};
+use super::nets::{Discriminator, Policy, PolicyConfig, scalar, soft_update};
 use super::replay::{Batch, Replay, SampleConfig};
 use crate::optim::Adam;
 use rand::Rng;
@@ -363,23 +364,45 @@ impl Ibrl {
             );
             (y, scalar(&il.to_kind(Kind::Float).mean(Kind::Float)))
         });
-        // Critic.
-        self.opt_critic.zero_grad();
-        let q = self.critic.forward(&b.obs, &b.act);
-        let critic_loss = (q - y.unsqueeze(0))
+        // Critic: Σ_e mean_b (Q_e − y)², differentiated by hand (the fused
+        // kernels' backward; no autograd graph).
+        let (q, tape) = self.critic.forward_taped(&b.obs, &b.act);
+        let err = q - y.unsqueeze(0);
+        let critic_loss = err
             .square()
             .mean_dim([1i64].as_slice(), false, Kind::Float)
             .sum(Kind::Float);
-        critic_loss.backward();
-        self.opt_critic.step();
-        // Actor: maximise the min over all heads.
+        let weights = Want {
+            weights: true,
+            input: false,
+        };
+        let back = self
+            .critic
+            .backward(&tape, &(err * (2.0 / bsz as f64)), weights);
+        self.opt_critic.step_with(&back.grads);
+        // Actor: maximise the min over all heads. ∂(−mean_b min_e Q_e)/∂a
+        // comes from the critic's backward (to its input only, no weight
+        // gradients); autograd takes it from there through the actor.
         self.opt_actor.zero_grad();
         let a = self.acting.actor.forward(&b.obs, true);
-        let qa = self.critic.forward_frozen(&b.obs, &a).min_dim(0, false).0;
-        let actor_loss = -qa.mean(Kind::Float);
-        actor_loss.backward();
+        let (qa, tape) = self.critic.forward_taped(&b.obs, &a.detach());
+        let (q_min, argmin) = qa.min_dim(0, false);
+        let actor_loss = -q_min.mean(Kind::Float);
+        let dq = qa
+            .zeros_like()
+            .scatter_value(0, &argmin.unsqueeze(0), -1.0 / bsz as f64);
+        let input = Want {
+            weights: false,
+            input: true,
+        };
+        let dx = self
+            .critic
+            .backward(&tape, &dq, input)
+            .input
+            .expect("the critic's backward was asked for its input gradient");
+        let da = dx.narrow(1, OBS_DIM as i64, ACT_DIM as i64);
+        (&a * da).sum(Kind::Float).backward();
         self.opt_actor.step();
-        self.opt_critic.zero_grad();
         soft_update(&self.acting.critic_t.vs, &self.critic.vs, cfg.tau);
         soft_update(&self.actor_t.vs, &self.acting.actor.vs, cfg.tau);
         // Discriminator: demos vs the current policy's data.

@@ -8,8 +8,10 @@
 //!
 //! # Layout
 //! * [`features`] — observation, action and discriminator-input construction.
-//! * [`nets`] — LayerNorm MLP policy (π_IL and the actor), critic ensemble,
-//!   discriminator, soft target update.
+//! * [`nets`] — LayerNorm MLP policy (π_IL and the actor), discriminator,
+//!   soft target update.
+//! * [`critic`] — the critic ensemble: stacked heads, batched matmuls, fused
+//!   LayerNorm/ReLU kernels (`s2s-kernels`) and a hand-written backward.
 //! * [`replay`] — the replay: the persisted, crash-safe file, the in-memory
 //!   demos ∪ online transitions, n-step returns and batch sampling.
 //! * [`agent`] — `trait Agent` (act, update, save, load): what the one RL
@@ -32,6 +34,7 @@ use std::path::{Path, PathBuf};
 
 pub mod agent;
 pub mod bc;
+pub mod critic;
 pub mod curve;
 pub mod env;
 pub mod features;

@@ -135,122 +135,6 @@ impl Policy {
     }
 }
 
-/// An ensemble of E Q heads Q_e(s, a), each a LayerNorm MLP, computed
-/// together: every layer of the E heads is one stacked weight `[E, in, out]`
-/// and one batched matmul (`baddbmm`), not a loop over heads. Head `e` is
-/// the same function as an `nn::linear`/`nn::layer_norm` MLP with slice `e`
-/// of the stacked weights (and the same initialisation).
-pub struct Critic {
-    /// Its variables: `q.l{i}.w [E, in, out]`, `q.l{i}.b [E, 1, out]`,
-    /// `q.ln{i}.w`, `q.ln{i}.b [E, 1, h]`.
-    pub vs: nn::VarStore,
-    layers: Vec<(Tensor, Tensor)>,
-    norms: Vec<(Tensor, Tensor)>,
-    heads: usize,
-    hidden: Vec<i64>,
-}
-
-impl Critic {
-    /// `heads` LayerNorm MLPs of `hidden` widths.
-    pub fn new(heads: usize, hidden: &[i64]) -> Self {
-        Self::build(heads, hidden, Init::Random)
-    }
-
-    fn build(heads: usize, hidden: &[i64], init: Init) -> Self {
-        let vs = nn::VarStore::new(Device::Cpu);
-        let p = vs.root() / "q";
-        let e = heads as i64;
-        let mut layers = Vec::new();
-        let mut norms = Vec::new();
-        let mut d = (OBS_DIM + ACT_DIM) as i64;
-        for (i, &h) in hidden.iter().chain(std::iter::once(&1)).enumerate() {
-            // nn::linear's initialisation: Kaiming-uniform (ReLU gain) for
-            // the weight, U(±1/√in) for the bias.
-            let wb = (6.0 / d as f64).sqrt();
-            let bb = 1.0 / (d as f64).sqrt();
-            let l = &p / format!("l{i}");
-            let (wi, bi) = match init {
-                Init::Random => (
-                    nn::Init::Uniform { lo: -wb, up: wb },
-                    nn::Init::Uniform { lo: -bb, up: bb },
-                ),
-                Init::Blank => (nn::Init::Const(0.0), nn::Init::Const(0.0)),
-            };
-            let w = l.var("w", &[e, d, h], wi);
-            let b = l.var("b", &[e, 1, h], bi);
-            layers.push((w, b));
-            if i < hidden.len() {
-                let ln = &p / format!("ln{i}");
-                let g = ln.var("w", &[e, 1, h], nn::Init::Const(1.0));
-                let bt = ln.var("b", &[e, 1, h], nn::Init::Const(0.0));
-                norms.push((g, bt));
-            }
-            d = h;
-        }
-        Self {
-            vs,
-            layers,
-            norms,
-            heads,
-            hidden: hidden.to_vec(),
-        }
-    }
-
-    /// A copy with the same weights.
-    pub fn copy(&self) -> Self {
-        let c = Self::build(self.heads, &self.hidden, Init::Blank);
-        soft_update(&c.vs, &self.vs, 1.0);
-        c
-    }
-
-    /// Number of heads.
-    pub fn len(&self) -> usize {
-        self.heads
-    }
-
-    /// Whether there are no heads.
-    pub fn is_empty(&self) -> bool {
-        self.heads == 0
-    }
-
-    /// Q of the heads whose stacked parameters `pick` returns, `[E', B]`.
-    fn run(&self, obs: &Tensor, act: &Tensor, pick: impl Fn(&Tensor) -> Tensor) -> Tensor {
-        let x = Tensor::cat(&[obs, act], 1);
-        let (w0, _) = &self.layers[0];
-        let e = pick(w0).size()[0];
-        let mut h = x.unsqueeze(0).expand([e, -1, -1], false);
-        for (i, (w, b)) in self.layers.iter().enumerate() {
-            h = pick(b).baddbmm(&h, &pick(w), 1.0, 1.0);
-            if let Some((g, bt)) = self.norms.get(i) {
-                let width = h.size()[2];
-                h = (h.layer_norm([width], None::<Tensor>, None::<Tensor>, 1e-5, false) * pick(g)
-                    + pick(bt))
-                .relu();
-            }
-        }
-        h.squeeze_dim(-1)
-    }
-
-    /// Q of every head, `[E, B]`.
-    pub fn forward(&self, obs: &Tensor, act: &Tensor) -> Tensor {
-        self.run(obs, act, |t| t.shallow_clone())
-    }
-
-    /// Q of every head with the weights held constant, `[E, B]`: the
-    /// gradient flows to `obs`/`act` only (the actor's loss: no weight
-    /// gradients are computed for the critic, a third of that backward).
-    pub fn forward_frozen(&self, obs: &Tensor, act: &Tensor) -> Tensor {
-        self.run(obs, act, |t| t.detach())
-    }
-
-    /// Q of the heads `idx` only, `[len(idx), B]`.
-    pub fn forward_heads(&self, obs: &Tensor, act: &Tensor, idx: &[usize]) -> Tensor {
-        let idx: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
-        let idx = Tensor::from_slice(&idx);
-        self.run(obs, act, |t| t.index_select(0, &idx))
-    }
-}
-
 /// The discriminator D(p, Δp, g): 9 → 256 → 256 → 1 (logit; D = sigmoid).
 pub struct Discriminator {
     /// Its variables.
@@ -331,85 +215,19 @@ pub fn scalar(t: &Tensor) -> f64 {
     t.to_kind(Kind::Double).double_value(&[])
 }
 
+/// A plain `nn::linear`/`nn::layer_norm` MLP `inp → hidden → 1` (no
+/// dropout), the per-head reference the critic's tests compare against.
+#[cfg(test)]
+pub(crate) fn mlp_for_test(inp: i64, hidden: &[i64]) -> (nn::VarStore, nn::SequentialT) {
+    let vs = nn::VarStore::new(Device::Cpu);
+    let net = mlp(&vs.root(), inp, hidden, 1, 0.0, Init::Random);
+    (vs, net)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Head `e` of the batched ensemble is the plain `nn::linear` /
-    /// `nn::layer_norm` MLP with slice `e` of the stacked weights; a subset
-    /// of heads is the same rows; a loss on one head leaves the others'
-    /// gradients at zero.
-    #[test]
-    fn batched_critic_heads_match_one_mlp_per_head() {
-        let _g = crate::torch_rng_lock();
-        let (heads, hidden) = (3usize, [16i64, 8]);
-        let c = Critic::new(heads, &hidden);
-        let obs = Tensor::randn([5, OBS_DIM as i64], tch::kind::FLOAT_CPU);
-        let act = Tensor::randn([5, ACT_DIM as i64], tch::kind::FLOAT_CPU);
-        let q = c.forward(&obs, &act);
-        assert_eq!(q.size(), vec![heads as i64, 5]);
-        let vars = c.vs.variables();
-        for e in 0..heads as i64 {
-            let vs = nn::VarStore::new(Device::Cpu);
-            let net = mlp(
-                &vs.root(),
-                (OBS_DIM + ACT_DIM) as i64,
-                &hidden,
-                1,
-                0.0,
-                Init::Random,
-            );
-            let mut plain = vs.variables();
-            tch::no_grad(|| {
-                for i in 0..=hidden.len() {
-                    let w = vars[&format!("q.l{i}.w")].get(e);
-                    let b = vars[&format!("q.l{i}.b")].get(e).view([-1]);
-                    plain
-                        .get_mut(&format!("l{i}.weight"))
-                        .unwrap()
-                        .copy_(&w.tr());
-                    plain.get_mut(&format!("l{i}.bias")).unwrap().copy_(&b);
-                }
-                for i in 0..hidden.len() {
-                    for (k, n) in [("w", "weight"), ("b", "bias")] {
-                        let v = vars[&format!("q.ln{i}.{k}")].get(e).view([-1]);
-                        plain.get_mut(&format!("ln{i}.{n}")).unwrap().copy_(&v);
-                    }
-                }
-            });
-            let want = net
-                .forward_t(&Tensor::cat(&[&obs, &act], 1), false)
-                .view([-1]);
-            let err = scalar(&(q.get(e) - want).abs().max());
-            assert!(err < 1e-5, "head {e}: {err}");
-        }
-        let a_in = act.detach().set_requires_grad(true);
-        let fz = c.forward_frozen(&obs, &a_in);
-        assert!(scalar(&(&fz - &q).abs().max()) < 1e-6);
-        fz.sum(Kind::Float).backward();
-        assert!(
-            !vars["q.l0.w"].grad().defined(),
-            "frozen forward made a weight gradient"
-        );
-        let a_full = act.detach().set_requires_grad(true);
-        c.forward(&obs, &a_full).sum(Kind::Float).backward();
-        assert!(scalar(&(a_in.grad() - a_full.grad()).abs().max()) < 1e-6);
-        c.vs.variables().values().for_each(|v| {
-            let mut g = v.grad();
-            if g.defined() {
-                let _ = g.zero_();
-            }
-        });
-        let sub = c.forward_heads(&obs, &act, &[2, 0]);
-        let want = q.index_select(0, &Tensor::from_slice(&[2i64, 0]));
-        assert!(scalar(&(sub - want).abs().max()) < 1e-6);
-        c.forward(&obs, &act).get(1).sum(Kind::Float).backward();
-        let g = vars["q.l0.w"].grad();
-        assert!(scalar(&g.get(1).abs().sum(Kind::Float)) > 0.0);
-        for e in [0, 2] {
-            assert_eq!(scalar(&g.get(e).abs().sum(Kind::Float)), 0.0, "head {e}");
-        }
-    }
+    use crate::rl::critic::Critic;
 
     #[test]
     fn soft_update_moves_targets_by_tau() {

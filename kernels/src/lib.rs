@@ -1,0 +1,1004 @@
+//! Fused CPU row kernels of a stacked LayerNorm MLP layer (the learner's
+//! critic ensemble).
+//!
+//! A hidden layer of the critic is `a = relu(LN(z)·g + β)` on rows of
+//! `z = a_prev·W + b`. Written with tensor ops, that is five passes over the
+//! `[E·B, H]` activations forward and about nine backward (LayerNorm,
+//! multiply, add, ReLU, their backwards and the parameter-gradient
+//! reductions), each its own dispatch and, under autograd, its own saved
+//! tensor. Here each row is read once into L1 and everything happens there:
+//!
+//! * [`ln_relu_forward`]: statistics, normalisation, affine, ReLU, and for
+//!   the last hidden layer also the scalar head `q = a·w + b` (so the
+//!   `[E, H, 1]` matmul and its activations are never materialised);
+//! * [`ln_relu_backward`]: the head's outer product (or the upstream
+//!   gradient), ReLU mask, affine, LayerNorm backward, and the gradients of
+//!   g, β, the preceding linear layer's bias and the head.
+//!
+//! The matmuls stay with libtorch (its sgemm is near the core's peak). Data
+//! are row-major `f32` slices: `heads` blocks of `rows` rows of `width`;
+//! head `e`'s parameters are `[e·width .. (e+1)·width]`. The kernels split
+//! the rows over the workers of a [`Parallel`] (each part with its own
+//! partial gradients, summed at the end) and use AVX2 when the CPU has it.
+//! The learner runs them on libtorch's own OpenMP team, so that they do not
+//! compete with its spinning workers for the cores.
+
+// The loops index several slices by one column or lane on purpose: that
+// is the shape LLVM vectorises.
+#![allow(clippy::needless_range_loop)]
+
+/// Where a kernel's row parts run.
+pub trait Parallel: Sync {
+    /// The workers [`Parallel::run`] uses.
+    fn threads(&self) -> usize;
+    /// Calls `job(i)` exactly once for every `i < threads()`, concurrently
+    /// where it can, and returns when every call has.
+    fn run(&self, job: &(dyn Fn(usize) + Sync));
+}
+
+/// Everything on the calling thread.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Serial;
+
+impl Parallel for Serial {
+    fn threads(&self) -> usize {
+        1
+    }
+    fn run(&self, job: &(dyn Fn(usize) + Sync)) {
+        job(0)
+    }
+}
+
+/// `n` scoped threads per call (the caller is one of them).
+#[derive(Debug, Clone, Copy)]
+pub struct Scoped(pub usize);
+
+impl Parallel for Scoped {
+    fn threads(&self) -> usize {
+        self.0.max(1)
+    }
+    fn run(&self, job: &(dyn Fn(usize) + Sync)) {
+        std::thread::scope(|s| {
+            for i in 1..self.threads() {
+                s.spawn(move || job(i));
+            }
+            job(0);
+        });
+    }
+}
+
+/// Runs `job` on every part of `parts` (one value per part), over `par`.
+fn run_parts<T: Send>(par: &dyn Parallel, parts: &mut [T], job: impl Fn(&mut T) + Sync) {
+    if parts.len() == 1 {
+        job(&mut parts[0]);
+        return;
+    }
+    let cells: Vec<std::sync::Mutex<&mut T>> =
+        parts.iter_mut().map(std::sync::Mutex::new).collect();
+    par.run(&|i| {
+        if let Some(c) = cells.get(i) {
+            // Each part is locked by its one worker only: never contended.
+            let mut part = c.lock().unwrap_or_else(|p| p.into_inner());
+            job(&mut part);
+        }
+    });
+}
+
+/// The layout of a stacked layer's activations: `heads` blocks of `rows`
+/// rows, each `width` wide.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shape {
+    /// Stacked heads E.
+    pub heads: usize,
+    /// Rows per head (the batch B).
+    pub rows: usize,
+    /// Row width H.
+    pub width: usize,
+}
+
+impl Shape {
+    /// Rows of all heads.
+    pub fn total_rows(&self) -> usize {
+        self.heads * self.rows
+    }
+
+    /// Elements of all heads.
+    pub fn len(&self) -> usize {
+        self.total_rows() * self.width
+    }
+
+    /// Whether there are no elements.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// A layer's LayerNorm affine, per head: `gain`, `bias` `[heads·width]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Affine<'a> {
+    /// g.
+    pub gain: &'a [f32],
+    /// β.
+    pub bias: &'a [f32],
+}
+
+/// The scalar head `q = a·w + b` after the last hidden layer: `w`
+/// `[heads·width]`, `b` `[heads]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Head<'a> {
+    /// w.
+    pub w: &'a [f32],
+    /// b.
+    pub b: &'a [f32],
+}
+
+/// Where the forward's activations go.
+pub enum Out<'a> {
+    /// `a` itself `[heads·rows·width]` (a layer another matmul follows).
+    Act(&'a mut [f32]),
+    /// Only the head's `q = a·w + b` `[heads·rows]` (the last hidden layer).
+    Head(Head<'a>, &'a mut [f32]),
+}
+
+/// What flows into the backward from above.
+#[derive(Debug, Clone, Copy)]
+pub enum Upstream<'a> {
+    /// ∂L/∂a `[heads·rows·width]`.
+    Act(&'a [f32]),
+    /// The head and ∂L/∂q `[heads·rows]` (so ∂L/∂a = ∂L/∂q · w).
+    Head(Head<'a>, &'a [f32]),
+}
+
+/// Parameter gradients a backward adds into (each `[heads·width]`, the
+/// head's bias `[heads]`); the caller zeroes them.
+pub struct Grads<'a> {
+    /// ∂L/∂g.
+    pub gain: &'a mut [f32],
+    /// ∂L/∂β.
+    pub bias: &'a mut [f32],
+    /// ∂L/∂b of the linear layer that made `z`.
+    pub lin_bias: &'a mut [f32],
+    /// ∂L/∂w, ∂L/∂b of the head, with [`Upstream::Head`] only.
+    pub head: Option<(&'a mut [f32], &'a mut [f32])>,
+}
+
+/// A kernel's inputs did not fit together.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShapeError(pub String);
+
+impl std::fmt::Display for ShapeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "kernel shapes: {}", self.0)
+    }
+}
+
+impl std::error::Error for ShapeError {}
+
+fn check(what: &str, got: usize, want: usize) -> Result<(), ShapeError> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(ShapeError(format!(
+            "{what} has {got} elements, expected {want}"
+        )))
+    }
+}
+
+/// Forward of `relu(LN(z)·g + β)` on every row of `z` (LayerNorm without
+/// its own affine, ε `eps`). In place: `z` becomes n̂ = (z − μ)/σ, which
+/// the backward needs; `rstd` gets 1/σ per row `[heads·rows]`. The
+/// activations go to `out`.
+pub fn ln_relu_forward(
+    shape: Shape,
+    z: &mut [f32],
+    affine: Affine<'_>,
+    eps: f32,
+    rstd: &mut [f32],
+    out: Out<'_>,
+    par: &dyn Parallel,
+) -> Result<(), ShapeError> {
+    let (n, h, e) = (shape.len(), shape.width, shape.heads);
+    check("z", z.len(), n)?;
+    check("rstd", rstd.len(), shape.total_rows())?;
+    check("gain", affine.gain.len(), e * h)?;
+    check("bias", affine.bias.len(), e * h)?;
+    match &out {
+        Out::Act(a) => check("out", a.len(), n)?,
+        Out::Head(hd, q) => {
+            check("head w", hd.w.len(), e * h)?;
+            check("head b", hd.b.len(), e)?;
+            check("q", q.len(), shape.total_rows())?;
+        }
+    }
+    if n == 0 {
+        return Ok(());
+    }
+    let parts = split(shape.total_rows(), par.threads());
+    // Each part gets disjoint row ranges of every output.
+    let zs = chunks_mut(z, &parts, h);
+    let rs = chunks_mut(rstd, &parts, 1);
+    let outs: Vec<OutPart<'_>> = match out {
+        Out::Act(a) => chunks_mut(a, &parts, h)
+            .into_iter()
+            .map(OutPart::Act)
+            .collect(),
+        Out::Head(hd, q) => chunks_mut(q, &parts, 1)
+            .into_iter()
+            .map(|q| OutPart::Head(hd, q))
+            .collect(),
+    };
+    let mut work: Vec<_> = parts
+        .iter()
+        .zip(zs)
+        .zip(rs)
+        .zip(outs)
+        .map(|(((p, z), r), o)| (p.0, z, r, o))
+        .collect();
+    run_parts(par, &mut work, |(first, z, rstd, out)| {
+        forward_rows(shape, *first, z, affine, eps, rstd, out)
+    });
+    Ok(())
+}
+
+/// Backward of [`ln_relu_forward`]: from n̂ (`norm`), `rstd` and what flows
+/// from above, writes ∂L/∂z into `dz` and, when `grads` is given, adds the
+/// parameter gradients into it.
+#[allow(clippy::too_many_arguments)]
+pub fn ln_relu_backward(
+    shape: Shape,
+    norm: &[f32],
+    rstd: &[f32],
+    affine: Affine<'_>,
+    up: Upstream<'_>,
+    dz: &mut [f32],
+    grads: Option<Grads<'_>>,
+    par: &dyn Parallel,
+) -> Result<(), ShapeError> {
+    let (n, h, e) = (shape.len(), shape.width, shape.heads);
+    check("norm", norm.len(), n)?;
+    check("rstd", rstd.len(), shape.total_rows())?;
+    check("dz", dz.len(), n)?;
+    check("gain", affine.gain.len(), e * h)?;
+    check("bias", affine.bias.len(), e * h)?;
+    match up {
+        Upstream::Act(d) => check("upstream", d.len(), n)?,
+        Upstream::Head(hd, dq) => {
+            check("head w", hd.w.len(), e * h)?;
+            check("head b", hd.b.len(), e)?;
+            check("dq", dq.len(), shape.total_rows())?;
+        }
+    }
+    if let Some(g) = &grads {
+        check("grad gain", g.gain.len(), e * h)?;
+        check("grad bias", g.bias.len(), e * h)?;
+        check("grad lin_bias", g.lin_bias.len(), e * h)?;
+        match (&g.head, up) {
+            (Some((w, b)), Upstream::Head(..)) => {
+                check("grad head w", w.len(), e * h)?;
+                check("grad head b", b.len(), e)?;
+            }
+            (None, Upstream::Act(_)) => {}
+            (Some(_), Upstream::Act(_)) => {
+                return Err(ShapeError("head gradients without a head upstream".into()));
+            }
+            (None, Upstream::Head(..)) => {
+                return Err(ShapeError("a head upstream needs head gradients".into()));
+            }
+        }
+    }
+    if n == 0 {
+        return Ok(());
+    }
+    let parts = split(shape.total_rows(), par.threads());
+    let want = grads.is_some();
+    let dzs = chunks_mut(dz, &parts, h);
+    let mut work: Vec<(usize, &mut [f32], Partial)> = parts
+        .iter()
+        .zip(dzs)
+        .map(|(p, d)| (p.0, d, Partial::new(shape, want)))
+        .collect();
+    run_parts(par, &mut work, |(first, dz, acc)| {
+        backward_rows(shape, *first, norm, rstd, affine, up, dz, acc)
+    });
+    let partials: Vec<Partial> = work.into_iter().map(|(_, _, p)| p).collect();
+    if let Some(g) = grads {
+        for p in &partials {
+            add(g.gain, &p.gain);
+            add(g.bias, &p.bias);
+            add(g.lin_bias, &p.lin_bias);
+        }
+        if let Some((w, b)) = g.head {
+            for p in &partials {
+                add(w, &p.head_w);
+                add(b, &p.head_b);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Splits `rows` into at most `threads` contiguous `(first, count)` parts;
+/// below 64 rows a part is not worth a thread.
+fn split(rows: usize, threads: usize) -> Vec<(usize, usize)> {
+    let t = threads.clamp(1, rows.div_ceil(64).max(1));
+    let base = rows / t;
+    let extra = rows % t;
+    let mut out = Vec::with_capacity(t);
+    let mut first = 0;
+    for i in 0..t {
+        let count = base + usize::from(i < extra);
+        out.push((first, count));
+        first += count;
+    }
+    out
+}
+
+/// Disjoint mutable pieces of `x` for `parts` of rows `width` wide.
+fn chunks_mut<'a>(
+    mut x: &'a mut [f32],
+    parts: &[(usize, usize)],
+    width: usize,
+) -> Vec<&'a mut [f32]> {
+    let mut out = Vec::with_capacity(parts.len());
+    for &(_, count) in parts {
+        let (head, tail) = x.split_at_mut(count * width);
+        out.push(head);
+        x = tail;
+    }
+    out
+}
+
+fn add(dst: &mut [f32], src: &[f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d += s;
+    }
+}
+
+enum OutPart<'a> {
+    Act(&'a mut [f32]),
+    Head(Head<'a>, &'a mut [f32]),
+}
+
+/// One thread's parameter-gradient sums.
+struct Partial {
+    gain: Vec<f32>,
+    bias: Vec<f32>,
+    lin_bias: Vec<f32>,
+    head_w: Vec<f32>,
+    head_b: Vec<f32>,
+    on: bool,
+}
+
+impl Partial {
+    fn new(shape: Shape, on: bool) -> Self {
+        let n = if on { shape.heads * shape.width } else { 0 };
+        Self {
+            gain: vec![0.0; n],
+            bias: vec![0.0; n],
+            lin_bias: vec![0.0; n],
+            head_w: vec![0.0; n],
+            head_b: vec![0.0; if on { shape.heads } else { 0 }],
+            on,
+        }
+    }
+}
+
+fn forward_rows(
+    shape: Shape,
+    first: usize,
+    z: &mut [f32],
+    affine: Affine<'_>,
+    eps: f32,
+    rstd: &mut [f32],
+    out: &mut OutPart<'_>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { forward_rows_avx2(shape, first, z, affine, eps, rstd, out) };
+        return;
+    }
+    forward_rows_body(shape, first, z, affine, eps, rstd, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn forward_rows_avx2(
+    shape: Shape,
+    first: usize,
+    z: &mut [f32],
+    affine: Affine<'_>,
+    eps: f32,
+    rstd: &mut [f32],
+    out: &mut OutPart<'_>,
+) {
+    forward_rows_body(shape, first, z, affine, eps, rstd, out)
+}
+
+#[inline(always)]
+fn forward_rows_body(
+    shape: Shape,
+    first: usize,
+    z: &mut [f32],
+    affine: Affine<'_>,
+    eps: f32,
+    rstd: &mut [f32],
+    out: &mut OutPart<'_>,
+) {
+    let h = shape.width;
+    let inv_h = 1.0 / h as f32;
+    for (i, (row, rs)) in z.chunks_exact_mut(h).zip(rstd.iter_mut()).enumerate() {
+        let r = first + i;
+        let e = r / shape.rows;
+        let g = &affine.gain[e * h..(e + 1) * h];
+        let b = &affine.bias[e * h..(e + 1) * h];
+        let mean = sum(row) * inv_h;
+        let var = sum_sq_dev(row, mean) * inv_h;
+        let s = 1.0 / (var + eps).sqrt();
+        *rs = s;
+        for v in row.iter_mut() {
+            *v = (*v - mean) * s;
+        }
+        match out {
+            OutPart::Act(a) => {
+                let a = &mut a[i * h..(i + 1) * h];
+                for j in 0..h {
+                    a[j] = relu(row[j] * g[j] + b[j]);
+                }
+            }
+            OutPart::Head(hd, q) => {
+                let w = &hd.w[e * h..(e + 1) * h];
+                q[i] = relu_dot(row, g, b, w) + hd.b[e];
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn backward_rows(
+    shape: Shape,
+    first: usize,
+    norm: &[f32],
+    rstd: &[f32],
+    affine: Affine<'_>,
+    up: Upstream<'_>,
+    dz: &mut [f32],
+    acc: &mut Partial,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { backward_rows_avx2(shape, first, norm, rstd, affine, up, dz, acc) };
+        return;
+    }
+    backward_rows_body(shape, first, norm, rstd, affine, up, dz, acc)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn backward_rows_avx2(
+    shape: Shape,
+    first: usize,
+    norm: &[f32],
+    rstd: &[f32],
+    affine: Affine<'_>,
+    up: Upstream<'_>,
+    dz: &mut [f32],
+    acc: &mut Partial,
+) {
+    backward_rows_body(shape, first, norm, rstd, affine, up, dz, acc)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_rows_body(
+    shape: Shape,
+    first: usize,
+    norm: &[f32],
+    rstd: &[f32],
+    affine: Affine<'_>,
+    up: Upstream<'_>,
+    dz: &mut [f32],
+    acc: &mut Partial,
+) {
+    let h = shape.width;
+    let inv_h = 1.0 / h as f32;
+    for (i, d) in dz.chunks_exact_mut(h).enumerate() {
+        let r = first + i;
+        let e = r / shape.rows;
+        let ps = e * h..(e + 1) * h;
+        let n = &norm[r * h..(r + 1) * h];
+        let g = &affine.gain[ps.clone()];
+        let b = &affine.bias[ps.clone()];
+        // d ← ∂L/∂y (y = n̂·g + β), through the ReLU.
+        match up {
+            Upstream::Act(da) => {
+                let da = &da[r * h..(r + 1) * h];
+                for j in 0..h {
+                    d[j] = if n[j] * g[j] + b[j] > 0.0 { da[j] } else { 0.0 };
+                }
+            }
+            Upstream::Head(hd, dq) => {
+                let w = &hd.w[ps.clone()];
+                let dqr = dq[r];
+                for j in 0..h {
+                    d[j] = if n[j] * g[j] + b[j] > 0.0 {
+                        dqr * w[j]
+                    } else {
+                        0.0
+                    };
+                }
+                if acc.on {
+                    let gw = &mut acc.head_w[ps.clone()];
+                    for j in 0..h {
+                        gw[j] += relu(n[j] * g[j] + b[j]) * dqr;
+                    }
+                    acc.head_b[e] += dqr;
+                }
+            }
+        }
+        if acc.on {
+            let gg = &mut acc.gain[ps.clone()];
+            let gb = &mut acc.bias[ps.clone()];
+            for j in 0..h {
+                gg[j] += d[j] * n[j];
+                gb[j] += d[j];
+            }
+        }
+        // d ← ∂L/∂n̂, then the LayerNorm backward:
+        // ∂z = (1/σ)·(∂n̂ − mean ∂n̂ − n̂·mean(∂n̂·n̂)).
+        for j in 0..h {
+            d[j] *= g[j];
+        }
+        let c1 = sum(d) * inv_h;
+        let c2 = dot(d, n) * inv_h;
+        let s = rstd[r];
+        for j in 0..h {
+            d[j] = s * (d[j] - c1 - n[j] * c2);
+        }
+        if acc.on {
+            let lb = &mut acc.lin_bias[ps];
+            for j in 0..h {
+                lb[j] += d[j];
+            }
+        }
+    }
+}
+
+/// ReLU that keeps NaN (as torch's does), so a diverged net stays visible.
+#[inline(always)]
+fn relu(y: f32) -> f32 {
+    if y < 0.0 { 0.0 } else { y }
+}
+
+// Reductions in eight lanes, so that they vectorise without reassociating
+// one running sum.
+const LANES: usize = 8;
+
+#[inline(always)]
+fn sum(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let mut c = x.chunks_exact(LANES);
+    for ch in &mut c {
+        for l in 0..LANES {
+            acc[l] += ch[l];
+        }
+    }
+    acc.iter().sum::<f32>() + c.remainder().iter().sum::<f32>()
+}
+
+#[inline(always)]
+fn sum_sq_dev(x: &[f32], mean: f32) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let mut c = x.chunks_exact(LANES);
+    for ch in &mut c {
+        for l in 0..LANES {
+            let d = ch[l] - mean;
+            acc[l] += d * d;
+        }
+    }
+    acc.iter().sum::<f32>()
+        + c.remainder()
+            .iter()
+            .map(|v| (v - mean) * (v - mean))
+            .sum::<f32>()
+}
+
+#[inline(always)]
+fn dot(x: &[f32], y: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let mut cx = x.chunks_exact(LANES);
+    let mut cy = y.chunks_exact(LANES);
+    for (a, b) in (&mut cx).zip(&mut cy) {
+        for l in 0..LANES {
+            acc[l] += a[l] * b[l];
+        }
+    }
+    let tail: f32 = cx
+        .remainder()
+        .iter()
+        .zip(cy.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+/// Σ_j relu(n_j·g_j + b_j)·w_j.
+#[inline(always)]
+fn relu_dot(n: &[f32], g: &[f32], b: &[f32], w: &[f32]) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let k = n.len() / LANES * LANES;
+    for j0 in (0..k).step_by(LANES) {
+        for l in 0..LANES {
+            let j = j0 + l;
+            acc[l] += relu(n[j] * g[j] + b[j]) * w[j];
+        }
+    }
+    let tail: f32 = (k..n.len()).map(|j| relu(n[j] * g[j] + b[j]) * w[j]).sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+#[cfg(test)]
+mod tests {
+    //! Checked against a plain per-element f64 reference of the same maths.
+    use super::*;
+    use rand::{Rng, SeedableRng, rngs::StdRng};
+
+    fn rand_vec(rng: &mut StdRng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+        (0..n).map(|_| rng.random_range(lo..hi)).collect()
+    }
+
+    struct RefOut {
+        norm: Vec<f64>,
+        rstd: Vec<f64>,
+        act: Vec<f64>,
+        q: Vec<f64>,
+    }
+
+    fn reference_forward(
+        s: Shape,
+        z: &[f32],
+        g: &[f32],
+        b: &[f32],
+        w: &[f32],
+        hb: &[f32],
+        eps: f64,
+    ) -> RefOut {
+        let h = s.width;
+        let mut o = RefOut {
+            norm: vec![],
+            rstd: vec![],
+            act: vec![],
+            q: vec![],
+        };
+        for r in 0..s.total_rows() {
+            let e = r / s.rows;
+            let row: Vec<f64> = z[r * h..(r + 1) * h].iter().map(|&v| v as f64).collect();
+            let mean = row.iter().sum::<f64>() / h as f64;
+            let var = row.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / h as f64;
+            let rs = 1.0 / (var + eps).sqrt();
+            o.rstd.push(rs);
+            let mut q = hb[e] as f64;
+            for j in 0..h {
+                let n = (row[j] - mean) * rs;
+                o.norm.push(n);
+                let a = (n * g[e * h + j] as f64 + b[e * h + j] as f64).max(0.0);
+                o.act.push(a);
+                q += a * w[e * h + j] as f64;
+            }
+            o.q.push(q);
+        }
+        o
+    }
+
+    fn close(a: &[f32], b: &[f64], tol: f64, what: &str) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            let err = (*x as f64 - y).abs();
+            assert!(
+                err <= tol * (1.0 + y.abs()),
+                "{what}[{i}]: {x} vs {y} (err {err})"
+            );
+        }
+    }
+
+    /// z, g, β, the head's w and b.
+    type Case = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
+    fn setup(seed: u64, s: Shape) -> Case {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let z = rand_vec(&mut rng, s.len(), -2.0, 3.0);
+        let g = rand_vec(&mut rng, s.heads * s.width, 0.5, 1.5);
+        let b = rand_vec(&mut rng, s.heads * s.width, -0.5, 0.5);
+        let w = rand_vec(&mut rng, s.heads * s.width, -1.0, 1.0);
+        let hb = rand_vec(&mut rng, s.heads, -1.0, 1.0);
+        (z, g, b, w, hb)
+    }
+
+    #[test]
+    fn forward_matches_the_reference_with_any_thread_count_and_odd_widths() {
+        for (s, threads) in [
+            (
+                Shape {
+                    heads: 3,
+                    rows: 70,
+                    width: 37,
+                },
+                1,
+            ),
+            (
+                Shape {
+                    heads: 3,
+                    rows: 70,
+                    width: 37,
+                },
+                3,
+            ),
+            (
+                Shape {
+                    heads: 2,
+                    rows: 256,
+                    width: 256,
+                },
+                2,
+            ),
+        ] {
+            let (z, g, b, w, hb) = setup(1, s);
+            let want = reference_forward(s, &z, &g, &b, &w, &hb, 1e-5);
+            let aff = Affine { gain: &g, bias: &b };
+            let mut zn = z.clone();
+            let mut rstd = vec![0.0; s.total_rows()];
+            let mut act = vec![0.0; s.len()];
+            ln_relu_forward(
+                s,
+                &mut zn,
+                aff,
+                1e-5,
+                &mut rstd,
+                Out::Act(&mut act),
+                &Scoped(threads),
+            )
+            .unwrap();
+            close(&zn, &want.norm, 1e-5, "norm");
+            close(&rstd, &want.rstd, 1e-5, "rstd");
+            close(&act, &want.act, 1e-5, "act");
+            let mut zn = z.clone();
+            let mut q = vec![0.0; s.total_rows()];
+            let hd = Head { w: &w, b: &hb };
+            ln_relu_forward(
+                s,
+                &mut zn,
+                aff,
+                1e-5,
+                &mut rstd,
+                Out::Head(hd, &mut q),
+                &Scoped(threads),
+            )
+            .unwrap();
+            close(&q, &want.q, 1e-4, "q");
+        }
+    }
+
+    /// The loss L = Σ q·c (c fixed random) through the head, differentiated
+    /// by central differences in f64 of the reference forward.
+    #[test]
+    fn backward_matches_finite_differences_of_the_reference() {
+        let s = Shape {
+            heads: 2,
+            rows: 5,
+            width: 12,
+        };
+        let (z, g, b, w, hb) = setup(2, s);
+        let mut rng = StdRng::seed_from_u64(3);
+        let c = rand_vec(&mut rng, s.total_rows(), -1.0, 1.0);
+        let loss = |z: &[f32], g: &[f32], b: &[f32], w: &[f32], hb: &[f32]| -> f64 {
+            let o = reference_forward(s, z, g, b, w, hb, 1e-5);
+            o.q.iter().zip(&c).map(|(q, c)| q * *c as f64).sum()
+        };
+        // f64 differences of an f32-stored input: perturb by a step the
+        // f32 can represent.
+        let fd = |v: &[f32], i: usize, f: &dyn Fn(&[f32]) -> f64| {
+            let hstep = 1e-2f32;
+            let mut p = v.to_vec();
+            p[i] = v[i] + hstep;
+            let up = f(&p);
+            p[i] = v[i] - hstep;
+            let down = f(&p);
+            (up - down) / (2.0 * hstep as f64)
+        };
+        let aff = Affine { gain: &g, bias: &b };
+        let hd = Head { w: &w, b: &hb };
+        for threads in [1, 2] {
+            let mut norm = z.clone();
+            let mut rstd = vec![0.0; s.total_rows()];
+            let mut q = vec![0.0; s.total_rows()];
+            ln_relu_forward(
+                s,
+                &mut norm,
+                aff,
+                1e-5,
+                &mut rstd,
+                Out::Head(hd, &mut q),
+                &Scoped(threads),
+            )
+            .unwrap();
+            let mut dz = vec![0.0; s.len()];
+            let n = s.heads * s.width;
+            let (mut gg, mut gb, mut glb, mut gw, mut ghb) = (
+                vec![0.0; n],
+                vec![0.0; n],
+                vec![0.0; n],
+                vec![0.0; n],
+                vec![0.0; s.heads],
+            );
+            let grads = Grads {
+                gain: &mut gg,
+                bias: &mut gb,
+                lin_bias: &mut glb,
+                head: Some((&mut gw, &mut ghb)),
+            };
+            ln_relu_backward(
+                s,
+                &norm,
+                &rstd,
+                aff,
+                Upstream::Head(hd, &c),
+                &mut dz,
+                Some(grads),
+                &Scoped(threads),
+            )
+            .unwrap();
+            let tol = 2e-3;
+            for i in 0..s.len() {
+                let want = fd(&z, i, &|p| loss(p, &g, &b, &w, &hb));
+                assert!(
+                    (dz[i] as f64 - want).abs() < tol,
+                    "dz[{i}] {} vs {want}",
+                    dz[i]
+                );
+            }
+            for i in 0..n {
+                let want = fd(&g, i, &|p| loss(&z, p, &b, &w, &hb));
+                assert!(
+                    (gg[i] as f64 - want).abs() < tol,
+                    "dg[{i}] {} vs {want}",
+                    gg[i]
+                );
+                let want = fd(&b, i, &|p| loss(&z, &g, p, &w, &hb));
+                assert!(
+                    (gb[i] as f64 - want).abs() < tol,
+                    "dβ[{i}] {} vs {want}",
+                    gb[i]
+                );
+                let want = fd(&w, i, &|p| loss(&z, &g, &b, p, &hb));
+                assert!(
+                    (gw[i] as f64 - want).abs() < tol,
+                    "dw[{i}] {} vs {want}",
+                    gw[i]
+                );
+            }
+            for e in 0..s.heads {
+                let want = fd(&hb, e, &|p| loss(&z, &g, &b, &w, p));
+                assert!(
+                    (ghb[e] as f64 - want).abs() < tol,
+                    "dhb[{e}] {} vs {want}",
+                    ghb[e]
+                );
+                // The linear bias's gradient is the per-head sum of dz.
+                for j in 0..s.width {
+                    let col: f32 = (0..s.rows)
+                        .map(|r| dz[(e * s.rows + r) * s.width + j])
+                        .sum();
+                    assert!((glb[e * s.width + j] - col).abs() < 1e-5);
+                }
+            }
+        }
+    }
+
+    /// An `Upstream::Act` gradient equal to c·w gives what the head path gives.
+    #[test]
+    fn backward_from_activations_equals_backward_from_the_head() {
+        let s = Shape {
+            heads: 3,
+            rows: 80,
+            width: 24,
+        };
+        let (z, g, b, w, hb) = setup(4, s);
+        let aff = Affine { gain: &g, bias: &b };
+        let hd = Head { w: &w, b: &hb };
+        let mut norm = z.clone();
+        let mut rstd = vec![0.0; s.total_rows()];
+        let mut act = vec![0.0; s.len()];
+        ln_relu_forward(
+            s,
+            &mut norm,
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut act),
+            &Scoped(2),
+        )
+        .unwrap();
+        let dq: Vec<f32> = (0..s.total_rows())
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        let da: Vec<f32> = (0..s.len())
+            .map(|k| dq[k / s.width] * w[(k / s.width / s.rows) * s.width + k % s.width])
+            .collect();
+        let mut dz1 = vec![0.0; s.len()];
+        let mut dz2 = vec![0.0; s.len()];
+        ln_relu_backward(
+            s,
+            &norm,
+            &rstd,
+            aff,
+            Upstream::Act(&da),
+            &mut dz1,
+            None,
+            &Scoped(2),
+        )
+        .unwrap();
+        ln_relu_backward(
+            s,
+            &norm,
+            &rstd,
+            aff,
+            Upstream::Head(hd, &dq),
+            &mut dz2,
+            None,
+            &Serial,
+        )
+        .unwrap();
+        for (a, b) in dz1.iter().zip(&dz2) {
+            assert!((a - b).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn mismatched_shapes_are_named_and_relu_keeps_nan() {
+        let s = Shape {
+            heads: 2,
+            rows: 4,
+            width: 8,
+        };
+        let g = vec![1.0; 16];
+        let aff = Affine { gain: &g, bias: &g };
+        let mut z = vec![0.0; 63];
+        let mut rstd = vec![0.0; 8];
+        let mut act = vec![0.0; 64];
+        let e = ln_relu_forward(s, &mut z, aff, 1e-5, &mut rstd, Out::Act(&mut act), &Serial)
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("z has 63 elements, expected 64"),
+            "{e}"
+        );
+        let mut dz = vec![0.0; 64];
+        let dq = vec![0.0; 8];
+        let hd = Head { w: &g, b: &g[..2] };
+        let (mut a, mut b, mut c) = (vec![0.0; 16], vec![0.0; 16], vec![0.0; 16]);
+        let grads = Grads {
+            gain: &mut a,
+            bias: &mut b,
+            lin_bias: &mut c,
+            head: None,
+        };
+        let e = ln_relu_backward(
+            s,
+            &act,
+            &rstd,
+            aff,
+            Upstream::Head(hd, &dq),
+            &mut dz,
+            Some(grads),
+            &Serial,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("head upstream needs head gradients"),
+            "{e}"
+        );
+        assert!(relu(f32::NAN).is_nan());
+        assert_eq!(relu(-1.0), 0.0);
+    }
+}
