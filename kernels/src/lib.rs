@@ -15,6 +15,9 @@
 //!   gradient), ReLU mask, affine, LayerNorm backward, and the gradients of
 //!   g, β, the preceding linear layer's bias and the head.
 //!
+//! * [`adam_step`]: one Adam step (PyTorch's single-tensor formula) in one
+//!   pass over parameter, gradient and moments, instead of eight tensor ops.
+//!
 //! The matmuls stay with libtorch (its sgemm is near the core's peak). Data
 //! are row-major `f32` slices: `heads` blocks of `rows` rows of `width`;
 //! head `e`'s parameters are `[e·width .. (e+1)·width]`. The kernels split
@@ -213,7 +216,7 @@ pub fn ln_relu_forward(
     if n == 0 {
         return Ok(());
     }
-    let parts = split(shape.total_rows(), par.threads());
+    let parts = split(shape.total_rows(), par.threads(), ROWS_PER_PART);
     // Each part gets disjoint row ranges of every output.
     let zs = chunks_mut(z, &parts, h);
     let rs = chunks_mut(rstd, &parts, 1);
@@ -289,7 +292,7 @@ pub fn ln_relu_backward(
     if n == 0 {
         return Ok(());
     }
-    let parts = split(shape.total_rows(), par.threads());
+    let parts = split(shape.total_rows(), par.threads(), ROWS_PER_PART);
     let want = grads.is_some();
     let dzs = chunks_mut(dz, &parts, h);
     let mut work: Vec<(usize, &mut [f32], Partial)> = parts
@@ -317,10 +320,110 @@ pub fn ln_relu_backward(
     Ok(())
 }
 
-/// Splits `rows` into at most `threads` contiguous `(first, count)` parts;
-/// below 64 rows a part is not worth a thread.
-fn split(rows: usize, threads: usize) -> Vec<(usize, usize)> {
-    let t = threads.clamp(1, rows.div_ceil(64).max(1));
+/// Fewer rows than this in a part are not worth a worker.
+const ROWS_PER_PART: usize = 32;
+
+/// The constants of one Adam step `t`.
+#[derive(Debug, Clone, Copy)]
+pub struct AdamStep {
+    /// lr / (1 − β1ᵗ).
+    pub step_size: f32,
+    /// 1 − β1.
+    pub w1: f32,
+    /// 1 − β2.
+    pub w2: f32,
+    /// 1/√(1 − β2ᵗ).
+    pub inv_sqrt_bc2: f32,
+    /// ε.
+    pub eps: f32,
+}
+
+impl AdamStep {
+    /// The constants for step `t` (1-based) of Adam(lr, β1, β2, ε).
+    pub fn new(lr: f64, b1: f64, b2: f64, eps: f64, t: i64) -> Self {
+        let bc1 = 1.0 - b1.powi(t as i32);
+        let bc2 = 1.0 - b2.powi(t as i32);
+        Self {
+            step_size: (lr / bc1) as f32,
+            w1: (1.0 - b1) as f32,
+            w2: (1.0 - b2) as f32,
+            inv_sqrt_bc2: (1.0 / bc2.sqrt()) as f32,
+            eps: eps as f32,
+        }
+    }
+}
+
+/// One Adam step in place, element by element (PyTorch's single-tensor
+/// Adam): `m ← m + (1−β1)(g − m)`, `v ← v + (1−β2)(g² − v)`,
+/// `p ← p − step_size·m / (√v/√(1−β2ᵗ) + ε)`.
+pub fn adam_step(
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    c: AdamStep,
+    par: &dyn Parallel,
+) -> Result<(), ShapeError> {
+    let n = p.len();
+    check("gradient", g.len(), n)?;
+    check("first moment", m.len(), n)?;
+    check("second moment", v.len(), n)?;
+    // Parts of whole blocks: below one block a part is not worth a worker.
+    const BLOCK: usize = 1 << 14;
+    let parts: Vec<(usize, usize)> = split(n.div_ceil(BLOCK), par.threads(), 1)
+        .into_iter()
+        .map(|(b, k)| {
+            let start = (b * BLOCK).min(n);
+            (start, ((b + k) * BLOCK).min(n) - start)
+        })
+        .collect();
+    let ps = chunks_mut(p, &parts, 1);
+    let ms = chunks_mut(m, &parts, 1);
+    let vs = chunks_mut(v, &parts, 1);
+    let mut work: Vec<_> = parts
+        .iter()
+        .zip(ps)
+        .zip(ms)
+        .zip(vs)
+        .map(|(((&(first, count), p), m), v)| (&g[first..first + count], p, m, v))
+        .collect();
+    run_parts(par, &mut work, |(g, p, m, v)| adam_rows(p, g, m, v, c));
+    Ok(())
+}
+
+fn adam_rows(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { adam_rows_avx2(p, g, m, v, c) };
+        return;
+    }
+    adam_rows_body(p, g, m, v, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn adam_rows_avx2(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    adam_rows_body(p, g, m, v, c)
+}
+
+#[inline(always)]
+fn adam_rows_body(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    let n = p.len().min(g.len()).min(m.len()).min(v.len());
+    for i in 0..n {
+        let gi = g[i];
+        let mi = m[i] + c.w1 * (gi - m[i]);
+        let vi = v[i] + c.w2 * (gi * gi - v[i]);
+        m[i] = mi;
+        v[i] = vi;
+        p[i] -= c.step_size * mi / (vi.sqrt() * c.inv_sqrt_bc2 + c.eps);
+    }
+}
+
+/// Splits `rows` into at most `threads` contiguous `(first, count)` parts
+/// of at least `min` rows each (one part when there are fewer).
+fn split(rows: usize, threads: usize, min: usize) -> Vec<(usize, usize)> {
+    let t = threads.clamp(1, (rows / min.max(1)).max(1));
     let base = rows / t;
     let extra = rows % t;
     let mut out = Vec::with_capacity(t);
@@ -953,6 +1056,59 @@ mod tests {
         for (a, b) in dz1.iter().zip(&dz2) {
             assert!((a - b).abs() < 1e-5);
         }
+    }
+
+    /// Two Adam steps against the formula in f64, split over workers and
+    /// not, with a length that is not a multiple of the part size.
+    #[test]
+    fn adam_step_matches_the_formula_in_f64() {
+        let n = (1 << 14) * 3 + 77;
+        let mut rng = StdRng::seed_from_u64(5);
+        let p0 = rand_vec(&mut rng, n, -1.0, 1.0);
+        let gs = [
+            rand_vec(&mut rng, n, -2.0, 2.0),
+            rand_vec(&mut rng, n, -2.0, 2.0),
+        ];
+        let (lr, b1, b2, eps) = (1e-3, 0.9, 0.999, 1e-8);
+        let mut want: Vec<(f64, f64, f64)> = p0.iter().map(|&p| (p as f64, 0.0, 0.0)).collect();
+        for (t, g) in gs.iter().enumerate() {
+            let t = t as i32 + 1;
+            for (w, &gi) in want.iter_mut().zip(g) {
+                let gi = gi as f64;
+                w.1 = b1 * w.1 + (1.0 - b1) * gi;
+                w.2 = b2 * w.2 + (1.0 - b2) * gi * gi;
+                let mhat = w.1 / (1.0 - b1.powi(t));
+                let vhat = w.2 / (1.0 - b2.powi(t));
+                w.0 -= lr * mhat / (vhat.sqrt() + eps);
+            }
+        }
+        for par in [&Serial as &dyn Parallel, &Scoped(2), &Scoped(5)] {
+            let (mut p, mut m, mut v) = (p0.clone(), vec![0.0; n], vec![0.0; n]);
+            for (t, g) in gs.iter().enumerate() {
+                let c = AdamStep::new(lr, b1, b2, eps, t as i64 + 1);
+                adam_step(&mut p, g, &mut m, &mut v, c, par).unwrap();
+            }
+            for (i, (x, w)) in p.iter().zip(&want).enumerate() {
+                assert!((*x as f64 - w.0).abs() < 1e-6, "p[{i}] {x} vs {}", w.0);
+                assert!((m[i] as f64 - w.1).abs() < 1e-6, "m[{i}]");
+                assert!((v[i] as f64 - w.2).abs() < 1e-6, "v[{i}]");
+            }
+        }
+        let c = AdamStep::new(lr, b1, b2, eps, 1);
+        let e = adam_step(
+            &mut [0.0; 4],
+            &[0.0; 3],
+            &mut [0.0; 4],
+            &mut [0.0; 4],
+            c,
+            &Serial,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("gradient has 3 elements, expected 4"),
+            "{e}"
+        );
     }
 
     #[test]

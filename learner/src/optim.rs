@@ -2,6 +2,7 @@
 //! implemented here so that its moments can be checkpointed and a resumed
 //! run continues with the same state.
 use crate::error::{LearnerError, Result};
+use crate::fused::{TorchTeam, f32s, f32s_mut, is_cpu_f32};
 use std::collections::BTreeMap;
 use std::path::Path;
 use tch::{Tensor, nn};
@@ -60,8 +61,9 @@ impl Adam {
 
     /// One update from the current gradients (`.grad()` of each variable),
     /// in place (PyTorch's single-tensor Adam: `m ← lerp(m, g, 1−β1)`,
-    /// `v ← lerp(v, g², 1−β2)`, `p ← p − (lr/(1−β1^t))·m / (√v/√(1−β2^t) + ε)`;
-    /// two temporaries per variable).
+    /// `v ← lerp(v, g², 1−β2)`, `p ← p − (lr/(1−β1^t))·m / (√v/√(1−β2^t) + ε)`).
+    /// CPU f32 variables take one fused pass each ([`s2s_kernels::adam_step`]
+    /// on libtorch's team); others (CUDA) the same formula in tensor ops.
     pub fn step(&mut self) {
         self.step_from(|_, p| {
             let g = p.grad();
@@ -78,22 +80,35 @@ impl Adam {
 
     fn step_from(&mut self, grad: impl Fn(&str, &Tensor) -> Option<Tensor>) {
         self.t += 1;
-        let bc1 = 1.0 - self.b1.powi(self.t as i32);
-        let bc2 = 1.0 - self.b2.powi(self.t as i32);
-        let step_size = self.lr / bc1;
+        let c = s2s_kernels::AdamStep::new(self.lr, self.b1, self.b2, self.eps, self.t);
+        let team = TorchTeam::current();
         tch::no_grad(|| {
             for (k, p, m, v) in self.params.iter_mut() {
                 let Some(g) = grad(k, p) else {
                     continue;
                 };
-                let _ = m.lerp_(&g, 1.0 - self.b1);
-                let _ = v.lerp_(&(&g * &g), 1.0 - self.b2);
-                let mut denom = v.sqrt();
-                let _ = denom.g_div_scalar_(bc2.sqrt());
-                let _ = denom.g_add_scalar_(self.eps);
-                // p + m / (−denom/step_size) = p − step_size·m/denom
-                let _ = denom.g_mul_scalar_(-1.0 / step_size);
-                let _ = p.shallow_clone().addcdiv_(m, &denom);
+                if [&*p, &g, &*m, &*v].into_iter().all(is_cpu_f32) {
+                    // One fused pass (the same formula, s2s-kernels).
+                    let mut pd = p.shallow_clone();
+                    s2s_kernels::adam_step(
+                        f32s_mut(&mut pd),
+                        f32s(&g),
+                        f32s_mut(m),
+                        f32s_mut(v),
+                        c,
+                        &team,
+                    )
+                    .expect("a variable, its gradient and its moments have one shape");
+                } else {
+                    let _ = m.lerp_(&g, 1.0 - self.b1);
+                    let _ = v.lerp_(&(&g * &g), 1.0 - self.b2);
+                    let mut denom = v.sqrt();
+                    let _ = denom.g_mul_scalar_(c.inv_sqrt_bc2 as f64);
+                    let _ = denom.g_add_scalar_(self.eps);
+                    // p + m / (−denom/step_size) = p − step_size·m/denom
+                    let _ = denom.g_mul_scalar_(-1.0 / c.step_size as f64);
+                    let _ = p.shallow_clone().addcdiv_(m, &denom);
+                }
             }
         });
     }
@@ -133,43 +148,51 @@ mod tests {
     use super::*;
     use tch::{Device, Kind};
 
-    /// Two steps on `f(p) = Σ c·p²` against Adam computed by hand in f64.
+    /// Two steps on `f(p) = Σ c·p²` against Adam computed by hand in f64:
+    /// the fused kernel (an f32 variable) and the tensor-op path it falls
+    /// back to (an f64 one, as a CUDA variable would).
     #[test]
     fn adam_matches_the_textbook_update() {
-        let vs = nn::VarStore::new(Device::Cpu);
-        let p = vs.root().var("p", &[3], nn::Init::Const(0.0));
-        let p0 = [1.0f64, -2.0, 0.5];
-        let c = [1.0f64, 0.1, 3.0];
-        tch::no_grad(|| {
-            p.shallow_clone()
-                .copy_(&Tensor::from_slice(&p0).to_kind(Kind::Float));
-        });
-        let (lr, b1, b2, eps) = (0.01, 0.9, 0.999, 1e-8);
-        let mut opt = Adam::new(&vs, lr);
-        let (mut want, mut m, mut v) = (p0, [0.0f64; 3], [0.0f64; 3]);
-        for t in 1..=2 {
-            opt.zero_grad();
-            let ct = Tensor::from_slice(&c).to_kind(Kind::Float);
-            (&ct * &p * &p).sum(Kind::Float).backward();
-            opt.step();
-            for i in 0..3 {
-                let g = 2.0 * c[i] * want[i];
-                m[i] = b1 * m[i] + (1.0 - b1) * g;
-                v[i] = b2 * v[i] + (1.0 - b2) * g * g;
-                let mh = m[i] / (1.0 - b1.powi(t));
-                let vh = v[i] / (1.0 - b2.powi(t));
-                want[i] -= lr * mh / (vh.sqrt() + eps);
+        for kind in [Kind::Float, Kind::Double] {
+            let mut vs = nn::VarStore::new(Device::Cpu);
+            let p = vs.root().var("p", &[3], nn::Init::Const(0.0));
+            if kind == Kind::Double {
+                vs.double();
             }
+            let p = vs.variables()["p"].shallow_clone();
+            assert_eq!(p.kind(), kind);
+            let p0 = [1.0f64, -2.0, 0.5];
+            let c = [1.0f64, 0.1, 3.0];
+            tch::no_grad(|| {
+                p.shallow_clone().copy_(&Tensor::from_slice(&p0).to_kind(kind));
+            });
+            let (lr, b1, b2, eps) = (0.01, 0.9, 0.999, 1e-8);
+            let mut opt = Adam::new(&vs, lr);
+            let (mut want, mut m, mut v) = (p0, [0.0f64; 3], [0.0f64; 3]);
+            for t in 1..=2 {
+                opt.zero_grad();
+                let ct = Tensor::from_slice(&c).to_kind(kind);
+                (&ct * &p * &p).sum(kind).backward();
+                opt.step();
+                for i in 0..3 {
+                    let g = 2.0 * c[i] * want[i];
+                    m[i] = b1 * m[i] + (1.0 - b1) * g;
+                    v[i] = b2 * v[i] + (1.0 - b2) * g * g;
+                    let mh = m[i] / (1.0 - b1.powi(t));
+                    let vh = v[i] / (1.0 - b2.powi(t));
+                    want[i] -= lr * mh / (vh.sqrt() + eps);
+                }
+            }
+            let got: Vec<f64> = Vec::try_from(&p.to_kind(Kind::Double)).unwrap();
+            for i in 0..3 {
+                assert!(
+                    (got[i] - want[i]).abs() < 1e-6,
+                    "{kind:?} p[{i}] = {} want {}",
+                    got[i],
+                    want[i]
+                );
+            }
+            assert_eq!(opt.t, 2);
         }
-        let got: Vec<f32> = Vec::try_from(&p).unwrap();
-        for i in 0..3 {
-            assert!(
-                (f64::from(got[i]) - want[i]).abs() < 1e-6,
-                "p[{i}] = {} want {}",
-                got[i],
-                want[i]
-            );
-        }
-        assert_eq!(opt.t, 2);
     }
 }

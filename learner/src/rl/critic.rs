@@ -6,7 +6,7 @@
 //! Between the matmuls, each hidden layer's LayerNorm + affine + ReLU (and
 //! the last one's scalar head) is one fused row kernel of `s2s-kernels`,
 //! forward and backward, run on libtorch's own OpenMP team
-//! ([`crate::omp`]). The forward keeps what the backward needs in a
+//! ([`crate::fused`]). The forward keeps what the backward needs in a
 //! [`Tape`]; [`Critic::backward`] returns the weight gradients (for
 //! [`crate::optim::Adam::step_with`]) and/or ∂L/∂(s, a) (for the actor's
 //! loss, which needs no critic weight gradients at all). The update it
@@ -17,7 +17,7 @@
 //! slice `e` of the stacked weights (tested against autograd below).
 use super::features::{ACT_DIM, OBS_DIM};
 use super::nets::soft_update;
-use crate::omp::TorchTeam;
+use crate::fused::{TorchTeam, f32s, f32s_mut};
 use s2s_kernels::{Affine, Grads, Head, Out, Shape, Upstream};
 use std::collections::BTreeMap;
 use tch::{Device, Kind, Tensor, nn};
@@ -350,37 +350,6 @@ fn shape(heads: i64, rows: i64, width: i64) -> Shape {
         rows: rows as usize,
         width: width as usize,
     }
-}
-
-/// The data of a contiguous CPU float tensor.
-fn f32s(t: &Tensor) -> &[f32] {
-    assert!(
-        t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous(),
-        "fused critic kernels need contiguous CPU f32 tensors, got {:?} on {:?}",
-        t.kind(),
-        t.device()
-    );
-    let n = t.numel();
-    if n == 0 {
-        return &[];
-    }
-    // SAFETY: a contiguous CPU f32 tensor of `n` elements starts at
-    // `data_ptr`; the slice borrows `t`, which keeps its storage alive and,
-    // being borrowed, cannot be resized through this handle meanwhile.
-    unsafe { std::slice::from_raw_parts(t.data_ptr() as *const f32, n) }
-}
-
-/// The data of a contiguous CPU float tensor, to write. Only for tensors
-/// this module just allocated (no other handle to the storage exists).
-fn f32s_mut(t: &mut Tensor) -> &mut [f32] {
-    let n = t.numel();
-    if n == 0 {
-        return &mut [];
-    }
-    let _ = f32s(t);
-    // SAFETY: as in `f32s`; the exclusive borrow of the only handle makes
-    // the slice the storage's one view while it lives.
-    unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, n) }
 }
 
 #[cfg(test)]

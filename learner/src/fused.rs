@@ -1,5 +1,6 @@
-//! libtorch's OpenMP team as the workers of the fused kernels
-//! ([`s2s_kernels::Parallel`]).
+//! Running the fused kernels of `s2s-kernels` on libtorch tensors: the
+//! tensors' data as slices ([`f32s`], [`f32s_mut`]), and libtorch's OpenMP
+//! team as the kernels' workers ([`TorchTeam`]).
 //!
 //! libtorch's CPU ops run on libgomp's team of `tch::get_num_threads()`
 //! threads, and after each op the team spins for a while, waiting for the
@@ -14,6 +15,45 @@ use std::any::Any;
 use std::ffi::{c_int, c_uint, c_void};
 use std::panic::{AssertUnwindSafe, catch_unwind, resume_unwind};
 use std::sync::{Mutex, OnceLock};
+use tch::{Device, Kind, Tensor};
+
+/// Whether `t` is a contiguous CPU f32 tensor (what the kernels take).
+pub fn is_cpu_f32(t: &Tensor) -> bool {
+    t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous()
+}
+
+/// The data of a contiguous CPU f32 tensor. Panics on any other tensor.
+pub fn f32s(t: &Tensor) -> &[f32] {
+    assert!(
+        is_cpu_f32(t),
+        "fused kernels need contiguous CPU f32 tensors, got {:?} on {:?}",
+        t.kind(),
+        t.device()
+    );
+    let n = t.numel();
+    if n == 0 {
+        return &[];
+    }
+    // SAFETY: a contiguous CPU f32 tensor of `n` elements starts at
+    // `data_ptr`; the slice borrows `t`, which keeps its storage alive and,
+    // being borrowed, cannot be resized through this handle meanwhile.
+    unsafe { std::slice::from_raw_parts(t.data_ptr() as *const f32, n) }
+}
+
+/// The data of a contiguous CPU f32 tensor, to write in place. The caller
+/// makes sure that nothing else reads or writes that storage while the
+/// slice lives (a tensor just allocated, or a parameter during its
+/// optimiser step).
+pub fn f32s_mut(t: &mut Tensor) -> &mut [f32] {
+    let n = t.numel();
+    if n == 0 {
+        return &mut [];
+    }
+    let _ = f32s(t);
+    // SAFETY: as in `f32s`; the exclusive borrow and the caller's promise
+    // above make the slice the storage's one view while it lives.
+    unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, n) }
+}
 
 type Body = extern "C" fn(*mut c_void);
 type ParallelFn = unsafe extern "C" fn(Body, *mut c_void, c_uint, c_uint);
