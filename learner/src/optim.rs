@@ -155,7 +155,7 @@ mod tests {
     fn adam_matches_the_textbook_update() {
         for kind in [Kind::Float, Kind::Double] {
             let mut vs = nn::VarStore::new(Device::Cpu);
-            let p = vs.root().var("p", &[3], nn::Init::Const(0.0));
+            let _ = vs.root().var("p", &[3], nn::Init::Const(0.0));
             if kind == Kind::Double {
                 vs.double();
             }
