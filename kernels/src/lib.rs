@@ -18,6 +18,10 @@
 //! * [`adam_step`]: one Adam step (PyTorch's single-tensor formula) in one
 //!   pass over parameter, gradient and moments, instead of eight tensor ops.
 //!
+//! * [`dropout_mask`]: a dropout mask from a counter-based hash, in
+//!   parallel and the same for any split (libtorch's `bernoulli_` draws it
+//!   one element at a time from a Mersenne twister, on one thread).
+//!
 //! The matmuls stay with libtorch (its sgemm is near the core's peak). Data
 //! are row-major `f32` slices: `heads` blocks of `rows` rows of `width`;
 //! head `e`'s parameters are `[e·width .. (e+1)·width]`. The kernels split
@@ -318,6 +322,55 @@ pub fn ln_relu_backward(
         }
     }
     Ok(())
+}
+
+/// Fills `mask` with an inverted-dropout mask: each element independently
+/// 0 with probability `p`, else 1/(1 − p). Element `i` depends only on
+/// `seed` and `i` (SplitMix64's finaliser of `seed + ⌊i/2⌋·φ`, one 32-bit
+/// half per element), so the mask is the same however the work is split.
+pub fn dropout_mask(
+    mask: &mut [f32],
+    p: f32,
+    seed: u64,
+    par: &dyn Parallel,
+) -> Result<(), ShapeError> {
+    if !(0.0..1.0).contains(&p) {
+        return Err(ShapeError(format!(
+            "dropout probability {p} is outside [0, 1)"
+        )));
+    }
+    let keep = 1.0 / (1.0 - p);
+    // Dropped when the 32-bit draw is below p·2³².
+    let below = (p as f64 * 4_294_967_296.0) as u64;
+    const BLOCK: usize = 1 << 14;
+    let n = mask.len();
+    let parts: Vec<(usize, usize)> = split(n.div_ceil(BLOCK), par.threads(), 1)
+        .into_iter()
+        .map(|(b, k)| {
+            let start = (b * BLOCK).min(n);
+            (start, ((b + k) * BLOCK).min(n) - start)
+        })
+        .collect();
+    let chunks = chunks_mut(mask, &parts, 1);
+    let mut work: Vec<_> = parts.iter().map(|p| p.0).zip(chunks).collect();
+    run_parts(par, &mut work, |(first, m)| {
+        for (k, v) in m.iter_mut().enumerate() {
+            let i = *first + k;
+            let h =
+                splitmix64(seed.wrapping_add((i as u64 >> 1).wrapping_mul(0x9E37_79B9_7F4A_7C15)));
+            let u = if i & 1 == 0 { h & 0xFFFF_FFFF } else { h >> 32 };
+            *v = if u < below { 0.0 } else { keep };
+        }
+    });
+    Ok(())
+}
+
+/// SplitMix64's output function (Steele, Lea, Flood 2014).
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 /// Fewer rows than this in a part are not worth a worker.
@@ -1107,6 +1160,49 @@ mod tests {
         assert!(
             e.to_string()
                 .contains("gradient has 3 elements, expected 4"),
+            "{e}"
+        );
+    }
+
+    /// Values 0 or 1/(1−p), the dropped share within 4σ of p, one mask for
+    /// any split, another for another seed; p outside [0, 1) is refused.
+    #[test]
+    fn dropout_mask_is_bernoulli_and_split_independent() {
+        let n = (1 << 14) * 5 + 3;
+        for p in [0.1f32, 0.5, 0.9] {
+            let mut a = vec![0.0; n];
+            dropout_mask(&mut a, p, 42, &Serial).unwrap();
+            let keep = 1.0 / (1.0 - p);
+            assert!(a.iter().all(|&v| v == 0.0 || v == keep));
+            let dropped = a.iter().filter(|&&v| v == 0.0).count() as f64 / n as f64;
+            let sd = (p as f64 * (1.0 - p as f64) / n as f64).sqrt();
+            assert!(
+                (dropped - p as f64).abs() < 4.0 * sd,
+                "p {p}: dropped {dropped}"
+            );
+            // Neighbours (the two halves of one hash) are not correlated.
+            let both = a
+                .chunks_exact(2)
+                .filter(|c| c[0] == 0.0 && c[1] == 0.0)
+                .count() as f64;
+            let pairs = (n / 2) as f64;
+            let want = pairs * (p as f64).powi(2);
+            assert!(
+                (both - want).abs() < 4.0 * want.sqrt() + 1.0,
+                "p {p}: {both} vs {want}"
+            );
+            for par in [&Scoped(2) as &dyn Parallel, &Scoped(3)] {
+                let mut b = vec![0.0; n];
+                dropout_mask(&mut b, p, 42, par).unwrap();
+                assert_eq!(a, b);
+            }
+            let mut c = vec![0.0; n];
+            dropout_mask(&mut c, p, 43, &Serial).unwrap();
+            assert_ne!(a, c);
+        }
+        let e = dropout_mask(&mut [0.0; 4], 1.0, 1, &Serial).unwrap_err();
+        assert!(
+            e.to_string().contains("dropout probability 1 is outside"),
             "{e}"
         );
     }

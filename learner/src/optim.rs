@@ -164,7 +164,8 @@ mod tests {
             let p0 = [1.0f64, -2.0, 0.5];
             let c = [1.0f64, 0.1, 3.0];
             tch::no_grad(|| {
-                p.shallow_clone().copy_(&Tensor::from_slice(&p0).to_kind(kind));
+                p.shallow_clone()
+                    .copy_(&Tensor::from_slice(&p0).to_kind(kind));
             });
             let (lr, b1, b2, eps) = (0.01, 0.9, 0.999, 1e-8);
             let mut opt = Adam::new(&vs, lr);

@@ -66,7 +66,13 @@ fn mlp(
             ))
             .add_fn(|x| x.relu());
         if dropout > 0.0 {
-            s = s.add_fn_t(move |x, train| x.dropout(dropout, train));
+            s = s.add_fn_t(move |x, train| {
+                if train {
+                    crate::fused::dropout(x, dropout)
+                } else {
+                    x.shallow_clone()
+                }
+            });
         }
         d = *h;
     }
