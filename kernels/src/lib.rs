@@ -143,6 +143,9 @@ pub struct Head<'a> {
 pub enum Out<'a> {
     /// `a` itself `[heads·rows·width]` (a layer another matmul follows).
     Act(&'a mut [f32]),
+    /// `a·mask` (dropout after the ReLU; the mask as [`dropout_mask`]
+    /// makes it, `[heads·rows·width]`).
+    Dropped(&'a mut [f32], &'a [f32]),
     /// Only the head's `q = a·w + b` `[heads·rows]` (the last hidden layer).
     Head(Head<'a>, &'a mut [f32]),
 }
@@ -152,6 +155,8 @@ pub enum Out<'a> {
 pub enum Upstream<'a> {
     /// ∂L/∂a `[heads·rows·width]`.
     Act(&'a [f32]),
+    /// ∂L/∂(a·mask) and the forward's dropout mask.
+    Dropped(&'a [f32], &'a [f32]),
     /// The head and ∂L/∂q `[heads·rows]` (so ∂L/∂a = ∂L/∂q · w).
     Head(Head<'a>, &'a [f32]),
 }
@@ -211,6 +216,10 @@ pub fn ln_relu_forward(
     check("bias", affine.bias.len(), e * h)?;
     match &out {
         Out::Act(a) => check("out", a.len(), n)?,
+        Out::Dropped(a, m) => {
+            check("out", a.len(), n)?;
+            check("dropout mask", m.len(), n)?;
+        }
         Out::Head(hd, q) => {
             check("head w", hd.w.len(), e * h)?;
             check("head b", hd.b.len(), e)?;
@@ -227,7 +236,11 @@ pub fn ln_relu_forward(
     let outs: Vec<OutPart<'_>> = match out {
         Out::Act(a) => chunks_mut(a, &parts, h)
             .into_iter()
-            .map(OutPart::Act)
+            .map(|a| OutPart::Act(a, None))
+            .collect(),
+        Out::Dropped(a, m) => chunks_mut(a, &parts, h)
+            .into_iter()
+            .map(|a| OutPart::Act(a, Some(m)))
             .collect(),
         Out::Head(hd, q) => chunks_mut(q, &parts, 1)
             .into_iter()
@@ -269,6 +282,10 @@ pub fn ln_relu_backward(
     check("bias", affine.bias.len(), e * h)?;
     match up {
         Upstream::Act(d) => check("upstream", d.len(), n)?,
+        Upstream::Dropped(d, m) => {
+            check("upstream", d.len(), n)?;
+            check("dropout mask", m.len(), n)?;
+        }
         Upstream::Head(hd, dq) => {
             check("head w", hd.w.len(), e * h)?;
             check("head b", hd.b.len(), e)?;
@@ -284,8 +301,8 @@ pub fn ln_relu_backward(
                 check("grad head w", w.len(), e * h)?;
                 check("grad head b", b.len(), e)?;
             }
-            (None, Upstream::Act(_)) => {}
-            (Some(_), Upstream::Act(_)) => {
+            (None, Upstream::Act(_) | Upstream::Dropped(..)) => {}
+            (Some(_), Upstream::Act(_) | Upstream::Dropped(..)) => {
                 return Err(ShapeError("head gradients without a head upstream".into()));
             }
             (None, Upstream::Head(..)) => {
@@ -511,7 +528,8 @@ fn add(dst: &mut [f32], src: &[f32]) {
 }
 
 enum OutPart<'a> {
-    Act(&'a mut [f32]),
+    /// This part's rows of `a`, and the whole mask (indexed by global row).
+    Act(&'a mut [f32], Option<&'a [f32]>),
     Head(Head<'a>, &'a mut [f32]),
 }
 
@@ -596,10 +614,16 @@ fn forward_rows_body(
             *v = (*v - mean) * s;
         }
         match out {
-            OutPart::Act(a) => {
+            OutPart::Act(a, mask) => {
                 let a = &mut a[i * h..(i + 1) * h];
                 for j in 0..h {
                     a[j] = relu(row[j] * g[j] + b[j]);
+                }
+                if let Some(m) = mask {
+                    let m = &m[r * h..(r + 1) * h];
+                    for j in 0..h {
+                        a[j] *= m[j];
+                    }
                 }
             }
             OutPart::Head(hd, q) => {
@@ -673,6 +697,16 @@ fn backward_rows_body(
                 let da = &da[r * h..(r + 1) * h];
                 for j in 0..h {
                     d[j] = if n[j] * g[j] + b[j] > 0.0 { da[j] } else { 0.0 };
+                }
+            }
+            Upstream::Dropped(da, m) => {
+                let (da, m) = (&da[r * h..(r + 1) * h], &m[r * h..(r + 1) * h]);
+                for j in 0..h {
+                    d[j] = if n[j] * g[j] + b[j] > 0.0 {
+                        da[j] * m[j]
+                    } else {
+                        0.0
+                    };
                 }
             }
             Upstream::Head(hd, dq) => {
@@ -1205,6 +1239,66 @@ mod tests {
             e.to_string().contains("dropout probability 1 is outside"),
             "{e}"
         );
+    }
+
+    /// Dropout inside the kernel: forward `a·mask`, and the backward from
+    /// ∂L/∂(a·mask) equals the plain backward from ∂L/∂(a·mask)·mask.
+    #[test]
+    fn dropped_activations_and_their_backward() {
+        let s = Shape {
+            heads: 1,
+            rows: 90,
+            width: 40,
+        };
+        let (z, g, b, _, _) = setup(6, s);
+        let aff = Affine { gain: &g, bias: &b };
+        let mut mask = vec![0.0; s.len()];
+        dropout_mask(&mut mask, 0.5, 9, &Serial).unwrap();
+        let (mut n1, mut n2) = (z.clone(), z.clone());
+        let mut rstd = vec![0.0; s.total_rows()];
+        let (mut a1, mut a2) = (vec![0.0; s.len()], vec![0.0; s.len()]);
+        ln_relu_forward(s, &mut n1, aff, 1e-5, &mut rstd, Out::Act(&mut a1), &Serial).unwrap();
+        ln_relu_forward(
+            s,
+            &mut n2,
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Dropped(&mut a2, &mask),
+            &Scoped(2),
+        )
+        .unwrap();
+        for k in 0..s.len() {
+            assert_eq!(a2[k], a1[k] * mask[k]);
+        }
+        let da: Vec<f32> = (0..s.len()).map(|k| (k as f32 * 0.11).cos()).collect();
+        let masked: Vec<f32> = da.iter().zip(&mask).map(|(d, m)| d * m).collect();
+        let (mut d1, mut d2) = (vec![0.0; s.len()], vec![0.0; s.len()]);
+        ln_relu_backward(
+            s,
+            &n1,
+            &rstd,
+            aff,
+            Upstream::Act(&masked),
+            &mut d1,
+            None,
+            &Serial,
+        )
+        .unwrap();
+        ln_relu_backward(
+            s,
+            &n1,
+            &rstd,
+            aff,
+            Upstream::Dropped(&da, &mask),
+            &mut d2,
+            None,
+            &Scoped(2),
+        )
+        .unwrap();
+        for (x, y) in d1.iter().zip(&d2) {
+            assert!((x - y).abs() < 1e-6);
+        }
     }
 
     #[test]

@@ -110,6 +110,13 @@ impl TorchTeam {
     }
 }
 
+/// A seed drawn from libtorch's default generator (so that kernels drawing
+/// random numbers repeat under `tch::manual_seed`, as libtorch's own do).
+pub fn torch_seed() -> u64 {
+    tch::no_grad(|| Tensor::randint(i64::MAX, [1], (Kind::Int64, Device::Cpu)).int64_value(&[0]))
+        as u64
+}
+
 /// Inverted dropout `x · mask` with the mask drawn by
 /// [`s2s_kernels::dropout_mask`] (seeded from libtorch's generator, so
 /// `tch::manual_seed` still makes a run repeatable); autograd sees one
@@ -121,9 +128,7 @@ pub fn dropout(x: &Tensor, p: f64) -> Tensor {
     if x.kind() != Kind::Float || x.device() != Device::Cpu || p >= 1.0 {
         return x.dropout(p, true);
     }
-    let seed = tch::no_grad(|| {
-        Tensor::randint(i64::MAX, [1], (Kind::Int64, Device::Cpu)).int64_value(&[0])
-    }) as u64;
+    let seed = torch_seed();
     let mut mask = Tensor::empty(x.size(), tch::kind::FLOAT_CPU);
     s2s_kernels::dropout_mask(f32s_mut(&mut mask), p as f32, seed, &TorchTeam::current())
         .expect("p is in (0, 1)");

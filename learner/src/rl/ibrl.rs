@@ -382,10 +382,9 @@ impl Ibrl {
         self.opt_critic.step_with(&back.grads);
         // Actor: maximise the min over all heads. ∂(−mean_b min_e Q_e)/∂a
         // comes from the critic's backward (to its input only, no weight
-        // gradients); autograd takes it from there through the actor.
-        self.opt_actor.zero_grad();
-        let a = self.acting.actor.forward(&b.obs, true);
-        let (qa, tape) = self.critic.forward_taped(&b.obs, &a.detach());
+        // gradients), then the actor's own hand-written backward.
+        let (a, actor_tape) = self.acting.actor.forward_taped(&b.obs);
+        let (qa, tape) = self.critic.forward_taped(&b.obs, &a);
         let (q_min, argmin) = qa.min_dim(0, false);
         let actor_loss = -q_min.mean(Kind::Float);
         let dq = qa
@@ -401,8 +400,8 @@ impl Ibrl {
             .input
             .expect("the critic's backward was asked for its input gradient");
         let da = dx.narrow(1, OBS_DIM as i64, ACT_DIM as i64);
-        (&a * da).sum(Kind::Float).backward();
-        self.opt_actor.step();
+        let grads = self.acting.actor.backward(&actor_tape, &da);
+        self.opt_actor.step_with(&grads);
         soft_update(&self.acting.critic_t.vs, &self.critic.vs, cfg.tau);
         soft_update(&self.actor_t.vs, &self.acting.actor.vs, cfg.tau);
         // Discriminator: demos vs the current policy's data.

@@ -1,9 +1,17 @@
 //! The networks: a LayerNorm MLP policy (the BC policy π_IL and the TD3
-//! actor share it: tanh output, dropout), a critic ensemble and the
-//! discriminator. Each lives in its own `VarStore` so that it can be saved,
-//! copied into a target and optimised on its own.
+//! actor share it: tanh output, dropout) and the discriminator (the critic
+//! ensemble is [`super::critic`]). Each lives in its own `VarStore` so that
+//! it can be saved, copied into a target and optimised on its own.
+//!
+//! The policy has two training paths: autograd through `forward` (BC), and
+//! for the IBRL actor a taped forward with a hand-written backward over the
+//! same fused row kernels as the critic ([`Policy::forward_taped`],
+//! [`Policy::backward`]).
 use super::features::{ACT_DIM, DISC_DIM, OBS_DIM};
+use crate::fused::{TorchTeam, f32s, f32s_mut, torch_seed};
+use s2s_kernels::{Affine, Grads, Out, Shape, Upstream};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Tensor};
 
@@ -141,6 +149,168 @@ impl Policy {
     }
 }
 
+/// What [`Policy::forward_taped`] keeps for [`Policy::backward`].
+pub struct PolicyTape {
+    /// Each linear layer's input: the observations, then each hidden
+    /// layer's (dropped-out) activations `[B, h]`.
+    inputs: Vec<Tensor>,
+    /// n̂ of each hidden layer `[B, h]`.
+    norms: Vec<Tensor>,
+    /// 1/σ of each hidden layer's rows `[B]`.
+    rstds: Vec<Tensor>,
+    /// Each hidden layer's dropout mask (none with dropout 0).
+    masks: Vec<Option<Tensor>>,
+    /// The output `tanh(·)` `[B, ACT_DIM]`.
+    out: Tensor,
+}
+
+impl Policy {
+    fn vars(&self) -> std::collections::HashMap<String, Tensor> {
+        self.vs.variables()
+    }
+
+    /// Training-mode actions (dropout on) `[B, ACT_DIM]`, without an
+    /// autograd graph: the same function as `forward(obs, true)` (with its
+    /// own dropout draw), and the tape for [`Policy::backward`].
+    pub fn forward_taped(&self, obs: &Tensor) -> (Tensor, PolicyTape) {
+        tch::no_grad(|| {
+            let v = self.vars();
+            let team = TorchTeam::current();
+            let bsz = obs.size()[0];
+            let layers = self.cfg.hidden.len();
+            let mut tape = PolicyTape {
+                inputs: vec![],
+                norms: vec![],
+                rstds: vec![],
+                masks: vec![],
+                out: Tensor::new(),
+            };
+            let mut h = obs.to_kind(Kind::Float).contiguous();
+            for i in 0..layers {
+                let mut z = v[&format!("pi.l{i}.bias")]
+                    .addmm(&h, &v[&format!("pi.l{i}.weight")].tr())
+                    .contiguous();
+                let width = z.size()[1];
+                let mut rstd = Tensor::empty([bsz], tch::kind::FLOAT_CPU);
+                let mut a = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
+                let mask = (self.cfg.dropout > 0.0).then(|| {
+                    let mut m = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
+                    s2s_kernels::dropout_mask(
+                        f32s_mut(&mut m),
+                        self.cfg.dropout as f32,
+                        torch_seed(),
+                        &team,
+                    )
+                    .expect("the policy's dropout is in [0, 1)");
+                    m
+                });
+                let out = match &mask {
+                    Some(m) => Out::Dropped(f32s_mut(&mut a), f32s(m)),
+                    None => Out::Act(f32s_mut(&mut a)),
+                };
+                let (g, beta) = (
+                    &v[&format!("pi.ln{i}.weight")],
+                    &v[&format!("pi.ln{i}.bias")],
+                );
+                s2s_kernels::ln_relu_forward(
+                    shape1(bsz, width),
+                    f32s_mut(&mut z),
+                    Affine {
+                        gain: f32s(g),
+                        bias: f32s(beta),
+                    },
+                    1e-5,
+                    f32s_mut(&mut rstd),
+                    out,
+                    &team,
+                )
+                .expect("the policy's shapes fit its kernels");
+                tape.inputs.push(h);
+                tape.norms.push(z);
+                tape.rstds.push(rstd);
+                tape.masks.push(mask);
+                h = a;
+            }
+            let y = v[&format!("pi.l{layers}.bias")]
+                .addmm(&h, &v[&format!("pi.l{layers}.weight")].tr())
+                .tanh();
+            tape.inputs.push(h);
+            tape.out = y.shallow_clone();
+            (y, tape)
+        })
+    }
+
+    /// The gradients of every variable, by name, for ∂L/∂actions `dy`
+    /// `[B, ACT_DIM]` of a taped forward.
+    pub fn backward(&self, tape: &PolicyTape, dy: &Tensor) -> BTreeMap<String, Tensor> {
+        tch::no_grad(|| {
+            let v = self.vars();
+            let team = TorchTeam::current();
+            let layers = self.cfg.hidden.len();
+            let bsz = dy.size()[0];
+            let mut grads = BTreeMap::new();
+            // Through the tanh: ∂z = ∂y·(1 − y²).
+            let mut dz: Tensor = dy * (tape.out.square().neg() + 1.0);
+            let mut bias = dz.sum_dim_intlist([0i64].as_slice(), false, Kind::Float);
+            for i in (0..=layers).rev() {
+                grads.insert(format!("pi.l{i}.weight"), dz.tr().mm(&tape.inputs[i]));
+                grads.insert(format!("pi.l{i}.bias"), bias);
+                if i == 0 {
+                    break;
+                }
+                // ∂L/∂(input of layer i) = ∂L/∂(dropped activations of hidden
+                // layer k), then that layer's fused backward.
+                let k = i - 1;
+                let da = dz.mm(&v[&format!("pi.l{i}.weight")]).contiguous();
+                let width = da.size()[1];
+                let zeros = || Tensor::zeros([width], tch::kind::FLOAT_CPU);
+                let (mut gg, mut gb, mut glb) = (zeros(), zeros(), zeros());
+                let mut dzk = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
+                let up = match &tape.masks[k] {
+                    Some(m) => Upstream::Dropped(f32s(&da), f32s(m)),
+                    None => Upstream::Act(f32s(&da)),
+                };
+                let (g, beta) = (
+                    &v[&format!("pi.ln{k}.weight")],
+                    &v[&format!("pi.ln{k}.bias")],
+                );
+                s2s_kernels::ln_relu_backward(
+                    shape1(bsz, width),
+                    f32s(&tape.norms[k]),
+                    f32s(&tape.rstds[k]),
+                    Affine {
+                        gain: f32s(g),
+                        bias: f32s(beta),
+                    },
+                    up,
+                    f32s_mut(&mut dzk),
+                    Some(Grads {
+                        gain: f32s_mut(&mut gg),
+                        bias: f32s_mut(&mut gb),
+                        lin_bias: f32s_mut(&mut glb),
+                        head: None,
+                    }),
+                    &team,
+                )
+                .expect("the policy's shapes fit its kernels");
+                grads.insert(format!("pi.ln{k}.weight"), gg);
+                grads.insert(format!("pi.ln{k}.bias"), gb);
+                bias = glb;
+                dz = dzk;
+            }
+            grads
+        })
+    }
+}
+
+fn shape1(rows: i64, width: i64) -> Shape {
+    Shape {
+        heads: 1,
+        rows: rows as usize,
+        width: width as usize,
+    }
+}
+
 /// The discriminator D(p, Δp, g): 9 → 256 → 256 → 1 (logit; D = sigmoid).
 pub struct Discriminator {
     /// Its variables.
@@ -234,6 +404,69 @@ pub(crate) fn mlp_for_test(inp: i64, hidden: &[i64]) -> (nn::VarStore, nn::Seque
 mod tests {
     use super::*;
     use crate::rl::critic::Critic;
+
+    /// The actor's hand-written path against autograd on the same function
+    /// with the tape's own dropout masks: actions, and every variable's
+    /// gradient of L = Σ y·c; without dropout it is `forward` itself.
+    #[test]
+    fn taped_policy_backward_matches_autograd() {
+        let _g = crate::torch_rng_lock();
+        for (dropout, bsz) in [(0.5, 70i64), (0.0, 9)] {
+            let cfg = PolicyConfig {
+                hidden: vec![48, 24],
+                dropout,
+            };
+            let pi = Policy::new(&cfg);
+            let v = pi.vs.variables();
+            tch::no_grad(|| {
+                for (k, t) in &v {
+                    if k.contains(".ln") {
+                        let _ = t.shallow_clone().g_add_(&(Tensor::randn_like(t) * 0.3));
+                    }
+                }
+            });
+            let obs = Tensor::randn([bsz, OBS_DIM as i64], tch::kind::FLOAT_CPU);
+            let c = Tensor::randn([bsz, ACT_DIM as i64], tch::kind::FLOAT_CPU);
+            let (y, tape) = pi.forward_taped(&obs);
+            if dropout == 0.0 {
+                let want = tch::no_grad(|| pi.forward(&obs, false));
+                assert!(scalar(&(&y - want).abs().max()) < 1e-5);
+            }
+            let mut h = obs.shallow_clone();
+            for i in 0..cfg.hidden.len() {
+                let z =
+                    h.matmul(&v[&format!("pi.l{i}.weight")].tr()) + &v[&format!("pi.l{i}.bias")];
+                let n = z.layer_norm(
+                    [cfg.hidden[i]],
+                    Some(&v[&format!("pi.ln{i}.weight")]),
+                    Some(&v[&format!("pi.ln{i}.bias")]),
+                    1e-5,
+                    false,
+                );
+                h = match &tape.masks[i] {
+                    Some(m) => n.relu() * m,
+                    None => n.relu(),
+                };
+            }
+            let l = cfg.hidden.len();
+            let y_ref = (h.matmul(&v[&format!("pi.l{l}.weight")].tr())
+                + &v[&format!("pi.l{l}.bias")])
+                .tanh();
+            assert!(
+                scalar(&(&y - &y_ref).abs().max()) < 1e-5,
+                "p {dropout}: actions"
+            );
+            (&y_ref * &c).sum(Kind::Float).backward();
+            let grads = pi.backward(&tape, &c);
+            assert_eq!(grads.len(), v.len(), "a gradient for every variable");
+            for (k, t) in &v {
+                let want = t.grad();
+                let err =
+                    scalar(&(&grads[k] - &want).abs().max()) / (1.0 + scalar(&want.abs().max()));
+                assert!(err < 1e-4, "p {dropout}: {k}: {err}");
+            }
+        }
+    }
 
     #[test]
     fn soft_update_moves_targets_by_tau() {
