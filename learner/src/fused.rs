@@ -117,24 +117,6 @@ pub fn torch_seed() -> u64 {
         as u64
 }
 
-/// Inverted dropout `x · mask` with the mask drawn by
-/// [`s2s_kernels::dropout_mask`] (seeded from libtorch's generator, so
-/// `tch::manual_seed` still makes a run repeatable); autograd sees one
-/// multiply. Other tensors than CPU f32 take `Tensor::dropout`.
-pub fn dropout(x: &Tensor, p: f64) -> Tensor {
-    if p <= 0.0 {
-        return x.shallow_clone();
-    }
-    if x.kind() != Kind::Float || x.device() != Device::Cpu || p >= 1.0 {
-        return x.dropout(p, true);
-    }
-    let seed = torch_seed();
-    let mut mask = Tensor::empty(x.size(), tch::kind::FLOAT_CPU);
-    s2s_kernels::dropout_mask(f32s_mut(&mut mask), p as f32, seed, &TorchTeam::current())
-        .expect("p is in (0, 1)");
-    x * mask
-}
-
 struct Ctx<'a> {
     job: &'a (dyn Fn(usize) + Sync),
     parts: usize,
@@ -198,26 +180,6 @@ mod tests {
     use super::*;
     use s2s_kernels::Parallel;
     use std::sync::atomic::{AtomicUsize, Ordering};
-
-    /// Training-mode dropout: about half the units zeroed at p = ½, the
-    /// kept ones scaled by 2, gradients through the same mask, the same
-    /// mask again after the same `manual_seed`.
-    #[test]
-    fn dropout_masks_like_torch_and_repeats_with_the_seed() {
-        let _g = crate::torch_rng_lock();
-        let x = Tensor::ones([64, 256], tch::kind::FLOAT_CPU).set_requires_grad(true);
-        tch::manual_seed(7);
-        let y = dropout(&x, 0.5);
-        let zero = f64::try_from(y.eq(0.0).to_kind(Kind::Float).mean(Kind::Float)).unwrap();
-        assert!((zero - 0.5).abs() < 0.02, "{zero}");
-        assert!(bool::try_from(y.eq(0.0).logical_or(&y.eq(2.0)).all()).unwrap());
-        y.sum(Kind::Float).backward();
-        assert!(bool::try_from(x.grad().eq_tensor(&y.detach()).all()).unwrap());
-        tch::manual_seed(7);
-        let y2 = dropout(&x, 0.5);
-        assert!(bool::try_from(y2.eq_tensor(&y).all()).unwrap());
-        assert!(bool::try_from(dropout(&x, 0.0).eq_tensor(&x).all()).unwrap());
-    }
 
     /// Every part runs exactly once, on libtorch's team (libgomp is in this
     /// test binary: libtorch links it), and a worker's panic reaches the

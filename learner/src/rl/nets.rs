@@ -74,13 +74,11 @@ fn mlp(
             ))
             .add_fn(|x| x.relu());
         if dropout > 0.0 {
-            s = s.add_fn_t(move |x, train| {
-                if train {
-                    crate::fused::dropout(x, dropout)
-                } else {
-                    x.shallow_clone()
-                }
-            });
+            // libtorch's own dropout here: BC trains through this path,
+            // and with a few demos its result hangs on the stream (the
+            // main job's seed 8 BC goes from 10/10 to 0/10 with the fused
+            // kernel's masks). The IBRL actor's taped path uses those.
+            s = s.add_fn_t(move |x, train| x.dropout(dropout, train));
         }
         d = *h;
     }
