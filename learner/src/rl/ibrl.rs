@@ -409,10 +409,8 @@ impl Ibrl {
         if cfg.disc_weight > 0.0
             && let Some(neg) = &b.neg
         {
-            self.opt_disc.zero_grad();
-            let l = self.disc.loss(&b.pos, neg);
-            l.backward();
-            self.opt_disc.step();
+            let (l, grads) = self.disc.loss_and_grads(&b.pos, neg);
+            self.opt_disc.step_with(&grads);
             disc_loss = scalar(&l);
         }
         UpdateStats {

@@ -346,13 +346,50 @@ impl Discriminator {
         self.net.forward(f).view([-1])
     }
 
-    /// BCE loss: `pos` are demo features (label 1), `neg` policy features (0).
-    pub fn loss(&self, pos: &Tensor, neg: &Tensor) -> Tensor {
-        let lp = self.logits(pos);
-        let ln = self.logits(neg);
-        let logits = Tensor::cat(&[&lp, &ln], 0);
-        let labels = Tensor::cat(&[lp.ones_like(), ln.zeros_like()], 0);
-        logits.binary_cross_entropy_with_logits::<Tensor>(&labels, None, None, tch::Reduction::Mean)
+    /// The BCE loss (demo features `pos` labelled 1, policy features `neg`
+    /// 0; one forward of both) and every variable's gradient, by name,
+    /// differentiated by hand: no autograd graph.
+    pub fn loss_and_grads(&self, pos: &Tensor, neg: &Tensor) -> (Tensor, BTreeMap<String, Tensor>) {
+        tch::no_grad(|| {
+            let v = self.vs.variables();
+            let w = |i: usize| &v[&format!("d.l{i}.weight")];
+            let b = |i: usize| &v[&format!("d.l{i}.bias")];
+            let (np, nn) = (pos.size()[0], neg.size()[0]);
+            let n = (np + nn) as f64;
+            let x = Tensor::cat(&[pos, neg], 0).to_kind(Kind::Float);
+            let a0 = b(0).addmm(&x, &w(0).tr()).relu();
+            let a1 = b(1).addmm(&a0, &w(1).tr()).relu();
+            let logits = b(2).addmm(&a1, &w(2).tr()).view([-1]);
+            let labels = Tensor::cat(
+                &[
+                    Tensor::ones([np], tch::kind::FLOAT_CPU),
+                    Tensor::zeros([nn], tch::kind::FLOAT_CPU),
+                ],
+                0,
+            );
+            let loss = logits.binary_cross_entropy_with_logits::<Tensor>(
+                &labels,
+                None,
+                None,
+                tch::Reduction::Mean,
+            );
+            // ∂(mean BCE)/∂logit = (σ(logit) − label)/N, then back through
+            // the three layers (ReLU: the gradient where the output is > 0).
+            let dl = ((logits.sigmoid() - labels) / n).unsqueeze(1);
+            let mut g = BTreeMap::new();
+            let mut dz = dl;
+            for (i, input) in [(2, &a1), (1, &a0), (0, &x)] {
+                g.insert(format!("d.l{i}.weight"), dz.tr().mm(input));
+                g.insert(
+                    format!("d.l{i}.bias"),
+                    dz.sum_dim_intlist([0i64].as_slice(), false, Kind::Float),
+                );
+                if i > 0 {
+                    dz = input.threshold_backward(&dz.mm(w(i)), 0.0);
+                }
+            }
+            (loss, g)
+        })
     }
 
     /// log D of features `[B, DISC_DIM]`, no gradient.
@@ -463,6 +500,35 @@ mod tests {
                     scalar(&(&grads[k] - &want).abs().max()) / (1.0 + scalar(&want.abs().max()));
                 assert!(err < 1e-4, "p {dropout}: {k}: {err}");
             }
+        }
+    }
+
+    /// The discriminator's hand-written step against autograd on the
+    /// same loss (`nn` layers, two forwards, BCE with logits).
+    #[test]
+    fn discriminator_gradients_match_autograd() {
+        let _g = crate::torch_rng_lock();
+        let d = Discriminator::new();
+        let pos = Tensor::randn([40, DISC_DIM as i64], tch::kind::FLOAT_CPU);
+        let neg = Tensor::randn([24, DISC_DIM as i64], tch::kind::FLOAT_CPU) + 0.5;
+        let lp = d.logits(&pos);
+        let ln = d.logits(&neg);
+        let logits = Tensor::cat(&[&lp, &ln], 0);
+        let labels = Tensor::cat(&[lp.ones_like(), ln.zeros_like()], 0);
+        let want = logits.binary_cross_entropy_with_logits::<Tensor>(
+            &labels,
+            None,
+            None,
+            tch::Reduction::Mean,
+        );
+        want.backward();
+        let (loss, grads) = d.loss_and_grads(&pos, &neg);
+        assert!((scalar(&loss) - scalar(&want)).abs() < 1e-6);
+        let v = d.vs.variables();
+        assert_eq!(grads.len(), v.len(), "a gradient for every variable");
+        for (k, t) in &v {
+            let err = scalar(&(&grads[k] - t.grad()).abs().max());
+            assert!(err < 1e-6, "{k}: {err}");
         }
     }
 
