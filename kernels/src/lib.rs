@@ -616,13 +616,12 @@ fn forward_rows_body(
         match out {
             OutPart::Act(a, mask) => {
                 let a = &mut a[i * h..(i + 1) * h];
-                for j in 0..h {
-                    a[j] = relu(row[j] * g[j] + b[j]);
+                for ((a, &n), (&g, &b)) in a.iter_mut().zip(&*row).zip(g.iter().zip(b)) {
+                    *a = relu(n * g + b);
                 }
                 if let Some(m) = mask {
-                    let m = &m[r * h..(r + 1) * h];
-                    for j in 0..h {
-                        a[j] *= m[j];
+                    for (a, &m) in a.iter_mut().zip(&m[r * h..(r + 1) * h]) {
+                        *a *= m;
                     }
                 }
             }
@@ -692,37 +691,34 @@ fn backward_rows_body(
         let g = &affine.gain[ps.clone()];
         let b = &affine.bias[ps.clone()];
         // d ← ∂L/∂y (y = n̂·g + β), through the ReLU.
+        let y = |n: f32, g: f32, b: f32| n * g + b;
         match up {
             Upstream::Act(da) => {
                 let da = &da[r * h..(r + 1) * h];
-                for j in 0..h {
-                    d[j] = if n[j] * g[j] + b[j] > 0.0 { da[j] } else { 0.0 };
+                for ((d, &da), ((&n, &g), &b)) in d.iter_mut().zip(da).zip(n.iter().zip(g).zip(b)) {
+                    *d = if y(n, g, b) > 0.0 { da } else { 0.0 };
                 }
             }
             Upstream::Dropped(da, m) => {
                 let (da, m) = (&da[r * h..(r + 1) * h], &m[r * h..(r + 1) * h]);
-                for j in 0..h {
-                    d[j] = if n[j] * g[j] + b[j] > 0.0 {
-                        da[j] * m[j]
-                    } else {
-                        0.0
-                    };
+                for ((d, (&da, &m)), ((&n, &g), &b)) in d
+                    .iter_mut()
+                    .zip(da.iter().zip(m))
+                    .zip(n.iter().zip(g).zip(b))
+                {
+                    *d = if y(n, g, b) > 0.0 { da * m } else { 0.0 };
                 }
             }
             Upstream::Head(hd, dq) => {
                 let w = &hd.w[ps.clone()];
                 let dqr = dq[r];
-                for j in 0..h {
-                    d[j] = if n[j] * g[j] + b[j] > 0.0 {
-                        dqr * w[j]
-                    } else {
-                        0.0
-                    };
+                for ((d, &w), ((&n, &g), &b)) in d.iter_mut().zip(w).zip(n.iter().zip(g).zip(b)) {
+                    *d = if y(n, g, b) > 0.0 { dqr * w } else { 0.0 };
                 }
                 if acc.on {
                     let gw = &mut acc.head_w[ps.clone()];
-                    for j in 0..h {
-                        gw[j] += relu(n[j] * g[j] + b[j]) * dqr;
+                    for (gw, ((&n, &g), &b)) in gw.iter_mut().zip(n.iter().zip(g).zip(b)) {
+                        *gw += relu(y(n, g, b)) * dqr;
                     }
                     acc.head_b[e] += dqr;
                 }
@@ -731,26 +727,25 @@ fn backward_rows_body(
         if acc.on {
             let gg = &mut acc.gain[ps.clone()];
             let gb = &mut acc.bias[ps.clone()];
-            for j in 0..h {
-                gg[j] += d[j] * n[j];
-                gb[j] += d[j];
+            for ((gg, gb), (&d, &n)) in gg.iter_mut().zip(gb.iter_mut()).zip(d.iter().zip(n)) {
+                *gg += d * n;
+                *gb += d;
             }
         }
         // d ← ∂L/∂n̂, then the LayerNorm backward:
         // ∂z = (1/σ)·(∂n̂ − mean ∂n̂ − n̂·mean(∂n̂·n̂)).
-        for j in 0..h {
-            d[j] *= g[j];
+        for (d, &g) in d.iter_mut().zip(g) {
+            *d *= g;
         }
         let c1 = sum(d) * inv_h;
         let c2 = dot(d, n) * inv_h;
         let s = rstd[r];
-        for j in 0..h {
-            d[j] = s * (d[j] - c1 - n[j] * c2);
+        for (d, &n) in d.iter_mut().zip(n) {
+            *d = s * (*d - c1 - n * c2);
         }
         if acc.on {
-            let lb = &mut acc.lin_bias[ps];
-            for j in 0..h {
-                lb[j] += d[j];
+            for (lb, &d) in acc.lin_bias[ps].iter_mut().zip(&*d) {
+                *lb += d;
             }
         }
     }
@@ -768,64 +763,63 @@ const LANES: usize = 8;
 
 #[inline(always)]
 fn sum(x: &[f32]) -> f32 {
+    let (c, tail) = x.as_chunks::<LANES>();
     let mut acc = [0.0f32; LANES];
-    let mut c = x.chunks_exact(LANES);
-    for ch in &mut c {
+    for ch in c {
         for l in 0..LANES {
             acc[l] += ch[l];
         }
     }
-    acc.iter().sum::<f32>() + c.remainder().iter().sum::<f32>()
+    acc.iter().sum::<f32>() + tail.iter().sum::<f32>()
 }
 
 #[inline(always)]
 fn sum_sq_dev(x: &[f32], mean: f32) -> f32 {
+    let (c, tail) = x.as_chunks::<LANES>();
     let mut acc = [0.0f32; LANES];
-    let mut c = x.chunks_exact(LANES);
-    for ch in &mut c {
+    for ch in c {
         for l in 0..LANES {
             let d = ch[l] - mean;
             acc[l] += d * d;
         }
     }
-    acc.iter().sum::<f32>()
-        + c.remainder()
-            .iter()
-            .map(|v| (v - mean) * (v - mean))
-            .sum::<f32>()
+    acc.iter().sum::<f32>() + tail.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>()
 }
 
 #[inline(always)]
 fn dot(x: &[f32], y: &[f32]) -> f32 {
+    let k = x.len().min(y.len());
+    let (cx, tx) = x[..k].as_chunks::<LANES>();
+    let (cy, ty) = y[..k].as_chunks::<LANES>();
     let mut acc = [0.0f32; LANES];
-    let mut cx = x.chunks_exact(LANES);
-    let mut cy = y.chunks_exact(LANES);
-    for (a, b) in (&mut cx).zip(&mut cy) {
+    for (a, b) in cx.iter().zip(cy) {
         for l in 0..LANES {
             acc[l] += a[l] * b[l];
         }
     }
-    let tail: f32 = cx
-        .remainder()
-        .iter()
-        .zip(cy.remainder())
-        .map(|(a, b)| a * b)
-        .sum();
-    acc.iter().sum::<f32>() + tail
+    acc.iter().sum::<f32>() + tx.iter().zip(ty).map(|(a, b)| a * b).sum::<f32>()
 }
 
 /// Σ_j relu(n_j·g_j + b_j)·w_j.
 #[inline(always)]
 fn relu_dot(n: &[f32], g: &[f32], b: &[f32], w: &[f32]) -> f32 {
+    let k = n.len().min(g.len()).min(b.len()).min(w.len());
+    let (cn, tn) = n[..k].as_chunks::<LANES>();
+    let (cg, tg) = g[..k].as_chunks::<LANES>();
+    let (cb, tb) = b[..k].as_chunks::<LANES>();
+    let (cw, tw) = w[..k].as_chunks::<LANES>();
     let mut acc = [0.0f32; LANES];
-    let k = n.len() / LANES * LANES;
-    for j0 in (0..k).step_by(LANES) {
+    for ((n, g), (b, w)) in cn.iter().zip(cg).zip(cb.iter().zip(cw)) {
         for l in 0..LANES {
-            let j = j0 + l;
-            acc[l] += relu(n[j] * g[j] + b[j]) * w[j];
+            acc[l] += relu(n[l] * g[l] + b[l]) * w[l];
         }
     }
-    let tail: f32 = (k..n.len()).map(|j| relu(n[j] * g[j] + b[j]) * w[j]).sum();
+    let tail: f32 = tn
+        .iter()
+        .zip(tg)
+        .zip(tb.iter().zip(tw))
+        .map(|((&n, &g), (&b, &w))| relu(n * g + b) * w)
+        .sum();
     acc.iter().sum::<f32>() + tail
 }
 
