@@ -41,7 +41,17 @@ fn main() {
     };
     let t_fwd = time(&mut || {
         z.copy_from_slice(&z0);
-        ln_relu_forward(s, &mut z, aff, 1e-5, &mut rstd, Out::Act(&mut a), &par).unwrap();
+        ln_relu_forward(
+            s,
+            &mut z,
+            None,
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut a),
+            &par,
+        )
+        .unwrap();
     });
     let t_copy = time(&mut || z.copy_from_slice(&z0));
     let t_head = time(&mut || {
@@ -49,6 +59,7 @@ fn main() {
         ln_relu_forward(
             s,
             &mut z,
+            None,
             aff,
             1e-5,
             &mut rstd,

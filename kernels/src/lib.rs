@@ -196,13 +196,17 @@ fn check(what: &str, got: usize, want: usize) -> Result<(), ShapeError> {
     }
 }
 
-/// Forward of `relu(LN(z)·g + β)` on every row of `z` (LayerNorm without
-/// its own affine, ε `eps`). In place: `z` becomes n̂ = (z − μ)/σ, which
+/// Forward of `relu(LN(z + b)·g + β)` on every row of `z` (LayerNorm
+/// without its own affine, ε `eps`; `lin_bias` is the bias `b`
+/// `[heads·width]` of the linear layer that made `z`, added here rather
+/// than by a separate pass over `z`, or none when `z` has it). In place: `z` becomes n̂ = (z − μ)/σ, which
 /// the backward needs; `rstd` gets 1/σ per row `[heads·rows]`. The
 /// activations go to `out`.
+#[allow(clippy::too_many_arguments)]
 pub fn ln_relu_forward(
     shape: Shape,
     z: &mut [f32],
+    lin_bias: Option<&[f32]>,
     affine: Affine<'_>,
     eps: f32,
     rstd: &mut [f32],
@@ -214,6 +218,9 @@ pub fn ln_relu_forward(
     check("rstd", rstd.len(), shape.total_rows())?;
     check("gain", affine.gain.len(), e * h)?;
     check("bias", affine.bias.len(), e * h)?;
+    if let Some(lb) = lin_bias {
+        check("linear bias", lb.len(), e * h)?;
+    }
     match &out {
         Out::Act(a) => check("out", a.len(), n)?,
         Out::Dropped(a, m) => {
@@ -255,7 +262,7 @@ pub fn ln_relu_forward(
         .map(|(((p, z), r), o)| (p.0, z, r, o))
         .collect();
     run_parts(par, &mut work, |(first, z, rstd, out)| {
-        forward_rows(shape, *first, z, affine, eps, rstd, out)
+        forward_rows(shape, *first, z, lin_bias, affine, eps, rstd, out)
     });
     Ok(())
 }
@@ -557,10 +564,12 @@ impl Partial {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn forward_rows(
     shape: Shape,
     first: usize,
     z: &mut [f32],
+    lin_bias: Option<&[f32]>,
     affine: Affine<'_>,
     eps: f32,
     rstd: &mut [f32],
@@ -569,31 +578,35 @@ fn forward_rows(
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        unsafe { forward_rows_avx2(shape, first, z, affine, eps, rstd, out) };
+        unsafe { forward_rows_avx2(shape, first, z, lin_bias, affine, eps, rstd, out) };
         return;
     }
-    forward_rows_body(shape, first, z, affine, eps, rstd, out)
+    forward_rows_body(shape, first, z, lin_bias, affine, eps, rstd, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
 fn forward_rows_avx2(
     shape: Shape,
     first: usize,
     z: &mut [f32],
+    lin_bias: Option<&[f32]>,
     affine: Affine<'_>,
     eps: f32,
     rstd: &mut [f32],
     out: &mut OutPart<'_>,
 ) {
-    forward_rows_body(shape, first, z, affine, eps, rstd, out)
+    forward_rows_body(shape, first, z, lin_bias, affine, eps, rstd, out)
 }
 
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn forward_rows_body(
     shape: Shape,
     first: usize,
     z: &mut [f32],
+    lin_bias: Option<&[f32]>,
     affine: Affine<'_>,
     eps: f32,
     rstd: &mut [f32],
@@ -606,6 +619,11 @@ fn forward_rows_body(
         let e = r / shape.rows;
         let g = &affine.gain[e * h..(e + 1) * h];
         let b = &affine.bias[e * h..(e + 1) * h];
+        if let Some(lb) = lin_bias {
+            for (v, &lb) in row.iter_mut().zip(&lb[e * h..(e + 1) * h]) {
+                *v += lb;
+            }
+        }
         let mean = sum(row) * inv_h;
         let var = sum_sq_dev(row, mean) * inv_h;
         let s = 1.0 / (var + eps).sqrt();
@@ -937,6 +955,7 @@ mod tests {
             ln_relu_forward(
                 s,
                 &mut zn,
+                None,
                 aff,
                 1e-5,
                 &mut rstd,
@@ -953,6 +972,7 @@ mod tests {
             ln_relu_forward(
                 s,
                 &mut zn,
+                None,
                 aff,
                 1e-5,
                 &mut rstd,
@@ -962,6 +982,70 @@ mod tests {
             .unwrap();
             close(&q, &want.q, 1e-4, "q");
         }
+    }
+
+    /// The linear layer's bias added in the kernel is the bias added before.
+    #[test]
+    fn forward_adds_the_linear_bias_itself() {
+        let s = Shape {
+            heads: 3,
+            rows: 50,
+            width: 40,
+        };
+        let (z, g, b, _, _) = setup(8, s);
+        let lb: Vec<f32> = (0..s.heads * s.width)
+            .map(|i| (i as f32 * 0.3).sin())
+            .collect();
+        let with: Vec<f32> = z
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + lb[(k / s.width / s.rows) * s.width + k % s.width])
+            .collect();
+        let aff = Affine { gain: &g, bias: &b };
+        let (mut z1, mut z2) = (with, z.clone());
+        let mut rstd = vec![0.0; s.total_rows()];
+        let (mut a1, mut a2) = (vec![0.0; s.len()], vec![0.0; s.len()]);
+        ln_relu_forward(
+            s,
+            &mut z1,
+            None,
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut a1),
+            &Serial,
+        )
+        .unwrap();
+        ln_relu_forward(
+            s,
+            &mut z2,
+            Some(&lb),
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut a2),
+            &Scoped(2),
+        )
+        .unwrap();
+        for (x, y) in a1.iter().zip(&a2) {
+            assert!((x - y).abs() < 1e-5);
+        }
+        let e = ln_relu_forward(
+            s,
+            &mut z2,
+            Some(&lb[1..]),
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut a2),
+            &Serial,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("linear bias has 119 elements, expected 120"),
+            "{e}"
+        );
     }
 
     /// The loss L = Σ q·c (c fixed random) through the head, differentiated
@@ -1000,6 +1084,7 @@ mod tests {
             ln_relu_forward(
                 s,
                 &mut norm,
+                None,
                 aff,
                 1e-5,
                 &mut rstd,
@@ -1097,6 +1182,7 @@ mod tests {
         ln_relu_forward(
             s,
             &mut norm,
+            None,
             aff,
             1e-5,
             &mut rstd,
@@ -1251,10 +1337,21 @@ mod tests {
         let (mut n1, mut n2) = (z.clone(), z.clone());
         let mut rstd = vec![0.0; s.total_rows()];
         let (mut a1, mut a2) = (vec![0.0; s.len()], vec![0.0; s.len()]);
-        ln_relu_forward(s, &mut n1, aff, 1e-5, &mut rstd, Out::Act(&mut a1), &Serial).unwrap();
+        ln_relu_forward(
+            s,
+            &mut n1,
+            None,
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut a1),
+            &Serial,
+        )
+        .unwrap();
         ln_relu_forward(
             s,
             &mut n2,
+            None,
             aff,
             1e-5,
             &mut rstd,
@@ -1307,8 +1404,17 @@ mod tests {
         let mut z = vec![0.0; 63];
         let mut rstd = vec![0.0; 8];
         let mut act = vec![0.0; 64];
-        let e = ln_relu_forward(s, &mut z, aff, 1e-5, &mut rstd, Out::Act(&mut act), &Serial)
-            .unwrap_err();
+        let e = ln_relu_forward(
+            s,
+            &mut z,
+            None,
+            aff,
+            1e-5,
+            &mut rstd,
+            Out::Act(&mut act),
+            &Serial,
+        )
+        .unwrap_err();
         assert!(
             e.to_string().contains("z has 63 elements, expected 64"),
             "{e}"

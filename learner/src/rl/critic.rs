@@ -205,7 +205,8 @@ impl Critic {
             let (mut acts, mut norms, mut rstds) = (vec![], vec![], vec![]);
             let mut q = Tensor::empty([e, bsz], tch::kind::FLOAT_CPU);
             for i in 0..layers {
-                let mut z = params.b[i].baddbmm(&h, &params.w[i], 1.0, 1.0).contiguous();
+                // The bias is added by the kernel, in its pass over z.
+                let mut z = h.bmm(&params.w[i]).contiguous();
                 let width = z.size()[2];
                 let shape = shape(e, bsz, width);
                 let mut rstd = Tensor::empty([e * bsz], tch::kind::FLOAT_CPU);
@@ -230,6 +231,7 @@ impl Critic {
                 s2s_kernels::ln_relu_forward(
                     shape,
                     f32s_mut(&mut z),
+                    Some(f32s(&params.b[i])),
                     affine,
                     LN_EPS,
                     f32s_mut(&mut rstd),

@@ -185,9 +185,8 @@ impl Policy {
             };
             let mut h = obs.to_kind(Kind::Float).contiguous();
             for i in 0..layers {
-                let mut z = v[&format!("pi.l{i}.bias")]
-                    .addmm(&h, &v[&format!("pi.l{i}.weight")].tr())
-                    .contiguous();
+                // The bias is added by the kernel, in its pass over z.
+                let mut z = h.mm(&v[&format!("pi.l{i}.weight")].tr()).contiguous();
                 let width = z.size()[1];
                 let mut rstd = Tensor::empty([bsz], tch::kind::FLOAT_CPU);
                 let mut a = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
@@ -213,6 +212,7 @@ impl Policy {
                 s2s_kernels::ln_relu_forward(
                     shape1(bsz, width),
                     f32s_mut(&mut z),
+                    Some(f32s(&v[&format!("pi.l{i}.bias")])),
                     Affine {
                         gain: f32s(g),
                         bias: f32s(beta),
