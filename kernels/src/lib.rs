@@ -468,22 +468,6 @@ pub fn adam_step(
     Ok(())
 }
 
-fn adam_rows(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        unsafe { adam_rows_avx2(p, g, m, v, c) };
-        return;
-    }
-    adam_rows_body(p, g, m, v, c)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn adam_rows_avx2(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
-    adam_rows_body(p, g, m, v, c)
-}
-
 #[inline(always)]
 fn adam_rows_body(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
     let n = p.len().min(g.len()).min(m.len()).min(v.len());
@@ -564,30 +548,31 @@ impl Partial {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn forward_rows(
-    shape: Shape,
-    first: usize,
-    z: &mut [f32],
-    lin_bias: Option<&[f32]>,
-    affine: Affine<'_>,
-    eps: f32,
-    rstd: &mut [f32],
-    out: &mut OutPart<'_>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        unsafe { forward_rows_avx2(shape, first, z, lin_bias, affine, eps, rstd, out) };
-        return;
-    }
-    forward_rows_body(shape, first, z, lin_bias, affine, eps, rstd, out)
+/// Defines `$name(args)`: `$body(args)` compiled for AVX2 + FMA when the CPU
+/// has them (checked at run time), the baseline build of it otherwise.
+macro_rules! dispatch {
+    (fn $name:ident => $body:ident($($arg:ident: $ty:ty),* $(,)?)) => {
+        #[allow(clippy::too_many_arguments)]
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx2($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                    unsafe { avx2($($arg),*) };
+                    return;
+                }
+            }
+            $body($($arg),*)
+        }
+    };
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn forward_rows_avx2(
+dispatch!(fn forward_rows => forward_rows_body(
     shape: Shape,
     first: usize,
     z: &mut [f32],
@@ -596,9 +581,20 @@ fn forward_rows_avx2(
     eps: f32,
     rstd: &mut [f32],
     out: &mut OutPart<'_>,
-) {
-    forward_rows_body(shape, first, z, lin_bias, affine, eps, rstd, out)
-}
+));
+
+dispatch!(fn backward_rows => backward_rows_body(
+    shape: Shape,
+    first: usize,
+    norm: &[f32],
+    rstd: &[f32],
+    affine: Affine<'_>,
+    up: Upstream<'_>,
+    dz: &mut [f32],
+    acc: &mut Partial,
+));
+
+dispatch!(fn adam_rows => adam_rows_body(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep));
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -649,42 +645,6 @@ fn forward_rows_body(
             }
         }
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn backward_rows(
-    shape: Shape,
-    first: usize,
-    norm: &[f32],
-    rstd: &[f32],
-    affine: Affine<'_>,
-    up: Upstream<'_>,
-    dz: &mut [f32],
-    acc: &mut Partial,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        unsafe { backward_rows_avx2(shape, first, norm, rstd, affine, up, dz, acc) };
-        return;
-    }
-    backward_rows_body(shape, first, norm, rstd, affine, up, dz, acc)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn backward_rows_avx2(
-    shape: Shape,
-    first: usize,
-    norm: &[f32],
-    rstd: &[f32],
-    affine: Affine<'_>,
-    up: Upstream<'_>,
-    dz: &mut [f32],
-    acc: &mut Partial,
-) {
-    backward_rows_body(shape, first, norm, rstd, affine, up, dz, acc)
 }
 
 #[inline(always)]
@@ -847,6 +807,20 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng, rngs::StdRng};
 
+    /// [`ln_relu_forward`] with ε 1e-5; returns 1/σ of the rows.
+    fn fwd(
+        s: Shape,
+        z: &mut [f32],
+        lb: Option<&[f32]>,
+        aff: Affine<'_>,
+        out: Out<'_>,
+        par: &dyn Parallel,
+    ) -> Vec<f32> {
+        let mut rstd = vec![0.0; s.total_rows()];
+        ln_relu_forward(s, z, lb, aff, 1e-5, &mut rstd, out, par).unwrap();
+        rstd
+    }
+
     fn rand_vec(rng: &mut StdRng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
         (0..n).map(|_| rng.random_range(lo..hi)).collect()
     }
@@ -952,34 +926,21 @@ mod tests {
             let mut zn = z.clone();
             let mut rstd = vec![0.0; s.total_rows()];
             let mut act = vec![0.0; s.len()];
-            ln_relu_forward(
-                s,
-                &mut zn,
-                None,
-                aff,
-                1e-5,
-                &mut rstd,
-                Out::Act(&mut act),
-                &Scoped(threads),
-            )
-            .unwrap();
+            rstd = fwd(s, &mut zn, None, aff, Out::Act(&mut act), &Scoped(threads));
             close(&zn, &want.norm, 1e-5, "norm");
             close(&rstd, &want.rstd, 1e-5, "rstd");
             close(&act, &want.act, 1e-5, "act");
             let mut zn = z.clone();
             let mut q = vec![0.0; s.total_rows()];
             let hd = Head { w: &w, b: &hb };
-            ln_relu_forward(
+            fwd(
                 s,
                 &mut zn,
                 None,
                 aff,
-                1e-5,
-                &mut rstd,
                 Out::Head(hd, &mut q),
                 &Scoped(threads),
-            )
-            .unwrap();
+            );
             close(&q, &want.q, 1e-4, "q");
         }
     }
@@ -1005,28 +966,8 @@ mod tests {
         let (mut z1, mut z2) = (with, z.clone());
         let mut rstd = vec![0.0; s.total_rows()];
         let (mut a1, mut a2) = (vec![0.0; s.len()], vec![0.0; s.len()]);
-        ln_relu_forward(
-            s,
-            &mut z1,
-            None,
-            aff,
-            1e-5,
-            &mut rstd,
-            Out::Act(&mut a1),
-            &Serial,
-        )
-        .unwrap();
-        ln_relu_forward(
-            s,
-            &mut z2,
-            Some(&lb),
-            aff,
-            1e-5,
-            &mut rstd,
-            Out::Act(&mut a2),
-            &Scoped(2),
-        )
-        .unwrap();
+        fwd(s, &mut z1, None, aff, Out::Act(&mut a1), &Serial);
+        rstd = fwd(s, &mut z2, Some(&lb), aff, Out::Act(&mut a2), &Scoped(2));
         for (x, y) in a1.iter().zip(&a2) {
             assert!((x - y).abs() < 1e-5);
         }
@@ -1081,17 +1022,14 @@ mod tests {
             let mut norm = z.clone();
             let mut rstd = vec![0.0; s.total_rows()];
             let mut q = vec![0.0; s.total_rows()];
-            ln_relu_forward(
+            rstd = fwd(
                 s,
                 &mut norm,
                 None,
                 aff,
-                1e-5,
-                &mut rstd,
                 Out::Head(hd, &mut q),
                 &Scoped(threads),
-            )
-            .unwrap();
+            );
             let mut dz = vec![0.0; s.len()];
             let n = s.heads * s.width;
             let (mut gg, mut gb, mut glb, mut gw, mut ghb) = (
@@ -1179,17 +1117,7 @@ mod tests {
         let mut norm = z.clone();
         let mut rstd = vec![0.0; s.total_rows()];
         let mut act = vec![0.0; s.len()];
-        ln_relu_forward(
-            s,
-            &mut norm,
-            None,
-            aff,
-            1e-5,
-            &mut rstd,
-            Out::Act(&mut act),
-            &Scoped(2),
-        )
-        .unwrap();
+        rstd = fwd(s, &mut norm, None, aff, Out::Act(&mut act), &Scoped(2));
         let dq: Vec<f32> = (0..s.total_rows())
             .map(|i| (i as f32 * 0.37).sin())
             .collect();
@@ -1337,28 +1265,15 @@ mod tests {
         let (mut n1, mut n2) = (z.clone(), z.clone());
         let mut rstd = vec![0.0; s.total_rows()];
         let (mut a1, mut a2) = (vec![0.0; s.len()], vec![0.0; s.len()]);
-        ln_relu_forward(
-            s,
-            &mut n1,
-            None,
-            aff,
-            1e-5,
-            &mut rstd,
-            Out::Act(&mut a1),
-            &Serial,
-        )
-        .unwrap();
-        ln_relu_forward(
+        fwd(s, &mut n1, None, aff, Out::Act(&mut a1), &Serial);
+        rstd = fwd(
             s,
             &mut n2,
             None,
             aff,
-            1e-5,
-            &mut rstd,
             Out::Dropped(&mut a2, &mask),
             &Scoped(2),
-        )
-        .unwrap();
+        );
         for k in 0..s.len() {
             assert_eq!(a2[k], a1[k] * mask[k]);
         }
