@@ -183,7 +183,12 @@ proptest! {
         };
         prop_assert!(dist(out.target) <= dist(t) + EPS || l.reach_max < 10.0);
         let r = l.region();
-        prop_assert!(r.excess(out.target) <= r.excess(t) + 1e-9 || !a.iter().all(|x| x.is_finite()) || r.excess(t) == 0.0,
+        // Inside the inner reach radius box ∩ reach is not convex: the way in
+        // can pass nearer the base axis first (a temporary rise of that one
+        // bound's excess; the case below), so there only the box distance
+        // above holds, and `any_seed_settles_inside` that it comes in.
+        let inner = (t[0] * t[0] + t[1] * t[1]).sqrt() < l.reach_min_radius;
+        prop_assert!(r.excess(out.target) <= r.excess(t) + 1e-9 || !a.iter().all(|x| x.is_finite()) || r.excess(t) == 0.0 || inner,
             "{:?} ({}) -> {:?} ({})", t, r.excess(t), out.target, r.excess(out.target));
     }
 
@@ -231,4 +236,62 @@ proptest! {
         }
         prop_assert!(r.excess(t) <= 1e-9, "{:?} still {} outside ({:?})", t, r.excess(t), l);
     }
+}
+
+/// The case proptest found for `outside_seed_never_jumps`: a seed inside the
+/// inner reach radius, where the straight step toward the projected point
+/// first passes nearer the base axis (excess 0.13286 → 0.13322). No step
+/// can lower the excess everywhere on the way in from there (stepping
+/// radially out lets the box's y bound grow), so the filter takes the
+/// straight way: within the step limit, never farther from the box, and
+/// inside within a bounded number of ticks.
+fn box_dist(l: &Limits, p: [f64; 3]) -> f64 {
+    let lo = [l.box_min[0], l.box_min[1], l.box_min[2].max(l.z_min)];
+    (0..3)
+        .map(|i| (lo[i] - p[i]).max(p[i] - l.box_max[i]).max(0.0).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+#[test]
+fn outside_seed_inside_the_inner_radius_comes_in() {
+    let l = Limits {
+        step_max_axis: [0.001; 3],
+        step_max_norm: 0.001,
+        step_mode: StepMode::Clamp,
+        box_min: [-0.15129001062871247, 0.0, 0.0],
+        box_max: [-0.10129001062871247, 0.4091430262012922, 0.05],
+        z_min: 0.0,
+        gripper_min: 0.0,
+        gripper_max: 0.05,
+        gripper_step_max: 0.001,
+        reach_min_radius: 0.18012959497783537,
+        reach_max: 0.2,
+        watch_margin: 0.005,
+        tcp_length: 0.0,
+    };
+    let off = [0.057902988301745374, -0.015613233736432999, 0.0];
+    let mut t = [
+        l.box_min[0] + off[0] * 2.0,
+        l.box_min[1] + off[1] * 2.0,
+        l.box_min[2] + off[2] * 2.0,
+    ];
+    let r = l.region();
+    let a = [f64::MAX, f64::MAX, f64::MAX, 0.0];
+    let mut settled = false;
+    for _ in 0..2000 {
+        let out = filter(&l, t, 0.02, a);
+        assert!(within_step(&l, t, out.target), "{t:?} -> {:?}", out.target);
+        assert!(
+            box_dist(&l, out.target) <= box_dist(&l, t) + EPS,
+            "{t:?} -> {:?}",
+            out.target
+        );
+        t = out.target;
+        if r.excess(t) <= 0.0 {
+            settled = true;
+            break;
+        }
+    }
+    assert!(settled, "never came inside: {t:?} ({})", r.excess(t));
 }
