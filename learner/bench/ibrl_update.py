@@ -110,6 +110,10 @@ def main():
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--updates", type=int, default=50)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--freeze-critic-in-actor-step", action="store_true",
+                    help="turn off the critic's requires_grad for the actor's loss (no critic weight "
+                         "gradients there, as the Rust learner; TD3's reference code, like the default, "
+                         "computes and discards them)")
     ap.add_argument("--json")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -169,9 +173,13 @@ def main():
         opt_c.step()
         opt_a.zero_grad()
         actor.train()
+        if a.freeze_critic_in_actor_step:
+            critic.requires_grad_(False)
         qa = critic(b["obs"], actor(b["obs"])).min(0).values
         actor_loss = -qa.mean()
         actor_loss.backward()
+        if a.freeze_critic_in_actor_step:
+            critic.requires_grad_(True)
         opt_a.step()
         opt_c.zero_grad()
         soft_update(critic_t, critic, tau)
