@@ -41,6 +41,11 @@ for round in $(seq "$rounds"); do
         "$venv/bin/python" learner/bench/ibrl_update.py --critic "$critic" --critic-heads "$heads" \
           --threads "$threads" --updates "$updates" --json "$out/torch-$critic-$tag.json"
       done
+      # The loop without the critic's weight gradients in the actor's step
+      # (ours computes none there; the default computes and discards them).
+      "$venv/bin/python" learner/bench/ibrl_update.py --critic loop --critic-heads "$heads" \
+        --threads "$threads" --updates "$updates" --freeze-critic-in-actor-step \
+        --json "$out/torch-loopfrozen-$tag.json"
     done
   done
 done
@@ -49,20 +54,22 @@ import json, os, statistics, sys
 d, rounds = sys.argv[1], int(sys.argv[2])
 med = statistics.median
 print(f"medians over {rounds} interleaved rounds (per-round ratios of p50s in brackets)")
-print("| E | threads | ours (tch) update p50 | PyTorch loop p50 | PyTorch batched p50 | speed vs PyTorch loop | vs PyTorch batched |")
-print("|---|---|---|---|---|---|---|")
+print("| E | threads | ours (tch) update p50 | PyTorch loop p50 | PyTorch batched p50 | PyTorch loop, critic frozen in the actor step, p50 | speed vs PyTorch loop | vs PyTorch batched | vs PyTorch loop, frozen |")
+print("|---|---|---|---|---|---|---|---|---|")
 summary = []
 for t in (1, 2):
     for e in (2, 10):
         r = lambda n, k: json.load(open(os.path.join(d, f"{n}-e{e}-t{t}-r{k}.json")))["update"]["p50_ms"]
         ks = range(1, rounds + 1)
-        ours, loop, bat = ([r(n, k) for k in ks] for n in ("rust", "torch-loop", "torch-batched"))
+        ours, loop, bat, frz = ([r(n, k) for k in ks] for n in ("rust", "torch-loop", "torch-batched", "torch-loopfrozen"))
         vl = [l / o for l, o in zip(loop, ours)]
         vb = [b / o for b, o in zip(bat, ours)]
+        vf = [f / o for f, o in zip(frz, ours)]
         rng = lambda v: f"{min(v):.2f}–{max(v):.2f}"
-        print(f"| {e} | {t} | {med(ours):.1f} ms | {med(loop):.1f} ms | {med(bat):.1f} ms | "
-              f"**{med(vl):.2f}×** ({rng(vl)}) | {med(vb):.2f}× ({rng(vb)}) |")
+        print(f"| {e} | {t} | {med(ours):.1f} ms | {med(loop):.1f} ms | {med(bat):.1f} ms | {med(frz):.1f} ms | "
+              f"**{med(vl):.2f}×** ({rng(vl)}) | {med(vb):.2f}× ({rng(vb)}) | **{med(vf):.2f}×** ({rng(vf)}) |")
         summary.append(dict(critic_heads=e, threads=t, rounds=rounds, ours_p50_ms=ours, torch_loop_p50_ms=loop,
-                            torch_batched_p50_ms=bat, speed_vs_loop=vl, speed_vs_batched=vb))
+                            torch_batched_p50_ms=bat, torch_loop_frozen_p50_ms=frz, speed_vs_loop=vl,
+                            speed_vs_batched=vb, speed_vs_loop_frozen=vf))
 json.dump(summary, open(os.path.join(d, "summary.json"), "w"), indent=1)
 PY

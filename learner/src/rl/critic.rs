@@ -344,6 +344,84 @@ impl Critic {
             Backward { grads, input }
         })
     }
+
+    /// For `L = scale · Σ_b min_e Q_e(s_b, a_b)` of a taped forward whose Q
+    /// is `q` `[E, B]`: `min_e Q` `[B]` and ∂L/∂(s, a) `[B, in]`. A min's
+    /// gradient flows through the one head that attains it in each row, so
+    /// this backward runs only those B (head, row) pairs instead of all
+    /// E·B (the same result as [`Critic::backward`] with that one-hot ∂L/∂Q,
+    /// tested; at E = 10 a tenth of the work).
+    pub fn min_backward(&self, tape: &Tape, q: &Tensor, scale: f64) -> (Tensor, Tensor) {
+        tch::no_grad(|| {
+            let team = TorchTeam::current();
+            let p = &tape.params;
+            let layers = self.hidden.len();
+            let e = p.heads();
+            let bsz = tape.x.size()[0];
+            let (q_min, argmin) = q.min_dim(0, false);
+            // Row b of head argmin[b] in the stacked [E·B, h] activations.
+            let flat = &argmin * bsz + Tensor::arange(bsz, (Kind::Int64, Device::Cpu));
+            let heads: Vec<i64> = Vec::<i64>::try_from(&argmin).unwrap_or_default();
+            // The rows each head attains the min in.
+            let groups: Vec<(i64, Tensor)> = (0..e)
+                .filter_map(|h| {
+                    let rows: Vec<i64> = (0..bsz).filter(|&b| heads[b as usize] == h).collect();
+                    (!rows.is_empty()).then(|| (h, Tensor::from_slice(&rows)))
+                })
+                .collect();
+            // x · W_h for each row's own head: one small product per head.
+            let per_head = |x: &Tensor, w: &Tensor, out_width: i64| {
+                let mut out = Tensor::zeros([bsz, out_width], tch::kind::FLOAT_CPU);
+                for (h, rows) in &groups {
+                    let _ = out.index_copy_(0, rows, &x.index_select(0, rows).mm(&w.get(*h)));
+                }
+                out
+            };
+            let pick = |t: &Tensor| t.index_select(0, &argmin).contiguous();
+            let dq = Tensor::full([bsz], scale, tch::kind::FLOAT_CPU);
+            let mut up = None::<Tensor>;
+            let mut dz = Tensor::new();
+            for i in (0..layers).rev() {
+                let width = tape.norms[i].size()[2];
+                let norm = tape.norms[i].view([e * bsz, width]).index_select(0, &flat);
+                let rstd = tape.rstds[i].index_select(0, &flat);
+                let (g, beta) = (pick(&p.g[i]), pick(&p.beta[i]));
+                let (hw, hb) = (pick(&p.w[layers]), pick(&p.b[layers]));
+                let upstream = match &up {
+                    None => Upstream::Head(
+                        Head {
+                            w: f32s(&hw),
+                            b: f32s(&hb),
+                        },
+                        f32s(&dq),
+                    ),
+                    Some(da) => Upstream::Act(f32s(da)),
+                };
+                dz = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
+                // Each row its own "head" (its parameters gathered above).
+                s2s_kernels::ln_relu_backward(
+                    shape(bsz, 1, width),
+                    f32s(&norm),
+                    f32s(&rstd),
+                    Affine {
+                        gain: f32s(&g),
+                        bias: f32s(&beta),
+                    },
+                    upstream,
+                    f32s_mut(&mut dz),
+                    None,
+                    &team,
+                )
+                .expect("the critic's shapes fit its kernels");
+                if i > 0 {
+                    let prev = tape.norms[i - 1].size()[2];
+                    up = Some(per_head(&dz, &p.w[i].transpose(1, 2), prev).contiguous());
+                }
+            }
+            let input = per_head(&dz, &p.w[0].transpose(1, 2), tape.x.size()[1]);
+            (q_min, input)
+        })
+    }
 }
 
 fn shape(heads: i64, rows: i64, width: i64) -> Shape {
@@ -502,6 +580,14 @@ mod tests {
             let da = dx.narrow(1, OBS_DIM as i64, ACT_DIM as i64);
             let err = max_err(&da, &a.grad()) / (1.0 + scalar(&a.grad().abs().max()));
             assert!(err < 1e-4, "{hidden:?} d/da: {err}");
+            // The sparse min backward: the same ∂/∂(s, a) and min.
+            let (q_min, dx2) = c.min_backward(&tape, &q, -1.0 / bsz as f64);
+            assert!(max_err(&q_min, &q.min_dim(0, false).0) < 1e-7);
+            assert!(
+                max_err(&dx2, &dx) < 1e-6,
+                "{hidden:?} min_backward: {}",
+                max_err(&dx2, &dx)
+            );
             // One head's loss touches only that head's weights.
             let dq = q.zeros_like();
             let _ = dq.get(1).fill_(1.0);

@@ -381,24 +381,13 @@ impl Ibrl {
             .backward(&tape, &(err * (2.0 / bsz as f64)), weights);
         self.opt_critic.step_with(&back.grads);
         // Actor: maximise the min over all heads. ∂(−mean_b min_e Q_e)/∂a
-        // comes from the critic's backward (to its input only, no weight
-        // gradients), then the actor's own hand-written backward.
+        // comes from the critic's backward through each row's minimising
+        // head only (to its input, no weight gradients), then the actor's
+        // own hand-written backward.
         let (a, actor_tape) = self.acting.actor.forward_taped(&b.obs);
         let (qa, tape) = self.critic.forward_taped(&b.obs, &a);
-        let (q_min, argmin) = qa.min_dim(0, false);
+        let (q_min, dx) = self.critic.min_backward(&tape, &qa, -1.0 / bsz as f64);
         let actor_loss = -q_min.mean(Kind::Float);
-        let dq = qa
-            .zeros_like()
-            .scatter_value(0, &argmin.unsqueeze(0), -1.0 / bsz as f64);
-        let input = Want {
-            weights: false,
-            input: true,
-        };
-        let dx = self
-            .critic
-            .backward(&tape, &dq, input)
-            .input
-            .expect("the critic's backward was asked for its input gradient");
         let da = dx.narrow(1, OBS_DIM as i64, ACT_DIM as i64);
         let grads = self.acting.actor.backward(&actor_tape, &da);
         self.opt_actor.step_with(&grads);
