@@ -196,6 +196,22 @@ fn check(what: &str, got: usize, want: usize) -> Result<(), ShapeError> {
     }
 }
 
+fn check_affine(shape: Shape, affine: Affine<'_>) -> Result<(), ShapeError> {
+    check("gain", affine.gain.len(), shape.heads * shape.width)?;
+    check("bias", affine.bias.len(), shape.heads * shape.width)
+}
+
+fn check_dropped(what: &str, a: &[f32], mask: &[f32], n: usize) -> Result<(), ShapeError> {
+    check(what, a.len(), n)?;
+    check("dropout mask", mask.len(), n)
+}
+
+fn check_head(shape: Shape, hd: Head<'_>, what: &str, q: &[f32]) -> Result<(), ShapeError> {
+    check("head w", hd.w.len(), shape.heads * shape.width)?;
+    check("head b", hd.b.len(), shape.heads)?;
+    check(what, q.len(), shape.total_rows())
+}
+
 /// Forward of `relu(LN(z + b)·g + β)` on every row of `z` (LayerNorm
 /// without its own affine, ε `eps`; `lin_bias` is the bias `b`
 /// `[heads·width]` of the linear layer that made `z`, added here rather
@@ -216,22 +232,14 @@ pub fn ln_relu_forward(
     let (n, h, e) = (shape.len(), shape.width, shape.heads);
     check("z", z.len(), n)?;
     check("rstd", rstd.len(), shape.total_rows())?;
-    check("gain", affine.gain.len(), e * h)?;
-    check("bias", affine.bias.len(), e * h)?;
+    check_affine(shape, affine)?;
     if let Some(lb) = lin_bias {
         check("linear bias", lb.len(), e * h)?;
     }
     match &out {
         Out::Act(a) => check("out", a.len(), n)?,
-        Out::Dropped(a, m) => {
-            check("out", a.len(), n)?;
-            check("dropout mask", m.len(), n)?;
-        }
-        Out::Head(hd, q) => {
-            check("head w", hd.w.len(), e * h)?;
-            check("head b", hd.b.len(), e)?;
-            check("q", q.len(), shape.total_rows())?;
-        }
+        Out::Dropped(a, m) => check_dropped("out", a, m, n)?,
+        Out::Head(hd, q) => check_head(shape, *hd, "q", q)?,
     }
     if n == 0 {
         return Ok(());
@@ -285,19 +293,11 @@ pub fn ln_relu_backward(
     check("norm", norm.len(), n)?;
     check("rstd", rstd.len(), shape.total_rows())?;
     check("dz", dz.len(), n)?;
-    check("gain", affine.gain.len(), e * h)?;
-    check("bias", affine.bias.len(), e * h)?;
+    check_affine(shape, affine)?;
     match up {
         Upstream::Act(d) => check("upstream", d.len(), n)?,
-        Upstream::Dropped(d, m) => {
-            check("upstream", d.len(), n)?;
-            check("dropout mask", m.len(), n)?;
-        }
-        Upstream::Head(hd, dq) => {
-            check("head w", hd.w.len(), e * h)?;
-            check("head b", hd.b.len(), e)?;
-            check("dq", dq.len(), shape.total_rows())?;
-        }
+        Upstream::Dropped(d, m) => check_dropped("upstream", d, m, n)?,
+        Upstream::Head(hd, dq) => check_head(shape, hd, "dq", dq)?,
     }
     if let Some(g) = &grads {
         check("grad gain", g.gain.len(), e * h)?;
