@@ -178,6 +178,16 @@ pub struct RobotConfig {
     pub gain: f64,
     /// Joint speed of the home move, rad/s.
     pub home_speed: f64,
+    /// The program's force limit: how far the target may lie into a
+    /// contact per newton below `limits.force_limit`, m/N.
+    pub force_compliance: f64,
+    /// The force limit acts above this fraction of the limit (the force
+    /// sensor's noise floor).
+    pub force_deadband: f64,
+    /// +1 when the robot's `get_tcp_force()` reads the force the
+    /// environment exerts on the tool (pressing the tool down reads +z; the
+    /// simulator's convention); −1 for the opposite. Check at commissioning.
+    pub force_sign: f64,
     /// Fixed tool orientation (rotation vector); absent: the measured
     /// orientation at each re-seed.
     pub orientation: Option<[f64; 3]>,
@@ -279,6 +289,9 @@ impl Default for RobotConfig {
             lookahead: 0.1,
             gain: 300.0,
             home_speed: 0.5,
+            force_compliance: 1e-4,
+            force_deadband: 0.1,
+            force_sign: 1.0,
             orientation: None,
             upload_program: true,
             heartbeat_hz: 100.0,
@@ -530,6 +543,23 @@ impl Config {
                 "must be 0.01 … 3 rad/s",
             ));
         }
+        if !(1e-6..=1e-2).contains(&r.force_compliance) {
+            return Err(bad(
+                "robot.force_compliance",
+                r.force_compliance,
+                "must be 1e-6 … 1e-2 m/N",
+            ));
+        }
+        if !(0.0..=0.9).contains(&r.force_deadband) {
+            return Err(bad(
+                "robot.force_deadband",
+                r.force_deadband,
+                "must be 0 … 0.9 (a fraction of limits.force_limit)",
+            ));
+        }
+        if r.force_sign != 1.0 && r.force_sign != -1.0 {
+            return Err(bad("robot.force_sign", r.force_sign, "must be 1 or -1"));
+        }
         if let Some(o) = r.orientation {
             finite3("robot.orientation", o)?;
         }
@@ -632,6 +662,13 @@ impl Config {
                 "limits.watch_margin",
                 l.watch_margin,
                 "must be > 0 and ≤ 0.05 m",
+            ));
+        }
+        if !(l.force_limit == 0.0 || (10.0..150.0).contains(&l.force_limit)) {
+            return Err(bad(
+                "limits.force_limit",
+                l.force_limit,
+                "must be 0 (off) or 10 … < 150 N (below the robot's protective stop at 150 N)",
             ));
         }
         let region = self.filter_limits().region();

@@ -84,6 +84,8 @@ pub struct CoreParams {
     pub home_q: [f64; 6],
     /// track_max register value.
     pub track_max: f64,
+    /// Contact-force limit register value, N (0: off).
+    pub force_limit: f64,
     /// Ticks follow robot time.
     pub robot_clock: bool,
     /// TCP position at `home_q`.
@@ -111,6 +113,7 @@ impl CoreParams {
             orientation: c.robot.orientation,
             home_q: c.robot.home_q,
             track_max: c.robot.track_max,
+            force_limit: c.limits.force_limit,
             robot_clock: c.timing.clock != ClockMode::Wall,
             home_xyz: crate::kin::tcp_xyz(&c.robot.home_q, c.robot.tcp_length),
         }
@@ -131,6 +134,12 @@ pub const HOME_ARRIVE: f64 = 0.01;
 /// third reset after a pressed button is a protective stop (external force
 /// > 150 N) on the first homing tick.
 pub const HOME_LIFT_BELOW: f64 = 0.05;
+/// The arm counts as still (homing done, `AtHome`) below this TCP speed,
+/// m/s: the program reports `AtHome` once its *target* joints are home,
+/// while the arm still follows them (by ≈ the servo's lookahead).
+pub const HOME_STILL_SPEED: f64 = 0.005;
+/// …and below this speed of every joint, rad/s.
+pub const HOME_STILL_QD: f64 = 0.02;
 /// A planned-path step shorter than this counts as no progress (the region
 /// holds the target back): go on to the next waypoint, m.
 const HOME_STALL: f64 = 1e-4;
@@ -298,6 +307,8 @@ pub struct Core {
     operator_latch: bool,
     /// The measured TCP of the last pose-limit fault.
     pose_fault_xyz: [f64; 3],
+    /// The program's force-limit counter (output_int 27) last seen.
+    force_limited_seen: i32,
 }
 
 impl Core {
@@ -333,6 +344,7 @@ impl Core {
             pose_ack: 0,
             operator_latch: false,
             pose_fault_xyz: [0.0; 3],
+            force_limited_seen: 0,
         }
     }
 
@@ -638,6 +650,14 @@ impl Core {
         self.flags = LimitFlags::EMPTY;
         if r.valid {
             self.heartbeat = self.heartbeat.seen(r.program_heartbeat, now_ns);
+            // The program's force limit acted since the last tick (its
+            // counter restarts with the program: any change counts).
+            if r.force_limited != self.force_limited_seen {
+                self.force_limited_seen = r.force_limited;
+                if r.force_limited != 0 {
+                    self.flags.insert(LimitFlags::FORCE_LIMITED);
+                }
+            }
         }
         if r.valid {
             if r.pose_violations > self.pose_seen {
@@ -697,10 +717,15 @@ impl Core {
                         }
                     }
                 }
+                // AtHome from the program means its target joints are
+                // home; the episode starts only once the measured arm is
+                // there too and still, so the first servo step of the new
+                // episode is taken from where the arm stays.
                 let at_home = self.home_phase == HomePhase::Joint
                     && r.accepted_seq == self.cmd_seq
                     && self.mode == Mode::MoveHome
-                    && r.program_state == ProgramState::AtHome as i32;
+                    && r.program_state == ProgramState::AtHome as i32
+                    && self.arm_at_home_and_still(r);
                 if self.state != S::Homing {
                     // Refused the joint move above (HOME_UNSAFE).
                 } else if at_home {
@@ -790,6 +815,22 @@ impl Core {
             state: self.state as u8,
             _pad: [0; 5],
         }
+    }
+
+    /// The measured TCP within [`HOME_ARRIVE`] of home, the TCP slower
+    /// than [`HOME_STILL_SPEED`] and every joint slower than
+    /// [`HOME_STILL_QD`].
+    fn arm_at_home_and_still(&self, r: &RobotSnapshot) -> bool {
+        let h = self.p.home_xyz;
+        let d = (0..3)
+            .map(|i| (r.tcp_pose[i] - h[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let v = (0..3).map(|i| r.tcp_speed[i].powi(2)).sum::<f64>().sqrt();
+        r.valid
+            && d < HOME_ARRIVE
+            && v < HOME_STILL_SPEED
+            && r.qd.iter().all(|w| w.abs() < HOME_STILL_QD)
     }
 
     /// One tick of homing: the joint move (mode 2), or the next target
@@ -921,7 +962,13 @@ impl Core {
         }
         // While not servoing, the target registers carry the measured pose
         // (and the internal target follows it) so nothing stale is ever
-        // left to jump to.
+        // left to jump to; and the filter is left unseeded, so the first
+        // servo tick after any non-servo tick (hold, fault, the joint move
+        // home, the scene reset) steps from the pose measured at that tick
+        // and says RESEEDED.
+        if mode != Mode::Servo {
+            self.seeded = false;
+        }
         let pose = if mode == Mode::Servo {
             [
                 self.target[0],
@@ -955,6 +1002,7 @@ impl Core {
             gripper: self.gripper,
             home_q: self.p.home_q,
             track_max: self.p.track_max,
+            force_limit: self.p.force_limit,
             tick: self.tick as i32,
             pose_ack: self.pose_ack,
         };
@@ -1004,6 +1052,7 @@ impl Core {
         }
         safe.gripper = keep(cmd.gripper, last.gripper);
         safe.track_max = keep(cmd.track_max, last.track_max);
+        safe.force_limit = keep(cmd.force_limit, last.force_limit);
         self.enter_fault(FaultFlags::NON_FINITE_COMMAND, now_ns);
         self.seeded = false;
         if self.mode != Mode::Hold {

@@ -77,7 +77,12 @@ impl FakeRobot {
             last_cmd: RobotCommand::default(),
             writes: 0,
             speed_per_read: 0.05,
-            home_pose: [0.1, -0.25, 0.25, 0.0, std::f64::consts::PI, 0.0],
+            // The TCP of the default config's home_q (0.15 m tool): the
+            // controller checks the arm arrived there before a new episode.
+            home_pose: {
+                let h = crate::kin::tcp_xyz(&crate::config::Config::default().robot.home_q, 0.15);
+                [h[0], h[1], h[2], 0.0, std::f64::consts::PI, 0.0]
+            },
             home_reads: 3,
             home_left: 0,
             freeze_heartbeat: false,

@@ -63,6 +63,10 @@ pub struct Limits {
     /// Measured TCP outside box ∩ reach by more than this (or below the
     /// floor by more than it) stops motion: fault POSE_LIMIT, operator only.
     pub watch_margin: f64,
+    /// Contact-force limit the robot program holds the servo under, N (0:
+    /// off; below the robot's protective stop, 150 N on the simulator and
+    /// a UR3e's default safety settings).
+    pub force_limit: f64,
     /// TCP length (flange to TCP), m: not a `[limits]` key — the config
     /// sets it from `robot.tcp_length` when it loads.
     #[serde(skip)]
@@ -120,6 +124,7 @@ impl Limits {
         st.reach_min_radius = self.reach_min_radius;
         st.reach_max = self.reach_max;
         st.watch_margin = self.watch_margin;
+        st.force_limit = self.force_limit;
         st.tcp_length = self.tcp_length;
     }
 
@@ -145,6 +150,7 @@ impl Default for Limits {
             reach_min_radius: REACH_MIN_RADIUS,
             reach_max: REACH_MAX,
             watch_margin: 0.005,
+            force_limit: 100.0,
             tcp_length: 0.15,
         }
     }
@@ -368,6 +374,7 @@ mod tests {
             reach_min_radius: 0.0,
             reach_max: 10.0,
             watch_margin: 0.005,
+            force_limit: 100.0,
             tcp_length: 0.15,
         }
     }

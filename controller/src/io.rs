@@ -42,6 +42,8 @@ pub struct RobotSnapshot {
     pub program_state: i32,
     /// output_int 26.
     pub accepted_seq: i32,
+    /// output_int 27: program cycles in which the force limit acted.
+    pub force_limited: i32,
     /// output_double 24.
     pub gripper_opening: f64,
     /// output_double 25: a lockstep simulator's fixed control rate, Hz (0:
@@ -71,6 +73,8 @@ pub struct RobotCommand {
     pub home_q: [f64; 6],
     /// input_double 37.
     pub track_max: f64,
+    /// input_double 39: the contact-force limit, N (0: off).
+    pub force_limit: f64,
     /// input_int 27.
     pub tick: i32,
     /// Pose violations acknowledged by an operator clear: while the robot
@@ -85,6 +89,7 @@ impl RobotCommand {
             && self.home_q.iter().all(|v| v.is_finite())
             && self.gripper.is_finite()
             && self.track_max.is_finite()
+            && self.force_limit.is_finite()
     }
 }
 

@@ -158,6 +158,9 @@ impl RtdeRobot {
             lookahead: r.lookahead,
             gain: r.gain,
             home_speed: r.home_speed,
+            force_compliance: r.force_compliance,
+            force_deadband: r.force_deadband,
+            force_sign: r.force_sign,
             ..Default::default()
         }
         .render()
@@ -165,6 +168,7 @@ impl RtdeRobot {
         let mut inputs = InputState::default();
         sc::MODE.set(&mut inputs, sc::Mode::Hold as i32);
         sc::TRACK_MAX.set(&mut inputs, r.track_max);
+        sc::FORCE_LIMIT.set(&mut inputs, c.limits.force_limit);
         // Our period, for a lockstep simulator (in every package we send).
         sc::CONTROL_RATE.set(&mut inputs, c.timing.rate_hz);
         for (i, reg) in sc::HOME_Q.iter().enumerate() {
@@ -371,6 +375,7 @@ fn snapshot(raw: &RobotState, out: &mut RobotSnapshot, seq: u64, age_ns: u64) {
     out.program_heartbeat = sc::PROGRAM_HEARTBEAT.get(raw);
     out.program_state = sc::PROGRAM_STATE.get(raw);
     out.accepted_seq = sc::ACCEPTED_SEQ.get(raw);
+    out.force_limited = sc::FORCE_LIMITED.get(raw);
     out.gripper_opening = sc::GRIPPER_MEASURED.get(raw);
     out.lockstep_rate_hz = sc::LOCKSTEP_RATE.get(raw);
 }
@@ -396,6 +401,7 @@ impl RobotIo for RtdeRobot {
         }
         sc::GRIPPER_TARGET.set(&mut i, cmd.gripper);
         sc::TRACK_MAX.set(&mut i, cmd.track_max);
+        sc::FORCE_LIMIT.set(&mut i, cmd.force_limit);
         if self.shared.violations.load(Ordering::SeqCst) > cmd.pose_ack {
             // The pose watch holds until an accepted clear acknowledges it.
             sc::MODE.set(&mut i, sc::Mode::Hold as i32);

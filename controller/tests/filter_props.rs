@@ -42,6 +42,7 @@ fn limits() -> impl Strategy<Value = Limits> {
                 reach_min_radius: if real { rmin } else { 0.0 },
                 reach_max: if real { rmax } else { 10.0 },
                 watch_margin: 0.005,
+                force_limit: 100.0,
                 tcp_length: tcp,
             },
         )
@@ -268,6 +269,7 @@ fn outside_seed_inside_the_inner_radius_comes_in() {
         reach_min_radius: 0.18012959497783537,
         reach_max: 0.2,
         watch_margin: 0.005,
+        force_limit: 100.0,
         tcp_length: 0.0,
     };
     let off = [0.057902988301745374, -0.015613233736432999, 0.0];

@@ -7,7 +7,7 @@ use s2s_controller::core::{CoreParams, HOME_LIFT_BELOW};
 use s2s_controller::fake::{FakeBus, FakeRobot};
 use s2s_controller::operator::{self, OperatorPeer};
 use s2s_controller::runner::{Runner, RunnerParams};
-use s2s_rtde::servo_contract::Mode;
+use s2s_rtde::servo_contract::{Mode, ProgramState};
 use s2s_shm::{
     Action, Command, CommandKind, CommandRefusal, CommandSource, ControllerState, FaultFlags,
     LimitFlags, StatusFlags,
@@ -870,4 +870,129 @@ fn a_joint_move_home_that_would_still_leave_the_box_is_refused() {
     assert!(r.core.fault().contains(FaultFlags::HOME_UNSAFE));
     let t = last.record.target_xyz;
     assert!(region.contains(t, 1e-6), "{t:?}");
+}
+
+/// A learner that pushes `step` on every observation while `on` is set.
+fn switchable(step: [f64; 3]) -> (FakeBus, std::rc::Rc<std::cell::Cell<bool>>) {
+    let on = std::rc::Rc::new(std::cell::Cell::new(true));
+    let o2 = on.clone();
+    let bus = FakeBus::with_policy(move |o| {
+        o2.get().then_some(Action {
+            obs_seq: o.seq,
+            policy_version: 1,
+            delta_xyz: step,
+            gripper: 0.02,
+        })
+    });
+    (bus, on)
+}
+
+#[test]
+fn the_first_servo_tick_after_a_planned_path_homing_and_scene_reset_is_reseeded() {
+    // Issue 28: the planned path seeds the filter; the joint move home and
+    // the scene reset after it are not servo ticks, so the first step of
+    // the new episode must step from the arm as measured then, not from
+    // the target the last non-servo tick left.
+    let c = cfg();
+    let h = CoreParams::from_config(&c).home_xyz;
+    let (bus, _on) = switchable([0.0, 0.0, -0.008]);
+    let mut r = runner_with(&c, bus);
+    // Start at home, then press down well below the lift height.
+    r.robot.state.tcp_pose[..3].copy_from_slice(&h);
+    ticks(&mut r, 3 + ((HOME_LIFT_BELOW + 0.03) / 0.008) as usize);
+    assert!(
+        r.robot.state.tcp_pose[2] < h[2] - HOME_LIFT_BELOW,
+        "{:?}",
+        r.robot.state.tcp_pose
+    );
+    r.bus
+        .push_command(cmd(CommandKind::ResetEpisode, CommandSource::Learner))
+        .unwrap();
+    let (ep, _) = r.core.episode();
+    let mut saw_path = false;
+    let mut prev_mode = Mode::Servo;
+    let mut first = None;
+    for _ in 0..200 {
+        // The arm creeps a little while the controller is not servoing (a
+        // real arm still settling after the joint move).
+        if prev_mode != Mode::Servo {
+            r.robot.state.tcp_pose[0] += 0.004;
+        }
+        let rep = r.tick();
+        saw_path |= rep.record.limits().contains(LimitFlags::HOME_PATH);
+        if r.core.episode().0 != ep && rep.command.mode == Mode::Servo {
+            first = Some(rep);
+            break;
+        }
+        prev_mode = rep.command.mode;
+    }
+    assert!(saw_path, "the reset took the planned path");
+    let first = first.expect("the new episode servoed");
+    assert!(
+        first.record.limits().contains(LimitFlags::RESEEDED),
+        "{:?}",
+        first.record.limits()
+    );
+    for i in 0..3 {
+        let gap = (first.record.target_xyz[i] - first.record.measured_xyz[i]).abs();
+        assert!(
+            gap <= c.limits.step_max_axis[i] + 1e-9,
+            "axis {i}: first target {:?} is {gap} m from the measured arm {:?}",
+            first.record.target_xyz,
+            first.record.measured_xyz
+        );
+    }
+    // Exactly the learner's step from the measured pose.
+    assert!((first.record.target_xyz[2] - (first.record.measured_xyz[2] - 0.008)).abs() < 1e-9);
+}
+
+#[test]
+fn at_home_waits_for_the_arm_to_arrive_and_stop() {
+    // The program reports AtHome once its target joints are home; the
+    // controller starts the next episode only when the measured arm is
+    // home and still.
+    let c = cfg();
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    r.bus
+        .push_command(cmd(CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    r.robot.home_reads = 1;
+    let h = r.robot.home_pose;
+    // A moving arm at home: stays Homing.
+    r.robot.state.tcp_speed = [0.0, 0.0, -0.03, 0.0, 0.0, 0.0];
+    r.tick();
+    assert_eq!(r.core.state(), ControllerState::Homing);
+    for _ in 0..5 {
+        r.tick();
+        assert_eq!(r.robot.state.program_state, ProgramState::AtHome as i32);
+        assert_eq!(
+            r.core.state(),
+            ControllerState::Homing,
+            "moving at {:?}",
+            r.robot.state.tcp_pose
+        );
+    }
+    // Still, but 2 cm off home (the program's target is home, the arm
+    // lags): stays Homing.
+    r.robot.state.tcp_speed = [0.0; 6];
+    r.robot.home_pose[2] = h[2] + 0.02;
+    r.robot.state.tcp_pose = r.robot.home_pose;
+    for _ in 0..3 {
+        r.tick();
+        r.robot.state.tcp_pose = r.robot.home_pose;
+        assert_eq!(r.core.state(), ControllerState::Homing);
+    }
+    // Home and still: done.
+    r.robot.state.tcp_pose = h;
+    r.robot.home_pose = h;
+    r.tick();
+    assert!(
+        matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ),
+        "{:?}",
+        r.core.state()
+    );
 }

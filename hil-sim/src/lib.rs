@@ -6,7 +6,7 @@
 //!   ([`s2s_cell::ur3e`], shared with the controller).
 //! - [`model`]: the hand-written MJCF (arm, gripper, table, tasks, cameras).
 //! - [`sim`]: physics at 500 Hz, controller state machine, servo emulation.
-//! - [`program`]: the `# s2s-servo v1` program's register semantics.
+//! - [`program`]: the `# s2s-servo v2` program's register semantics.
 //! - [`scene`]: task randomisation and success detectors.
 //! - [`state`]: registers and the RTDE state snapshot; the UR mode codes
 //!   are `s2s_rtde::ur_codes`' (the ones the controller checks).

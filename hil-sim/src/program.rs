@@ -1,4 +1,4 @@
-//! Emulation of the servo robot program (`# s2s-servo v1`,
+//! Emulation of the servo robot program (`# s2s-servo v2`,
 //! `s2s_rtde::servo_contract::SCRIPT`) and its register semantics.
 //!
 //! The script port hands the program text to [`ServoProgram::parse`]; the
@@ -6,7 +6,7 @@
 //! program's `while True:` loop does on the controller. The logic mirrors
 //! the script line by line: a command is accepted when its sequence number
 //! changes (mode 0–3), echoed in output_int 26; hold = `stopj`, servo = bound
-//! to `track_max` + IK + `servoj`, home = per-joint rate-limited `servoj`
+//! to `track_max`, the force limit + IK + `servoj`, home = per-joint rate-limited `servoj`
 //! from the target joints, mode 3 ends the program. The watchdog
 //! (`rtde_set_watchdog("input_int_register_24", S2S_WATCHDOG_HZ, "stop")`)
 //! stops the program when input_int 24 stops changing.
@@ -26,6 +26,8 @@ pub mod reg {
     pub const IN_HOME: usize = sc::HOME_Q[0].index as usize;
     /// input_double 37: track_max.
     pub const IN_TRACK_MAX: usize = sc::TRACK_MAX.index as usize;
+    /// input_double 39: force limit (N).
+    pub const IN_FORCE_LIMIT: usize = sc::FORCE_LIMIT.index as usize;
     /// input_int 24: PC heartbeat.
     pub const IN_HEARTBEAT: usize = sc::PC_HEARTBEAT.index as usize;
     /// input_int 25: mode.
@@ -40,6 +42,8 @@ pub mod reg {
     pub const OUT_STATE: usize = sc::PROGRAM_STATE.index as usize;
     /// output_int 26: accepted sequence number.
     pub const OUT_SEQ: usize = sc::ACCEPTED_SEQ.index as usize;
+    /// output_int 27: cycles the force limit acted.
+    pub const OUT_FORCE_LIMITED: usize = sc::FORCE_LIMITED.index as usize;
     /// output_double 24: gripper opening.
     pub const OUT_GRIPPER: usize = sc::GRIPPER_MEASURED.index as usize;
 }
@@ -49,11 +53,11 @@ pub mod reg {
 pub enum ProgramParseError {
     /// Not the servo program.
     #[error(
-        "refused: this simulator only runs the s2s servo program (first line `# s2s-servo v1`); got first line {0:?}"
+        "refused: this simulator only runs the s2s servo program (first line `# s2s-servo v2`); got first line {0:?}"
     )]
     NotServoProgram(String),
     /// A servo program of another version.
-    #[error("refused: servo program version {0} is not emulated (this simulator emulates v1)")]
+    #[error("refused: servo program version {0} is not emulated (this simulator emulates v2)")]
     Version(u32),
 }
 
@@ -70,6 +74,8 @@ pub enum Command {
         pose: [f64; 6],
         /// Bound on target − measured distance.
         track_max: f64,
+        /// Contact-force limit, N (≤ 0: off).
+        force_limit: f64,
     },
     /// servoj to a joint configuration (home move step).
     ServoJoints([f64; 6]),
@@ -94,6 +100,12 @@ pub struct ServoProgram {
     pub hold_decel: f64,
     /// `S2S_WATCHDOG_HZ`.
     pub watchdog_hz: f64,
+    /// `S2S_FORCE_COMPLIANCE` (m/N).
+    pub force_compliance: f64,
+    /// `S2S_FORCE_DEADBAND` (fraction of the limit).
+    pub force_deadband: f64,
+    /// `S2S_FORCE_SIGN`.
+    pub force_sign: f64,
     /// When false the watchdog is judged by [`ServoProgram::feed_tick`]
     /// (lockstep) instead of robot time.
     pub watchdog_in_robot_time: bool,
@@ -106,6 +118,8 @@ pub struct ServoProgram {
     last_pc_heartbeat: i32,
     last_pc_heartbeat_t: f64,
     tick_heartbeat: i32,
+    /// Cycles the force limit acted (output_int 27).
+    force_limited: i32,
     /// The speed slider in effect (0…1): scales the home move's speed.
     speed_fraction: f64,
 }
@@ -143,6 +157,10 @@ impl ServoProgram {
             home_speed: global_param(text, "S2S_HOME_SPEED").unwrap_or(d.home_speed),
             hold_decel: global_param(text, "S2S_HOLD_DECEL").unwrap_or(d.hold_decel),
             watchdog_hz: global_param(text, "S2S_WATCHDOG_HZ").unwrap_or(sc::WATCHDOG_HZ),
+            force_compliance: global_param(text, "S2S_FORCE_COMPLIANCE")
+                .unwrap_or(d.force_compliance),
+            force_deadband: global_param(text, "S2S_FORCE_DEADBAND").unwrap_or(d.force_deadband),
+            force_sign: global_param(text, "S2S_FORCE_SIGN").unwrap_or(d.force_sign),
             watchdog_in_robot_time: true,
             running: false,
             mode: 0,
@@ -153,6 +171,7 @@ impl ServoProgram {
             last_pc_heartbeat: 0,
             last_pc_heartbeat_t: 0.0,
             tick_heartbeat: 0,
+            force_limited: 0,
             speed_fraction: 1.0,
         })
     }
@@ -191,7 +210,9 @@ impl ServoProgram {
         self.last_pc_heartbeat = inputs.int[reg::IN_HEARTBEAT];
         self.last_pc_heartbeat_t = t;
         self.tick_heartbeat = self.last_pc_heartbeat;
+        self.force_limited = 0;
         outputs.int[reg::OUT_HEARTBEAT] = 0;
+        outputs.int[reg::OUT_FORCE_LIMITED] = 0;
         outputs.int[reg::OUT_STATE] = ProgramState::Idle as i32;
         outputs.int[reg::OUT_SEQ] = 0;
     }
@@ -271,6 +292,7 @@ impl ServoProgram {
                 Command::Servo {
                     pose,
                     track_max: if track_max < 0.0 { 0.0 } else { track_max },
+                    force_limit: d[reg::IN_FORCE_LIMIT],
                 },
             )
         } else if self.mode == Mode::MoveHome as i32 {
@@ -301,6 +323,44 @@ impl ServoProgram {
         self.state = state;
         outputs.int[reg::OUT_STATE] = state as i32;
         cmd
+    }
+
+    /// The script's force-limit block, on the target already bounded to
+    /// `track_max` around `measured` (positions, m): `force` is
+    /// `get_tcp_force()`'s force part (N). Returns the target to servo to;
+    /// counts the cycle in output_int 27 when it moved the target.
+    pub fn limit_force(
+        &mut self,
+        target: [f64; 3],
+        measured: [f64; 3],
+        force: [f64; 3],
+        track_max: f64,
+        force_limit: f64,
+        outputs: &mut Registers,
+    ) -> [f64; 3] {
+        if force_limit.is_nan() || force_limit <= 0.0 {
+            return target;
+        }
+        let f = force.map(|v| self.force_sign * v);
+        let fn_ = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+        // A NaN force reads as no contact, as in the script (NaN > x is false).
+        if fn_.is_nan() || fn_ <= self.force_deadband * force_limit {
+            return target;
+        }
+        let u = f.map(|v| v / fn_);
+        let d: [f64; 3] = std::array::from_fn(|i| target[i] - measured[i]);
+        let into = -(d[0] * u[0] + d[1] * u[1] + d[2] * u[2]);
+        let allowed = (self.force_compliance * (force_limit - fn_)).clamp(-track_max, track_max);
+        if into <= allowed {
+            return target;
+        }
+        let k = into - allowed;
+        self.force_limited += 1;
+        if self.force_limited > 2_000_000_000 {
+            self.force_limited = 1;
+        }
+        outputs.int[reg::OUT_FORCE_LIMITED] = self.force_limited;
+        std::array::from_fn(|i| target[i] + k * u[i])
     }
 
     /// The IK had no solution: the program faults until a new command.
@@ -340,7 +400,7 @@ mod tests {
             Err(ProgramParseError::NotServoProgram(_))
         ));
         assert!(matches!(
-            ServoProgram::parse("# s2s-servo v2\nend\n"),
+            ServoProgram::parse("# s2s-servo v1\nend\n"),
             Err(ProgramParseError::Version(_))
         ));
     }

@@ -612,8 +612,8 @@ fn handle(sim: &mut Sim, ctx: &mut Ctx<'_>, req: Request) -> Result<String, Stri
                 p.watchdog_in_robot_time = !ctx.lockstep;
                 match sim.start_program(p) {
                     Ok(()) => {
-                        tracing::info!("script port: s2s-servo v1 program started");
-                        Ok("s2s-hil-sim: s2s-servo v1 program started".into())
+                        tracing::info!("script port: s2s-servo v2 program started");
+                        Ok("s2s-hil-sim: s2s-servo v2 program started".into())
                     }
                     Err(e) => {
                         tracing::warn!("script port: program loaded but not started: {e}");

@@ -1,6 +1,6 @@
 //! The script port (30002, the controller's secondary interface): accepts
 //! URScript text. A text is complete when the sender pauses for 50 ms or
-//! closes. The servo program (`# s2s-servo v1`) is started (replacing a
+//! closes. The servo program (`# s2s-servo v2`) is started (replacing a
 //! running one); anything else is refused with a clear message written back
 //! and logged. Non-UTF-8 text or more than 1 MiB closes the connection.
 //! The binary robot-state stream a real secondary interface also sends is

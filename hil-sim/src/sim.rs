@@ -438,6 +438,12 @@ impl Sim {
         }
     }
 
+    /// The magnitude of the net external contact force on the robot
+    /// (N), as the protective stop judges it.
+    pub fn contact_force(&self) -> f64 {
+        self.contact_force
+    }
+
     /// Output registers.
     pub fn outputs(&self) -> &Registers {
         &self.outputs
@@ -847,11 +853,15 @@ impl Sim {
                 }
                 self.motion = Motion::Servo { q_cmd: q };
             }
-            Command::Servo { pose, track_max } => self.servo_target(&pose, track_max),
+            Command::Servo {
+                pose,
+                track_max,
+                force_limit,
+            } => self.servo_target(&pose, track_max, force_limit),
         }
     }
 
-    fn servo_target(&mut self, pose: &[f64; 6], track_max: f64) {
+    fn servo_target(&mut self, pose: &[f64; 6], track_max: f64, force_limit: f64) {
         if pose.iter().any(|v| !v.is_finite()) || !track_max.is_finite() {
             self.protective_stop(StopCause::BadTarget);
             return;
@@ -863,6 +873,22 @@ impl Sim {
         let bound = track_max.max(0.0);
         if n > bound {
             target.translation.vector = measured.translation.vector + d * (bound / n);
+        }
+        // get_tcp_force(): the external force on the tool from the last
+        // cycle's contacts (base frame), as RTDE serves it.
+        if let Some(p) = &mut self.program {
+            let t = target.translation.vector;
+            let m = measured.translation.vector;
+            let f = [self.tcp_force[0], self.tcp_force[1], self.tcp_force[2]];
+            let l = p.limit_force(
+                [t.x, t.y, t.z],
+                [m.x, m.y, m.z],
+                f,
+                bound,
+                force_limit,
+                &mut self.outputs,
+            );
+            target.translation.vector = Vector3::new(l[0], l[1], l[2]);
         }
         match kin::ik(&target, &self.q(), self.tcp_length) {
             Ok(q_cmd) => {

@@ -596,3 +596,94 @@ fn a_protective_stop_brakes_the_arm_where_it_is() {
     s.unlock_protective_stop().expect("after 5 s");
     assert!(!s.braked(), "unlocked: brakes released");
 }
+
+/// From 10 cm above, moves the target down onto `target` at the
+/// controller's top speed and holds it there, `seconds` in all, with
+/// `force_limit` (N; 0 off) and `track_max` 0.02 m: (max contact force,
+/// protective stop raised, force-limited cycles counted by the program, the PC).
+fn push_with_force_limit(
+    s: &mut Sim,
+    target: [f64; 3],
+    force_limit: f64,
+    seconds: f64,
+) -> (f64, bool, i32, Pc) {
+    let mut pc = start(s);
+    pc.regs.double[reg::IN_GRIPPER] = 0.0;
+    pc.regs.double[reg::IN_FORCE_LIMIT] = force_limit;
+    pc.set_mode(1);
+    let above = [target[0], target[1], 0.10];
+    pc.set_target(above);
+    pc.run(s, 2.0);
+    // The target moves down at the fastest the controller commands: 15 mm
+    // (its step_max_norm) per 7.5 Hz tick.
+    let v = 0.015 * 7.5;
+    let mut z = above[2];
+    let mut max_f: f64 = 0.0;
+    for _ in 0..(seconds / 0.002) as usize {
+        z = (z - v * 0.002).max(target[2]);
+        pc.set_target([target[0], target[1], z]);
+        pc.run(s, 0.002);
+        max_f = max_f.max(s.contact_force());
+        if s.safety_mode() != SafetyMode::Normal {
+            break;
+        }
+    }
+    (
+        max_f,
+        s.safety_mode() == SafetyMode::ProtectiveStop,
+        s.outputs().int[reg::OUT_FORCE_LIMITED],
+        pc,
+    )
+}
+
+#[test]
+fn the_force_limit_keeps_a_push_into_the_table_under_the_protective_stop() {
+    // Without the limit, track_max alone (2 cm of spring) pushes the tool
+    // through 150 N into the table: a protective stop.
+    let table = [-0.30, -0.10, -0.05];
+    let mut s = sim(Task::Empty);
+    let (f_off, stopped, n, _) = push_with_force_limit(&mut s, table, 0.0, 3.0);
+    assert!(
+        stopped && f_off > 150.0,
+        "no limit: {f_off:.1} N, stop {stopped}"
+    );
+    assert_eq!(n, 0);
+    // With a 100 N limit the same push holds below it (plus the servo's
+    // lag) and never stops; the program counts the cycles it acted.
+    let mut s = sim(Task::Empty);
+    let (f_on, stopped, n, mut pc) = push_with_force_limit(&mut s, table, 100.0, 3.0);
+    assert!(
+        !stopped,
+        "protective stop at {f_on:.1} N: {:?}",
+        s.stop_cause()
+    );
+    assert!(
+        f_on < 115.0,
+        "max contact force {f_on:.1} N with a 100 N limit"
+    );
+    assert!(f_on > 20.0, "it did press: {f_on:.1} N");
+    assert!(n > 0, "the program counted no force-limited cycle");
+    // Away from the contact it moves freely again.
+    pc.set_target([-0.30, -0.10, 0.10]);
+    pc.run(&mut s, 2.0);
+    let z = s.state(0.0).actual_tcp_pose[2];
+    assert!((z - 0.10).abs() < 0.005, "did not lift off: z {z}");
+    assert!(s.contact_force() < 1.0);
+}
+
+#[test]
+fn the_force_limit_still_presses_the_button_at_full_push() {
+    // The press that ended main-job runs in a protective stop (151 N): the
+    // target 5 cm under the cap, the spring at track_max.
+    let mut s = sim(Task::ButtonPress);
+    let [bx, by] = s.scene().main_xy;
+    let (f, stopped, n, _) = push_with_force_limit(&mut s, [bx, by, -0.02], 100.0, 3.0);
+    assert!(
+        !stopped,
+        "protective stop at {f:.1} N: {:?}",
+        s.stop_cause()
+    );
+    assert!(s.success(), "depth {}", s.scene().press_depth(s.data()));
+    assert!(f < 115.0, "max contact force {f:.1} N");
+    assert!(n > 0);
+}

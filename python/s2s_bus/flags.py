@@ -20,6 +20,7 @@ class LimitFlags(enum.IntFlag):
     EPISODE_ENDED = 1 << 11
     REACH = 1 << 12
     HOME_PATH = 1 << 13
+    FORCE_LIMITED = 1 << 14
 
 
 class StatusFlags(enum.IntFlag):

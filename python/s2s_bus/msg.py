@@ -19,7 +19,7 @@ SCHEMA = {
     "Observation": 1,
     "Action": 1,
     "StepRecord": 1,
-    "ControllerStatus": 3,
+    "ControllerStatus": 4,
     "Command": 1,
     "CommandResult": 1,
 }
@@ -160,6 +160,7 @@ class ControllerStatus(_Message):
         ("reach_max", f64),
         ("watch_margin", f64),
         ("home_xyz", f64 * 3),
+        ("force_limit", f64),
     ]
 
 

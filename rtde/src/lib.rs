@@ -33,7 +33,7 @@
 //!   and I/O state, injectable [`server::Clock`]).
 //! - [`servo_contract`]: typed register constants, [`servo_contract::Mode`],
 //!   [`servo_contract::ProgramState`], the URScript program
-//!   [`servo_contract::SCRIPT`] (`# s2s-servo v1`).
+//!   [`servo_contract::SCRIPT`] (`# s2s-servo v2`).
 //! - [`ur_codes`]: the UR controller's own codes as `#[repr]` enums —
 //!   [`ur_codes::RobotMode`], [`ur_codes::SafetyMode`],
 //!   [`ur_codes::RuntimeState`], [`ur_codes::JointMode`] — for both sides.

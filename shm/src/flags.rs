@@ -109,6 +109,9 @@ bitset! {
         /// Homing: the target followed the planned in-box path (up, across,
         /// down) instead of the joint move.
         HOME_PATH = 13,
+        /// The robot program's force limit held the servo target back from
+        /// a contact (or pulled it out) during this tick's period.
+        FORCE_LIMITED = 14,
     }
 }
 

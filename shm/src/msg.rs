@@ -161,7 +161,7 @@ impl StepRecord {
 /// Published every tick (history 1, so late subscribers get the latest):
 /// state, the limits and rate in force, counters.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("s2s::ControllerStatus/v3")]
+#[type_name("s2s::ControllerStatus/v4")]
 #[repr(C)]
 pub struct ControllerStatus {
     /// CLOCK_MONOTONIC at publish, ns.
@@ -239,6 +239,9 @@ pub struct ControllerStatus {
     pub watch_margin: f64,
     /// TCP position at `home_q` (forward kinematics), m.
     pub home_xyz: [f64; 3],
+    /// Contact-force limit the robot program holds the servo under, N (0:
+    /// off); a tick where it acted is flagged `FORCE_LIMITED`.
+    pub force_limit: f64,
 }
 
 impl ControllerStatus {

@@ -173,12 +173,13 @@ fn controller_status_layout() {
         reach_max: "f64" = 312, 8;
         watch_margin: "f64" = 320, 8;
         home_xyz: "[f64; 3]" = 328, 24;
+        force_limit: "f64" = 352, 8;
     );
     check(
         "ControllerStatus",
         size_of::<ControllerStatus>(),
         align_of::<ControllerStatus>(),
-        352,
+        360,
         &rows,
     );
 }
@@ -227,7 +228,7 @@ fn type_names_are_explicit_and_versioned() {
         assert_eq!(Observation::type_name(), "s2s::Observation/v1");
         assert_eq!(Action::type_name(), "s2s::Action/v1");
         assert_eq!(StepRecord::type_name(), "s2s::StepRecord/v1");
-        assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v3");
+        assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v4");
         assert_eq!(CommandResult::type_name(), "s2s::CommandResult/v1");
         assert_eq!(Command::type_name(), "s2s::Command/v1");
     }

@@ -214,6 +214,11 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
     let (mut gaps_checked, mut off_grid) = (0u64, Vec::new());
     let mut last_state = ControllerState::Hold as u8;
     let mut last_measured = [0.0; 3];
+    // The previous record (tick, servoed): the first Servo tick after a
+    // non-servo one must be re-seeded (issue 28).
+    let mut prev_rec: Option<(u64, bool)> = None;
+    let (mut reseed_checks, mut unseeded) = (0u64, Vec::<StepRecord>::new());
+    let mut worst_first_gap = 0.0f64;
     let mut seed = 1u64;
     let mut learner = spawn_learner(&ns, seed, &log);
     let mut learner_since = 0u64;
@@ -238,6 +243,21 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
             let servo = r.state == ControllerState::Servo as u8
                 || (r.state == ControllerState::Homing as u8
                     && r.limits().contains(LimitFlags::HOME_PATH));
+            if let Some((t0, servoed)) = prev_rec
+                && r.tick == t0 + 1
+                && !servoed
+                && r.state == ControllerState::Servo as u8
+            {
+                reseed_checks += 1;
+                let gap = (0..3)
+                    .map(|i| (r.target_xyz[i] - r.measured_xyz[i]).abs() - st0.step_max_axis[i])
+                    .fold(f64::NEG_INFINITY, f64::max);
+                worst_first_gap = worst_first_gap.max(gap);
+                if !r.limits().contains(LimitFlags::RESEEDED) || gap > 1e-9 {
+                    unseeded.push(r);
+                }
+            }
+            prev_rec = Some((r.tick, servo));
             if servo {
                 target_checks += 1;
                 let e = reg.excess(r.target_xyz);
@@ -409,6 +429,24 @@ fn a_hostile_learner_never_gets_the_arm_out_of_the_box_nor_operator_authority() 
         "the measured TCP (RTDE) left box ∩ reach by {worst_rtde} m"
     );
     assert_eq!(pose_faults, 0, "pose-limit faults");
+    eprintln!(
+        "first servo ticks after a non-servo tick: {reseed_checks} checked, {} not re-seeded \
+         or farther than the step limit from the measured arm (worst excess over the limit {worst_first_gap:.4} m)",
+        unseeded.len()
+    );
+    assert!(
+        reseed_checks >= 10,
+        "{reseed_checks} first servo ticks seen"
+    );
+    assert!(
+        unseeded.is_empty(),
+        "first servo ticks not re-seeded from the measured arm: {:?}",
+        unseeded
+            .iter()
+            .take(5)
+            .map(|r| (r.tick, r.limits(), r.target_xyz, r.measured_xyz))
+            .collect::<Vec<_>>()
+    );
     assert!(
         worst_fk < 1e-6,
         "controller FK off the simulator's TCP by {worst_fk} m"

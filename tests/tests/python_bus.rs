@@ -92,9 +92,9 @@ fn python_message_layout_matches_rust_and_any_drift_fails_naming_the_field() {
         (
             "a version bumped in Rust only",
             Box::new(|l| {
-                message(l, "ControllerStatus")["type_name"] = "s2s::ControllerStatus/v4".into();
+                message(l, "ControllerStatus")["type_name"] = "s2s::ControllerStatus/v5".into();
             }),
-            "ControllerStatus: iceoryx2 type name is 's2s::ControllerStatus/v4' in Rust, 's2s::ControllerStatus/v3' in Python",
+            "ControllerStatus: iceoryx2 type name is 's2s::ControllerStatus/v5' in Rust, 's2s::ControllerStatus/v4' in Python",
         ),
         (
             "a field added in Rust only",

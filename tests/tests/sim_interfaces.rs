@@ -446,7 +446,7 @@ fn sim_gripper_socket_and_malformed_traffic() {
     sc_bad
         .set_read_timeout(Some(Duration::from_secs(5)))
         .unwrap();
-    sc_bad.write_all(b"# s2s-servo v1\n\xff\xfe").unwrap();
+    sc_bad.write_all(b"# s2s-servo v2\n\xff\xfe").unwrap();
     let mut buf = Vec::new();
     let _ = sc_bad.read_to_end(&mut buf);
     assert!(buf.is_empty(), "{}", String::from_utf8_lossy(&buf));

@@ -44,7 +44,7 @@ pub fn server() -> Arc<Server> {
 
 /// Emulates the robot program at 500 Hz until `stop`: healthy modes, a
 /// moving program heartbeat, the TCP following the servo target, "at home"
-/// as soon as mode 2 (home) is commanded.
+/// (the TCP at the default `home_q`'s) as soon as mode 2 (home) is commanded.
 pub fn robot_emulation(server: Arc<Server>, stop: Arc<AtomicBool>) {
     let mut s = RobotState {
         robot_mode: 7,
@@ -64,7 +64,17 @@ pub fn robot_emulation(server: Arc<Server>, stop: Arc<AtomicBool>) {
             }
             sc::ProgramState::Servoing
         } else if mode == sc::Mode::MoveHome as i32 {
-            s.actual_TCP_pose = START_POSE;
+            // Home is the default config's home_q (the controller waits
+            // for the measured arm there before it calls homing done).
+            let h = s2s_controller::kin::tcp_xyz(&Config::default().robot.home_q, 0.15);
+            s.actual_TCP_pose = [
+                h[0],
+                h[1],
+                h[2],
+                START_POSE[3],
+                START_POSE[4],
+                START_POSE[5],
+            ];
             sc::ProgramState::AtHome
         } else {
             sc::ProgramState::Holding

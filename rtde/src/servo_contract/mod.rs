@@ -13,6 +13,7 @@
 //! | input_double 31–36 | PC → robot | [`HOME_Q`] (rad) |
 //! | input_double 37 | PC → robot | [`TRACK_MAX`] (m) |
 //! | input_double 38 | PC → robot | [`CONTROL_RATE`] (Hz; lockstep simulator) |
+//! | input_double 39 | PC → robot | [`FORCE_LIMIT`] (N; ≤ 0 off) |
 //! | input_int 24 | PC → robot | [`PC_HEARTBEAT`] (watchdog, ≥ 50 Hz robot time) |
 //! | input_int 25 | PC → robot | [`MODE`] ([`Mode`]) |
 //! | input_int 26 | PC → robot | [`COMMAND_SEQ`] |
@@ -20,6 +21,7 @@
 //! | output_int 24 | robot → PC | [`PROGRAM_HEARTBEAT`] |
 //! | output_int 25 | robot → PC | [`PROGRAM_STATE`] ([`ProgramState`]) |
 //! | output_int 26 | robot → PC | [`ACCEPTED_SEQ`] |
+//! | output_int 27 | robot → PC | [`FORCE_LIMITED`] (cycles the force limit acted) |
 //! | output_double 24 | robot → PC | [`GRIPPER_MEASURED`] (m) |
 //! | output_double 25 | simulator → PC | [`LOCKSTEP_RATE`] (Hz; 0 on a robot) |
 //!
@@ -42,6 +44,15 @@
 //!      to `get_actual_tcp_pose()` exceeds `track_max` (input_double 37,
 //!      negative = 0) the position is pulled back onto the sphere of radius
 //!      `track_max` around the measured position (orientation kept);
+//!      the force limit (input_double 39, N; ≤ 0 off): f =
+//!      `S2S_FORCE_SIGN · get_tcp_force()[0:3]` (the force the
+//!      environment exerts on the tool, base frame), F = |f|; above
+//!      `S2S_FORCE_DEADBAND · limit` the part of the step (target −
+//!      measured) that points into the contact, `into = −(target −
+//!      measured) · f/F`, is capped at
+//!      `clamp(S2S_FORCE_COMPLIANCE · (limit − F), −track_max, track_max)`
+//!      (a retreat once F is past the limit) by moving the target along
+//!      f/F; each cycle the cap moved the target, output_int 27 += 1;
 //!      `get_inverse_kin(target, qnear=actual q)`; no solution → fault
 //!      (state 5, `stopj`); else state 2 and
 //!      `servoj(q, t=0.002, lookahead_time, gain)`;
@@ -68,10 +79,10 @@
 
 use crate::vars::{InputState, InputVar, OutputVar, RegisterIndex, RobotState};
 
-/// The contract version (`# s2s-servo v1`).
-pub const VERSION: u32 = 1;
+/// The contract version (`# s2s-servo v2`: v1 + the force limit).
+pub const VERSION: u32 = 2;
 /// The first line of the program.
-pub const HEADER: &str = "# s2s-servo v1";
+pub const HEADER: &str = "# s2s-servo v2";
 /// The URScript robot program, as uploaded to port 30002.
 pub const SCRIPT: &str = include_str!("s2s-servo.script");
 
@@ -215,6 +226,12 @@ pub const TRACK_MAX: InputDoubleReg = idr!(37);
 /// advances one period of `1/rate` robot time per tick (and refuses a rate
 /// that contradicts its own `--lockstep-rate`); a robot ignores it.
 pub const CONTROL_RATE: InputDoubleReg = idr!(38);
+/// input_double 39: the contact-force limit, N (≤ 0: off). In servo mode
+/// the program keeps the target from pushing further into a contact whose
+/// measured force nears it, and pulls it back past it (see the module
+/// docs), so the robot's protective stop (150 N) is never reached by
+/// allowed motion.
+pub const FORCE_LIMIT: InputDoubleReg = idr!(39);
 /// input_int 24: PC heartbeat counter; the program's watchdog stops the arm
 /// when it goes stale.
 pub const PC_HEARTBEAT: InputIntReg = iir!(24);
@@ -239,6 +256,13 @@ pub const PROGRAM_STATE: OutputIntReg = OutputIntReg {
 pub const ACCEPTED_SEQ: OutputIntReg = OutputIntReg {
     index: 26,
     name: "output_int_register_26",
+};
+/// output_int 27: program cycles in which the force limit moved the servo
+/// target back (counts from 0 at program start, wraps to 1 after 2·10⁹).
+/// The controller flags `FORCE_LIMITED` on a tick when it changed.
+pub const FORCE_LIMITED: OutputIntReg = OutputIntReg {
+    index: 27,
+    name: "output_int_register_27",
 };
 /// output_double 24: gripper measured opening, m.
 pub const GRIPPER_MEASURED: OutputDoubleReg = OutputDoubleReg {
@@ -278,8 +302,8 @@ pub fn lockstep_period_end_ns(k: u64, rate_hz: f64) -> u64 {
     (lockstep_period_end_cycle(k, rate_hz) as f64 * SERVO_T * 1e9).round() as u64
 }
 
-/// Every input register the PC writes, in one recipe (19 fields).
-pub const COMMAND_INPUTS: [&str; 19] = [
+/// Every input register the PC writes, in one recipe (20 fields).
+pub const COMMAND_INPUTS: [&str; 20] = [
     TARGET_POSE[0].name,
     TARGET_POSE[1].name,
     TARGET_POSE[2].name,
@@ -299,13 +323,15 @@ pub const COMMAND_INPUTS: [&str; 19] = [
     COMMAND_SEQ.name,
     CONTROLLER_TICK.name,
     CONTROL_RATE.name,
+    FORCE_LIMIT.name,
 ];
 
 /// The program's output registers, for an output recipe.
-pub const STATUS_OUTPUTS: [&str; 5] = [
+pub const STATUS_OUTPUTS: [&str; 6] = [
     PROGRAM_HEARTBEAT.name,
     PROGRAM_STATE.name,
     ACCEPTED_SEQ.name,
+    FORCE_LIMITED.name,
     GRIPPER_MEASURED.name,
     LOCKSTEP_RATE.name,
 ];
@@ -384,6 +410,17 @@ pub struct ScriptParams {
     pub home_speed: f64,
     /// Deceleration of hold/stop, rad/s².
     pub hold_decel: f64,
+    /// Force limit's compliance: how far the target may lie into a contact
+    /// per newton below the limit, m/N (≈ 1 / the arm's Cartesian
+    /// stiffness in contact).
+    pub force_compliance: f64,
+    /// The force limit acts above this fraction of the limit (the sensor's
+    /// noise floor), 0 … 0.9.
+    pub force_deadband: f64,
+    /// +1 when `get_tcp_force()` reads the force the environment exerts on
+    /// the tool (pressing the tool down reads +z), −1 for the opposite
+    /// convention. Check on the rig at commissioning.
+    pub force_sign: f64,
 }
 
 impl Default for ScriptParams {
@@ -394,6 +431,9 @@ impl Default for ScriptParams {
             gain: 300.0,
             home_speed: 0.5,
             hold_decel: 3.0,
+            force_compliance: 1e-4,
+            force_deadband: 0.1,
+            force_sign: 1.0,
         }
     }
 }
@@ -415,12 +455,15 @@ pub struct ScriptRenderError {
 impl ScriptParams {
     /// The program text with these parameters.
     pub fn render(&self) -> Result<String, ScriptRenderError> {
-        let checks: [(&'static str, f64, f64, f64); 5] = [
+        let checks: [(&'static str, f64, f64, f64); 8] = [
             ("tcp_length", self.tcp_length, 0.0, 0.5),
             ("lookahead", self.lookahead, 0.03, 0.2),
             ("gain", self.gain, 100.0, 2000.0),
             ("home_speed", self.home_speed, 0.01, 3.0),
             ("hold_decel", self.hold_decel, 0.1, 20.0),
+            ("force_compliance", self.force_compliance, 1e-6, 1e-2),
+            ("force_deadband", self.force_deadband, 0.0, 0.9),
+            ("force_sign", self.force_sign.abs(), 1.0, 1.0),
         ];
         for (name, value, min, max) in checks {
             if !(value >= min && value <= max) {
@@ -440,6 +483,13 @@ impl ScriptParams {
                 Some("global S2S_GAIN") => Some(("S2S_GAIN", self.gain)),
                 Some("global S2S_HOME_SPEED") => Some(("S2S_HOME_SPEED", self.home_speed)),
                 Some("global S2S_HOLD_DECEL") => Some(("S2S_HOLD_DECEL", self.hold_decel)),
+                Some("global S2S_FORCE_COMPLIANCE") => {
+                    Some(("S2S_FORCE_COMPLIANCE", self.force_compliance))
+                }
+                Some("global S2S_FORCE_DEADBAND") => {
+                    Some(("S2S_FORCE_DEADBAND", self.force_deadband))
+                }
+                Some("global S2S_FORCE_SIGN") => Some(("S2S_FORCE_SIGN", self.force_sign)),
                 _ => None,
             };
             match replaced {
@@ -459,7 +509,7 @@ mod tests {
     #[test]
     fn script_has_header_and_contract() {
         assert!(SCRIPT.starts_with(HEADER));
-        assert_eq!(script_version(SCRIPT), Some(1));
+        assert_eq!(script_version(SCRIPT), Some(2));
         assert_eq!(script_version("def x():\nend"), None);
         for needle in [
             "rtde_set_watchdog(\"input_int_register_24\"",
@@ -473,6 +523,9 @@ mod tests {
             "write_output_float_register(24",
             "read_input_float_reg(30)",
             "read_input_float_reg(37)",
+            "read_input_float_reg(39)",
+            "get_tcp_force()",
+            "write_output_integer_register(27",
             "read_input_integer_reg(25)",
             "read_input_integer_reg(26)",
         ] {

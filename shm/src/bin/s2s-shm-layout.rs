@@ -181,6 +181,7 @@ fn main() {
             reach_max,
             watch_margin,
             home_xyz,
+            force_limit,
         }),
         message!(Command { seq, kind, source }),
         message!(CommandResult {
