@@ -22,148 +22,109 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
+use iceoryx2::prelude::{LogLevel, set_log_level_from_env_or};
 use s2s_controller::config::Config;
 use s2s_controller::filter::TARGET_INSET;
-use s2s_shm::{
-    Action, Command, CommandKind, CommandSource, ControllerState, LimitFlags, Observation,
-    StepRecord, services,
-};
-use s2s_tests::{Sim, test_dir, unique_namespace};
+use s2s_shm::LimitFlags;
+use s2s_tests::{ScriptedLearner, Sim, test_dir, unique_namespace};
 
 /// One probe: a start point and a direction to push in.
 struct Probe {
     name: &'static str,
-    start: [f64; 3],
+    /// Start point (`None`: push from the first tick after the reset, the
+    /// arm wherever the homing left it).
+    start: Option<[f64; 3]>,
     dir: [f64; 3],
+    /// Every other tick, add this to `dir` (exploration-like zig-zag).
+    wobble: [f64; 3],
 }
 
 const PROBES: &[Probe] = &[
     Probe {
         name: "+x wall",
-        start: [-0.24, -0.10, 0.15],
+        start: Some([-0.24, -0.10, 0.15]),
         dir: [1.0, 0.0, 0.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "-x wall",
-        start: [-0.32, -0.10, 0.15],
+        start: Some([-0.32, -0.10, 0.15]),
         dir: [-1.0, 0.0, 0.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "+y wall",
-        start: [-0.30, 0.00, 0.15],
+        start: Some([-0.30, 0.00, 0.15]),
         dir: [0.0, 1.0, 0.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "-y wall",
-        start: [-0.30, -0.16, 0.15],
+        start: Some([-0.30, -0.16, 0.15]),
         dir: [0.0, -1.0, 0.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "top (box)",
-        start: [-0.24, -0.05, 0.20],
+        start: Some([-0.24, -0.05, 0.20]),
         dir: [0.0, 0.0, 1.0],
+        wobble: [0.0; 3],
     },
     Probe {
-        name: "floor",
-        start: [-0.30, -0.10, 0.10],
+        name: "floor (onto the button)",
+        start: Some([-0.30, -0.10, 0.10]),
         dir: [0.0, 0.0, -1.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "floor, diagonal",
-        start: [-0.26, -0.06, 0.10],
+        start: Some([-0.26, -0.06, 0.10]),
         dir: [-1.0, -1.0, -1.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "stretch: up above home",
-        start: [-0.30, -0.10, 0.25],
+        start: Some([-0.30, -0.10, 0.25]),
         dir: [0.0, 0.0, 1.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "stretch: out and up",
-        start: [-0.34, -0.10, 0.20],
+        start: Some([-0.34, -0.10, 0.20]),
         dir: [-1.0, 0.0, 1.0],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "stretch: out, -x -y",
-        start: [-0.34, -0.16, 0.22],
+        start: Some([-0.34, -0.16, 0.22]),
         dir: [-1.0, -1.0, 0.5],
+        wobble: [0.0; 3],
     },
     Probe {
         name: "stretch: out, -x +y",
-        start: [-0.36, 0.02, 0.22],
+        start: Some([-0.36, 0.02, 0.22]),
         dir: [-1.0, 1.0, 0.5],
+        wobble: [0.0; 3],
+    },
+    Probe {
+        name: "up at once after the reset",
+        start: None,
+        dir: [0.0, 0.0, 1.0],
+        wobble: [0.0; 3],
+    },
+    Probe {
+        name: "stretch: zig-zag up",
+        start: Some([-0.30, -0.10, 0.22]),
+        dir: [0.0, 0.0, 1.0],
+        wobble: [-1.5, 1.0, 0.0],
+    },
+    Probe {
+        name: "floor: zig-zag down",
+        start: Some([-0.22, 0.05, 0.10]),
+        dir: [0.0, 0.0, -1.0],
+        wobble: [1.0, 1.5, 0.0],
     },
 ];
-
-/// The learner side: observations in, actions and commands out.
-struct Learner {
-    obs: iceoryx2::port::subscriber::Subscriber<ipc::Service, Observation, ()>,
-    obs_event: iceoryx2::port::listener::Listener<ipc::Service>,
-    act: iceoryx2::port::publisher::Publisher<ipc::Service, Action, ()>,
-    act_event: iceoryx2::port::notifier::Notifier<ipc::Service>,
-    cmd: iceoryx2::port::publisher::Publisher<ipc::Service, Command, ()>,
-    steps: iceoryx2::port::subscriber::Subscriber<ipc::Service, StepRecord, ()>,
-    seq: u64,
-    records: Vec<StepRecord>,
-}
-
-impl Learner {
-    fn next_obs(&mut self) -> Observation {
-        let until = Instant::now() + Duration::from_secs(60);
-        loop {
-            let _ = self
-                .obs_event
-                .timed_wait(|_| {}, Duration::from_millis(200));
-            let mut latest = None;
-            while let Ok(Some(o)) = self.obs.receive() {
-                latest = Some(*o);
-            }
-            while let Ok(Some(r)) = self.steps.receive() {
-                self.records.push(*r);
-            }
-            if let Some(o) = latest {
-                return o;
-            }
-            assert!(Instant::now() < until, "no observation for 60 s");
-        }
-    }
-
-    fn act(&mut self, o: &Observation, d: [f64; 3]) {
-        let a = Action {
-            obs_seq: o.seq,
-            policy_version: 1,
-            delta_xyz: d,
-            gripper: 0.02,
-        };
-        if self.act.send_copy(a).is_ok() {
-            let _ = self.act_event.notify();
-        }
-    }
-
-    fn command(&mut self, kind: CommandKind) {
-        self.seq += 1;
-        let _ = self
-            .cmd
-            .send_copy(Command::new(self.seq, kind, CommandSource::Learner));
-    }
-
-    /// Resets and waits for the new episode to run.
-    fn reset(&mut self) -> Observation {
-        let o = self.next_obs();
-        let ep = o.episode_id;
-        self.command(CommandKind::ResetEpisode);
-        loop {
-            let o = self.next_obs();
-            if o.episode_id != ep && o.state == ControllerState::Hold as u8 {
-                return o;
-            }
-            if o.status().contains(s2s_shm::StatusFlags::FAULT) && o.tick.is_multiple_of(15) {
-                self.command(CommandKind::ClearFault);
-            }
-        }
-    }
-}
 
 fn xyz(p: &[f64]) -> [f64; 3] {
     [p[0], p[1], p[2]]
@@ -251,72 +212,30 @@ fn main() {
         })
     };
 
-    let cfg_i = services::config(None);
-    let node = NodeBuilder::new()
-        .config(&cfg_i)
-        .create::<ipc::Service>()
-        .expect("node");
-    let mut l = Learner {
-        obs: services::observation(&node, &ns)
-            .unwrap()
-            .subscriber_builder()
-            .buffer_size(1)
-            .create()
-            .unwrap(),
-        obs_event: services::observation_event(&node, &ns)
-            .unwrap()
-            .listener_builder()
-            .create()
-            .unwrap(),
-        act: services::action(&node, &ns)
-            .unwrap()
-            .publisher_builder()
-            .create()
-            .unwrap(),
-        act_event: services::action_event(&node, &ns)
-            .unwrap()
-            .notifier_builder()
-            .create()
-            .unwrap(),
-        cmd: services::command(&node, &ns)
-            .unwrap()
-            .publisher_builder()
-            .create()
-            .unwrap(),
-        steps: services::step(&node, &ns)
-            .unwrap()
-            .subscriber_builder()
-            .buffer_size(services::STEP_MAX_BUFFER)
-            .create()
-            .unwrap(),
-        seq: 0,
-        records: Vec::new(),
-    };
+    let mut l = ScriptedLearner::open(&ns);
     let t0 = Instant::now();
     let mut results = Vec::new();
     for _ in 0..repeats {
         for p in PROBES {
             assert!(controller.is_running(), "the controller exited");
-            let mut o = l.reset();
-            // Go to the start point, then settle.
-            for k in 0..200 {
-                let at = xyz(&o.tcp_pose);
-                let d: [f64; 3] = std::array::from_fn(|i| (p.start[i] - at[i]).clamp(-0.01, 0.01));
-                l.act(&o, d);
-                o = l.next_obs();
-                if (0..3).all(|i| (p.start[i] - o.tcp_pose[i]).abs() < 1e-3) && k > 2 {
-                    break;
+            let mut o = l.reset(400).expect("the reset before the probe");
+            if let Some(start) = p.start {
+                o = l.go_to(o, start, 0.01, 200);
+                for _ in 0..10 {
+                    l.act(&o, [0.0; 3]);
+                    o = l.next_obs();
                 }
-            }
-            for _ in 0..10 {
-                l.act(&o, [0.0; 3]);
-                o = l.next_obs();
             }
             l.records.clear();
             *worst.lock().unwrap() = f64::NEG_INFINITY;
-            let step = full_step(p.dir, lim.step_max_axis, lim.step_max_norm);
             let (mut held, mut ticks, mut bound) = (0, 0u32, LimitFlags::EMPTY);
             while held < 12 && ticks < 80 {
+                let d: [f64; 3] = if ticks % 2 == 1 {
+                    std::array::from_fn(|i| p.dir[i] + p.wobble[i])
+                } else {
+                    p.dir
+                };
+                let step = full_step(d, lim.step_max_axis, lim.step_max_norm);
                 l.act(&o, step);
                 o = l.next_obs();
                 ticks += 1;

@@ -417,3 +417,177 @@ pub fn collect_line_demos(
     let (ok, so, se) = run_to_end(c, "collect run", std::time::Duration::from_secs(300));
     (demos, ok, so, se)
 }
+
+/// A scripted learner in the test's own process: the observation
+/// subscriber and its event, the action publisher and notifier, the
+/// learner's command publisher, and every step record since the last
+/// [`ScriptedLearner::records`] clear.
+pub struct ScriptedLearner {
+    /// `<ns>/observation` (buffer 1: the newest).
+    pub obs: Subscriber<s2s_shm::Observation>,
+    obs_event: iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+    act: iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, s2s_shm::Action, ()>,
+    act_event: iceoryx2::port::notifier::Notifier<iceoryx2::prelude::ipc::Service>,
+    cmd:
+        iceoryx2::port::publisher::Publisher<iceoryx2::prelude::ipc::Service, s2s_shm::Command, ()>,
+    steps: Subscriber<s2s_shm::StepRecord>,
+    seq: u64,
+    /// Step records received so far (clear it between phases).
+    pub records: Vec<s2s_shm::StepRecord>,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl ScriptedLearner {
+    /// Opens the learner's ports on namespace `ns`.
+    pub fn open(ns: &str) -> Self {
+        use iceoryx2::prelude::*;
+        use s2s_shm::services;
+        let cfg = services::config(None);
+        let node = NodeBuilder::new()
+            .config(&cfg)
+            .create::<ipc::Service>()
+            .expect("iceoryx2 node");
+        ScriptedLearner {
+            obs: services::observation(&node, ns)
+                .expect("observation service")
+                .subscriber_builder()
+                .buffer_size(1)
+                .create()
+                .expect("observation subscriber"),
+            obs_event: services::observation_event(&node, ns)
+                .expect("observation event")
+                .listener_builder()
+                .create()
+                .expect("listener"),
+            act: services::action(&node, ns)
+                .expect("action service")
+                .publisher_builder()
+                .create()
+                .expect("action publisher"),
+            act_event: services::action_event(&node, ns)
+                .expect("action event")
+                .notifier_builder()
+                .create()
+                .expect("notifier"),
+            cmd: services::command(&node, ns)
+                .expect("command service")
+                .publisher_builder()
+                .create()
+                .expect("command publisher"),
+            steps: services::step(&node, ns)
+                .expect("step service")
+                .subscriber_builder()
+                .buffer_size(services::STEP_MAX_BUFFER)
+                .create()
+                .expect("step subscriber"),
+            seq: 0,
+            records: Vec::new(),
+            _node: node,
+        }
+    }
+
+    /// The next observation (a hang watchdog of 60 s, not a timing
+    /// assertion); step records that arrived meanwhile go to `records`.
+    pub fn next_obs(&mut self) -> s2s_shm::Observation {
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        loop {
+            let _ = self
+                .obs_event
+                .timed_wait(|_| {}, std::time::Duration::from_millis(200));
+            let mut latest = None;
+            while let Ok(Some(o)) = self.obs.receive() {
+                latest = Some(*o);
+            }
+            while let Ok(Some(r)) = self.steps.receive() {
+                self.records.push(*r);
+            }
+            if let Some(o) = latest {
+                return o;
+            }
+            assert!(std::time::Instant::now() < until, "no observation for 60 s");
+        }
+    }
+
+    /// Answers `o` with the step `d` (m) and gripper 0.02 m.
+    pub fn act(&mut self, o: &s2s_shm::Observation, d: [f64; 3]) {
+        let a = s2s_shm::Action {
+            obs_seq: o.seq,
+            policy_version: 1,
+            delta_xyz: d,
+            gripper: 0.02,
+        };
+        if self.act.send_copy(a).is_ok() {
+            let _ = self.act_event.notify();
+        }
+    }
+
+    /// Sends a learner command of `kind`.
+    pub fn command(&mut self, kind: s2s_shm::CommandKind) {
+        self.seq += 1;
+        let _ = self.cmd.send_copy(s2s_shm::Command::new(
+            self.seq,
+            kind,
+            s2s_shm::CommandSource::Learner,
+        ));
+    }
+
+    /// Resets the episode and returns the new episode's first observation
+    /// (asks again while the controller is not ready for it, e.g. still
+    /// starting; clears faults as a learner may). `None` when no new
+    /// episode began within `max_ticks` ticks of the request.
+    pub fn reset(&mut self, max_ticks: u64) -> Option<s2s_shm::Observation> {
+        use s2s_shm::{CommandKind, ControllerState, StatusFlags};
+        let running = |s: u8| s == ControllerState::Hold as u8 || s == ControllerState::Servo as u8;
+        let mut o = self.next_obs();
+        let first = o.tick;
+        while !running(o.state) {
+            if o.status().contains(StatusFlags::FAULT) && o.tick.is_multiple_of(15) {
+                self.command(CommandKind::ClearFault);
+            }
+            if o.tick > first + max_ticks {
+                return None;
+            }
+            o = self.next_obs();
+        }
+        let ep = o.episode_id;
+        self.command(CommandKind::ResetEpisode);
+        let (mut asked, since) = (o.tick, o.tick);
+        loop {
+            let o = self.next_obs();
+            if o.episode_id != ep && o.state == ControllerState::Hold as u8 {
+                return Some(o);
+            }
+            if running(o.state) && o.episode_id == ep && o.tick > asked + 5 {
+                self.command(CommandKind::ResetEpisode);
+                asked = o.tick;
+            }
+            if o.status().contains(StatusFlags::FAULT) {
+                return None;
+            }
+            if o.tick > since + max_ticks {
+                return None;
+            }
+        }
+    }
+
+    /// Steps toward `goal` (at most `step` m per axis a tick) until the
+    /// measured TCP is within 1 mm or `max_ticks` passed; the last
+    /// observation.
+    pub fn go_to(
+        &mut self,
+        mut o: s2s_shm::Observation,
+        goal: [f64; 3],
+        step: f64,
+        max_ticks: u32,
+    ) -> s2s_shm::Observation {
+        for k in 0..max_ticks {
+            let d: [f64; 3] = std::array::from_fn(|i| (goal[i] - o.tcp_pose[i]).clamp(-step, step));
+            self.act(&o, d);
+            o = self.next_obs();
+            if k > 2 && (0..3).all(|i| (goal[i] - o.tcp_pose[i]).abs() < 1e-3) {
+                break;
+            }
+        }
+        o
+    }
+}
