@@ -300,7 +300,8 @@ impl Region {
 
 /// The measured-pose watch, like a UR safety plane: fires once when the
 /// measured TCP leaves the region grown by `margin` after having been inside
-/// it (armed), then re-arms when it is back inside. A TCP that starts
+/// it (armed), then re-arms when it is back inside the region grown by half
+/// the margin (hysteresis). A TCP that starts
 /// outside (before the first time inside) does not fire: the filter moves
 /// the target back in.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -334,8 +335,14 @@ impl PoseWatch {
         if !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
             return false;
         }
-        if self.region.contains(p, self.margin) {
+        // Hysteresis: it re-arms only half the margin back inside, so a TCP
+        // that rests on the line (pressed against an object there, or the
+        // sensor's noise) fires once, not on every crossing.
+        if self.region.contains(p, 0.5 * self.margin) {
             self.armed = true;
+            return false;
+        }
+        if self.region.contains(p, self.margin) {
             return false;
         }
         if self.armed {
@@ -415,6 +422,22 @@ mod tests {
         assert_eq!(w.violations, 1);
         assert!(!w.observe([-0.30, -0.10, 0.1]));
         assert!(w.observe([-0.46, -0.10, 0.1]));
+        assert_eq!(w.violations, 2);
+    }
+
+    #[test]
+    fn a_tcp_jittering_on_the_watch_line_fires_once() {
+        // The floor is z 0.02, the line 5 mm under it: 14.9 mm out, 15.1 in.
+        let mut w = PoseWatch::new(sim_region(), 0.005);
+        assert!(!w.observe([-0.30, -0.10, 0.1]));
+        for k in 0..20 {
+            let z = if k % 2 == 0 { 0.0149 } else { 0.0151 };
+            w.observe([-0.30, -0.10, z]);
+        }
+        assert_eq!(w.violations, 1, "fired on every crossing");
+        // Half the margin back in (17.5 mm) re-arms it.
+        assert!(!w.observe([-0.30, -0.10, 0.018]));
+        assert!(w.observe([-0.30, -0.10, 0.0149]));
         assert_eq!(w.violations, 2);
     }
 
