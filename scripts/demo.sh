@@ -37,10 +37,15 @@
 #                      as on the robot; default 0 (lockstep, reproducible)
 #   S2S_DEMO_BC_STEPS  behaviour-cloning optimiser steps (default 2000; 0 stops after
 #                      the demos: no BC, no IBRL)
-#   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 10)
+#   S2S_DEMO_BC_EPISODES  episodes the BC policy alone is evaluated (default 20)
 #   S2S_DEMO_RL_STEPS  IBRL env-step budget (default 1200; 0 skips IBRL)
 #   S2S_DEMO_MAX_STEPS episode step limit of BC/IBRL roll-outs (default 60; pick-place 120)
-#   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training (default 5)
+#   S2S_DEMO_RL_EVAL   greedy IBRL evaluation episodes after training, of the agent the
+#                      selection rule took (default 20)
+#   S2S_DEMO_RL_EVAL_EVERY  greedy evaluations during training every this many env
+#                      steps (default 400; 0: none), S2S_DEMO_RL_EVAL_DURING episodes
+#                      each (default 10); the final evaluation takes the best of them
+#                      (`rl run --select best`: highest greedy success, the later of equals)
 #   S2S_DEMO_RL_ABLATION  1: also run IBRL without the discriminator (λ = 0), same budget
 #   S2S_DEMO_PACE_AB   1 (lockstep only): also run IBRL with `--pace inline` (every
 #                      update on the act path, the loop before the actor/learner
@@ -81,12 +86,14 @@ epochs=${S2S_DEMO_EPOCHS:-8}
 m=${S2S_DEMO_M:-3}
 threads=${S2S_DEMO_THREADS:-2}
 bc_steps=${S2S_DEMO_BC_STEPS:-2000}
-bc_episodes=${S2S_DEMO_BC_EPISODES:-10}
+bc_episodes=${S2S_DEMO_BC_EPISODES:-20}
 rl_steps=${S2S_DEMO_RL_STEPS:-1200}
 # episode step limit of BC/IBRL roll-outs: above the demos' length (button and
 # toaster demos take 25-47 steps, pick-place ≈ 80)
 if [ "$task" = pick-place ]; then max_steps=${S2S_DEMO_MAX_STEPS:-120}; else max_steps=${S2S_DEMO_MAX_STEPS:-60}; fi
-rl_eval=${S2S_DEMO_RL_EVAL:-5}
+rl_eval=${S2S_DEMO_RL_EVAL:-20}
+rl_eval_every=${S2S_DEMO_RL_EVAL_EVERY:-400}
+rl_eval_during=${S2S_DEMO_RL_EVAL_DURING:-10}
 rl_ablation=${S2S_DEMO_RL_ABLATION:-0}
 pace_ab=${S2S_DEMO_PACE_AB:-0}
 lag_args=()
@@ -344,7 +351,8 @@ if [ "$rl_steps" -gt 0 ]; then
     # CPU (inline has no update thread: it runs where the scheduler puts it)
     if [ "$pin" = 1 ] && [ "$p" != inline ]; then t=1; set -- ${S2S_DEMO_ACTOR_CPU:+--actor-cpu "$S2S_DEMO_ACTOR_CPU"} --update-cpu "$cpu_b" "$@"; fi
     "$bin/s2s-learner" --threads "$t" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
-      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" --pace "$p" "$@" \
+      --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" \
+      --eval-every "$rl_eval_every" --eval-during "$rl_eval_during" --pace "$p" "$@" \
       2>"$log" | sed 's/^/    /' && return 0
     # An IBRL run that stops (e.g. the arm cannot be homed: a fault the
     # learner may not clear, or a reset that times out) keeps what it

@@ -88,6 +88,13 @@ pub struct RlSummary {
     pub greedy_episodes: Option<usize>,
     /// Greedy evaluation success rate.
     pub greedy_success_rate: Option<f64>,
+    /// The greedy evaluations during training (summary.json `evals`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub evals: Option<serde_json::Value>,
+    /// The agent the final greedy evaluation took and the rule
+    /// (summary.json `selected`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selected: Option<serde_json::Value>,
 }
 
 /// `collect report`'s result.
@@ -149,7 +156,21 @@ pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
     } else {
         None
     };
+    let summary = dir.join("summary.json");
+    let sum = if summary.is_file() {
+        Some(read_value(&summary)?)
+    } else {
+        None
+    };
+    let field = |k: &str| {
+        sum.as_ref()
+            .and_then(|v| v.get(k))
+            .filter(|v| !v.is_null())
+            .cloned()
+    };
     Ok(RlSummary {
+        evals: field("evals"),
+        selected: field("selected"),
         dir: dir.display().to_string(),
         episodes: ends.len(),
         successes: ends.iter().filter(|s| **s).count(),

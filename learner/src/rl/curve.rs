@@ -31,9 +31,15 @@ pub struct EpisodeLog {
     pub final_goal_dist: f64,
 }
 
-/// Appends one line and flushes it. A torn last line (a crash mid-write) is
-/// cut off first, with a warning, so the new line starts on a line of its own.
+/// Appends one line of `episodes.jsonl` ([`append_jsonl`]).
 pub fn append_episode(path: &Path, e: &EpisodeLog) -> Result<(), RlError> {
+    append_jsonl(path, e)
+}
+
+/// Appends one JSON line and flushes it. A torn last line (a crash
+/// mid-write) is cut off first, with a warning, so the new line starts on a
+/// line of its own.
+pub fn append_jsonl<T: Serialize>(path: &Path, e: &T) -> Result<(), RlError> {
     use std::io::{Read, Seek, SeekFrom};
     let mut f = std::fs::OpenOptions::new()
         .create(true)
@@ -60,9 +66,14 @@ pub fn append_episode(path: &Path, e: &EpisodeLog) -> Result<(), RlError> {
     f.write_all(s.as_bytes()).map_err(|x| RlError::io(path, x))
 }
 
-/// Reads `episodes.jsonl`; a torn last line (crash) is dropped with a
-/// warning, a bad line elsewhere is an error naming the line.
+/// Reads `episodes.jsonl` ([`read_jsonl`]).
 pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeLog>, RlError> {
+    read_jsonl(path)
+}
+
+/// Reads a JSON-lines file (none: empty); a torn last line (crash) is
+/// dropped with a warning, a bad line elsewhere is an error naming the line.
+pub fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, RlError> {
     if !path.exists() {
         return Ok(Vec::new());
     }

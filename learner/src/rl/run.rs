@@ -254,9 +254,23 @@ pub struct RlRunArgs {
     /// Exploration noise σ.
     #[arg(long, default_value_t = 0.1)]
     pub sigma: f64,
-    /// Greedy evaluation episodes at the end (IBRL selection, no noise).
+    /// Greedy evaluation episodes at the end (IBRL selection, no noise),
+    /// of the policy `--select` chose.
     #[arg(long, default_value_t = 0)]
     pub eval_episodes: usize,
+    /// Evaluate greedily every this many env steps during training (0:
+    /// only at the end); each evaluation is a candidate for `--select`.
+    #[arg(long, default_value_t = 0)]
+    pub eval_every: u64,
+    /// Greedy episodes of each evaluation during training.
+    #[arg(long, default_value_t = 10)]
+    pub eval_during: usize,
+    /// Which agent the final evaluation and `actor/` take: `best` (the
+    /// evaluation during training with the highest greedy success rate,
+    /// the latest of equals; the agent at the end when it had none) or
+    /// `last` (the agent at the end).
+    #[arg(long, default_value = "best", value_parser = ["best", "last"])]
+    pub select: String,
     /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
     #[arg(long, default_value_t = 0)]
     pub bc_eval_episodes: usize,
@@ -470,6 +484,37 @@ fn timing(v: &[f64]) -> Timing {
     }
 }
 
+/// One greedy evaluation during training (a line of `evals.jsonl`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainEval {
+    /// Online env steps when it ran.
+    pub env_steps: u64,
+    /// Updates when it ran.
+    pub updates: u64,
+    /// Greedy success rate.
+    pub success_rate: f64,
+    /// Episodes it ran.
+    pub episodes: usize,
+}
+
+/// The agent the final evaluation took (`--select`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Selected {
+    /// The rule (`best`, `last`).
+    pub rule: String,
+    /// Env steps of the agent taken.
+    pub env_steps: u64,
+    /// Its greedy success rate during training (None: not evaluated then).
+    pub during_rate: Option<f64>,
+}
+
+/// `best/best.json`: the best agent so far, saved in `best/`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct BestFile {
+    eval: TrainEval,
+    adam: crate::rl::agent::AdamSteps,
+}
+
 /// `summary.json` of a run session.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
@@ -512,8 +557,14 @@ pub struct RunSummary {
     pub resumed_from: Option<u64>,
     /// Last update's losses.
     pub last_update: Option<UpdateStats>,
-    /// Greedy evaluation at the end.
+    /// Greedy evaluation at the end (of the selected agent).
     pub eval: Option<EvalReport>,
+    /// The greedy evaluations during training (`evals.jsonl`).
+    #[serde(default)]
+    pub evals: Vec<TrainEval>,
+    /// Which agent the final evaluation took, and why.
+    #[serde(default)]
+    pub selected: Option<Selected>,
 }
 
 fn write_curves(
@@ -779,29 +830,98 @@ fn rl_run_with<A: Agent>(
     let t_train = Instant::now();
     let (reset_before, wait_before) = (env.reset_s, env.wait_s);
     let steps_before = env_steps;
-    let s = run_session(
-        &cfg,
-        agent,
-        replay,
-        &mut file,
-        &mut env,
-        start,
-        a.env_steps,
-        |e| {
+    // Training in segments of `eval_every` env steps, a greedy evaluation
+    // after each (not recorded in the replay); the best agent so far is
+    // kept in `best/` (crash-safe: written to a fresh folder, then renamed).
+    let evals_path = out.join("evals.jsonl");
+    let mut evals: Vec<TrainEval> = curve::read_jsonl(&evals_path)?;
+    let best_dir = out.join("best");
+    let mut best: Option<BestFile> = read_json(&best_dir.join("best.json")).ok();
+    let (mut agent, mut replay, mut start) = (agent, replay, start);
+    let (mut update_ms, mut waited_s, mut last) = (Vec::new(), 0.0, None);
+    let mut eval_rng = rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ 0xe7a1 ^ 0x5e9);
+    let s = loop {
+        let target = if a.eval_every > 0 {
+            ((start.env_steps / a.eval_every + 1) * a.eval_every).min(a.env_steps)
+        } else {
+            a.env_steps
+        };
+        let s = run_session(
+            &cfg,
+            agent,
+            replay,
+            &mut file,
+            &mut env,
+            start,
+            target,
+            |e| {
+                println!(
+                    "episode {}: {:?} after {} steps, return {:.1}, IL share {:.2}, {:.1} mm from g; env steps {}/{}, updates {}",
+                    e.episode,
+                    e.end,
+                    e.steps,
+                    e.env_return,
+                    e.il_frac,
+                    e.final_goal_dist * 1e3,
+                    e.env_steps,
+                    a.env_steps,
+                    e.updates
+                );
+            },
+        )?;
+        update_ms.extend_from_slice(&s.update_ms);
+        waited_s += s.waited_s;
+        last = s.last.or(last);
+        let done = s.error.is_some() || s.env_steps >= a.env_steps;
+        let evaluate = s.error.is_none()
+            && a.eval_every > 0
+            && a.eval_during > 0
+            && !evals.iter().any(|e| e.env_steps == s.env_steps);
+        if evaluate {
+            let eps = bc::rollout(
+                &mut env,
+                &run.goal,
+                a.eval_during,
+                |o| s.agent.act(o, false, false, &mut eval_rng).action,
+                "IBRL greedy (during training)",
+                s.updates + 1,
+            )?;
+            let e = TrainEval {
+                env_steps: s.env_steps,
+                updates: s.updates,
+                success_rate: bc::success_rate(&eps),
+                episodes: eps.len(),
+            };
             println!(
-                "episode {}: {:?} after {} steps, return {:.1}, IL share {:.2}, {:.1} mm from g; env steps {}/{}, updates {}",
-                e.episode,
-                e.end,
-                e.steps,
-                e.env_return,
-                e.il_frac,
-                e.final_goal_dist * 1e3,
-                e.env_steps,
-                a.env_steps,
-                e.updates
+                "greedy evaluation at {} env steps: success rate {:.2} over {} episodes",
+                e.env_steps, e.success_rate, e.episodes
             );
-        },
-    )?;
+            curve::append_jsonl(&evals_path, &e)?;
+            if best.as_ref().is_none_or(|b| e.success_rate >= b.eval.success_rate) {
+                let tmp = out.join("best.tmp");
+                let _ = std::fs::remove_dir_all(&tmp);
+                std::fs::create_dir_all(&tmp).map_err(|err| RlError::io(&tmp, err))?;
+                let adam = s.agent.save(&tmp)?;
+                let b = BestFile { eval: e.clone(), adam };
+                write_json(&tmp.join("best.json"), &b)?;
+                let _ = std::fs::remove_dir_all(&best_dir);
+                std::fs::rename(&tmp, &best_dir).map_err(|err| RlError::io(&best_dir, err))?;
+                best = Some(b);
+            }
+            evals.push(e);
+        }
+        if done {
+            break s;
+        }
+        start = SessionStart {
+            env_steps: s.env_steps,
+            updates: s.updates,
+            next_episode: s.next_episode,
+            last_ckpt: Some(s.env_steps),
+        };
+        agent = s.agent;
+        replay = s.replay;
+    };
     let train_s = t_train.elapsed().as_secs_f64();
     let act_ms = env.take_answer_ms();
     curve::write_latencies(
@@ -812,7 +932,35 @@ fn rl_run_with<A: Agent>(
     if let Some(e) = s.error {
         return Err(e);
     }
-    let agent = s.agent;
+    let mut agent = s.agent;
+    // The selection rule: the best evaluation during training (ties: the
+    // later), else the agent at the end.
+    let selected = match (&best, a.select.as_str()) {
+        (Some(b), "best") => {
+            if b.eval.env_steps != s.env_steps {
+                agent.load(&best_dir, &b.adam)?;
+            }
+            Selected {
+                rule: "best".into(),
+                env_steps: b.eval.env_steps,
+                during_rate: Some(b.eval.success_rate),
+            }
+        }
+        _ => Selected {
+            rule: a.select.clone(),
+            env_steps: s.env_steps,
+            during_rate: evals
+                .iter()
+                .find(|e| e.env_steps == s.env_steps)
+                .map(|e| e.success_rate),
+        },
+    };
+    if a.eval_every > 0 {
+        println!(
+            "selected ({}): the agent at {} env steps (greedy {:?} during training)",
+            selected.rule, selected.env_steps, selected.during_rate
+        );
+    }
     // The RL actor alone, as a policy folder (`bc eval --policy DIR/actor`).
     if let Some((actor, pcfg)) = agent.actor() {
         bc::save_policy(
@@ -861,16 +1009,18 @@ fn rl_run_with<A: Agent>(
                 / last_w.len() as f64
         },
         act: timing(&act_ms),
-        update: timing(&s.update_ms),
+        update: timing(&update_ms),
         wall_s: t_start.elapsed().as_secs_f64(),
         env_steps_per_s: (s.env_steps - steps_before) as f64 / train_s.max(1e-9),
-        waited_s: s.waited_s,
+        waited_s,
         reset_s: env.reset_s - reset_before,
         env_wait_s: env.wait_s - wait_before,
         holds: env.holds - holds_before,
         resumed_from,
-        last_update: s.last,
+        last_update: last,
         eval,
+        evals,
+        selected: Some(selected),
     };
     write_json(&out.join("summary.json"), &sum)?;
     println!(

@@ -387,6 +387,9 @@ pub struct SessionStart {
 pub struct SessionOut<A> {
     /// The agent, back from the learner thread.
     pub agent: A,
+    /// The replay (demos and online transitions), back with it: the next
+    /// session of the same run goes on from it.
+    pub replay: Replay,
     /// Online env steps (all sessions).
     pub env_steps: u64,
     /// Updates (all sessions).
@@ -751,6 +754,7 @@ pub fn run_session<A: Agent, E: Environment>(
     };
     Ok(SessionOut {
         agent: learner.agent,
+        replay: learner.replay,
         env_steps,
         updates: learner.updates,
         next_episode,
