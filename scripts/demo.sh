@@ -66,7 +66,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
-bin=$root/target/debug
+# S2S_BIN_DIR: the binaries to run (default target/debug; the batch runs a frozen copy)
+bin=${S2S_BIN_DIR:-$root/target/debug}
 task=${S2S_DEMO_TASK:-button-press}
 while [ $# -gt 0 ]; do
   case "$1" in
