@@ -897,12 +897,18 @@ fn rl_run_with<A: Agent>(
                 e.env_steps, e.success_rate, e.episodes
             );
             curve::append_jsonl(&evals_path, &e)?;
-            if best.as_ref().is_none_or(|b| e.success_rate >= b.eval.success_rate) {
+            if best
+                .as_ref()
+                .is_none_or(|b| e.success_rate >= b.eval.success_rate)
+            {
                 let tmp = out.join("best.tmp");
                 let _ = std::fs::remove_dir_all(&tmp);
                 std::fs::create_dir_all(&tmp).map_err(|err| RlError::io(&tmp, err))?;
                 let adam = s.agent.save(&tmp)?;
-                let b = BestFile { eval: e.clone(), adam };
+                let b = BestFile {
+                    eval: e.clone(),
+                    adam,
+                };
                 write_json(&tmp.join("best.json"), &b)?;
                 let _ = std::fs::remove_dir_all(&best_dir);
                 std::fs::rename(&tmp, &best_dir).map_err(|err| RlError::io(&best_dir, err))?;
