@@ -996,3 +996,80 @@ fn at_home_waits_for_the_arm_to_arrive_and_stop() {
         r.core.state()
     );
 }
+
+#[test]
+fn a_learner_cleared_pose_limit_fault_with_the_arm_still_outside_recovers_through_a_reset() {
+    // Issue 28: a pose-limit fault the config lets the learner clear must
+    // lead back to a running episode even though the arm is still outside
+    // box ∩ reach when the clear comes: the clear holds there, the reset
+    // servos the planned path back in and home.
+    let mut c = cfg();
+    c.allow_learner_clear = true;
+    c.allow_learner_clear_pose_limit = true;
+    let region = c.region();
+    let mut r = runner_with(&c, push_x(0.0));
+    ticks(&mut r, 3);
+    // Out through the top by more than the watch margin, on both watches.
+    r.robot.speed_per_read = 0.0;
+    r.robot.state.tcp_pose[2] = c.limits.box_max[2] + 2.0 * c.limits.watch_margin;
+    r.robot.state.pose_violations = 1;
+    r.tick();
+    assert!(r.core.fault().contains(FaultFlags::POSE_LIMIT));
+    r.bus
+        .push_command(cmd(CommandKind::ClearFault, CommandSource::Learner))
+        .unwrap();
+    ticks(&mut r, 3);
+    assert!(
+        matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ),
+        "{:?} {:?}",
+        r.core.state(),
+        r.core.fault()
+    );
+    assert!(!region.contains(
+        [
+            r.robot.state.tcp_pose[0],
+            r.robot.state.tcp_pose[1],
+            r.robot.state.tcp_pose[2]
+        ],
+        c.limits.watch_margin
+    ));
+    // The reset takes it back in and home; no new pose fault on the way.
+    r.robot.speed_per_read = 0.05;
+    let (ep, _) = r.core.episode();
+    r.bus
+        .push_command(Command::new(
+            2,
+            CommandKind::ResetEpisode,
+            CommandSource::Learner,
+        ))
+        .unwrap();
+    let faults = r.core.counters().faults;
+    for _ in 0..400 {
+        let rep = r.tick();
+        if rep.command.mode == Mode::Servo {
+            let t = rep.command.target_pose;
+            assert!(
+                region.excess([t[0], t[1], t[2]]) <= 2.0 * c.limits.watch_margin + 1e-9,
+                "{t:?}"
+            );
+        }
+        if r.core.episode().0 != ep {
+            break;
+        }
+    }
+    assert_ne!(
+        r.core.episode().0,
+        ep,
+        "no new episode: {:?} {:?}",
+        r.core.state(),
+        r.core.fault()
+    );
+    assert_eq!(
+        r.core.counters().faults,
+        faults,
+        "faulted again on the way home"
+    );
+}
