@@ -31,6 +31,7 @@ mkdir -p "$out"
 steps=$((minutes * 60 * 75 / 10 * 2 / 3))
 echo "[soak] $minutes min of IBRL in real time ≈ $steps env steps, into $out"
 S2S_RUN_DIR=$out/run S2S_DEMO_REALTIME=1 S2S_DEMO_RL_STEPS=$steps S2S_DEMO_RL_EVAL_EVERY=0 \
+  S2S_DEMO_RL_EVAL=${S2S_DEMO_RL_EVAL:-5} S2S_DEMO_BC_EPISODES=${S2S_DEMO_BC_EPISODES:-5} \
   ./dev demo --task "$task" >"$out/demo.log" 2>&1 &
 demo=$!
 csv=$out/soak.csv
