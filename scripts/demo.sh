@@ -45,7 +45,8 @@
 #   S2S_DEMO_RL_EVAL_EVERY  greedy evaluations during training every this many env
 #                      steps (default 400; 0: none), S2S_DEMO_RL_EVAL_DURING episodes
 #                      each (default 10); the final evaluation takes the best of them
-#                      (`rl run --select best`: highest greedy success, the later of equals)
+#                      (`rl run --select best`: highest greedy success, the later of equals;
+#                      π_IL alone when BC's evaluation beat every one of them)
 #   S2S_DEMO_RL_ABLATION  1: also run IBRL without the discriminator (λ = 0), same budget
 #   S2S_DEMO_PACE_AB   1 (lockstep only): also run IBRL with `--pace inline` (every
 #                      update on the act path, the loop before the actor/learner
@@ -351,6 +352,9 @@ if [ "$rl_steps" -gt 0 ]; then
     # acting beside the simulator and the controller, updates on the other
     # CPU (inline has no update thread: it runs where the scheduler puts it)
     if [ "$pin" = 1 ] && [ "$p" != inline ]; then t=1; set -- ${S2S_DEMO_ACTOR_CPU:+--actor-cpu "$S2S_DEMO_ACTOR_CPU"} --update-cpu "$cpu_b" "$@"; fi
+    # π_IL's evaluation above is the run's BC baseline: a candidate of
+    # `--select best` (taken only when no evaluation during training reached it)
+    if [ -f "$out/bc/eval.json" ]; then set -- --bc-eval "$out/bc/eval.json" "$@"; fi
     "$bin/s2s-learner" --threads "$t" rl run --namespace "$ns" --demos "$out/demos" --bc "$out/bc" \
       --out "$dir" --env-steps "$rl_steps" --max-steps "$max_steps" --ckpt-every 500 --eval-episodes "$rl_eval" \
       --eval-every "$rl_eval_every" --eval-during "$rl_eval_during" --pace "$p" "$@" \

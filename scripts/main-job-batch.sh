@@ -76,20 +76,26 @@ table() {
   python3 - "$results" <<'EOF'
 import json, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
-print(f"{'run':<24} {'rc':>3} {'stops':>5} {'pose':>4} {'faults':<28} {'BC':>5} {'IBRL':>5} evals during training")
+pol = lambda r: (r.get("selected") or {}).get("policy", "ibrl")
+print(f"{'run':<24} {'rc':>3} {'stops':>5} {'pose':>4} {'faults':<28} {'BC':>5} {'final':>5} {'took':>4} evals during training")
 for r in rows:
     f = lambda v: "-" if v is None else f"{v:.2f}"
     print(f"{r['run']:<24} {r['rc']:>3} {r['protective_stops']:>5} {r['pose_limit_faults']:>4} "
-          f"{','.join(r['faults'])[:28]:<28} {f(r['bc']):>5} {f(r['ibrl_greedy']):>5} {r['evals']}")
+          f"{','.join(r['faults'])[:28]:<28} {f(r['bc']):>5} {f(r['ibrl_greedy']):>5} {pol(r):>4} {r['evals']}")
 n = len(rows)
 early = sum(r["ended_early"] for r in rows)
 stops = sum(r["protective_stops"] for r in rows)
 pose = sum(r["pose_limit_faults"] for r in rows)
 bp = [r for r in rows if r["task"] == "button-press" and r["bc"] is not None and r["ibrl_greedy"] is not None]
 ge = sum(r["ibrl_greedy"] >= r["bc"] for r in bp)
+il = sum(pol(r) == "il" for r in bp)
+# IBRL's own best: the best evaluation during training against BC
+own = sum(bool(r["evals"]) and max(r["evals"]) >= r["bc"] for r in bp)
 print(f"{n} runs: {early} ended early, {stops} protective stops, {pose} pose-limit faults, "
-      f"{sum(bool(r['faults']) for r in rows)} with any fault; "
-      f"button-press IBRL greedy >= BC in {ge} of {len(bp)}")
+      f"{sum(bool(r['faults']) for r in rows)} with any fault, "
+      f"{sum(r['operator_required'] for r in rows)} operator-required; "
+      f"button-press final greedy >= BC in {ge} of {len(bp)} (pi_IL taken in {il}); "
+      f"an IBRL evaluation during training >= BC in {own} of {len(bp)}")
 EOF
 }
 

@@ -71,7 +71,7 @@ proptest! {
         }
         let lim = c.limits;
         let (mut creep, mut prev_mode, mut seq, mut checked) = ([0.0; 3], Mode::Hold, 1u64, 0u32);
-        let mut tick = |r: &mut Runner<FakeRobot, FakeBus, FakeClock>, creep: [f64; 3], prev_mode: &mut Mode, checked: &mut u32| -> Result<(), TestCaseError> {
+        let tick = |r: &mut Runner<FakeRobot, FakeBus, FakeClock>, creep: [f64; 3], prev_mode: &mut Mode, checked: &mut u32| -> Result<(), TestCaseError> {
             if *prev_mode != Mode::Servo {
                 for i in 0..3 {
                     r.robot.state.tcp_pose[i] += creep[i];

@@ -265,15 +265,22 @@ pub struct RlRunArgs {
     /// Greedy episodes of each evaluation during training.
     #[arg(long, default_value_t = 10)]
     pub eval_during: usize,
-    /// Which agent the final evaluation and `actor/` take: `best` (the
-    /// evaluation during training with the highest greedy success rate,
-    /// the latest of equals; the agent at the end when it had none) or
-    /// `last` (the agent at the end).
-    #[arg(long, default_value = "best", value_parser = ["best", "last"])]
+    /// Which policy the final evaluation takes: `best` (the highest greedy
+    /// success rate among the evaluations during training and π_IL alone
+    /// before RL, `--bc-eval-episodes`; π_IL only when it beat every one of
+    /// them, else the latest of the best agents), `best-rl` (the same
+    /// without π_IL) or `last` (the agent at the end). `actor/` is the RL
+    /// actor of the agent taken (of the best one when π_IL was taken).
+    #[arg(long, default_value = "best", value_parser = ["best", "best-rl", "last"])]
     pub select: String,
     /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
     #[arg(long, default_value_t = 0)]
     pub bc_eval_episodes: usize,
+    /// π_IL's evaluation made before this run (a `bc eval --out` file of the
+    /// same policy), taken as the BC baseline instead of
+    /// `--bc-eval-episodes` (copied into the run as `bc_eval.json`).
+    #[arg(long, conflicts_with = "bc_eval_episodes")]
+    pub bc_eval: Option<PathBuf>,
     /// Rolling window of the success-rate curve, episodes.
     #[arg(long, default_value_t = 10)]
     pub window: usize,
@@ -500,12 +507,44 @@ pub struct TrainEval {
 /// The agent the final evaluation took (`--select`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Selected {
-    /// The rule (`best`, `last`).
+    /// The rule (`best`, `best-rl`, `last`).
     pub rule: String,
-    /// Env steps of the agent taken.
+    /// Env steps of the agent taken (0 with `il`).
     pub env_steps: u64,
-    /// Its greedy success rate during training (None: not evaluated then).
+    /// Its greedy success rate during training (None: not evaluated then);
+    /// with `il`, π_IL's rate before RL.
     pub during_rate: Option<f64>,
+    /// What acts: `ibrl` (the agent's greedy IBRL selection) or `il` (π_IL
+    /// alone: no evaluation during training reached its rate).
+    #[serde(default = "policy_ibrl")]
+    pub policy: String,
+}
+
+fn policy_ibrl() -> String {
+    "ibrl".into()
+}
+
+/// The selection rule of `--select`, on the rates alone: which candidate
+/// the final evaluation takes. `best` is the highest greedy rate during
+/// training (the later of equals), or π_IL before RL (`bc_rate`) when it is
+/// strictly higher than every one of them; without evaluations during
+/// training, the agent at the end.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Choice {
+    /// The agent of the best evaluation during training (`best/`).
+    Best,
+    /// The agent at the end of training.
+    End,
+    /// π_IL alone.
+    Il,
+}
+
+pub fn choose(rule: &str, bc_rate: Option<f64>, best_rate: Option<f64>) -> Choice {
+    match (rule, best_rate, bc_rate) {
+        ("best", Some(b), Some(il)) if il > b => Choice::Il,
+        ("best" | "best-rl", Some(_), _) => Choice::Best,
+        _ => Choice::End,
+    }
 }
 
 /// `best/best.json`: the best agent so far, saved in `best/`.
@@ -811,6 +850,11 @@ fn rl_run_with<A: Agent>(
     };
     let holds_before = env.holds;
     let _ = env.take_answer_ms();
+    if let (false, Some(given)) = (bc_eval_path.exists(), &a.bc_eval) {
+        let r: EvalReport = read_json(given)?;
+        write_json(&bc_eval_path, &r)?;
+        bc_rate = Some(r.success_rate);
+    }
     if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
         let (bcp, _) = bc::load_policy(&run.bc)?;
         let eps = bc::rollout(
@@ -939,19 +983,33 @@ fn rl_run_with<A: Agent>(
         return Err(e);
     }
     let mut agent = s.agent;
-    // The selection rule: the best evaluation during training (ties: the
-    // later), else the agent at the end.
-    let selected = match (&best, a.select.as_str()) {
-        (Some(b), "best") => {
-            if b.eval.env_steps != s.env_steps {
-                agent.load(&best_dir, &b.adam)?;
-            }
-            Selected {
-                rule: "best".into(),
-                env_steps: b.eval.env_steps,
-                during_rate: Some(b.eval.success_rate),
-            }
-        }
+    // The selection rule (`choose`): the best evaluation during training
+    // (ties: the later), π_IL when it beat them all, else the agent at the end.
+    // TD3 starts from scratch: π_IL is no candidate for it.
+    let il_rate = bc_rate.filter(|_| run.agent == AgentKind::Ibrl);
+    let choice = choose(
+        &a.select,
+        il_rate,
+        best.as_ref().map(|b| b.eval.success_rate),
+    );
+    if let (Choice::Best | Choice::Il, Some(b)) = (choice, &best)
+        && b.eval.env_steps != s.env_steps
+    {
+        agent.load(&best_dir, &b.adam)?;
+    }
+    let selected = match (choice, &best) {
+        (Choice::Il, _) => Selected {
+            rule: a.select.clone(),
+            env_steps: 0,
+            during_rate: bc_rate,
+            policy: "il".into(),
+        },
+        (Choice::Best, Some(b)) => Selected {
+            rule: a.select.clone(),
+            env_steps: b.eval.env_steps,
+            during_rate: Some(b.eval.success_rate),
+            policy: policy_ibrl(),
+        },
         _ => Selected {
             rule: a.select.clone(),
             env_steps: s.env_steps,
@@ -959,13 +1017,22 @@ fn rl_run_with<A: Agent>(
                 .iter()
                 .find(|e| e.env_steps == s.env_steps)
                 .map(|e| e.success_rate),
+            policy: policy_ibrl(),
         },
     };
+    let il_only = selected.policy == "il";
     if a.eval_every > 0 {
-        println!(
-            "selected ({}): the agent at {} env steps (greedy {:?} during training)",
-            selected.rule, selected.env_steps, selected.during_rate
-        );
+        if il_only {
+            println!(
+                "selected ({}): π_IL alone (greedy {:?} before RL; no evaluation during training reached it)",
+                selected.rule, selected.during_rate
+            );
+        } else {
+            println!(
+                "selected ({}): the agent at {} env steps (greedy {:?} during training)",
+                selected.rule, selected.env_steps, selected.during_rate
+            );
+        }
     }
     // The RL actor alone, as a policy folder (`bc eval --policy DIR/actor`).
     if let Some((actor, pcfg)) = agent.actor() {
@@ -987,11 +1054,21 @@ fn rl_run_with<A: Agent>(
             &mut env,
             &run.goal,
             a.eval_episodes,
-            |o| agent.act(o, false, false, &mut rng).action,
-            "IBRL greedy",
+            // π_IL alone is the agent's warm-up acting (no noise).
+            |o| agent.act(o, false, il_only, &mut rng).action,
+            if il_only {
+                "π_IL (selected)"
+            } else {
+                "IBRL greedy"
+            },
             s.updates + 1,
         )?;
-        let r = eval_report("IBRL (greedy selection, no noise)".into(), eps);
+        let label = if il_only {
+            "π_IL (selected: no IBRL evaluation reached it; greedy, no noise)"
+        } else {
+            "IBRL (greedy selection, no noise)"
+        };
+        let r = eval_report(label.into(), eps);
         print_eval(&r);
         write_json(&out.join("eval.json"), &r)?;
         Some(r)
@@ -1176,4 +1253,25 @@ fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
         write_json(p, &rep)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Choice, choose};
+
+    #[test]
+    fn the_selection_rule_takes_il_only_when_it_beat_every_evaluation() {
+        // π_IL 1.0, the best evaluation during training 0.9: π_IL.
+        assert_eq!(choose("best", Some(1.0), Some(0.9)), Choice::Il);
+        // An evaluation that equals π_IL keeps the agent (IBRL of equals).
+        assert_eq!(choose("best", Some(1.0), Some(1.0)), Choice::Best);
+        assert_eq!(choose("best", Some(0.5), Some(0.9)), Choice::Best);
+        // best-rl never takes π_IL; last always the end.
+        assert_eq!(choose("best-rl", Some(1.0), Some(0.0)), Choice::Best);
+        assert_eq!(choose("last", Some(1.0), Some(0.0)), Choice::End);
+        // No evaluation during training: the end, whatever π_IL did.
+        assert_eq!(choose("best", Some(1.0), None), Choice::End);
+        // No BC baseline: the best evaluation.
+        assert_eq!(choose("best", None, Some(0.0)), Choice::Best);
+    }
 }
