@@ -524,11 +524,7 @@ fn policy_ibrl() -> String {
     "ibrl".into()
 }
 
-/// The selection rule of `--select`, on the rates alone: which candidate
-/// the final evaluation takes. `best` is the highest greedy rate during
-/// training (the later of equals), or π_IL before RL (`bc_rate`) when it is
-/// strictly higher than every one of them; without evaluations during
-/// training, the agent at the end.
+/// The candidate the final evaluation takes (`choose`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Choice {
     /// The agent of the best evaluation during training (`best/`).
@@ -539,6 +535,11 @@ pub enum Choice {
     Il,
 }
 
+/// The selection rule of `--select`, on the rates alone: which candidate
+/// the final evaluation takes. `best` is the highest greedy rate during
+/// training (`best_rate`, the later of equals), or π_IL before RL
+/// (`bc_rate`) when it is strictly higher; `best-rl` the same without π_IL;
+/// without evaluations during training, and with `last`, the agent at the end.
 pub fn choose(rule: &str, bc_rate: Option<f64>, best_rate: Option<f64>) -> Choice {
     match (rule, best_rate, bc_rate) {
         ("best", Some(b), Some(il)) if il > b => Choice::Il,
