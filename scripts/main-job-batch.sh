@@ -12,8 +12,11 @@
 # Every run's folder is DIR/<task>-s<seed>-r<repeat>/ (the demo's run folder,
 # with its logs); one JSON line per run in DIR/results.jsonl. It builds the
 # binaries once (`./dev setup`, `cargo build`) and runs a copy of them in
-# DIR/bin (`scripts/demo.sh` with S2S_BIN_DIR), so a rebuild during the batch
-# does not change the code half its runs ran; DIR/bin/commit says which.
+# DIR/bin with a snapshot of the committed tree in DIR/src (its
+# `scripts/demo.sh`, configs and shipped model, with S2S_BIN_DIR), so a
+# rebuild or an edited config during the batch does not change what half its
+# runs ran; DIR/bin/commit says which commit (uncommitted changes are not in
+# the snapshot: commit first).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=runs/batch
@@ -32,6 +35,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 mkdir -p "$out"
+out=$(realpath "$out")   # the snapshot's demo.sh runs in DIR/src
 results=$out/results.jsonl
 touch "$results"
 
@@ -106,7 +110,9 @@ if [ ! -x "$out/bin/s2s-learner" ]; then
   mkdir -p "$out/bin"
   cp target/debug/s2s-hil-sim target/debug/s2s-controller target/debug/s2s-learner "$out/bin/"
   git rev-parse --short HEAD >"$out/bin/commit"
-  git status --porcelain --untracked-files=no | grep -q . && echo "(+ uncommitted changes)" >>"$out/bin/commit"
+  git status --porcelain --untracked-files=no | grep -q . && echo "(binaries with uncommitted changes)" >>"$out/bin/commit"
+  rm -rf "$out/src" && mkdir -p "$out/src"
+  git archive HEAD | tar -x -C "$out/src"
 fi
 echo "[batch] binaries of $(tr '\n' ' ' <"$out/bin/commit")in $out/bin"
 for rep in $(seq 1 "$repeats"); do
@@ -120,7 +126,7 @@ for rep in $(seq 1 "$repeats"); do
       t0=$(date +%s)
       rc=0
       S2S_BIN_DIR=$(realpath "$out/bin") S2S_RUN_DIR=$dir S2S_DEMO_SEED=$seed \
-        scripts/demo.sh --task "$task" >"$out/$name.log" 2>&1 || rc=$?
+        "$out/src/scripts/demo.sh" --task "$task" >"$out/$name.log" 2>&1 || rc=$?
       summarise "$name" "$task" "$seed" "$rep" "$rc" "$(($(date +%s) - t0))" "$dir" >>"$results"
       tail -1 "$results"
       # keep the logs and summaries, not the replay and checkpoints

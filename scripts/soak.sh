@@ -27,6 +27,7 @@ while [ $# -gt 0 ]; do
 done
 rm -rf "$out"
 mkdir -p "$out"
+out=$(realpath "$out")   # the learner's command line names it in full
 # 7.5 env steps/s at most; the resets take about a third of the time.
 steps=$((minutes * 60 * 75 / 10 * 2 / 3))
 echo "[soak] $minutes min of IBRL in real time ≈ $steps env steps, into $out"

@@ -178,6 +178,10 @@ pub struct RobotConfig {
     pub gain: f64,
     /// Joint speed of the home move, rad/s.
     pub home_speed: f64,
+    /// Step of the planned home path, m per tick, per axis and on the norm
+    /// (0: the learner's `limits.step_max_axis`/`step_max_norm`); at most
+    /// `track_max`, so the arm keeps up with the path's corners.
+    pub home_path_step: f64,
     /// The program's force limit: how far the target may lie into a
     /// contact per newton below `limits.force_limit`, m/N.
     pub force_compliance: f64,
@@ -289,6 +293,7 @@ impl Default for RobotConfig {
             lookahead: 0.1,
             gain: 300.0,
             home_speed: 0.5,
+            home_path_step: 0.0,
             force_compliance: 1e-4,
             force_deadband: 0.1,
             force_sign: 1.0,
@@ -541,6 +546,15 @@ impl Config {
                 "robot.home_speed",
                 r.home_speed,
                 "must be 0.01 … 3 rad/s",
+            ));
+        }
+        if !(r.home_path_step == 0.0
+            || (r.home_path_step >= 1e-3 && r.home_path_step <= r.track_max))
+        {
+            return Err(bad(
+                "robot.home_path_step",
+                r.home_path_step,
+                "must be 0 (the learner's step limits) or 0.001 m … robot.track_max",
             ));
         }
         if !(1e-6..=1e-2).contains(&r.force_compliance) {

@@ -90,6 +90,8 @@ pub struct CoreParams {
     pub robot_clock: bool,
     /// TCP position at `home_q`.
     pub home_xyz: [f64; 3],
+    /// Step of the planned home path, m per tick (0: the learner's limits).
+    pub home_path_step: f64,
 }
 
 impl CoreParams {
@@ -116,7 +118,19 @@ impl CoreParams {
             force_limit: c.limits.force_limit,
             robot_clock: c.timing.clock != ClockMode::Wall,
             home_xyz: crate::kin::tcp_xyz(&c.robot.home_q, c.robot.tcp_length),
+            home_path_step: c.robot.home_path_step,
         }
+    }
+
+    /// The limits the planned home path steps under: the learner's, with
+    /// the step limits replaced by `home_path_step` where it is set.
+    pub fn home_limits(&self) -> crate::filter::Limits {
+        let mut l = self.limits;
+        if self.home_path_step > 0.0 {
+            l.step_max_axis = [self.home_path_step; 3];
+            l.step_max_norm = self.home_path_step;
+        }
+        l
     }
 
     /// The safe region.
@@ -134,6 +148,10 @@ pub const HOME_ARRIVE: f64 = 0.01;
 /// third reset after a pressed button is a protective stop (external force
 /// > 150 N) on the first homing tick.
 pub const HOME_LIFT_BELOW: f64 = 0.05;
+/// The planned path hands over to the joint move once the measured arm is
+/// this much above `HOME_LIFT_BELOW` below home (and the move checks
+/// inside), m.
+pub const HOME_LIFT_CLEAR: f64 = 0.01;
 /// The arm counts as still (homing done, `AtHome`) below this TCP speed,
 /// m/s: the program reports `AtHome` once its *target* joints are home,
 /// while the arm still follows them (by ≈ the servo's lookahead).
@@ -697,6 +715,23 @@ impl Core {
         }
         match self.state {
             S::Homing => {
+                // Lifted clear: once the measured arm is high enough for the
+                // joint move (`plan_home`'s own rule, with HOME_LIFT_CLEAR
+                // to spare) and that move checks inside the region, the rest
+                // of the path is the joint move; else the path goes on.
+                if let HomePhase::Path { idx: 0 | 1, .. } = self.home_phase {
+                    let h = self.p.home_xyz;
+                    if r.valid
+                        && r.tcp_pose[2] >= h[2] - HOME_LIFT_BELOW + HOME_LIFT_CLEAR
+                        && self
+                            .p
+                            .region()
+                            .check_home_move(&r.q, &self.p.home_q, HOME_MARGIN)
+                            .is_ok()
+                    {
+                        self.home_phase = HomePhase::Joint;
+                    }
+                }
                 if let HomePhase::Path { idx: 3, .. } = self.home_phase {
                     let h = self.p.home_xyz;
                     let d = (0..3)
@@ -843,7 +878,7 @@ impl Core {
             self.reseed(r);
         }
         self.flags.insert(LimitFlags::HOME_PATH);
-        let l = &self.p.limits;
+        let l = &self.p.home_limits();
         let wp = way[idx.min(2)];
         let mut d = [
             wp[0] - self.target[0],

@@ -3,7 +3,7 @@
 //! overrun skipping. Behaviour only, on a fake clock.
 use s2s_controller::clock::FakeClock;
 use s2s_controller::config::Config;
-use s2s_controller::core::{CoreParams, HOME_LIFT_BELOW};
+use s2s_controller::core::{CoreParams, HOME_LIFT_BELOW, HOME_LIFT_CLEAR};
 use s2s_controller::fake::{FakeBus, FakeRobot};
 use s2s_controller::operator::{self, OperatorPeer};
 use s2s_controller::runner::{Runner, RunnerParams};
@@ -762,6 +762,28 @@ fn homing_from_a_pressed_button_lifts_straight_up_before_any_joint_move() {
         );
         last_z = t[2];
     }
+    // Lifted clear (HOME_LIFT_CLEAR above the joint move's height), the
+    // rest of the way is the joint move: no ride across at the path's step.
+    let mut handed_over_at = None;
+    for _ in 0..40 {
+        let z = r.robot.state.tcp_pose[2];
+        let rep = r.tick();
+        if rep.command.mode == Mode::MoveHome {
+            handed_over_at = Some(z);
+            break;
+        }
+        let t = &rep.command.target_pose;
+        assert!(
+            (t[0] - start[0]).abs() < 1e-6 && (t[1] - start[1]).abs() < 1e-6,
+            "the path went across before the hand-over: {t:?}"
+        );
+    }
+    let z = handed_over_at.expect("the joint move took over after the lift");
+    assert!(
+        z >= h[2] - HOME_LIFT_BELOW + HOME_LIFT_CLEAR - 1e-9 && z < h[2] - 0.02,
+        "handed over at z {z} (home {})",
+        h[2]
+    );
     // From the home height itself the joint move goes at once.
     let mut r = runner_with(&c, push_x(0.0));
     ticks(&mut r, 3);
@@ -838,6 +860,92 @@ fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
         r.core.state(),
         r.core.fault()
     );
+}
+
+/// Homes from the floor (the planned path); returns the path's ticks and
+/// its largest per-axis and norm target steps.
+fn planned_path_steps(c: &Config) -> (usize, f64, f64) {
+    let mut r = runner_with(c, push_x(0.0));
+    ticks(&mut r, 3);
+    let home = c.robot.home_q;
+    let mut q = home;
+    q[1] += 0.6;
+    r.robot.state.q = q;
+    r.robot.state.tcp_pose[2] = 0.03;
+    r.bus
+        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
+        .unwrap();
+    let h = CoreParams::from_config(c).home_xyz;
+    let (mut n, mut axis, mut norm) = (0, 0.0f64, 0.0f64);
+    let mut prev: Option<[f64; 3]> = None;
+    for _ in 0..400 {
+        let rep = r.tick();
+        let t = [
+            rep.command.target_pose[0],
+            rep.command.target_pose[1],
+            rep.command.target_pose[2],
+        ];
+        if rep.command.mode == Mode::Servo && rep.record.state == ControllerState::Homing as u8 {
+            if let Some(p) = prev {
+                let d = [t[0] - p[0], t[1] - p[1], t[2] - p[2]];
+                axis = axis.max(d.iter().fold(0.0, |m, x| m.max(x.abs())));
+                norm = norm.max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+            }
+            prev = Some(t);
+            n += 1;
+        }
+        let p = r.robot.state.tcp_pose;
+        if (0..3).all(|i| (p[i] - h[i]).abs() < 1e-3) {
+            r.robot.state.q = home;
+        }
+        if matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ) {
+            break;
+        }
+    }
+    assert!(
+        matches!(
+            r.core.state(),
+            ControllerState::Hold | ControllerState::Servo
+        ),
+        "homed: {:?} {:?}",
+        r.core.state(),
+        r.core.fault()
+    );
+    (n, axis, norm)
+}
+
+#[test]
+fn the_planned_home_path_steps_at_home_path_step_and_never_more() {
+    // Issue 28: resets took 40 % of a real-time run, the path stepping at
+    // the learner's 1 cm per axis. `robot.home_path_step` sets its own step.
+    let c = cfg();
+    let (slow_n, slow_axis, slow_norm) = planned_path_steps(&c);
+    assert!(slow_axis <= c.limits.step_max_axis[2] + 1e-9, "{slow_axis}");
+    assert!(slow_norm <= c.limits.step_max_norm + 1e-9, "{slow_norm}");
+    let mut fast = cfg();
+    fast.robot.home_path_step = 0.02;
+    fast.validate().expect("a valid home_path_step");
+    let (fast_n, fast_axis, fast_norm) = planned_path_steps(&fast);
+    assert!(
+        fast_axis <= 0.02 + 1e-9 && fast_norm <= 0.02 + 1e-9,
+        "{fast_axis} {fast_norm}"
+    );
+    assert!(
+        fast_axis > c.limits.step_max_axis[2] + 1e-6,
+        "it used the larger step: {fast_axis}"
+    );
+    assert!(
+        fast_n < slow_n,
+        "{fast_n} path ticks, {slow_n} at the learner's step"
+    );
+    // More than the program's tracking bound is refused, naming the key.
+    let mut bad = cfg();
+    bad.robot.home_path_step = bad.robot.track_max * 1.5;
+    let e = bad.validate().expect_err("over track_max").to_string();
+    assert!(e.contains("robot.home_path_step"), "{e}");
 }
 
 #[test]
