@@ -488,7 +488,8 @@ impl Config {
         Ok(c)
     }
 
-    /// Checks every value; the error names the field.
+    /// Checks every value, one table after the other; the error names the
+    /// field.
     pub fn validate(&self) -> Result<(), ConfigValidateError> {
         s2s_shm::services::validate_namespace(&self.namespace).map_err(|_| {
             bad(
@@ -497,194 +498,18 @@ impl Config {
                 "ASCII letters, digits, - _ . / only, not empty",
             )
         })?;
-        let r = &self.robot;
-        if r.host.trim().is_empty() {
-            return Err(bad("robot.host", &r.host, "must not be empty"));
-        }
-        for (f, p) in [
-            ("robot.rtde_port", r.rtde_port),
-            ("robot.script_port", r.script_port),
-            ("robot.dashboard_port", r.dashboard_port),
-        ] {
-            if p == 0 {
-                return Err(bad(f, p, "must be 1 … 65535"));
-            }
-        }
-        if !(r.rtde_frequency_hz.is_finite() && (0.0..=500.0).contains(&r.rtde_frequency_hz)) {
-            return Err(bad(
-                "robot.rtde_frequency_hz",
-                r.rtde_frequency_hz,
-                "must be 0 (maximum) … 500",
-            ));
-        }
-        if !(r.tcp_length.is_finite() && (0.0..=0.5).contains(&r.tcp_length)) {
-            return Err(bad("robot.tcp_length", r.tcp_length, "must be 0 … 0.5 m"));
-        }
-        if !r
-            .home_q
-            .iter()
-            .all(|q| q.is_finite() && q.abs() <= 2.0 * std::f64::consts::PI)
-        {
-            return Err(bad(
-                "robot.home_q",
-                r.home_q,
-                "each joint must be finite, within ±2π",
-            ));
-        }
-        positive("robot.track_max", r.track_max)?;
-        if r.track_max > 0.1 {
-            return Err(bad("robot.track_max", r.track_max, "must be ≤ 0.1 m"));
-        }
-        if !(0.03..=0.2).contains(&r.lookahead) {
-            return Err(bad("robot.lookahead", r.lookahead, "must be 0.03 … 0.2 s"));
-        }
-        if !(100.0..=2000.0).contains(&r.gain) {
-            return Err(bad("robot.gain", r.gain, "must be 100 … 2000"));
-        }
-        if !(0.01..=3.0).contains(&r.home_speed) {
-            return Err(bad(
-                "robot.home_speed",
-                r.home_speed,
-                "must be 0.01 … 3 rad/s",
-            ));
-        }
-        if !(r.home_path_step == 0.0
-            || (r.home_path_step >= 1e-3 && r.home_path_step <= r.track_max))
-        {
-            return Err(bad(
-                "robot.home_path_step",
-                r.home_path_step,
-                "must be 0 (the learner's step limits) or 0.001 m … robot.track_max",
-            ));
-        }
-        if !(1e-6..=1e-2).contains(&r.force_compliance) {
-            return Err(bad(
-                "robot.force_compliance",
-                r.force_compliance,
-                "must be 1e-6 … 1e-2 m/N",
-            ));
-        }
-        if !(0.0..=0.9).contains(&r.force_deadband) {
-            return Err(bad(
-                "robot.force_deadband",
-                r.force_deadband,
-                "must be 0 … 0.9 (a fraction of limits.force_limit)",
-            ));
-        }
-        if r.force_sign != 1.0 && r.force_sign != -1.0 {
-            return Err(bad("robot.force_sign", r.force_sign, "must be 1 or -1"));
-        }
-        if let Some(o) = r.orientation {
-            finite3("robot.orientation", o)?;
-        }
-        if !(r.heartbeat_hz.is_finite() && r.heartbeat_hz >= 50.0 && r.heartbeat_hz <= 1000.0) {
-            return Err(bad(
-                "robot.heartbeat_hz",
-                r.heartbeat_hz,
-                "must be 50 … 1000 Hz",
-            ));
-        }
-        positive("robot.startup_timeout", r.startup_timeout)?;
+        validate_robot(&self.robot)?;
+        validate_timing(&self.timing)?;
+        validate_limits(&self.limits)?;
+        self.validate_region()?;
+        validate_episode(&self.episode)?;
+        validate_operator(&self.operator)?;
+        validate_realtime(&self.realtime)
+    }
 
-        let t = &self.timing;
-        positive("timing.rate_hz", t.rate_hz)?;
-        if t.rate_hz > 1000.0 {
-            return Err(bad("timing.rate_hz", t.rate_hz, "must be ≤ 1000 Hz"));
-        }
-        positive("timing.action_deadline", t.action_deadline)?;
-        if t.action_deadline >= 0.9 / t.rate_hz {
-            return Err(bad(
-                "timing.action_deadline",
-                t.action_deadline,
-                "must be < 0.9 × the period (1/rate_hz)",
-            ));
-        }
-        if let Some(k) = t.time_scale {
-            positive("timing.time_scale", k)?;
-        }
-        positive("timing.lockstep_action_timeout", t.lockstep_action_timeout)?;
-        positive("timing.stale_after", t.stale_after)?;
-        positive("timing.heartbeat_timeout", t.heartbeat_timeout)?;
-        positive("timing.robot_clock_timeout", t.robot_clock_timeout)?;
-        if !(t.spin.is_finite() && t.spin >= 0.0 && t.spin < 0.5 / t.rate_hz) {
-            return Err(bad(
-                "timing.spin",
-                t.spin,
-                "must be ≥ 0 and < half the period",
-            ));
-        }
-
-        let l = &self.limits;
-        for i in 0..3 {
-            positive("limits.step_max_axis", l.step_max_axis[i])?;
-        }
-        positive("limits.step_max_norm", l.step_max_norm)?;
-        if l.step_max_axis.iter().any(|&s| s > 0.05) || l.step_max_norm > 0.05 {
-            return Err(bad(
-                "limits.step_max_axis",
-                l.step_max_axis,
-                "step limits must be ≤ 0.05 m per tick",
-            ));
-        }
-        finite3("limits.box_min", l.box_min)?;
-        finite3("limits.box_max", l.box_max)?;
-        if (0..3).any(|i| l.box_min[i] >= l.box_max[i]) {
-            return Err(bad(
-                "limits.box_max",
-                l.box_max,
-                "each axis must exceed limits.box_min",
-            ));
-        }
-        if !(l.z_min.is_finite() && l.z_min < l.box_max[2]) {
-            return Err(bad(
-                "limits.z_min",
-                l.z_min,
-                "must be finite and below limits.box_max[2]",
-            ));
-        }
-        let (gmin, gmax) = s2s_rtde::servo_contract::GRIPPER_RANGE;
-        if !(l.gripper_min >= gmin && l.gripper_min < l.gripper_max) {
-            return Err(bad(
-                "limits.gripper_min",
-                l.gripper_min,
-                "must be ≥ 0 and < gripper_max",
-            ));
-        }
-        if l.gripper_max > gmax || l.gripper_max.is_nan() {
-            return Err(bad("limits.gripper_max", l.gripper_max, "must be ≤ 0.05 m"));
-        }
-        positive("limits.gripper_step_max", l.gripper_step_max)?;
-        if !(l.reach_min_radius.is_finite() && (0.0..0.4).contains(&l.reach_min_radius)) {
-            return Err(bad(
-                "limits.reach_min_radius",
-                l.reach_min_radius,
-                "must be 0 … 0.4 m (UR3e: keep it above 0.131 m, the shoulder singularity)",
-            ));
-        }
-        if !(l.reach_max.is_finite()
-            && l.reach_max > 0.1
-            && l.reach_max <= crate::kin::ARM_STRETCHED)
-        {
-            return Err(bad(
-                "limits.reach_max",
-                l.reach_max,
-                "must be 0.1 … 0.457 m (the stretched UR3e arm)",
-            ));
-        }
-        if !(l.watch_margin.is_finite() && l.watch_margin > 0.0 && l.watch_margin <= 0.05) {
-            return Err(bad(
-                "limits.watch_margin",
-                l.watch_margin,
-                "must be > 0 and ≤ 0.05 m",
-            ));
-        }
-        if !(l.force_limit == 0.0 || (10.0..150.0).contains(&l.force_limit)) {
-            return Err(bad(
-                "limits.force_limit",
-                l.force_limit,
-                "must be 0 (off) or 10 … < 150 N (below the robot's protective stop at 150 N)",
-            ));
-        }
+    /// The tables together: box ∩ reach mostly reachable, home inside it.
+    fn validate_region(&self) -> Result<(), ConfigValidateError> {
+        let (r, l) = (&self.robot, &self.limits);
         let region = self.filter_limits().region();
         let frac = region.reachable_fraction();
         if frac < MIN_REACHABLE_FRACTION {
@@ -718,35 +543,6 @@ impl Config {
                 l.reach_min_radius,
                 l.reach_max
             )));
-        }
-
-        let e = &self.episode;
-        if e.scene_reset == SceneReset::Dashboard && e.scene_reset_command.trim().is_empty() {
-            return Err(bad(
-                "episode.scene_reset_command",
-                &e.scene_reset_command,
-                "must not be empty with scene_reset = \"dashboard\"",
-            ));
-        }
-        positive("episode.home_timeout", e.home_timeout)?;
-        positive("episode.scene_reset_timeout", e.scene_reset_timeout)?;
-
-        let o = &self.operator;
-        if o.uids.is_empty() && o.gids.is_empty() && !o.own_uid {
-            return Err(bad(
-                "operator.uids",
-                &o.uids,
-                "operator.uids and operator.gids are both empty and operator.own_uid is false: nobody could clear a fault",
-            ));
-        }
-
-        let rt = &self.realtime;
-        if !(0..=99).contains(&rt.fifo_priority) {
-            return Err(bad(
-                "realtime.fifo_priority",
-                rt.fifo_priority,
-                "must be 0 (off) … 99",
-            ));
         }
         Ok(())
     }
@@ -803,6 +599,237 @@ impl Config {
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.timing.rate_hz).round() as u64
     }
+}
+
+/// `[robot]`.
+fn validate_robot(r: &RobotConfig) -> Result<(), ConfigValidateError> {
+    if r.host.trim().is_empty() {
+        return Err(bad("robot.host", &r.host, "must not be empty"));
+    }
+    for (f, p) in [
+        ("robot.rtde_port", r.rtde_port),
+        ("robot.script_port", r.script_port),
+        ("robot.dashboard_port", r.dashboard_port),
+    ] {
+        if p == 0 {
+            return Err(bad(f, p, "must be 1 … 65535"));
+        }
+    }
+    if !(r.rtde_frequency_hz.is_finite() && (0.0..=500.0).contains(&r.rtde_frequency_hz)) {
+        return Err(bad(
+            "robot.rtde_frequency_hz",
+            r.rtde_frequency_hz,
+            "must be 0 (maximum) … 500",
+        ));
+    }
+    if !(r.tcp_length.is_finite() && (0.0..=0.5).contains(&r.tcp_length)) {
+        return Err(bad("robot.tcp_length", r.tcp_length, "must be 0 … 0.5 m"));
+    }
+    if !r
+        .home_q
+        .iter()
+        .all(|q| q.is_finite() && q.abs() <= 2.0 * std::f64::consts::PI)
+    {
+        return Err(bad(
+            "robot.home_q",
+            r.home_q,
+            "each joint must be finite, within ±2π",
+        ));
+    }
+    positive("robot.track_max", r.track_max)?;
+    if r.track_max > 0.1 {
+        return Err(bad("robot.track_max", r.track_max, "must be ≤ 0.1 m"));
+    }
+    if !(0.03..=0.2).contains(&r.lookahead) {
+        return Err(bad("robot.lookahead", r.lookahead, "must be 0.03 … 0.2 s"));
+    }
+    if !(100.0..=2000.0).contains(&r.gain) {
+        return Err(bad("robot.gain", r.gain, "must be 100 … 2000"));
+    }
+    if !(0.01..=3.0).contains(&r.home_speed) {
+        return Err(bad(
+            "robot.home_speed",
+            r.home_speed,
+            "must be 0.01 … 3 rad/s",
+        ));
+    }
+    if !(r.home_path_step == 0.0 || (r.home_path_step >= 1e-3 && r.home_path_step <= r.track_max)) {
+        return Err(bad(
+            "robot.home_path_step",
+            r.home_path_step,
+            "must be 0 (the learner's step limits) or 0.001 m … robot.track_max",
+        ));
+    }
+    if !(1e-6..=1e-2).contains(&r.force_compliance) {
+        return Err(bad(
+            "robot.force_compliance",
+            r.force_compliance,
+            "must be 1e-6 … 1e-2 m/N",
+        ));
+    }
+    if !(0.0..=0.9).contains(&r.force_deadband) {
+        return Err(bad(
+            "robot.force_deadband",
+            r.force_deadband,
+            "must be 0 … 0.9 (a fraction of limits.force_limit)",
+        ));
+    }
+    if r.force_sign != 1.0 && r.force_sign != -1.0 {
+        return Err(bad("robot.force_sign", r.force_sign, "must be 1 or -1"));
+    }
+    if let Some(o) = r.orientation {
+        finite3("robot.orientation", o)?;
+    }
+    if !(r.heartbeat_hz.is_finite() && r.heartbeat_hz >= 50.0 && r.heartbeat_hz <= 1000.0) {
+        return Err(bad(
+            "robot.heartbeat_hz",
+            r.heartbeat_hz,
+            "must be 50 … 1000 Hz",
+        ));
+    }
+    positive("robot.startup_timeout", r.startup_timeout)?;
+    Ok(())
+}
+
+/// `[timing]`.
+fn validate_timing(t: &TimingConfig) -> Result<(), ConfigValidateError> {
+    positive("timing.rate_hz", t.rate_hz)?;
+    if t.rate_hz > 1000.0 {
+        return Err(bad("timing.rate_hz", t.rate_hz, "must be ≤ 1000 Hz"));
+    }
+    positive("timing.action_deadline", t.action_deadline)?;
+    if t.action_deadline >= 0.9 / t.rate_hz {
+        return Err(bad(
+            "timing.action_deadline",
+            t.action_deadline,
+            "must be < 0.9 × the period (1/rate_hz)",
+        ));
+    }
+    if let Some(k) = t.time_scale {
+        positive("timing.time_scale", k)?;
+    }
+    positive("timing.lockstep_action_timeout", t.lockstep_action_timeout)?;
+    positive("timing.stale_after", t.stale_after)?;
+    positive("timing.heartbeat_timeout", t.heartbeat_timeout)?;
+    positive("timing.robot_clock_timeout", t.robot_clock_timeout)?;
+    if !(t.spin.is_finite() && t.spin >= 0.0 && t.spin < 0.5 / t.rate_hz) {
+        return Err(bad(
+            "timing.spin",
+            t.spin,
+            "must be ≥ 0 and < half the period",
+        ));
+    }
+    Ok(())
+}
+
+/// `[limits]`, each value alone (the region: `Config::validate_region`).
+fn validate_limits(l: &Limits) -> Result<(), ConfigValidateError> {
+    for i in 0..3 {
+        positive("limits.step_max_axis", l.step_max_axis[i])?;
+    }
+    positive("limits.step_max_norm", l.step_max_norm)?;
+    if l.step_max_axis.iter().any(|&s| s > 0.05) || l.step_max_norm > 0.05 {
+        return Err(bad(
+            "limits.step_max_axis",
+            l.step_max_axis,
+            "step limits must be ≤ 0.05 m per tick",
+        ));
+    }
+    finite3("limits.box_min", l.box_min)?;
+    finite3("limits.box_max", l.box_max)?;
+    if (0..3).any(|i| l.box_min[i] >= l.box_max[i]) {
+        return Err(bad(
+            "limits.box_max",
+            l.box_max,
+            "each axis must exceed limits.box_min",
+        ));
+    }
+    if !(l.z_min.is_finite() && l.z_min < l.box_max[2]) {
+        return Err(bad(
+            "limits.z_min",
+            l.z_min,
+            "must be finite and below limits.box_max[2]",
+        ));
+    }
+    let (gmin, gmax) = s2s_rtde::servo_contract::GRIPPER_RANGE;
+    if !(l.gripper_min >= gmin && l.gripper_min < l.gripper_max) {
+        return Err(bad(
+            "limits.gripper_min",
+            l.gripper_min,
+            "must be ≥ 0 and < gripper_max",
+        ));
+    }
+    if l.gripper_max > gmax || l.gripper_max.is_nan() {
+        return Err(bad("limits.gripper_max", l.gripper_max, "must be ≤ 0.05 m"));
+    }
+    positive("limits.gripper_step_max", l.gripper_step_max)?;
+    if !(l.reach_min_radius.is_finite() && (0.0..0.4).contains(&l.reach_min_radius)) {
+        return Err(bad(
+            "limits.reach_min_radius",
+            l.reach_min_radius,
+            "must be 0 … 0.4 m (UR3e: keep it above 0.131 m, the shoulder singularity)",
+        ));
+    }
+    if !(l.reach_max.is_finite() && l.reach_max > 0.1 && l.reach_max <= crate::kin::ARM_STRETCHED) {
+        return Err(bad(
+            "limits.reach_max",
+            l.reach_max,
+            "must be 0.1 … 0.457 m (the stretched UR3e arm)",
+        ));
+    }
+    if !(l.watch_margin.is_finite() && l.watch_margin > 0.0 && l.watch_margin <= 0.05) {
+        return Err(bad(
+            "limits.watch_margin",
+            l.watch_margin,
+            "must be > 0 and ≤ 0.05 m",
+        ));
+    }
+    if !(l.force_limit == 0.0 || (10.0..150.0).contains(&l.force_limit)) {
+        return Err(bad(
+            "limits.force_limit",
+            l.force_limit,
+            "must be 0 (off) or 10 … < 150 N (below the robot's protective stop at 150 N)",
+        ));
+    }
+    Ok(())
+}
+
+/// `[episode]`.
+fn validate_episode(e: &EpisodeConfig) -> Result<(), ConfigValidateError> {
+    if e.scene_reset == SceneReset::Dashboard && e.scene_reset_command.trim().is_empty() {
+        return Err(bad(
+            "episode.scene_reset_command",
+            &e.scene_reset_command,
+            "must not be empty with scene_reset = \"dashboard\"",
+        ));
+    }
+    positive("episode.home_timeout", e.home_timeout)?;
+    positive("episode.scene_reset_timeout", e.scene_reset_timeout)?;
+    Ok(())
+}
+
+/// `[operator]`.
+fn validate_operator(o: &OperatorConfig) -> Result<(), ConfigValidateError> {
+    if o.uids.is_empty() && o.gids.is_empty() && !o.own_uid {
+        return Err(bad(
+            "operator.uids",
+            &o.uids,
+            "operator.uids and operator.gids are both empty and operator.own_uid is false: nobody could clear a fault",
+        ));
+    }
+    Ok(())
+}
+
+/// `[realtime]`.
+fn validate_realtime(rt: &RealtimeConfig) -> Result<(), ConfigValidateError> {
+    if !(0..=99).contains(&rt.fifo_priority) {
+        return Err(bad(
+            "realtime.fifo_priority",
+            rt.fifo_priority,
+            "must be 0 (off) … 99",
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -73,8 +73,8 @@ proptest! {
         let (mut creep, mut prev_mode, mut seq, mut checked) = ([0.0; 3], Mode::Hold, 1u64, 0u32);
         let tick = |r: &mut Runner<FakeRobot, FakeBus, FakeClock>, creep: [f64; 3], prev_mode: &mut Mode, checked: &mut u32| -> Result<(), TestCaseError> {
             if *prev_mode != Mode::Servo {
-                for i in 0..3 {
-                    r.robot.state.tcp_pose[i] += creep[i];
+                for (p, c) in r.robot.state.tcp_pose.iter_mut().zip(creep) {
+                    *p += c;
                 }
             }
             let rep = r.tick();
