@@ -205,61 +205,226 @@ pub struct Bound {
     pub gripper: SocketAddr,
 }
 
-/// Runs the simulator until `duration` (if any) or a `sim quit`.
-pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
-    let mut sim = Sim::new(cfg.sim.clone())?;
-    std::fs::create_dir_all(&cfg.out_dir)?;
-    let calib_path = cfg.out_dir.join("calibration.json");
-    camera::write_calibration(&sim, &calib_path)?;
-    tracing::info!(path = %calib_path.display(), "wrote camera calibration");
-    let mut snapshotter = if cfg.snapshots {
-        match camera::SnapshotThread::start(sim.model().clone()) {
-            Ok(s) => Some(s),
-            Err(e) => {
-                tracing::warn!("snapshots are OFF: offscreen rendering (EGL) is unavailable: {e}");
-                None
+/// The last [`HISTORY`] values of a link with their times: what the link
+/// delivers now with `sim latency` on (one type for the inputs and the
+/// outputs). The history is always kept, so switching a latency on never
+/// freezes the link.
+struct DelayLine<T: Copy> {
+    q: VecDeque<(f64, T)>,
+}
+
+impl<T: Copy> DelayLine<T> {
+    fn new() -> Self {
+        Self {
+            q: VecDeque::with_capacity(HISTORY),
+        }
+    }
+
+    /// Records `v` at time `t`; returns the newest value at least
+    /// `latency` old (the oldest kept while none is), `v` itself without a
+    /// latency.
+    fn pass(&mut self, t: f64, v: T, latency: f64) -> T {
+        if self.q.len() >= HISTORY {
+            self.q.pop_front();
+        }
+        self.q.push_back((t, v));
+        if latency <= 0.0 {
+            return v;
+        }
+        self.q
+            .iter()
+            .rev()
+            .find(|(s, _)| t - s >= latency - 1e-9)
+            .or(self.q.front())
+            .map_or(v, |e| e.1)
+    }
+}
+
+/// Lockstep's state across periods: the rate in force (None until the
+/// controller tells it), the one fixed on the command line, the period,
+/// the inputs latched at the last tick.
+struct Lockstep {
+    rate: Option<f64>,
+    fixed: f64,
+    refused: f64,
+    period: u64,
+    last_tick: i32,
+    packages_seen: u64,
+    latched: Registers,
+    latched_slider: f64,
+}
+
+impl Lockstep {
+    fn new(rate_hz: Option<f64>, rtde: &Server) -> Self {
+        let io = rtde.io();
+        Self {
+            rate: rate_hz,
+            fixed: rate_hz.unwrap_or(0.0),
+            refused: 0.0,
+            period: 1,
+            last_tick: io.inputs.input_int_registers[reg::IN_TICK],
+            packages_seen: 0,
+            latched: registers_of(&io.inputs),
+            latched_slider: io.speed_slider,
+        }
+    }
+
+    /// The inputs of this cycle: the latched ones, after waiting for the
+    /// controller's next tick at a period boundary (serving requests
+    /// meanwhile). None: no controller has told its rate yet.
+    fn inputs(
+        &mut self,
+        stats: &mut LoopStats,
+        sim: &mut Sim,
+        ctx: &mut Ctx<'_>,
+        rx: &mpsc::Receiver<Envelope>,
+    ) -> Option<Registers> {
+        let rtde = ctx.rtde;
+        let told = sc::CONTROL_RATE.get(&rtde.io().inputs);
+        let (rate, refusal) = lockstep_rate(self.rate, told);
+        if let Some(e) = refusal
+            && told != self.refused
+        {
+            tracing::error!("{e}");
+            self.refused = told;
+        }
+        let Some(rate_hz) = rate else {
+            // No controller yet: nothing to step for.
+            let io = rtde.wait_io(self.packages_seen, Duration::from_millis(2));
+            self.packages_seen = io.packages;
+            return None;
+        };
+        if self.rate.is_none() {
+            tracing::info!(rate_hz, "lockstep at the controller's rate");
+            self.rate = Some(rate_hz);
+        }
+        if stats.steps >= sc::lockstep_period_end_cycle(self.period, rate_hz) {
+            let w0 = Instant::now();
+            loop {
+                let io = rtde.wait_io(self.packages_seen, Duration::from_millis(2));
+                self.packages_seen = io.packages;
+                let tick = io.inputs.input_int_registers[reg::IN_TICK];
+                if tick != self.last_tick {
+                    self.last_tick = tick;
+                    self.latched = registers_of(&io.inputs);
+                    self.latched_slider = io.speed_slider;
+                    break;
+                }
+                serve_requests(rx, sim, ctx);
+                if ctx.shared.shutdown.load(Ordering::Relaxed) {
+                    break;
+                }
             }
+            stats.lockstep_wait += w0.elapsed().as_secs_f64();
+            self.period += 1;
+            sim.set_inputs(&self.latched);
+            sim.set_speed_slider(self.latched_slider);
+            sim.feed_tick();
         }
-    } else {
+        Some(self.latched)
+    }
+}
+
+/// The real-time and accelerated schedule: cycle `n` at `anchor + n · DT /
+/// scale`, re-anchored (and counted) after a hiccup of more than 50 ms.
+struct Pacer {
+    anchor: (Instant, u64),
+    realtime: bool,
+    spin: Duration,
+}
+
+impl Pacer {
+    fn wait(&mut self, scale: f64, stats: &mut LoopStats) {
+        let (a_t, a_n) = self.anchor;
+        let due = a_t + Duration::from_secs_f64((stats.steps - a_n) as f64 * DT / scale);
+        let now = Instant::now();
+        if due > now {
+            if self.realtime {
+                stats.spin += sleep_until_precise(due, self.spin);
+            } else if due - now > Duration::from_micros(500) {
+                sleep_until(due);
+            }
+        } else if now - due > Duration::from_millis(50) {
+            stats.overruns += 1;
+            self.anchor = (now, stats.steps);
+        }
+    }
+}
+
+/// Answers the sockets' requests waiting in `rx`.
+fn serve_requests(rx: &mpsc::Receiver<Envelope>, sim: &mut Sim, ctx: &mut Ctx<'_>) {
+    while let Ok(env) = rx.try_recv() {
+        let r = handle(sim, ctx, env.req);
+        let _ = env.reply.send(r);
+    }
+}
+
+/// The snapshot thread when `--snapshots` and EGL allow it, with the first
+/// pair requested.
+fn start_snapshots(sim: &Sim, cfg: &RunConfig) -> Option<camera::SnapshotThread> {
+    if !cfg.snapshots {
         tracing::info!("snapshots are off (--no-snapshots)");
-        None
-    };
-    if let Some(s) = &snapshotter {
-        s.request(&sim, &cfg.out_dir);
+        return None;
     }
-    // Before any thread is spawned, so the RTDE streamers inherit it.
-    let mut fifo = false;
-    if cfg.rt_priority > 0 {
-        if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
-            fifo = set_realtime(cfg.rt_priority);
-        } else {
-            tracing::warn!(
-                "--rt-priority applies to real time only (an accelerated or lockstep loop never sleeps); ignored"
-            );
+    match camera::SnapshotThread::start(sim.model().clone()) {
+        Ok(s) => {
+            s.request(sim, &cfg.out_dir);
+            Some(s)
+        }
+        Err(e) => {
+            tracing::warn!("snapshots are OFF: offscreen rendering (EGL) is unavailable: {e}");
+            None
         }
     }
-    let clock = Arc::new(ManualClock::new(0));
+}
+
+/// SCHED_FIFO and mlockall when asked for and the loop runs in real time
+/// (before any thread is spawned, so the RTDE streamers inherit it);
+/// whether SCHED_FIFO was granted.
+fn request_realtime(cfg: &RunConfig) -> bool {
+    if cfg.rt_priority <= 0 {
+        return false;
+    }
+    if matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0) {
+        set_realtime(cfg.rt_priority)
+    } else {
+        tracing::warn!(
+            "--rt-priority applies to real time only (an accelerated or lockstep loop never sleeps); ignored"
+        );
+        false
+    }
+}
+
+/// The RTDE server, holding the state at robot time 0 before any client
+/// can connect: a client that starts streaming before the first cycle is
+/// published must not get an all-zero package (in real time that publish
+/// comes 2 ms later).
+fn serve_rtde(cfg: &RunConfig, sim: &Sim, clock: Arc<ManualClock>) -> anyhow::Result<Server> {
     let rtde = Server::bind(
         ServerConfig {
             bind: SocketAddr::new(cfg.host, cfg.rtde_port),
             ..Default::default()
         },
-        clock.clone(),
+        clock,
     )?;
-    // The state at robot time 0, before any client can connect: a client
-    // that starts streaming before the first cycle is published must not
-    // get an all-zero package (in real time that publish comes 2 ms later).
-    {
-        let st = sim.state(0.0);
-        let mut d = s2s_rtde::RobotState::default();
-        fill_rtde(&mut d, &st, st.outputs.bits);
-        let io = rtde.io();
-        rtde.update(|s| {
-            *s = d;
-            io.apply_to(s);
-        });
-    }
-    let shared = Arc::new(Shared::default());
+    let st = sim.state(0.0);
+    let mut d = s2s_rtde::RobotState::default();
+    fill_rtde(&mut d, &st, st.outputs.bits);
+    let io = rtde.io();
+    rtde.update(|s| {
+        *s = d;
+        io.apply_to(s);
+    });
+    Ok(rtde)
+}
+
+/// The script, dashboard and gripper sockets, each served by its thread;
+/// their requests arrive on the returned channel.
+fn serve_sockets(
+    cfg: &RunConfig,
+    rtde: &Server,
+    shared: &Arc<Shared>,
+) -> anyhow::Result<(Bound, mpsc::Receiver<Envelope>)> {
     let (tx, rx) = mpsc::channel::<Envelope>();
     let listen = |port: u16| TcpListener::bind(SocketAddr::new(cfg.host, port));
     let script_l = listen(cfg.script_port)?;
@@ -273,8 +438,12 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     };
     script_socket::spawn(script_l, tx.clone(), shared.clone());
     dashboard::spawn(dash_l, tx.clone(), shared.clone());
-    gripper_socket::spawn(grip_l, tx.clone(), shared.clone());
-    drop(tx);
+    gripper_socket::spawn(grip_l, tx, shared.clone());
+    Ok((bound, rx))
+}
+
+/// The log line and the one machine-readable line for scripts and tests.
+fn announce(cfg: &RunConfig, bound: &Bound, calib_path: &std::path::Path) {
     let mode = match cfg.time {
         TimeMode::Scaled { scale: 1.0 } => "real time".to_string(),
         TimeMode::Scaled { scale } => format!("{scale}x real time"),
@@ -289,7 +458,6 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         %mode,
         "s2s-hil-sim ready"
     );
-    // One machine-readable line for scripts and tests.
     println!(
         "s2s-hil-sim ready rtde={} script={} dashboard={} gripper={} calibration={}",
         bound.rtde,
@@ -298,57 +466,63 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         bound.gripper,
         calib_path.display()
     );
+}
+
+/// Runs the simulator until `duration` (if any) or a `sim quit`.
+pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
+    let mut sim = Sim::new(cfg.sim.clone())?;
+    std::fs::create_dir_all(&cfg.out_dir)?;
+    let calib_path = cfg.out_dir.join("calibration.json");
+    camera::write_calibration(&sim, &calib_path)?;
+    tracing::info!(path = %calib_path.display(), "wrote camera calibration");
+    let mut snapshotter = start_snapshots(&sim, &cfg);
+    let fifo = request_realtime(&cfg);
+    let clock = Arc::new(ManualClock::new(0));
+    let rtde = serve_rtde(&cfg, &sim, clock.clone())?;
+    let shared = Arc::new(Shared::default());
+    let (bound, rx) = serve_sockets(&cfg, &rtde, &shared)?;
+    announce(&cfg, &bound, &calib_path);
 
     let mut stats = LoopStats::default();
     let mut effects = NetEffects::default();
     let mut rtde_state = s2s_rtde::RobotState::default();
-    let mut in_delay: VecDeque<(f64, Registers)> = VecDeque::with_capacity(HISTORY);
-    let mut out_delay: VecDeque<RobotState> = VecDeque::with_capacity(HISTORY);
-    let t0 = Instant::now();
-    let mut anchor = (t0, 0u64);
-    let mut last_tick = rtde.io().inputs.input_int_registers[reg::IN_TICK];
-    let mut packages_seen = 0u64;
-    let mut period = 1u64;
-    // Lockstep: the rate in force (None until the controller tells it) and
-    // the one fixed on the command line, published for the controller.
-    let mut lock_rate = match cfg.time {
-        TimeMode::Lockstep { rate_hz } => rate_hz,
+    let mut in_delay = DelayLine::<Registers>::new();
+    let mut out_delay = DelayLine::<RobotState>::new();
+    let mut lockstep = match cfg.time {
+        TimeMode::Lockstep { rate_hz } => Some(Lockstep::new(rate_hz, &rtde)),
         TimeMode::Scaled { .. } => None,
     };
-    let fixed_rate = lock_rate.unwrap_or(0.0);
-    let mut refused_rate = 0.0;
-    let mut latched = registers_of(&rtde.io().inputs);
-    let mut latched_slider = rtde.io().speed_slider;
-    sim.set_speed_slider(latched_slider);
+    let fixed_rate = lockstep.as_ref().map_or(0.0, |l| l.fixed);
+    sim.set_speed_slider(rtde.io().speed_slider);
     let mut ctx = Ctx {
         rtde: &rtde,
         shared: &shared,
         effects: &mut effects,
         snapshotter: &mut snapshotter,
         out_dir: &cfg.out_dir,
-        lockstep: matches!(cfg.time, TimeMode::Lockstep { .. }),
+        lockstep: lockstep.is_some(),
     };
     let realtime = matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0);
-    let spin = cfg
-        .spin
-        .unwrap_or(if fifo { DEFAULT_SPIN } else { Duration::ZERO });
+    let mut pacer = Pacer {
+        anchor: (Instant::now(), 0),
+        realtime,
+        spin: cfg
+            .spin
+            .unwrap_or(if fifo { DEFAULT_SPIN } else { Duration::ZERO }),
+    };
     if realtime {
         // A normal-priority thread's timer wake-ups are otherwise deferred
         // by up to 50 µs to be coalesced (SCHED_FIFO threads have no slack).
         // SAFETY: prctl with an integer argument, on the calling thread.
         unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
         tracing::info!(
-            spin_us = spin.as_micros() as u64,
+            spin_us = pacer.spin.as_micros() as u64,
             direct_send = cfg.direct_send,
             "real-time cycle"
         );
     }
     loop {
-        // Requests from the sockets.
-        while let Ok(env) = rx.try_recv() {
-            let r = handle(&mut sim, &mut ctx, env.req);
-            let _ = env.reply.send(r);
-        }
+        serve_requests(&rx, &mut sim, &mut ctx);
         if shared.shutdown.load(Ordering::Relaxed) {
             break;
         }
@@ -357,81 +531,19 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         {
             break;
         }
-        // Inputs.
-        let inputs = match cfg.time {
-            TimeMode::Lockstep { .. } => {
-                let told = sc::CONTROL_RATE.get(&rtde.io().inputs);
-                let (rate, refusal) = lockstep_rate(lock_rate, told);
-                if let Some(e) = refusal
-                    && told != refused_rate
-                {
-                    tracing::error!("{e}");
-                    refused_rate = told;
-                }
-                let Some(rate_hz) = rate else {
-                    // No controller yet: nothing to step for.
-                    let io = rtde.wait_io(packages_seen, Duration::from_millis(2));
-                    packages_seen = io.packages;
-                    continue;
-                };
-                if lock_rate.is_none() {
-                    tracing::info!(rate_hz, "lockstep at the controller's rate");
-                    lock_rate = Some(rate_hz);
-                }
-                let boundary = sc::lockstep_period_end_cycle(period, rate_hz);
-                if stats.steps >= boundary {
-                    // Wait for the controller's tick (servicing requests).
-                    let w0 = Instant::now();
-                    loop {
-                        let io = rtde.wait_io(packages_seen, Duration::from_millis(2));
-                        packages_seen = io.packages;
-                        let tick = io.inputs.input_int_registers[reg::IN_TICK];
-                        if tick != last_tick {
-                            last_tick = tick;
-                            latched = registers_of(&io.inputs);
-                            latched_slider = io.speed_slider;
-                            break;
-                        }
-                        while let Ok(env) = rx.try_recv() {
-                            let r = handle(&mut sim, &mut ctx, env.req);
-                            let _ = env.reply.send(r);
-                        }
-                        if shared.shutdown.load(Ordering::Relaxed) {
-                            break;
-                        }
-                    }
-                    stats.lockstep_wait += w0.elapsed().as_secs_f64();
-                    period += 1;
-                    sim.set_inputs(&latched);
-                    sim.set_speed_slider(latched_slider);
-                    sim.feed_tick();
-                }
-                latched
-            }
-            TimeMode::Scaled { .. } => {
+        // Inputs, through the link's latency.
+        let inputs = match &mut lockstep {
+            Some(l) => match l.inputs(&mut stats, &mut sim, &mut ctx, &rx) {
+                Some(i) => i,
+                None => continue,
+            },
+            None => {
                 let io = rtde.io();
                 sim.set_speed_slider(io.speed_slider);
                 registers_of(&io.inputs)
             }
         };
-        // Latency: history of the last second of inputs, always kept, so
-        // switching latency on delays without freezing the inputs.
-        let now_t = sim.time();
-        if in_delay.len() >= HISTORY {
-            in_delay.pop_front();
-        }
-        in_delay.push_back((now_t, inputs));
-        let inputs = if ctx.effects.latency > 0.0 {
-            in_delay
-                .iter()
-                .rev()
-                .find(|(t, _)| now_t - t >= ctx.effects.latency - 1e-9)
-                .or(in_delay.front())
-                .map(|e| e.1)
-                .unwrap_or(inputs)
-        } else {
-            inputs
-        };
+        let inputs = in_delay.pass(sim.time(), inputs, ctx.effects.latency);
         sim.set_inputs(&inputs);
 
         let s0 = Instant::now();
@@ -443,24 +555,11 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
             tracing::warn!("{e}");
         }
 
-        // Outputs.
-        let mut state = sim.state(exec);
-        if out_delay.len() >= HISTORY {
-            out_delay.pop_front();
-        }
-        out_delay.push_back(state);
-        if ctx.effects.latency > 0.0
-            && let Some(old) = out_delay
-                .iter()
-                .rev()
-                .find(|o| state.timestamp - o.timestamp >= ctx.effects.latency - 1e-9)
-                .or(out_delay.front())
-        {
-            let ts = state.timestamp;
-            state = *old;
-            // The timestamp says when the packet is sent.
-            state.timestamp = ts;
-        }
+        // Outputs, through the link's latency; the timestamp says when the
+        // packet is sent.
+        let now = sim.state(exec);
+        let mut state = out_delay.pass(now.timestamp, now, ctx.effects.latency);
+        state.timestamp = now.timestamp;
         fill_rtde(&mut rtde_state, &state, state.outputs.bits);
         sc::LOCKSTEP_RATE.set(&mut rtde_state, fixed_rate);
         let ns = sim.cycles() * (DT * 1e9) as u64;
@@ -476,19 +575,7 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         // instant. Accelerated and lockstep runs publish at once, as soon
         // as the step is done.
         if let TimeMode::Scaled { scale } = cfg.time {
-            let (a_t, a_n) = anchor;
-            let due = a_t + Duration::from_secs_f64((stats.steps - a_n) as f64 * DT / scale);
-            let now = Instant::now();
-            if due > now {
-                if realtime {
-                    stats.spin += sleep_until_precise(due, spin);
-                } else if due - now > Duration::from_micros(500) {
-                    sleep_until(due);
-                }
-            } else if now - due > Duration::from_millis(50) {
-                stats.overruns += 1;
-                anchor = (now, stats.steps);
-            }
+            pacer.wait(scale, &mut stats);
         }
         if realtime {
             publish(&mut ctx, &clock, &rtde_state, ns, cfg.direct_send);
@@ -636,7 +723,27 @@ pub fn inject_protective_stop(sim: &mut Sim) {
 
 #[cfg(test)]
 mod tests {
-    use super::lockstep_rate;
+    use super::{DelayLine, HISTORY, lockstep_rate};
+
+    #[test]
+    fn the_delay_line_delivers_the_newest_value_old_enough() {
+        let mut d = DelayLine::new();
+        // No latency: the value itself.
+        assert_eq!(d.pass(0.0, 0, 0.0), 0);
+        // 5 ms latency on 2 ms cycles: while nothing is 5 ms old, the oldest.
+        assert_eq!(d.pass(0.002, 1, 0.005), 0);
+        assert_eq!(d.pass(0.004, 2, 0.005), 0);
+        assert_eq!(d.pass(0.006, 3, 0.005), 0);
+        assert_eq!(d.pass(0.008, 4, 0.005), 1);
+        assert_eq!(d.pass(0.010, 5, 0.005), 2);
+        // Latency off again: no freeze, the newest at once.
+        assert_eq!(d.pass(0.012, 5, 0.0), 5);
+        // The history is bounded.
+        for i in 0..2 * HISTORY {
+            d.pass(0.014 + i as f64 * 0.002, 6 + i, 0.0);
+        }
+        assert_eq!(d.q.len(), HISTORY);
+    }
 
     #[test]
     fn lockstep_takes_the_controllers_rate_and_keeps_a_fixed_one() {
