@@ -288,9 +288,11 @@ fn bench_jitter(extra: &[&str]) {
     let (_p, addr) = spawn(&args);
     if !extra.is_empty() {
         // The measuring client gets the same priority as the simulator.
-        let param = libc::sched_param { sched_priority: 50 };
-        // SAFETY: plain syscall on this thread with a valid parameter.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        let r = s2s_rt::apply(&s2s_rt::Request {
+            fifo_priority: 50,
+            ..Default::default()
+        });
+        if !r.fifo {
             println!("(client: SCHED_FIFO not permitted)");
         }
     }

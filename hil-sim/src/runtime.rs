@@ -513,8 +513,9 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
     if realtime {
         // A normal-priority thread's timer wake-ups are otherwise deferred
         // by up to 50 µs to be coalesced (SCHED_FIFO threads have no slack).
-        // SAFETY: prctl with an integer argument, on the calling thread.
-        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) };
+        if let Err(e) = s2s_rt::set_timer_slack(1) {
+            tracing::warn!("{e}");
+        }
         tracing::info!(
             spin_us = pacer.spin.as_micros() as u64,
             direct_send = cfg.direct_send,
@@ -587,30 +588,22 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
 }
 
 /// SCHED_FIFO for the calling thread (and the threads it spawns later: the
-/// RTDE acceptor, its connection and streamer threads) and mlockall; warns
-/// when not permitted. Returns whether SCHED_FIFO was granted.
+/// RTDE acceptor, its connection and streamer threads) and mlockall
+/// (`s2s-rt`); warns when not permitted. Returns whether SCHED_FIFO was
+/// granted.
 fn set_realtime(priority: i32) -> bool {
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: plain syscalls on the calling thread with a valid parameter.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc != 0 {
-        tracing::warn!(
-            "SCHED_FIFO {priority} not permitted ({}); running with normal priority",
-            std::io::Error::last_os_error()
-        );
-    } else {
+    let r = s2s_rt::apply(&s2s_rt::Request {
+        fifo_priority: priority,
+        mlockall: true,
+        ..Default::default()
+    });
+    for w in &r.warnings {
+        tracing::warn!("{w}; running without it");
+    }
+    if r.fifo {
         tracing::info!("physics thread runs SCHED_FIFO {priority}");
     }
-    // SAFETY: as above.
-    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-        tracing::warn!(
-            "mlockall not permitted ({})",
-            std::io::Error::last_os_error()
-        );
-    }
-    rc == 0
+    r.fifo
 }
 
 /// Sleeps until `due` on the monotonic clock (absolute deadline).
