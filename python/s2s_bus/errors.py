@@ -31,3 +31,8 @@ class CommandRefusedError(S2SError, RuntimeError):
 
 class ControllerTimeoutError(S2SError, TimeoutError):
     """The controller did not answer in time (is it running under this namespace?)."""
+
+
+class FrameError(S2SError, ValueError):
+    """A camera frame whose header disagrees with its payload (size, format,
+    geometry): the message names the camera and the frame."""

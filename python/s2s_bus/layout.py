@@ -69,6 +69,7 @@ def describe() -> dict:
         "STEP_MAX_BUFFER": services.STEP_MAX_BUFFER,
         "COMMAND_MAX_BUFFER": services.COMMAND_MAX_BUFFER,
         "COMMAND_RESULT_HISTORY": services.COMMAND_RESULT_HISTORY,
+        "CAMERA_MAX_BUFFER": services.CAMERA_MAX_BUFFER,
         "DEFAULT_NAMESPACE": services.DEFAULT_NAMESPACE,
     }
     return {"messages": messages, "enums": enums, "flags": bitsets, "constants": constants}

@@ -22,6 +22,7 @@ SCHEMA = {
     "ControllerStatus": 4,
     "Command": 1,
     "CommandResult": 1,
+    "FrameHeader": 1,
 }
 
 #: ``s2s_shm::SCHEMA_VERSION``: the schema's base version.
@@ -189,8 +190,54 @@ class CommandResult(_Message):
     ]
 
 
-#: Every message class, in the order of shm/src/msg.rs.
-MESSAGES = (Observation, Action, StepRecord, ControllerStatus, Command, CommandResult)
+class FrameHeader(_Message):
+    """``s2s_shm::FrameHeader``: the user header of a camera frame on
+    ``<ns>/camera/<name>``; the pixels are the sample's ``[u8]`` payload
+    (``stride * height`` bytes, ``format`` a ``PixelFormat``)."""
+
+    _fields_ = [
+        ("seq", u64),
+        ("mono_ns", u64),
+        ("robot_time", f64),
+        ("obs_seq", u64),
+        ("width", u32),
+        ("height", u32),
+        ("stride", u32),
+        ("format", u32),
+        ("camera_id", u32),
+        ("_pad", u32),
+        ("camera", u8 * 32),
+    ]
+
+    def camera_name(self) -> str:
+        """The camera name (up to the first NUL)."""
+        return bytes(self.camera).split(b"\0", 1)[0].decode("utf-8", "replace")
+
+    def check(self, payload_len: int) -> "PixelFormat":
+        """The pixel format, or ``FrameError`` naming the camera when the
+        header disagrees with a payload of ``payload_len`` bytes (as
+        ``FrameHeader::check`` in Rust)."""
+        from .errors import FrameError
+
+        name = self.camera_name()
+        try:
+            fmt = PixelFormat(self.format)
+        except ValueError:
+            raise FrameError(f"camera {name}: frame {self.seq} has unknown pixel format {self.format}") from None
+        row = self.width * (3 if fmt == PixelFormat.Rgb8 else 1)
+        if not (0 < self.width <= 4096 and 0 < self.height <= 4096) or self.stride < row:
+            raise FrameError(
+                f"camera {name}: frame {self.seq} has a bad geometry: {self.width}x{self.height}, stride {self.stride}"
+            )
+        if self.stride * self.height != payload_len:
+            raise FrameError(
+                f"camera {name}: frame {self.seq} says {self.stride * self.height} B, its payload has {payload_len} B"
+            )
+        return fmt
+
+
+#: Every message class, in the order of shm/src/msg.rs (then frame.rs).
+MESSAGES = (Observation, Action, StepRecord, ControllerStatus, Command, CommandResult, FrameHeader)
 
 
 class ControllerState(enum.IntEnum):
@@ -255,8 +302,15 @@ class CommandRefusal(enum.IntEnum):
     NotOperator = 11
 
 
+class PixelFormat(enum.IntEnum):
+    """``s2s_shm::PixelFormat`` (``FrameHeader.format``)."""
+
+    Rgb8 = 1
+    Gray8 = 2
+
+
 #: Every enum, by its Rust name.
-ENUMS = (ControllerState, CommandKind, CommandSource, StepMode, PendingRequest, CommandRefusal)
+ENUMS = (ControllerState, CommandKind, CommandSource, StepMode, PendingRequest, CommandRefusal, PixelFormat)
 
 
 def enum_variant_name(member: enum.IntEnum) -> str:

@@ -12,7 +12,7 @@ import re
 
 import iceoryx2 as iox2
 
-from .msg import Action, Command, CommandResult, ControllerStatus, Observation, StepRecord
+from .msg import Action, Command, CommandResult, ControllerStatus, FrameHeader, Observation, StepRecord
 
 #: Namespace used when none is given (``s2s_shm::services::DEFAULT_NAMESPACE``).
 DEFAULT_NAMESPACE = "s2s"
@@ -22,6 +22,8 @@ ACTION_MAX_BUFFER = 8
 STEP_MAX_BUFFER = 256
 COMMAND_MAX_BUFFER = 16
 COMMAND_RESULT_HISTORY = 16
+#: History and subscriber buffer of a camera service (``s2s_shm::services::CAMERA_MAX_BUFFER``).
+CAMERA_MAX_BUFFER = 2
 #: ``max_nodes`` of every service.
 MAX_NODES = 16
 
@@ -101,6 +103,45 @@ def open_event(node, ns: str, topic: str):
         .max_nodes(MAX_NODES)
         .open_or_create()
     )
+
+
+def open_camera(node, ns: str, camera: str):
+    """Opens (or creates) ``<ns>/camera/<camera>``: the pixels as a ``u8``
+    slice, ``FrameHeader`` as the user header (as ``s2s_shm::services::camera``)."""
+    if not re.fullmatch(r"[a-z0-9_-]{1,31}", camera):
+        raise ValueError(f"camera name {camera!r}: use 1 to 31 of a-z, 0-9, - and _")
+    return (
+        node.service_builder(iox2.ServiceName.new(f"{ns}/camera/{camera}"))
+        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
+        .user_header(FrameHeader)
+        .enable_safe_overflow(True)
+        .history_size(CAMERA_MAX_BUFFER)
+        .subscriber_max_buffer_size(CAMERA_MAX_BUFFER)
+        .max_publishers(1)
+        .max_subscribers(8)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+    )
+
+
+def frame_view(sample):
+    """``(header, pixels)`` of a received camera sample, checked: ``header`` a
+    copy of its ``FrameHeader``, ``pixels`` a read-only numpy ``uint8`` array of
+    shape (height, width, channels) viewing the shared memory in place (no
+    copy; valid until the sample is deleted). Raises ``FrameError`` naming the
+    camera when the header disagrees with the payload."""
+    import numpy as np
+
+    header = FrameHeader()
+    ctypes.memmove(ctypes.byref(header), sample.user_header(), ctypes.sizeof(FrameHeader))
+    payload = sample.payload()
+    fmt = header.check(payload.number_of_elements)
+    buf = (ctypes.c_uint8 * payload.number_of_elements).from_address(payload.data_ptr)
+    flat = np.frombuffer(buf, dtype=np.uint8)
+    flat.flags.writeable = False
+    channels = 3 if int(fmt) == 1 else 1
+    rows = flat.reshape(header.height, header.stride)[:, : header.width * channels]
+    return header, rows.reshape(header.height, header.width, channels)
 
 
 def _copy(sample, cls):

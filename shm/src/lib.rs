@@ -10,6 +10,9 @@
 //!   reading garbage. The byte layout is documented in `shm/LAYOUT.md` and
 //!   pinned by `tests/layout.rs`.
 //! - [`flags`]: bit sets carried in the messages (status, limits, faults).
+//! - [`frame`]: camera frames, one service per camera (`<ns>/camera/<name>`):
+//!   the pixels as a zero-copy `[u8]` slice with a [`FrameHeader`] as the
+//!   user header, checked by [`FrameHeader::check`].
 //! - [`services`]: service names under a namespace (`<ns>/observation`, …) and
 //!   helpers that open every service with the QoS both sides must agree on.
 //!
@@ -33,10 +36,12 @@
 #![warn(missing_docs)]
 
 pub mod flags;
+pub mod frame;
 pub mod msg;
 pub mod services;
 
 pub use flags::{FaultFlags, LimitFlags, StatusFlags};
+pub use frame::{FrameError, FrameHeader, PixelFormat};
 pub use msg::{
     Action, Command, CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState,
     ControllerStatus, Observation, PendingRequest, StepMode, StepRecord,

@@ -11,6 +11,7 @@
 //! | `<ns>/status` | pub-sub | [`ControllerStatus`] | 1 | 8 | 1 | ≤ 1 |
 //! | `<ns>/command` | pub-sub | [`Command`] | 8 | 2 | 0 | ≤ 16 |
 //! | `<ns>/command_result` | pub-sub | [`CommandResult`] | 1 | 8 | 16 | ≤ 16 |
+//! | `<ns>/camera/<name>` | pub-sub | `[u8]` + [`FrameHeader`] user header | 1 (the camera's producer) | 8 | 2 | ≤ 2 |
 //!
 //! Every service allows at most 16 nodes (`max_nodes`): the controller, its
 //! command-intake thread's node, learners, `ctl`, monitors, tests.
@@ -30,6 +31,7 @@ use iceoryx2::prelude::{SemanticString, ServiceName};
 use iceoryx2::service::Service;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use crate::frame::FrameHeader;
 use crate::msg::{Action, Command, CommandResult, ControllerStatus, Observation, StepRecord};
 
 /// The topics, one per service name.
@@ -266,6 +268,44 @@ pub fn command_result<S: Service>(
         .map_err(open_err(&name))
 }
 
+/// History and largest subscriber buffer of a camera service: a reader
+/// that joins late gets the newest frame, one that falls behind loses the
+/// oldest.
+pub const CAMERA_MAX_BUFFER: usize = 2;
+
+/// `<ns>/camera/<camera>`: the service name of one camera's frames.
+pub fn camera_service_name(ns: &str, camera: &str) -> Result<ServiceName, ServiceOpenError> {
+    let name = format!("{ns}/camera/{camera}");
+    validate_namespace(ns).map_err(|_| ServiceOpenError::InvalidName { name: name.clone() })?;
+    crate::frame::validate_camera_name(camera)
+        .map_err(|_| ServiceOpenError::InvalidName { name: name.clone() })?;
+    ServiceName::new(&name).map_err(|_| ServiceOpenError::InvalidName { name })
+}
+
+/// Pub-sub port factory of one camera: pixels as `[u8]`, [`FrameHeader`]
+/// as the user header.
+pub type Frames<S> = publish_subscribe::PortFactory<S, [u8], FrameHeader>;
+
+/// `<ns>/camera/<camera>` (pub-sub): one producer, up to 8 readers.
+pub fn camera<S: Service>(
+    node: &Node<S>,
+    ns: &str,
+    camera: &str,
+) -> Result<Frames<S>, ServiceOpenError> {
+    let name = camera_service_name(ns, camera)?;
+    node.service_builder(&name)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeader>()
+        .enable_safe_overflow(true)
+        .history_size(CAMERA_MAX_BUFFER)
+        .subscriber_max_buffer_size(CAMERA_MAX_BUFFER)
+        .max_publishers(1)
+        .max_subscribers(8)
+        .max_nodes(16)
+        .open_or_create()
+        .map_err(open_err(&name))
+}
+
 /// `<ns>/observation` (event): the controller notifies after each observation.
 pub fn observation_event<S: Service>(
     node: &Node<S>,
@@ -303,6 +343,12 @@ mod tests {
     #[test]
     fn names_live_under_the_namespace() {
         assert_eq!(service_name_str("rig1", Topic::Action), "rig1/action");
+        assert_eq!(
+            camera_service_name("rig1", "wrist").unwrap().as_str(),
+            "rig1/camera/wrist"
+        );
+        assert!(camera_service_name("rig1", "Wrist").is_err());
+        assert!(camera_service_name("rig1", "a/b").is_err());
         assert!(service_name("rig 1", Topic::Action).is_err());
         assert!(service_name("", Topic::Action).is_err());
         assert!(service_name("a/b-c_d.e", Topic::Status).is_ok());

@@ -222,6 +222,30 @@ fn command_result_layout() {
 }
 
 #[test]
+fn frame_header_layout() {
+    let rows = fields!(FrameHeader;
+        seq: "u64" = 0, 8;
+        mono_ns: "u64" = 8, 8;
+        robot_time: "f64" = 16, 8;
+        obs_seq: "u64" = 24, 8;
+        width: "u32" = 32, 4;
+        height: "u32" = 36, 4;
+        stride: "u32" = 40, 4;
+        format: "u32" = 44, 4;
+        camera_id: "u32" = 48, 4;
+        _pad: "u32" = 52, 4;
+        camera: "[u8; 32]" = 56, 32;
+    );
+    check(
+        "FrameHeader",
+        size_of::<FrameHeader>(),
+        align_of::<FrameHeader>(),
+        88,
+        &rows,
+    );
+}
+
+#[test]
 fn type_names_are_explicit_and_versioned() {
     // SAFETY: type_name is unsafe only because implementers promise uniqueness.
     unsafe {
@@ -231,5 +255,6 @@ fn type_names_are_explicit_and_versioned() {
         assert_eq!(ControllerStatus::type_name(), "s2s::ControllerStatus/v4");
         assert_eq!(CommandResult::type_name(), "s2s::CommandResult/v1");
         assert_eq!(Command::type_name(), "s2s::Command/v1");
+        assert_eq!(FrameHeader::type_name(), "s2s::FrameHeader/v1");
     }
 }

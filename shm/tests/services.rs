@@ -129,3 +129,58 @@ fn mismatched_message_type_refuses_to_connect() {
         "a different layout under the same name must not connect"
     );
 }
+
+#[test]
+fn a_camera_frame_travels_zero_copy_with_its_header() {
+    use s2s_shm::{FrameHeader, PixelFormat};
+    let cfg = services::config(None);
+    let ns = ns("cam");
+    let cam = NodeBuilder::new()
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .unwrap();
+    let lrn = NodeBuilder::new()
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .unwrap();
+    let (w, h) = (96u32, 96u32);
+    let publisher = services::camera(&cam, &ns, "wrist")
+        .unwrap()
+        .publisher_builder()
+        .initial_max_slice_len((w * h * 3) as usize)
+        .create()
+        .unwrap();
+    let sub = services::camera(&lrn, &ns, "wrist")
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let mut s = publisher.loan_slice_uninit((w * h * 3) as usize).unwrap();
+    let mut hd = FrameHeader::new("wrist", 0, w, h, PixelFormat::Rgb8);
+    hd.seq = 1;
+    hd.obs_seq = 42;
+    *s.user_header_mut() = hd;
+    // The producer writes the pixels into the loaned sample itself.
+    let s = s.write_from_fn(|i| (i % 251) as u8);
+    s.send().unwrap();
+    let got = sub.receive().unwrap().expect("a frame");
+    let gh = *got.user_header();
+    assert_eq!(gh.check(got.payload().len()), Ok(PixelFormat::Rgb8));
+    assert_eq!(
+        (gh.seq, gh.obs_seq, gh.camera_name().as_str()),
+        (1, 42, "wrist")
+    );
+    assert!(
+        got.payload()
+            .iter()
+            .enumerate()
+            .all(|(i, &b)| b == (i % 251) as u8)
+    );
+    // A header that lies about its size is caught before a pixel is read.
+    let mut s = publisher.loan_slice_uninit(100).unwrap();
+    *s.user_header_mut() = hd;
+    s.write_from_fn(|_| 0).send().unwrap();
+    let got = sub.receive().unwrap().expect("the bad frame");
+    let e = got.user_header().check(got.payload().len()).unwrap_err();
+    assert!(e.to_string().contains("camera wrist"), "{e}");
+}

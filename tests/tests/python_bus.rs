@@ -78,7 +78,7 @@ fn python_message_layout_matches_rust_and_any_drift_fails_naming_the_field() {
     let rust = rust_layout();
     let (ok, out) = python_check(&rust);
     assert!(ok, "python/s2s_bus differs from shm/src:\n{out}");
-    assert!(out.contains("layout matches Rust: 6 messages"), "{out}");
+    assert!(out.contains("layout matches Rust: 7 messages"), "{out}");
 
     // The check must fail on each kind of drift, naming what drifted.
     let drifts: Vec<(&str, Drift, &str)> = vec![
@@ -547,4 +547,107 @@ fn a_fault_ends_the_python_episode_and_s2senv_never_clears_it_when_the_config_fo
     let (s, _) = st.wait_until("a few more ticks", 60.0, |s, _| s.ticks > 0);
     let (s2, _) = st.wait_until("ten ticks later", 60.0, |x, _| x.ticks >= s.ticks + 10);
     assert_eq!(state(&s2), ControllerState::Fault, "still in fault");
+}
+
+#[test]
+fn python_reads_a_camera_frame_in_place_and_names_the_camera_of_a_bad_one() {
+    use iceoryx2::prelude::*;
+    use s2s_shm::{FrameHeader, PixelFormat, services};
+    let ns = unique_namespace("pyframe");
+    let cfg = services::config(None);
+    let node = NodeBuilder::new()
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .unwrap();
+    let (w, h) = (96u32, 64u32);
+    let publisher = services::camera(&node, &ns, "wrist")
+        .unwrap()
+        .publisher_builder()
+        .initial_max_slice_len((w * h * 3) as usize)
+        .create()
+        .unwrap();
+    let script = format!(
+        r#"
+import json, iceoryx2 as iox2
+from s2s_bus import services
+from s2s_bus.errors import FrameError
+node = iox2.NodeBuilder.new().config(services.config()).create(iox2.ServiceType.Ipc)
+import sys, time
+sub = services.open_camera(node, "{ns}", "wrist").subscriber_builder().create()
+print("ready", flush=True)
+sys.stdin.readline()
+out = []
+t0 = time.monotonic()
+while len(out) < 2 and time.monotonic() - t0 < 10:
+    s = sub.receive()
+    if s is None:
+        time.sleep(0.01)
+        continue
+    try:
+        hd, px = services.frame_view(s)
+        out.append({{"seq": hd.seq, "obs_seq": hd.obs_seq, "robot_time": hd.robot_time,
+                     "camera": hd.camera_name(), "shape": list(px.shape),
+                     "px": [int(px[3, 5, 1]), int(px[63, 95, 2])], "writeable": bool(px.flags.writeable)}})
+        del px
+    except FrameError as e:
+        out.append({{"error": str(e)}})
+    s.delete()
+print(json.dumps(out))
+"#
+    );
+    let mut child = python()
+        .args(["-c", &script])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("./dev python");
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let ready = lines.next().and_then(|l| l.ok()).unwrap_or_default();
+    assert_eq!(ready, "ready", "the Python reader did not start");
+    // A good frame, then one whose header claims more bytes than it has.
+    let mut hd = FrameHeader::new("wrist", 0, w, h, PixelFormat::Rgb8);
+    hd.seq = 1;
+    hd.obs_seq = 7;
+    hd.robot_time = 1.5;
+    let mut s = publisher.loan_slice_uninit((w * h * 3) as usize).unwrap();
+    *s.user_header_mut() = hd;
+    // Pixel (row r, column c, channel k) = (r + 2c + k) mod 256.
+    s.write_from_fn(|i| {
+        let (r, c, k) = (i / (w as usize * 3), (i / 3) % w as usize, i % 3);
+        ((r + 2 * c + k) % 256) as u8
+    })
+    .send()
+    .unwrap();
+    hd.seq = 2;
+    let mut s = publisher.loan_slice_uninit(10).unwrap();
+    *s.user_header_mut() = hd;
+    s.write_from_fn(|_| 0).send().unwrap();
+    child.stdin.take().unwrap().write_all(b"go\n").unwrap();
+    let text: Vec<String> = lines.map_while(Result::ok).collect();
+    let o = child.wait_with_output().unwrap();
+    let text = text.join("\n");
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("")).unwrap();
+    let got = got.as_array().expect("a list");
+    assert_eq!(got.len(), 2, "{got:?}");
+    let f = &got[0];
+    assert_eq!(f["seq"], 1);
+    assert_eq!(f["obs_seq"], 7);
+    assert_eq!(f["robot_time"], 1.5);
+    assert_eq!(f["camera"], "wrist");
+    assert_eq!(f["shape"], serde_json::json!([64, 96, 3]));
+    assert_eq!(
+        f["px"],
+        // (3 + 2·5 + 1) and (63 + 2·95 + 2) mod 256
+        serde_json::json!([14, 255])
+    );
+    assert_eq!(f["writeable"], false, "a read-only view of shared memory");
+    let e = got[1]["error"].as_str().expect("the bad frame is an error");
+    assert!(e.contains("camera wrist") && e.contains("frame 2"), "{e}");
+    drop(publisher);
 }

@@ -19,8 +19,8 @@ use std::fmt::Write;
 use iceoryx2::prelude::ZeroCopySend;
 use s2s_shm::{
     Action, Command, CommandKind, CommandRefusal, CommandResult, CommandSource, ControllerState,
-    ControllerStatus, FaultFlags, LimitFlags, Observation, PendingRequest, SCHEMA_VERSION,
-    StatusFlags, StepMode, StepRecord, services,
+    ControllerStatus, FaultFlags, FrameHeader, LimitFlags, Observation, PendingRequest,
+    PixelFormat, SCHEMA_VERSION, StatusFlags, StepMode, StepRecord, services,
 };
 
 struct Field {
@@ -194,6 +194,19 @@ fn main() {
             state,
             _pad
         }),
+        message!(FrameHeader {
+            seq,
+            mono_ns,
+            robot_time,
+            obs_seq,
+            width,
+            height,
+            stride,
+            format,
+            camera_id,
+            _pad,
+            camera,
+        }),
     ];
     let mut out = String::from("{\n \"messages\": [\n");
     for (i, (name, type_name, size, align, fields)) in messages.iter().enumerate() {
@@ -228,6 +241,7 @@ fn main() {
         ("StepMode", step_modes()),
         ("PendingRequest", enum_values(PendingRequest::from_u32)),
         ("CommandRefusal", enum_values(CommandRefusal::from_u32)),
+        ("PixelFormat", enum_values(PixelFormat::from_u32)),
     ];
     let flags = [
         (
@@ -271,12 +285,13 @@ fn main() {
         out,
         " \"constants\": {{\"SCHEMA_VERSION\": {SCHEMA_VERSION}, \"OBSERVATION_MAX_BUFFER\": {}, \
          \"ACTION_MAX_BUFFER\": {}, \"STEP_MAX_BUFFER\": {}, \"COMMAND_MAX_BUFFER\": {}, \
-         \"COMMAND_RESULT_HISTORY\": {}, \"DEFAULT_NAMESPACE\": {}}}\n}}",
+         \"COMMAND_RESULT_HISTORY\": {}, \"CAMERA_MAX_BUFFER\": {}, \"DEFAULT_NAMESPACE\": {}}}\n}}",
         services::OBSERVATION_MAX_BUFFER,
         services::ACTION_MAX_BUFFER,
         services::STEP_MAX_BUFFER,
         services::COMMAND_MAX_BUFFER,
         services::COMMAND_RESULT_HISTORY,
+        services::CAMERA_MAX_BUFFER,
         json_str(services::DEFAULT_NAMESPACE)
     );
     print!("{out}");
