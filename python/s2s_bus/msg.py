@@ -199,7 +199,7 @@ class FrameHeader(_Message):
         ("seq", u64),
         ("mono_ns", u64),
         ("robot_time", f64),
-        ("obs_seq", u64),
+        ("tick", u64),
         ("width", u32),
         ("height", u32),
         ("stride", u32),

@@ -59,9 +59,11 @@ pub struct FrameHeader {
     /// Capture time in robot time, s (the simulator: the state the frame
     /// shows; NaN where the producer cannot know it).
     pub robot_time: f64,
-    /// `Observation::seq` of the tick whose state the frame shows (the
-    /// simulator in lockstep); 0 where unknown (a real camera).
-    pub obs_seq: u64,
+    /// The controller tick (`Observation::tick`) whose observation was
+    /// built from the state the frame shows (the simulator in lockstep:
+    /// the tick counter the controller sent, input_int 27); 0 where
+    /// unknown (a real camera: pair by time).
+    pub tick: u64,
     /// Width, pixels.
     pub width: u32,
     /// Height, pixels.

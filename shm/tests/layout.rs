@@ -227,7 +227,7 @@ fn frame_header_layout() {
         seq: "u64" = 0, 8;
         mono_ns: "u64" = 8, 8;
         robot_time: "f64" = 16, 8;
-        obs_seq: "u64" = 24, 8;
+        tick: "u64" = 24, 8;
         width: "u32" = 32, 4;
         height: "u32" = 36, 4;
         stride: "u32" = 40, 4;

@@ -158,7 +158,7 @@ fn a_camera_frame_travels_zero_copy_with_its_header() {
     let mut s = publisher.loan_slice_uninit((w * h * 3) as usize).unwrap();
     let mut hd = FrameHeader::new("wrist", 0, w, h, PixelFormat::Rgb8);
     hd.seq = 1;
-    hd.obs_seq = 42;
+    hd.tick = 42;
     *s.user_header_mut() = hd;
     // The producer writes the pixels into the loaned sample itself.
     let s = s.write_from_fn(|i| (i % 251) as u8);
@@ -167,7 +167,7 @@ fn a_camera_frame_travels_zero_copy_with_its_header() {
     let gh = *got.user_header();
     assert_eq!(gh.check(got.payload().len()), Ok(PixelFormat::Rgb8));
     assert_eq!(
-        (gh.seq, gh.obs_seq, gh.camera_name().as_str()),
+        (gh.seq, gh.tick, gh.camera_name().as_str()),
         (1, 42, "wrist")
     );
     assert!(

@@ -585,7 +585,7 @@ while len(out) < 2 and time.monotonic() - t0 < 10:
         continue
     try:
         hd, px = services.frame_view(s)
-        out.append({{"seq": hd.seq, "obs_seq": hd.obs_seq, "robot_time": hd.robot_time,
+        out.append({{"seq": hd.seq, "tick": hd.tick, "robot_time": hd.robot_time,
                      "camera": hd.camera_name(), "shape": list(px.shape),
                      "px": [int(px[3, 5, 1]), int(px[63, 95, 2])], "writeable": bool(px.flags.writeable)}})
         del px
@@ -608,7 +608,7 @@ print(json.dumps(out))
     // A good frame, then one whose header claims more bytes than it has.
     let mut hd = FrameHeader::new("wrist", 0, w, h, PixelFormat::Rgb8);
     hd.seq = 1;
-    hd.obs_seq = 7;
+    hd.tick = 7;
     hd.robot_time = 1.5;
     let mut s = publisher.loan_slice_uninit((w * h * 3) as usize).unwrap();
     *s.user_header_mut() = hd;
@@ -637,7 +637,7 @@ print(json.dumps(out))
     assert_eq!(got.len(), 2, "{got:?}");
     let f = &got[0];
     assert_eq!(f["seq"], 1);
-    assert_eq!(f["obs_seq"], 7);
+    assert_eq!(f["tick"], 7);
     assert_eq!(f["robot_time"], 1.5);
     assert_eq!(f["camera"], "wrist");
     assert_eq!(f["shape"], serde_json::json!([64, 96, 3]));

@@ -198,7 +198,7 @@ fn main() {
             seq,
             mono_ns,
             robot_time,
-            obs_seq,
+            tick,
             width,
             height,
             stride,
