@@ -103,6 +103,19 @@ pub struct SceneState {
 }
 
 impl SceneState {
+    /// Overwrites this copy with the state of `sim` (no allocation when it
+    /// came from the same model).
+    pub fn copy_from(&mut self, sim: &Sim) {
+        let d = sim.data();
+        if self.qpos.len() != d.qpos().len() || self.mocap_pos.len() != d.mocap_pos().len() {
+            *self = Self::of(sim);
+            return;
+        }
+        self.qpos.copy_from_slice(d.qpos());
+        self.mocap_pos.copy_from_slice(d.mocap_pos());
+        self.mocap_quat.copy_from_slice(d.mocap_quat());
+    }
+
     /// Copies the state of `sim`.
     pub fn of(sim: &Sim) -> Self {
         Self {

@@ -33,6 +33,7 @@
 
 pub mod camera;
 pub mod dashboard;
+pub mod frames;
 pub mod gripper_socket;
 pub mod kin;
 pub mod model;

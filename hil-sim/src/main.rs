@@ -76,6 +76,21 @@ struct Args {
     /// by each publish) instead of from the physics thread.
     #[arg(long)]
     no_direct_send: bool,
+    /// Publish these cameras' frames on the bus (`<namespace>/camera/<name>`;
+    /// comma-separated: `wrist`, and the sketch views `view0`, `view1`).
+    /// In lockstep one frame per control period, of the state the tick's
+    /// observation is built from; in real time at --camera-rate.
+    #[arg(long, value_delimiter = ',')]
+    cameras: Vec<String>,
+    /// Side of the square camera frames, pixels.
+    #[arg(long, default_value_t = 96)]
+    camera_size: u32,
+    /// Real time: camera frames per second.
+    #[arg(long, default_value_t = 7.5)]
+    camera_rate: f64,
+    /// iceoryx2 namespace of the camera services (the controller's).
+    #[arg(long, default_value = s2s_shm::services::DEFAULT_NAMESPACE)]
+    namespace: String,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -127,6 +142,12 @@ fn main() -> anyhow::Result<()> {
             .spin_us
             .map(|us| std::time::Duration::from_micros(us.min(2000))),
         direct_send: !a.no_direct_send,
+        frames: (!a.cameras.is_empty()).then(|| s2s_hil_sim::frames::FrameConfig {
+            namespace: a.namespace.clone(),
+            cameras: a.cameras.clone(),
+            size: a.camera_size,
+            rate_hz: a.camera_rate,
+        }),
     };
     runtime::run(cfg)?;
     Ok(())

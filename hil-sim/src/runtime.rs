@@ -94,6 +94,8 @@ pub struct RunConfig {
     /// Real time only: send the RTDE packages from the physics thread at
     /// the cycle boundary (no hop to the streamer threads).
     pub direct_send: bool,
+    /// Cameras on the bus (`crate::frames`); `None`: none.
+    pub frames: Option<crate::frames::FrameConfig>,
 }
 
 /// Spin before each cycle boundary under SCHED_FIFO (10 % of one core).
@@ -275,6 +277,7 @@ impl Lockstep {
     fn inputs(
         &mut self,
         stats: &mut LoopStats,
+        frames: Option<&mut crate::frames::FrameThread>,
         sim: &mut Sim,
         ctx: &mut Ctx<'_>,
         rx: &mpsc::Receiver<Envelope>,
@@ -299,6 +302,11 @@ impl Lockstep {
             self.rate = Some(rate_hz);
         }
         if stats.steps >= sc::lockstep_period_end_cycle(self.period, rate_hz) {
+            // The period's end: the state this tick's observation is built
+            // from is the one the cameras show.
+            if let Some(f) = frames {
+                f.capture(sim, true);
+            }
             let w0 = Instant::now();
             loop {
                 let io = rtde.wait_io(self.packages_seen, Duration::from_millis(2));
@@ -502,6 +510,16 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         out_dir: &cfg.out_dir,
         lockstep: lockstep.is_some(),
     };
+    let mut frames = match &cfg.frames {
+        Some(fc) => match crate::frames::FrameThread::start(sim.model().clone(), fc) {
+            Ok(f) => {
+                tracing::info!(cameras = ?fc.cameras, size = fc.size, namespace = %fc.namespace, "cameras on the bus");
+                Some(f)
+            }
+            Err(e) => anyhow::bail!("--cameras: {e}"),
+        },
+        None => None,
+    };
     let realtime = matches!(cfg.time, TimeMode::Scaled { scale } if scale <= 1.0);
     let mut pacer = Pacer {
         anchor: (Instant::now(), 0),
@@ -534,11 +552,14 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         }
         // Inputs, through the link's latency.
         let inputs = match &mut lockstep {
-            Some(l) => match l.inputs(&mut stats, &mut sim, &mut ctx, &rx) {
+            Some(l) => match l.inputs(&mut stats, frames.as_mut(), &mut sim, &mut ctx, &rx) {
                 Some(i) => i,
                 None => continue,
             },
             None => {
+                if let Some(f) = frames.as_mut() {
+                    f.capture_if_due(&sim);
+                }
                 let io = rtde.io();
                 sim.set_speed_slider(io.speed_slider);
                 registers_of(&io.inputs)
@@ -581,6 +602,9 @@ pub fn run(cfg: RunConfig) -> anyhow::Result<LoopStats> {
         if realtime {
             publish(&mut ctx, &clock, &rtde_state, ns, cfg.direct_send);
         }
+    }
+    if let Some(f) = &frames {
+        tracing::info!(queued = f.queued, dropped = f.dropped, "camera frames");
     }
     tracing::info!(?stats, rtde = ?rtde.stats(), "s2s-hil-sim stopping");
     rtde.shutdown();
