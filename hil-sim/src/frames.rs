@@ -34,6 +34,10 @@ pub struct FrameConfig {
     pub size: u32,
     /// Real time: frames per second (lockstep: one per control period).
     pub rate_hz: f64,
+    /// Render the lights' shadows (the sketch views' look; off by default:
+    /// on this machine's software GL the two shadow-map passes cost most of
+    /// a frame, `examples/frames_bench.rs`).
+    pub shadows: bool,
 }
 
 impl Default for FrameConfig {
@@ -43,6 +47,7 @@ impl Default for FrameConfig {
             cameras: vec!["wrist".into()],
             size: 96,
             rate_hz: 7.5,
+            shadows: false,
         }
     }
 }
@@ -65,7 +70,13 @@ pub struct FrameThread {
     /// Real time: the robot time of the last capture.
     last_capture: f64,
     period: f64,
+    /// Scene-state buffers made so far (at most [`BUFFERS`]).
+    buffers: usize,
 }
+
+/// Scene-state buffers in flight at most: one queued, one rendering, one
+/// on its way back.
+const BUFFERS: usize = 3;
 
 impl FrameThread {
     /// Starts the thread: its EGL renderer and one publisher per camera.
@@ -98,6 +109,7 @@ impl FrameThread {
             queued: 0,
             last_capture: f64::NEG_INFINITY,
             period: 1.0 / cfg.rate_hz,
+            buffers: 0,
         })
     }
 
@@ -105,7 +117,21 @@ impl FrameThread {
     /// thread takes it (lockstep: every period's frame exists, the physics
     /// waits at most one render), else drops it when the thread is busy.
     pub fn capture(&mut self, sim: &Sim, wait: bool) {
-        let mut state = self.back.try_recv().unwrap_or_else(|_| SceneState::of(sim));
+        // A buffer back from the render thread; a new one only while fewer
+        // than BUFFERS exist (the warm-up); else wait for one, or drop.
+        let state = match self.back.try_recv() {
+            Ok(s) => Some(s),
+            Err(_) if self.buffers < BUFFERS => {
+                self.buffers += 1;
+                Some(SceneState::of(sim))
+            }
+            Err(_) if wait => self.back.recv().ok(),
+            Err(_) => None,
+        };
+        let Some(mut state) = state else {
+            self.dropped += 1;
+            return;
+        };
         state.copy_from(sim);
         self.last_capture = sim.time();
         let job = Job {
@@ -148,6 +174,22 @@ mod render {
         back: mpsc::Sender<SceneState>,
         ok: mpsc::SyncSender<Result<(), String>>,
     ) {
+        // The frames' own copy of the model: an offscreen buffer of the
+        // frame's size, shadows as configured (the physics never sees it).
+        let mut model = (*model).clone();
+        // SAFETY: visual-only fields (offscreen size, shadow flags); sizes
+        // and address tables are untouched.
+        unsafe {
+            let m = model.ffi_mut();
+            m.vis.global.offwidth = cfg.size as i32;
+            m.vis.global.offheight = cfg.size as i32;
+            if !cfg.shadows {
+                for i in 0..m.nlight as usize {
+                    *m.light_castshadow.add(i) = false;
+                }
+            }
+        }
+        let model = Arc::new(model);
         let setup = || -> Result<_, String> {
             let renderer = MjRenderer::builder()
                 .width(cfg.size)
@@ -172,7 +214,8 @@ mod render {
                     .initial_max_slice_len(bytes)
                     .create()
                     .map_err(|e| format!("camera {name}: publisher: {e:?}"))?;
-                let header = FrameHeader::new(name, i as u32, cfg.size, cfg.size, PixelFormat::Rgb8);
+                let header =
+                    FrameHeader::new(name, i as u32, cfg.size, cfg.size, PixelFormat::Rgb8);
                 cams.push((id, publisher, header));
             }
             Ok((renderer, node, cams))
@@ -194,18 +237,19 @@ mod render {
             data.mocap_quat_mut().copy_from_slice(&job.state.mocap_quat);
             data.forward();
             for (id, publisher, header) in cams.iter_mut() {
-                let name = header.camera_name();
+                // The name only on the error paths (no allocation per frame).
+                let name = |h: &FrameHeader| h.camera_name();
                 renderer.set_camera(MjvCamera::new_fixed(*id));
                 let rendered = renderer
                     .sync_data(&mut data)
                     .map_err(|e| format!("{e:?}"))
                     .and_then(|_| renderer.render().map_err(|e| format!("{e:?}")));
                 if let Err(e) = rendered {
-                    tracing::warn!("camera {name}: render failed: {e}");
+                    tracing::warn!("camera {}: render failed: {e}", name(header));
                     continue;
                 }
                 let Some(rgb) = renderer.rgb_flat() else {
-                    tracing::warn!("camera {name}: no RGB buffer");
+                    tracing::warn!("camera {}: no RGB buffer", name(header));
                     continue;
                 };
                 header.seq += 1;
@@ -219,7 +263,7 @@ mod render {
                         s.write_from_slice(rgb).send().map_err(|e| format!("{e:?}"))
                     });
                 if let Err(e) = sent {
-                    tracing::warn!("camera {name}: publish failed: {e}");
+                    tracing::warn!("camera {}: publish failed: {e}", name(header));
                 }
             }
             let _ = back.send(job.state);

@@ -88,6 +88,9 @@ struct Args {
     /// Real time: camera frames per second.
     #[arg(long, default_value_t = 7.5)]
     camera_rate: f64,
+    /// Render shadows in the camera frames (off: cheaper on software GL).
+    #[arg(long)]
+    camera_shadows: bool,
     /// iceoryx2 namespace of the camera services (the controller's).
     #[arg(long, default_value = s2s_shm::services::DEFAULT_NAMESPACE)]
     namespace: String,
@@ -147,6 +150,7 @@ fn main() -> anyhow::Result<()> {
             cameras: a.cameras.clone(),
             size: a.camera_size,
             rate_hz: a.camera_rate,
+            shadows: a.camera_shadows,
         }),
     };
     runtime::run(cfg)?;
