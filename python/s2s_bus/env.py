@@ -16,6 +16,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
 from .errors import (
+    CameraError,
     ActionDtypeError,
     CommandRefusedError,
     ControllerFaultError,
@@ -26,7 +27,7 @@ from .errors import (
 )
 from .flags import FaultFlags, LimitFlags, StatusFlags, names
 from .msg import Action, CommandKind, CommandRefusal, ControllerState, enum_variant_name
-from .services import DEFAULT_NAMESPACE, Bus
+from .services import DEFAULT_NAMESPACE, Bus, frame_view, open_camera
 
 _READY = (ControllerState.Hold, ControllerState.Servo)
 _FAULTED = (ControllerState.Fault, ControllerState.Stopped)
@@ -70,6 +71,17 @@ class S2SEnv(gym.Env):
       way a restarted learner continues where a dead one stopped.
     - ``step(action, obs_seq=None)``: ``obs_seq`` (optional) must be the
       latest observation's seq; the action always answers that one.
+    - ``cameras=("wrist",)``: each observation also carries each camera's
+      frame (``uint8`` array, height × width × 3, one copy out of shared
+      memory), paired by robot time: the frame whose ``robot_time`` equals the
+      observation's (the simulator in lockstep renders exactly that state),
+      else the newest captured at or before it; waited for up to
+      ``frame_wait_s``. ``info["frame_age_s"]`` says how old each frame was
+      (observation robot time − capture robot time). A frame missing or
+      older than ``max_frame_age_s`` ends the episode cleanly: ``step``
+      returns ``truncated`` with ``info["camera_stale"]`` naming the cameras
+      (the controller holds the arm once no action comes); ``reset`` raises
+      CameraError naming them. The controller never reads the cameras.
     """
 
     metadata = {"render_modes": []}
@@ -82,6 +94,10 @@ class S2SEnv(gym.Env):
         reset_timeout_s: float = 90.0,
         policy_version: int = 1,
         root: str | None = None,
+        cameras: tuple | list = (),
+        camera_size: int = 96,
+        frame_wait_s: float = 1.0,
+        max_frame_age_s: float = 0.2,
     ):
         super().__init__()
         self.namespace = namespace
@@ -122,9 +138,23 @@ class S2SEnv(gym.Env):
                 "last_action": spaces.Box(low=self.action_space.low, high=self.action_space.high, dtype=np.float64),
             }
         )
+        self.cameras = tuple(cameras)
+        self.frame_wait_s = float(frame_wait_s)
+        self.max_frame_age_s = float(max_frame_age_s)
+        self._cam_subs = {
+            c: open_camera(self.bus.node, namespace, c).subscriber_builder().create() for c in self.cameras
+        }
+        self._frames = {c: [] for c in self.cameras}  # camera → [(robot_time, header, pixels)], newest last
+        self._first_header = {}
+        for c in self.cameras:
+            self.observation_space.spaces[c] = spaces.Box(
+                low=0, high=255, shape=(camera_size, camera_size, 3), dtype=np.uint8
+            )
+        self._camera_size = int(camera_size)
         self._obs = None  # the latest Observation (ctypes)
         self._over = True  # the episode ended: step() needs reset()
         self._records = {}  # obs_seq → StepRecord
+        self._paired = {}  # obs_seq → {camera: frame} of the latest observation
 
     # -- helpers -----------------------------------------------------------------
     def _wait_status(self):
@@ -217,12 +247,72 @@ class S2SEnv(gym.Env):
             time.sleep(0.01)
 
     def _to_obs(self, o) -> dict:
-        return {
+        out = {
             "tcp_pose": np.array(o.tcp_pose, dtype=np.float64),
             "gripper_opening": np.array([o.gripper_opening], dtype=np.float64),
             "target_xyz": np.array(o.target_xyz, dtype=np.float64),
             "last_action": np.array(o.last_action, dtype=np.float64),
         }
+        out.update(self._paired.get(o.seq, {}))
+        return out
+
+    def _take_frames(self, cam: str) -> None:
+        """Copies every waiting frame of ``cam`` out of shared memory (checked)."""
+        sub = self._cam_subs[cam]
+        while (s := sub.receive()) is not None:
+            try:
+                h, px = frame_view(s)
+                first = self._first_header.setdefault(cam, h)
+                if (h.width, h.height, h.format) != (first.width, first.height, first.format):
+                    raise CameraError(
+                        f"camera {cam}: frame {h.seq} is {h.width}x{h.height} format {h.format}, "
+                        f"its frames so far were {first.width}x{first.height} format {first.format}"
+                    )
+                if (h.height, h.width) != (self._camera_size, self._camera_size):
+                    raise CameraError(
+                        f"camera {cam}: frames are {h.width}x{h.height}, this environment expects camera_size "
+                        f"{self._camera_size}"
+                    )
+                self._frames[cam].append((h.robot_time, h, np.array(px)))
+                del px
+            finally:
+                s.delete()
+        del self._frames[cam][:-8]  # the last few are enough to pair with
+
+    def _pair(self, o) -> tuple:
+        """Pairs observation ``o`` with each camera's frame: (frames, ages, stale cameras)."""
+        frames, ages, stale = {}, {}, []
+        until = time.monotonic() + self.frame_wait_s
+        for cam in self.cameras:
+            while True:
+                self._take_frames(cam)
+                exact = [f for f in self._frames[cam] if f[0] == o.robot_time_s]
+                before = [f for f in self._frames[cam] if f[0] <= o.robot_time_s]
+                pick = exact[-1] if exact else None
+                if pick is not None or time.monotonic() > until:
+                    pick = pick or (before[-1] if before else None)
+                    break
+                time.sleep(0.0005)
+            if pick is None:
+                ages[cam] = None
+                stale.append(cam)
+                continue
+            ages[cam] = float(o.robot_time_s - pick[0])
+            frames[cam] = pick[2]
+            if ages[cam] > self.max_frame_age_s:
+                stale.append(cam)
+        return frames, ages, stale
+
+    def _attach_frames(self, o, info: dict) -> list:
+        """Pairs ``o`` with its frames into the observation and ``info``; the stale cameras."""
+        self._paired = {}
+        if not self.cameras:
+            return []
+        frames, ages, stale = self._pair(o)
+        self._paired = {o.seq: frames}
+        info["frame_age_s"] = ages
+        info["camera_stale"] = stale
+        return stale
 
     def _faulted(self, o) -> bool:
         return o.state in _FAULTED or bool(o.status_flags & StatusFlags.FAULT)
@@ -285,7 +375,24 @@ class S2SEnv(gym.Env):
         self.bus.step_records()  # records of earlier ticks are of no interest
         self._obs = o
         self._over = bool(o.terminal or o.truncated or self._faulted(o))
-        return self._to_obs(o), self._info(o, None)
+        info = self._info(o, None)
+        stale = self._attach_frames(o, info)
+        if stale:
+            self._over = True
+            ages = info["frame_age_s"]
+            raise CameraError(
+                "; ".join(
+                    f"camera {c}: "
+                    + (
+                        f"no frame for observation {o.seq} (robot time {o.robot_time_s:.3f} s) within {self.frame_wait_s} s"
+                        if ages[c] is None
+                        else f"the newest frame is {ages[c]:.3f} s old (max_frame_age_s {self.max_frame_age_s})"
+                    )
+                    for c in stale
+                )
+                + " — is its producer running (s2s-hil-sim --cameras …)?"
+            )
+        return self._to_obs(o), info
 
     def _reset_episode(self):
         for attempt in range(3):
@@ -381,6 +488,11 @@ class S2SEnv(gym.Env):
         truncated = bool(o.truncated) or (fault and not terminated)
         self._over = terminated or truncated
         info = self._info(o, rec)
+        if self._attach_frames(o, info) and not self._over:
+            # No usable frame for this observation: the episode ends here,
+            # cleanly (no action answers it; the controller holds the arm).
+            truncated = True
+            self._over = True
         t_end = time.perf_counter_ns()
         info["overhead_ns"] = (t_sent - t0) + (t_end - t_obs)
         return self._to_obs(o), float(o.reward), terminated, truncated, info

@@ -36,3 +36,8 @@ class ControllerTimeoutError(S2SError, TimeoutError):
 class FrameError(S2SError, ValueError):
     """A camera frame whose header disagrees with its payload (size, format,
     geometry): the message names the camera and the frame."""
+
+
+class CameraError(S2SError, RuntimeError):
+    """A camera the environment pairs observations with sent no frame for an
+    observation (stopped, never started, or too late): names the camera."""

@@ -651,3 +651,89 @@ print(json.dumps(out))
     assert!(e.contains("camera wrist") && e.contains("frame 2"), "{e}");
     drop(publisher);
 }
+
+#[test]
+fn s2senv_pairs_each_observation_with_its_wrist_frame_and_names_a_silent_camera() {
+    // The simulator renders the wrist camera (lockstep: the state each
+    // observation was built from); S2SEnv(cameras=["wrist"]) hands it out
+    // with every observation, age 0, and refuses to start an episode when a
+    // camera it was told about never publishes — the controller untouched.
+    let ns = unique_namespace("pycam");
+    let dir = std::env::temp_dir().join(format!(
+        "s2s-py-test-pycam-{}-{}",
+        std::process::id(),
+        free_port()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sim = Sim::spawn(
+        &dir,
+        &[
+            "--lockstep",
+            "--lockstep-rate",
+            "7.5",
+            "--cameras",
+            "wrist",
+            "--namespace",
+            &ns,
+        ],
+    );
+    let config = s2s_tests::lockstep_config(false, 0.3, "max_steps = 0");
+    let mut controller = sim.spawn_controller(&dir, &config, &ns);
+    let script = format!(
+        r#"
+import json, numpy as np
+from s2s_bus.env import S2SEnv
+from s2s_bus.errors import CameraError
+env = S2SEnv("{ns}", cameras=["wrist"])
+obs, info = env.reset()
+out = {{"shape": list(obs["wrist"].shape), "dtype": str(obs["wrist"].dtype), "ages": [info["frame_age_s"]["wrist"]]}}
+frames = [obs["wrist"].astype(np.int64)]
+for k in range(12):
+    obs, r, term, trunc, info = env.step(np.array([0.004, 0.0, -0.002, 0.02]))
+    out["ages"].append(info["frame_age_s"]["wrist"])
+    frames.append(obs["wrist"].astype(np.int64))
+    assert not trunc, info
+out["changed"] = int(sum(int(np.abs(a - b).sum() > 0) for a, b in zip(frames, frames[1:])))
+out["in_space"] = bool(env.observation_space.contains(obs))
+env.close()
+quiet = S2SEnv("{ns}", cameras=["view9"], frame_wait_s=0.5)
+try:
+    quiet.reset()
+    out["silent"] = "no error"
+except CameraError as e:
+    out["silent"] = str(e)
+quiet.close()
+print(json.dumps(out))
+"#
+    );
+    let o = python()
+        .args(["-c", &script])
+        .output()
+        .expect("./dev python");
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("")).unwrap();
+    assert_eq!(got["shape"], serde_json::json!([96, 96, 3]));
+    assert_eq!(got["dtype"], "uint8");
+    let ages = got["ages"].as_array().unwrap();
+    assert_eq!(ages.len(), 13);
+    assert!(
+        ages.iter().all(|a| a.as_f64() == Some(0.0)),
+        "lockstep frames are of the observation's own state: {ages:?}"
+    );
+    assert!(
+        got["changed"].as_u64().unwrap() >= 10,
+        "the view hardly changed as the arm moved: {got}"
+    );
+    assert_eq!(got["in_space"], true);
+    let silent = got["silent"].as_str().unwrap();
+    assert!(
+        silent.contains("camera view9") && silent.contains("no frame"),
+        "{silent}"
+    );
+    assert!(controller.is_running(), "the controller exited");
+}
