@@ -33,9 +33,10 @@ fn stage(dir: &Path) -> Vec<PathBuf> {
         "s2s-controller.service",
         "s2s-learner.service",
         "s2s-hil-sim.service",
+        "s2s-camera@.service",
     ] {
         let mut text = read(name);
-        for b in ["s2s-controller", "s2s-hil-sim", "s2s-learner"] {
+        for b in ["s2s-controller", "s2s-hil-sim", "s2s-learner", "s2s-camera"] {
             let built = s2s_tests::bin(b);
             text = text.replace(&format!("/usr/local/bin/{b}"), &built.display().to_string());
         }
@@ -77,6 +78,12 @@ fn systemd_units_verify_and_the_learner_resumes_after_the_controller() {
         value(&sim, "Before").is_some_and(|v| v.contains("s2s-controller.service")),
         "{sim}"
     );
+
+    // A camera never holds the arm up: nothing orders the controller after it.
+    let camera = read("s2s-camera@.service");
+    assert_eq!(value(&camera, "Restart"), Some("always"));
+    assert!(value(&camera, "ExecStart").is_some_and(|v| v.contains("--name %i")), "{camera}");
+    assert!(!controller.contains("s2s-camera"), "the controller must not depend on a camera");
 
     let dir = std::env::temp_dir().join(format!("s2s-units-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
