@@ -2,10 +2,10 @@
 //! `cargo run -p s2s-learner --example profile_step -- DATASET [THREADS [WIDTHS [coordconv] [recon=FRAC]]]`
 //! e.g. `... ds1000 1 16,32,64,128 coordconv recon=0.25`.
 use rand::{Rng, SeedableRng};
-use s2s_learner::augment;
-use s2s_learner::dataset::Dataset;
-use s2s_learner::model::{Generator, ModelConfig, images_f32_to_tensor};
-use s2s_learner::train::{Adam, loss};
+use s2s_learner::generator::augment;
+use s2s_learner::generator::dataset::Dataset;
+use s2s_learner::generator::model::{Generator, ModelConfig, images_f32_to_tensor};
+use s2s_learner::generator::train::{Adam, loss};
 use std::time::Instant;
 use tch::{Device, Kind, Tensor, nn};
 
@@ -44,8 +44,8 @@ fn main() {
     let vs = nn::VarStore::new(Device::Cpu);
     let widths = args
         .get(3)
-        .map(|s| s2s_learner::model::parse_widths(s).unwrap())
-        .unwrap_or(s2s_learner::model::DEFAULT_WIDTHS);
+        .map(|s| s2s_learner::generator::model::parse_widths(s).unwrap())
+        .unwrap_or(s2s_learner::generator::model::DEFAULT_WIDTHS);
     let coordconv = args.iter().any(|a| a == "coordconv");
     let recon_frac: f64 = args
         .iter()
@@ -104,7 +104,7 @@ fn main() {
             &f,
             Some(&tg),
             &gt,
-            s2s_learner::train::LossWeights::plain(1e-4),
+            s2s_learner::generator::train::LossWeights::plain(1e-4),
         );
         l.backward();
     });
@@ -116,7 +116,7 @@ fn main() {
             &f,
             Some(&Tensor::cat(&[&a, &b], 0)),
             &gt,
-            s2s_learner::train::LossWeights::plain(1e-4),
+            s2s_learner::generator::train::LossWeights::plain(1e-4),
         );
         l.backward();
     });

@@ -61,10 +61,10 @@
 //!
 //! # Example
 //! ```
-//! use s2s_learner::camera::Calibration;
-//! use s2s_learner::model::{Generator, ModelConfig, images_to_tensor};
-//! use s2s_learner::raster::Style;
-//! use s2s_learner::sketch::{SketchFile, SketchView};
+//! use s2s_learner::support::camera::Calibration;
+//! use s2s_learner::generator::model::{Generator, ModelConfig, images_to_tensor};
+//! use s2s_learner::generator::raster::Style;
+//! use s2s_learner::generator::sketch::{SketchFile, SketchView};
 //!
 //! let cal = Calibration::default_ur3e();
 //! let line = |k: f64| (0..20).map(|i| [150.0 + 10.0 * i as f64, 250.0 + k * i as f64]).collect();
@@ -87,28 +87,15 @@
 //! ```
 #![warn(missing_docs)]
 
-pub mod anchor;
 pub mod args;
-pub mod augment;
-pub mod bspline;
-pub mod camera;
 pub mod client;
-pub mod dataset;
 pub mod demo;
-pub mod error;
-pub mod eval;
-pub mod fused;
-pub mod heap;
-pub mod model;
-pub mod optim;
+pub mod generator;
 pub mod pad;
-pub mod raster;
 pub mod rl;
-pub mod sketch;
-pub mod train;
-pub mod traj;
+pub mod support;
 
-pub use error::{LearnerError, Result};
+pub use support::error::{LearnerError, Result};
 
 /// Serialises the unit tests that use libtorch's process-global random
 /// generator (weight init, `rand`, the training loop's `manual_seed`), so

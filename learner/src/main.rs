@@ -2,12 +2,12 @@
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use s2s_learner::args::parse_xyz;
-use s2s_learner::camera::Calibration;
-use s2s_learner::dataset::Dataset;
-use s2s_learner::raster::Style;
-use s2s_learner::train::{RunOptions, TrainConfig};
-use s2s_learner::traj::{self, RandomTrajConfig, Workspace};
-use s2s_learner::{eval, model::Generator, sketch};
+use s2s_learner::support::camera::Calibration;
+use s2s_learner::generator::dataset::Dataset;
+use s2s_learner::generator::raster::Style;
+use s2s_learner::generator::train::{RunOptions, TrainConfig};
+use s2s_learner::generator::traj::{self, RandomTrajConfig, Workspace};
+use s2s_learner::generator::{eval, model::Generator, sketch};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -57,7 +57,7 @@ enum Cmd {
         /// `reach`es (home → down onto targets, approached from above), or
         /// `mixed` (1 free in 4).
         #[arg(long, value_enum, default_value = "free")]
-        family: s2s_learner::traj::Family,
+        family: s2s_learner::generator::traj::Family,
         /// Home TCP x,y,z (m) task-shaped paths start near (default: the top
         /// of the box's centre).
         #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
@@ -108,7 +108,7 @@ enum Cmd {
         #[arg(long)]
         no_vae: bool,
         /// Encoder conv widths a,b,c,d (decoder mirrors them).
-        #[arg(long, value_parser = s2s_learner::model::parse_widths, default_value = "32,64,128,256")]
+        #[arg(long, value_parser = s2s_learner::generator::model::parse_widths, default_value = "32,64,128,256")]
         widths: [i64; 4],
         /// CoordConv: append normalised x/y coordinate channels to the encoder input.
         #[arg(long)]
@@ -270,7 +270,7 @@ fn load_cal(p: &Option<PathBuf>) -> anyhow::Result<Calibration> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let refused = s2s_learner::heap::tune_for_tensors();
+    let refused = s2s_learner::support::heap::tune_for_tensors();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -408,7 +408,7 @@ fn main() -> anyhow::Result<()> {
                 epochs: if resume { epochs } else { None },
                 max_train_seconds,
             };
-            let o = s2s_learner::train::train(&out, cfg, &opts)?;
+            let o = s2s_learner::generator::train::train(&out, cfg, &opts)?;
             println!(
                 "{} steps of {} done; {:.1} training samples/s this session; {}",
                 o.state.step,
@@ -439,7 +439,7 @@ fn main() -> anyhow::Result<()> {
             }
             let ds = Dataset::load(&dataset)?;
             let idx: Vec<usize> = match split.as_str() {
-                "val" => s2s_learner::train::split(ds.len(), val_frac).1,
+                "val" => s2s_learner::generator::train::split(ds.len(), val_frac).1,
                 "all" => (0..ds.len()).collect(),
                 other => bail!("--split {other}: use val or all"),
             };
@@ -509,14 +509,14 @@ fn main() -> anyhow::Result<()> {
                     "end-point anchoring needs the dots of a JSON sketch; PNG sketches are generated unanchored"
                 ),
                 (AnchorMode::Ends, Some([a, b])) => {
-                    let info = s2s_learner::anchor::anchor_all(
+                    let info = s2s_learner::generator::anchor::anchor_all(
                         &cal,
                         [a, b],
                         &mut file.trajectories,
                         anchor_blend,
                     )
                     .map_err(|e| anyhow::anyhow!("end-point anchoring: {e}"))?;
-                    let p = |t: &s2s_learner::anchor::Triangulated| {
+                    let p = |t: &s2s_learner::generator::anchor::Triangulated| {
                         format!(
                             "({:.4}, {:.4}, {:.4}) m, views agree to {:.1} px",
                             t.point[0], t.point[1], t.point[2], t.reproj_px

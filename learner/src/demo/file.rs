@@ -5,7 +5,7 @@
 use super::plan::{GripperRule, StepLimits};
 use super::{DemoError, Result, io, json_err};
 pub use crate::client::EpisodeEnd as Outcome;
-use crate::eval::GeneratedFile;
+use crate::generator::eval::GeneratedFile;
 #[cfg(test)]
 use s2s_shm::ControllerState;
 use s2s_shm::{ControllerStatus, Observation, StepRecord};

@@ -23,7 +23,7 @@
 //! * [`report`] — `collect report`: summary and plot.
 //! * [`cli`] — the subcommands' arguments.
 use crate::client::ClientError;
-use crate::error::LearnerError;
+use crate::support::error::LearnerError;
 use std::path::Path;
 
 pub mod cli;

@@ -10,7 +10,7 @@ use super::file::{
 use super::plan::{GripperRule, PlanTick, StepLimits, delta_towards, gripper_plan, plan_waypoints};
 use super::{DemoError, Result, io, json_err};
 use crate::client::{Client, ClientError, Driver, Waits, run_episode};
-use crate::error::write_atomic;
+use crate::support::error::write_atomic;
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -5,10 +5,10 @@ use super::cli::ReportArgs;
 use super::file::{Demo, Outcome, demo_files, load_trajectories, read_demo};
 use super::plan::{dist, mean_dist};
 use super::{DemoError, Result, io, json_err};
-use crate::camera::Calibration;
-use crate::error::{LearnerError, write_atomic};
-use crate::raster;
-use crate::sketch::SketchFile;
+use crate::support::camera::Calibration;
+use crate::support::error::{LearnerError, write_atomic};
+use crate::generator::raster;
+use crate::generator::sketch::SketchFile;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -342,7 +342,7 @@ fn sketch_end_point(sketch: &Path, calibration: &Path) -> Result<[f64; 3]> {
             sketch.display()
         )));
     };
-    crate::anchor::triangulate(&cal, [*ea, *eb])
+    crate::generator::anchor::triangulate(&cal, [*ea, *eb])
         .map(|t| t.point)
         .ok_or_else(|| {
             DemoError::Invalid(format!(

@@ -6,11 +6,11 @@
 use super::cli::SketchArgs;
 use super::plan::dist;
 use super::{DemoError, Result, io, json_err};
-use crate::camera::Calibration;
-use crate::error::LearnerError;
-use crate::eval::GeneratedFile;
-use crate::raster;
-use crate::sketch::{SketchFile, SketchView};
+use crate::support::camera::Calibration;
+use crate::support::error::LearnerError;
+use crate::generator::eval::GeneratedFile;
+use crate::generator::raster;
+use crate::generator::sketch::{SketchFile, SketchView};
 
 /// The scripted path: a quadratic Bézier from `start` via the point
 /// `approach` m above `end` to `end` (arrives vertically), `n` points.
@@ -98,8 +98,8 @@ pub fn scripted_path_via(
         cps.extend([up(*v), *v, *v, up(*v)]);
     }
     cps.extend([up(end), end]);
-    let dense = crate::bspline::evaluate(&cps, 800, 3);
-    crate::bspline::resample_uniform(&dense, n)
+    let dense = crate::generator::bspline::evaluate(&cps, 800, 3);
+    crate::generator::bspline::resample_uniform(&dense, n)
 }
 
 /// `collect sketch`.
@@ -133,14 +133,14 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
             let poly: Vec<[f32; 2]> = pts
                 .iter()
                 .map(|p| {
-                    crate::camera::image_to_sketch(*p, cam.width, cam.height, raster::SKETCH_SIZE)
+                    crate::support::camera::image_to_sketch(*p, cam.width, cam.height, raster::SKETCH_SIZE)
                 })
                 .collect();
-            let (drawn, _style) = crate::augment::hand_drawn(&poly, false, rng);
+            let (drawn, _style) = crate::generator::augment::hand_drawn(&poly, false, rng);
             let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
             let to_image = |q: [f32; 2]| {
                 let p =
-                    crate::camera::sketch_to_image(q, cam.width, cam.height, raster::SKETCH_SIZE);
+                    crate::support::camera::sketch_to_image(q, cam.width, cam.height, raster::SKETCH_SIZE);
                 [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
             };
             pts = drawn.iter().map(|q| to_image(*q)).collect();
@@ -151,8 +151,8 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
                     )));
                 }
                 let meant = *poly.last().expect("a path of 100 points");
-                let click = crate::augment::placed_dot(meant, zoom as f32, rng);
-                crate::sketch::move_dot(&mut pts, crate::sketch::Dot::End, to_image(click));
+                let click = crate::generator::augment::placed_dot(meant, zoom as f32, rng);
+                crate::generator::sketch::move_dot(&mut pts, crate::generator::sketch::Dot::End, to_image(click));
             }
         }
         views.push(SketchView {
@@ -267,9 +267,9 @@ mod tests {
             }
         }
         // image px per sketch px
-        let k = f64::from(views[0].width) / crate::raster::SKETCH_SIZE as f64;
+        let k = f64::from(views[0].width) / crate::generator::raster::SKETCH_SIZE as f64;
         let bound =
-            k * f64::from(crate::augment::HAND_SHIFT_PX + 5.0 * crate::augment::HAND_JITTER_PX);
+            k * f64::from(crate::generator::augment::HAND_SHIFT_PX + 5.0 * crate::generator::augment::HAND_JITTER_PX);
         assert!(
             worst_zoomed < bound / 4.0 * 2f64.sqrt(),
             "{worst_zoomed} px"

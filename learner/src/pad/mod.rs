@@ -15,7 +15,7 @@
 //!   the start (green) and end (red) dots and the path colour (yellow, or
 //!   green→yellow→red when the model was trained with `gradient`) as the
 //!   rasteriser draws them; undo, clear; save/load in the user-sketch JSON
-//!   format (`learner/FORMATS.md`), validated by [`crate::sketch`];
+//!   format (`learner/FORMATS.md`), validated by [`crate::generator::sketch`];
 //! * **generate**: the model's m trajectories ([`preview`]: exactly
 //!   `s2s-learner generate --sketch` with the same options, end-point
 //!   anchoring included), projected onto both views, with their 3D spread and

@@ -3,12 +3,12 @@
 //! page shows of them: their projections onto both views, their 3D spread
 //! and their start/end error against the sketch's triangulated dots.
 use super::PadError;
-use crate::anchor::{self, AnchorInfo};
-use crate::camera::Calibration;
-use crate::eval::{self, GeneratedFile};
-use crate::model::Generator;
-use crate::raster::Style;
-use crate::sketch::SketchFile;
+use crate::generator::anchor::{self, AnchorInfo};
+use crate::support::camera::Calibration;
+use crate::generator::eval::{self, GeneratedFile};
+use crate::generator::model::Generator;
+use crate::generator::raster::Style;
+use crate::generator::sketch::SketchFile;
 use serde::Serialize;
 
 /// The generation options (those of `s2s-learner generate`, same defaults).

@@ -20,9 +20,9 @@ use super::live::{self, Live};
 use super::preview::{self, GenOptions};
 use super::record::{self, CollectOptions, Recorder};
 use super::{PadArgs, PadError};
-use crate::camera::Calibration;
-use crate::model::Generator;
-use crate::sketch::{DOT_ZOOM, Dot, SketchFile, move_dot};
+use crate::support::camera::Calibration;
+use crate::generator::model::Generator;
+use crate::generator::sketch::{DOT_ZOOM, Dot, SketchFile, move_dot};
 use axum::extract::{Path as UrlPath, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -97,7 +97,7 @@ impl AppState {
         });
         let (cal, cal_name) = match &cal_path {
             Some(p) => (
-                Calibration::load(p).map_err(crate::error::LearnerError::from)?,
+                Calibration::load(p).map_err(crate::support::error::LearnerError::from)?,
                 p.display().to_string(),
             ),
             None => (
@@ -114,7 +114,7 @@ impl AppState {
         if let Some(dir) = &a.images {
             for c in cal.sketch_views() {
                 let p = dir.join(format!("{}.png", c.name));
-                match crate::raster::read_png(&p) {
+                match crate::generator::raster::read_png(&p) {
                     Ok((w, h, _)) if (w, h) != (c.width as usize, c.height as usize) => problems
                         .push(format!(
                             "{}: a {w}x{h} image, but camera {:?} is {}x{} in {cal_name}",

@@ -7,7 +7,7 @@ use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig, scalar, tensor2};
 use super::replay::Transition;
 use crate::demo::file::{ControllerInfo, Outcome, demo_files, read_demo};
-use crate::optim::Adam;
+use crate::support::optim::Adam;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -148,7 +148,7 @@ pub struct PolicyFile {
 pub fn save_policy(dir: &Path, p: &Policy, meta: &PolicyFile) -> Result<(), RlError> {
     std::fs::create_dir_all(dir).map_err(|e| RlError::io(dir, e))?;
     p.vs.save(dir.join("policy.safetensors"))?;
-    crate::error::write_json(&dir.join("policy.json"), meta)?;
+    crate::support::error::write_json(&dir.join("policy.json"), meta)?;
     Ok(())
 }
 
@@ -164,7 +164,7 @@ pub fn load_policy(dir: &Path) -> Result<(Policy, PolicyFile), RlError> {
             });
         }
     }
-    let meta: PolicyFile = crate::error::read_json(&j)?;
+    let meta: PolicyFile = crate::support::error::read_json(&j)?;
     if meta.version != POLICY_FORMAT_VERSION {
         return Err(RlError::Checkpoint {
             path: j,

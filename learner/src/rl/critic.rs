@@ -6,9 +6,9 @@
 //! Between the matmuls, each hidden layer's LayerNorm + affine + ReLU (and
 //! the last one's scalar head) is one fused row kernel of `s2s-kernels`,
 //! forward and backward, run on libtorch's own OpenMP team
-//! ([`crate::fused`]). The forward keeps what the backward needs in a
+//! ([`crate::support::fused`]). The forward keeps what the backward needs in a
 //! [`Tape`]; [`Critic::backward`] returns the weight gradients (for
-//! [`crate::optim::Adam::step_with`]) and/or ∂L/∂(s, a) (for the actor's
+//! [`crate::support::optim::Adam::step_with`]) and/or ∂L/∂(s, a) (for the actor's
 //! loss, which needs no critic weight gradients at all). The update it
 //! serves is `learner/src/rl/ibrl.rs`; the speed-up against autograd is in
 //! learner/RL_BENCHMARKS.md.
@@ -17,7 +17,7 @@
 //! slice `e` of the stacked weights (tested against autograd below).
 use super::features::{ACT_DIM, OBS_DIM};
 use super::nets::soft_update;
-use crate::fused::{TorchTeam, f32s, f32s_mut};
+use crate::support::fused::{TorchTeam, f32s, f32s_mut};
 use s2s_kernels::{Affine, Grads, Head, Out, Shape, Upstream};
 use std::collections::BTreeMap;
 use tch::{Device, Kind, Tensor, nn};

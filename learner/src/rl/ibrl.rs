@@ -7,7 +7,7 @@ use super::critic::{Critic, Want};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Discriminator, Policy, PolicyConfig, scalar, soft_update};
 use super::replay::{Batch, Replay, SampleConfig};
-use crate::optim::Adam;
+use crate::support::optim::Adam;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -8,7 +8,7 @@
 //! same fused row kernels as the critic ([`Policy::forward_taped`],
 //! [`Policy::backward`]).
 use super::features::{ACT_DIM, DISC_DIM, OBS_DIM};
-use crate::fused::{TorchTeam, f32s, f32s_mut, torch_seed};
+use crate::support::fused::{TorchTeam, f32s, f32s_mut, torch_seed};
 use s2s_kernels::{Affine, Grads, Out, Shape, Upstream};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -17,7 +17,7 @@ use super::replay::{Replay, ReplayFile, Transition};
 pub use super::session::{CheckpointState, Latest, Pace, RUN_FORMAT_VERSION};
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
 use crate::args::parse_xyz;
-use crate::error::{read_json, write_json};
+use crate::support::error::{read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

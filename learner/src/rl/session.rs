@@ -24,7 +24,7 @@ use super::curve::{self, EpisodeLog};
 use super::env::{Actor, Environment, EpisodeEnd, Proposal, Step};
 use super::features::{OBS_DIM, Spaces};
 use super::replay::{Replay, ReplayFile, ReplaySync, Transition};
-use crate::error::{write_atomic, write_json};
+use crate::support::error::{write_atomic, write_json};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};

@@ -1,8 +1,8 @@
 //! Optimisers shared by every trainer (the generator, BC, IBRL): Adam,
 //! implemented here so that its moments can be checkpointed and a resumed
 //! run continues with the same state.
-use crate::error::{LearnerError, Result};
-use crate::fused::{TorchTeam, f32s, f32s_mut, is_cpu_f32};
+use crate::support::error::{LearnerError, Result};
+use crate::support::fused::{TorchTeam, f32s, f32s_mut, is_cpu_f32};
 use std::collections::BTreeMap;
 use std::path::Path;
 use tch::{Tensor, nn};

@@ -3,10 +3,10 @@
 //!
 //! A trajectory is [`N_TP`] base-frame TCP positions (metres) evenly spaced in
 //! arc length, start to end.
-use crate::bspline;
-use crate::camera::Calibration;
-use crate::error::{LearnerError, Result, io_err};
-use crate::raster::SKETCH_SIZE;
+use crate::generator::bspline;
+use crate::support::camera::Calibration;
+use crate::support::error::{LearnerError, Result, io_err};
+use crate::generator::raster::SKETCH_SIZE;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -456,7 +456,7 @@ mod tests {
     #[test]
     fn stand_in_cameras_look_at_the_default_workspace_centre() {
         let c = Workspace::default().centre();
-        let t = crate::camera::STAND_IN_TARGET;
+        let t = crate::support::camera::STAND_IN_TARGET;
         for k in 0..3 {
             assert!((c[k] - t[k]).abs() < 1e-12, "{c:?} vs {t:?}");
         }

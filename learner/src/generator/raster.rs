@@ -6,7 +6,7 @@
 //! green → yellow → red along time), a green dot at the start and a red dot
 //! at the end. Coordinates are sketch pixels with pixel centres at integers
 //! (x right, y down). Images are stored row-major HWC `u8`.
-use crate::error::{LearnerError, Result, io_err};
+use crate::support::error::{LearnerError, Result, io_err};
 use std::path::Path;
 
 /// Side of the square sketch raster fed to the network.

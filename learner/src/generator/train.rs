@@ -1,5 +1,5 @@
 //! Training: batches with both augmentation kinds, the loss, Adam
-//! ([`crate::optim::Adam`], shared with the RL trainers), periodic
+//! ([`crate::support::optim::Adam`], shared with the RL trainers), periodic
 //! checkpoints and resumption after a kill.
 //!
 //! Run folder layout:
@@ -15,11 +15,11 @@
 //! Determinism: the batch order depends only on (seed, epoch) and the
 //! augmentation randomness only on (seed, step), so a resumed run continues
 //! exactly as the uninterrupted one would.
-use crate::augment;
-use crate::dataset::{Dataset, IMG_BYTES};
-use crate::error::{LearnerError, Result, io_err, read_json, write_json};
-use crate::model::{Generator, ModelConfig, images_f32_to_tensor, images_to_tensor};
-use crate::traj::N_TP;
+use crate::generator::augment;
+use crate::generator::dataset::{Dataset, IMG_BYTES};
+use crate::support::error::{LearnerError, Result, io_err, read_json, write_json};
+use crate::generator::model::{Generator, ModelConfig, images_f32_to_tensor, images_to_tensor};
+use crate::generator::traj::N_TP;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -101,7 +101,7 @@ pub struct TrainConfig {
 }
 
 fn default_widths() -> [i64; 4] {
-    crate::model::DEFAULT_WIDTHS
+    crate::generator::model::DEFAULT_WIDTHS
 }
 
 fn default_recon_frac() -> f64 {
@@ -181,7 +181,7 @@ pub struct TrainState {
     pub train_seconds: f64,
 }
 
-pub use crate::optim::Adam;
+pub use crate::support::optim::Adam;
 
 /// Loss terms of one batch.
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
@@ -242,7 +242,7 @@ impl LossWeights {
 /// + w.eucl·Euclidean distance, the authors' extra terms; each as in [`Losses`]).
 pub fn loss(
     g: &Generator,
-    f: &crate::model::Forward,
+    f: &crate::generator::model::Forward,
     targets: Option<&Tensor>,
     gt_traj_n: &Tensor,
     w: LossWeights,
@@ -846,9 +846,9 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Calibration;
-    use crate::raster::Style;
-    use crate::traj::RandomTrajConfig;
+    use crate::support::camera::Calibration;
+    use crate::generator::raster::Style;
+    use crate::generator::traj::RandomTrajConfig;
 
     fn tiny_dataset(dir: &Path) -> PathBuf {
         let p = dir.join("ds");
@@ -979,7 +979,7 @@ mod tests {
     fn extra_loss_terms_vanish_at_the_ground_truth() {
         let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(Device::Cpu);
-        let g = Generator::new(&vs, crate::model::ModelConfig::default());
+        let g = Generator::new(&vs, crate::generator::model::ModelConfig::default());
         // a trajectory that is exactly a spline: its fit gives back the control points
         let cp = Tensor::randn([2, 20, 3], (Kind::Float, Device::Cpu));
         let traj = g.basis().matmul(&cp);
@@ -1001,7 +1001,7 @@ mod tests {
     fn loss_weights_scale_their_terms() {
         let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(Device::Cpu);
-        let g = Generator::new(&vs, crate::model::ModelConfig::default());
+        let g = Generator::new(&vs, crate::generator::model::ModelConfig::default());
         let a = Tensor::rand([3, 3, 64, 64], (Kind::Float, Device::Cpu));
         let b = Tensor::rand([3, 3, 64, 64], (Kind::Float, Device::Cpu));
         let gt = Tensor::rand([3, 100, 3], (Kind::Float, Device::Cpu));

@@ -6,14 +6,14 @@
 //! "gradient": false, "trajectories": [[[x, y, z], ...], ...]}` — `m`
 //! trajectories of `n_points` TCP positions, base frame, metres, evenly spaced
 //! in the spline parameter, start first.
-use crate::augment;
-use crate::camera::Camera;
-use crate::dataset::{Dataset, IMG_BYTES};
-use crate::error::{LearnerError, Result, io_err, write_json};
-use crate::model::{Generator, images_f32_to_tensor};
-use crate::raster::{self, SKETCH_SIZE};
-use crate::train::{self, Errors};
-use crate::traj::N_TP;
+use crate::generator::augment;
+use crate::support::camera::Camera;
+use crate::generator::dataset::{Dataset, IMG_BYTES};
+use crate::support::error::{LearnerError, Result, io_err, write_json};
+use crate::generator::model::{Generator, images_f32_to_tensor};
+use crate::generator::raster::{self, SKETCH_SIZE};
+use crate::generator::train::{self, Errors};
+use crate::generator::traj::N_TP;
 use plotters::prelude::*;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -40,7 +40,7 @@ pub struct GeneratedFile {
     pub trajectories: Vec<Vec<[f64; 3]>>,
     /// End-point anchoring, when it was applied (`generate --anchor ends`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub anchor: Option<crate::anchor::AnchorInfo>,
+    pub anchor: Option<crate::generator::anchor::AnchorInfo>,
 }
 
 impl GeneratedFile {
@@ -187,7 +187,7 @@ pub fn anchoring_ablation(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64)
                         polys[j][v]
                             .iter()
                             .map(|q| {
-                                crate::camera::sketch_to_image(
+                                crate::support::camera::sketch_to_image(
                                     *q,
                                     cams[v].width,
                                     cams[v].height,
@@ -196,7 +196,7 @@ pub fn anchoring_ablation(g: &Generator, ds: &Dataset, idx: &[usize], seed: u64)
                             })
                             .collect()
                     });
-                    let _ = crate::anchor::anchor_all(
+                    let _ = crate::generator::anchor::anchor_all(
                         &ds.calibration,
                         [&px[0], &px[1]],
                         std::slice::from_mut(&mut t),
@@ -701,8 +701,8 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Calibration;
-    use crate::traj::RandomTrajConfig;
+    use crate::support::camera::Calibration;
+    use crate::generator::traj::RandomTrajConfig;
 
     #[test]
     fn triangulation_recovers_a_point_from_its_two_projections() {

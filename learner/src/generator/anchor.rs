@@ -3,7 +3,7 @@
 //! triangulated with the calibration; the generated trajectory's ends are
 //! then pulled onto those two points with a smooth blend over the first and
 //! last part of the path, leaving its middle as the generator made it.
-use crate::camera::{Calibration, Camera};
+use crate::support::camera::{Calibration, Camera};
 use serde::{Deserialize, Serialize};
 
 /// A triangulated point and how well the two views agree on it.

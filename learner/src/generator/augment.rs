@@ -17,10 +17,10 @@
 //!   (line radius 0.5–1.5 px, dots 1.5–2.8 px), and a small global rotation
 //!   (±3°) and shift (±1.5 px) of the whole sketch. The views are deformed
 //!   independently, so they no longer agree on one 3D path — unlike (b).
-use crate::bspline;
-use crate::camera::Calibration;
-use crate::raster::{self, SKETCH_SIZE, Style};
-use crate::traj::{self, N_TP};
+use crate::generator::bspline;
+use crate::support::camera::Calibration;
+use crate::generator::raster::{self, SKETCH_SIZE, Style};
+use crate::generator::traj::{self, N_TP};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -321,7 +321,7 @@ pub fn hand_drawn_parts<R: Rng>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::traj::{RandomTrajConfig, random_trajectory};
+    use crate::generator::traj::{RandomTrajConfig, random_trajectory};
     use rand::SeedableRng;
 
     #[test]

@@ -12,14 +12,14 @@
 //!   control points, in coordinates normalised by the workspace box
 //!   (`(p − centre) / half_extent`).
 //! * Trajectory = `W · C` with the precomputed 100×20 cubic clamped-uniform
-//!   B-spline basis `W` (see [`crate::bspline`]).
+//!   B-spline basis `W` (see [`crate::generator::bspline`]).
 //! * Without VAE (`vae = false`, the Table I ablation): same encoder, z = μ,
 //!   no decoder, no reconstruction or KL loss.
 //! * Xavier-uniform weights, zero biases.
-use crate::bspline;
-use crate::error::{Result, io_err, read_json, write_json};
-use crate::raster::SKETCH_SIZE;
-use crate::traj::{N_TP, Workspace};
+use crate::generator::bspline;
+use crate::support::error::{Result, io_err, read_json, write_json};
+use crate::generator::raster::SKETCH_SIZE;
+use crate::generator::traj::{N_TP, Workspace};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use tch::nn::{self, Module, ModuleT};
@@ -80,7 +80,7 @@ pub struct ModelConfig {
     pub vae: bool,
     /// Sketch style the model was trained on (gradient or plain).
     pub gradient: bool,
-    /// Every sketch is passed through [`crate::raster::normalize_sketch`]
+    /// Every sketch is passed through [`crate::generator::raster::normalize_sketch`]
     /// (stroke and dots redrawn at the default sizes) before it is encoded,
     /// in training and at use alike (absent in older files: false).
     #[serde(default)]
@@ -88,7 +88,7 @@ pub struct ModelConfig {
     /// Normalisation box.
     pub workspace: Workspace,
     /// Fingerprint of the sketch cameras the model was trained for
-    /// ([`crate::camera::Calibration::fingerprint`]); a model is only valid
+    /// ([`crate::support::camera::Calibration::fingerprint`]); a model is only valid
     /// for those cameras, and `generate` refuses others. Absent in files
     /// written before it was recorded (then nothing is checked).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -126,7 +126,7 @@ impl ModelConfig {
 
     /// Refuses a calibration other than the one the model was trained for,
     /// naming both fingerprints (`what` names the calibration's source).
-    pub fn check_calibration(&self, cal: &crate::camera::Calibration, what: &str) -> Result<()> {
+    pub fn check_calibration(&self, cal: &crate::support::camera::Calibration, what: &str) -> Result<()> {
         let Some(want) = &self.calibration else {
             return Ok(());
         };
@@ -134,7 +134,7 @@ impl ModelConfig {
         if &got == want {
             return Ok(());
         }
-        Err(crate::error::LearnerError::Calibration(format!(
+        Err(crate::support::error::LearnerError::Calibration(format!(
             "the model was trained for the cameras with fingerprint {want}, but {what} has {got}: \
              its sketches would be read through the wrong cameras (train a model on this \
              calibration, or pass the calibration the model was trained on)"
@@ -546,13 +546,13 @@ pub fn images_to_tensor(hwc: &[u8], n: usize) -> Tensor {
 
 impl Generator {
     /// `n` HWC `u8` sketches as the model's input `[N, 3, 64, 64]`:
-    /// normalised first ([`crate::raster::normalize_sketch_u8`]) when the
+    /// normalised first ([`crate::generator::raster::normalize_sketch_u8`]) when the
     /// model was trained with `normalize_sketches`.
     pub fn sketch_tensor(&self, hwc: &[u8], n: usize) -> Tensor {
         if self.cfg.normalize_sketches {
             let v: Vec<u8> = hwc
                 .chunks_exact(SKETCH_SIZE * SKETCH_SIZE * 3)
-                .flat_map(|img| crate::raster::normalize_sketch_u8(img, SKETCH_SIZE))
+                .flat_map(|img| crate::generator::raster::normalize_sketch_u8(img, SKETCH_SIZE))
                 .collect();
             images_to_tensor(&v, n)
         } else {

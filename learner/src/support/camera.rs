@@ -6,7 +6,7 @@
 //! `hil-sim/tests/camera.rs` loads the file the simulator writes). This
 //! module re-exports it under the learner's names and turns its errors
 //! into [`LearnerError::Calibration`].
-use crate::error::LearnerError;
+use crate::support::error::LearnerError;
 
 pub use s2s_cell::calibration::{
     Calibration, CalibrationError, Camera, STAND_IN_TARGET, image_to_sketch, sketch_to_image,

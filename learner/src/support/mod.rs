@@ -1,0 +1,15 @@
+//! The bottom layer: what every other layer uses and that knows nothing of
+//! the generator, the robot or RL.
+//!
+//! * [`error`] — [`LearnerError`](error::LearnerError), JSON and atomic
+//!   file helpers.
+//! * [`camera`] — `calibration.json` (the work cell's
+//!   `s2s_cell::Calibration`): pinhole cameras, projection into the views.
+//! * [`optim`] — Adam, shared by the generator's and the RL trainers.
+//! * [`fused`] — the fused kernels of `s2s-kernels` on libtorch tensors.
+//! * [`heap`] — the process heap, tuned for libtorch's CPU tensors.
+pub mod camera;
+pub mod error;
+pub mod fused;
+pub mod heap;
+pub mod optim;
