@@ -87,7 +87,7 @@
 //! ```
 #![warn(missing_docs)]
 
-pub mod args;
+pub mod cli;
 pub mod client;
 pub mod demo;
 pub mod generator;

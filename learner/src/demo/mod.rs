@@ -21,19 +21,16 @@
 //! * [`file`] — the demo file format and the generated-trajectory files.
 //! * [`sketch`] — `collect sketch`, the scripted person who draws.
 //! * [`report`] — `collect report`: summary and plot.
-//! * [`cli`] — the subcommands' arguments.
 use crate::client::ClientError;
 use crate::support::error::LearnerError;
 use std::path::Path;
 
-pub mod cli;
 pub mod file;
 pub mod plan;
 pub mod record;
 pub mod report;
 pub mod sketch;
 
-pub use cli::{CollectArgs, CollectCmd, ReportArgs, RunArgs, SketchArgs, main};
 pub use file::{Demo, DemoHeader, DemoLine, DemoStep, DemoWriter, Outcome, demo_files, read_demo};
 pub use plan::{GripperRule, StepLimits};
 pub use record::{CollectSummary, DemoSummary, RecordOptions, record_demos, run};

@@ -2,7 +2,6 @@
 //! the learner's episode loop per trajectory with a waypoint-following
 //! [`Driver`] and records every step to a demo file; [`run`] is
 //! `collect run` (trajectory file in, controller found by namespace).
-use super::cli::RunArgs;
 use super::file::{
     ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
     DemoWriter, Outcome, load_trajectories,
@@ -61,19 +60,6 @@ pub struct RecordOptions {
     pub settle_ticks: u32,
     /// Collect at most this many demos (default: one per trajectory).
     pub limit: Option<usize>,
-}
-
-impl From<&RunArgs> for RecordOptions {
-    fn from(a: &RunArgs) -> Self {
-        Self {
-            gripper: a.gripper,
-            gripper_rule: a.gripper_rule,
-            grip_ticks: a.grip_ticks,
-            max_step: a.max_step,
-            settle_ticks: a.settle_ticks,
-            limit: a.limit,
-        }
-    }
 }
 
 /// The waypoint follower of one demo, writing its file as it goes.
@@ -364,15 +350,20 @@ pub fn record_demos(
 
 /// `collect run`: one demo per trajectory of `--trajectories`; writes
 /// `collect.json` after each.
-pub fn run(a: &RunArgs) -> Result<CollectSummary> {
-    let trajs = load_trajectories(&a.trajectories)?;
-    let waits = Waits::new(a.timeout, a.reset_timeout)?;
-    let (mut client, _) = Client::connect(&a.namespace, waits)?;
+pub fn run(
+    namespace: &str,
+    trajectories: &Path,
+    out: &Path,
+    waits: Waits,
+    opts: &RecordOptions,
+) -> Result<CollectSummary> {
+    let trajs = load_trajectories(trajectories)?;
+    let (mut client, _) = Client::connect(namespace, waits)?;
     record_demos(
         &mut client,
         &trajs,
-        &a.trajectories.display().to_string(),
-        &a.out,
-        &RecordOptions::from(a),
+        &trajectories.display().to_string(),
+        out,
+        opts,
     )
 }

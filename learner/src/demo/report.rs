@@ -1,17 +1,16 @@
 //! `collect report`: demo files summarised (outcome, steps, final TCP
 //! error against a reference path; a BC evaluation and an RL run folder
 //! alongside) and a plot of generated vs executed paths.
-use super::cli::ReportArgs;
 use super::file::{Demo, Outcome, demo_files, load_trajectories, read_demo};
 use super::plan::{dist, mean_dist};
 use super::{DemoError, Result, io, json_err};
-use crate::support::camera::Calibration;
-use crate::support::error::{LearnerError, write_atomic};
 use crate::generator::raster;
 use crate::generator::sketch::SketchFile;
+use crate::support::camera::Calibration;
+use crate::support::error::{LearnerError, write_atomic};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Per-demo numbers of a report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -249,8 +248,31 @@ fn executed(d: &Demo) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// What `collect report` summarises and where it writes (see `s2s-learner collect report --help`).
+#[derive(Debug, Clone)]
+pub struct ReportOptions {
+    /// Folder of demo files (`collect run --out`).
+    pub dir: PathBuf,
+    /// Reference 3D path (e.g.
+    pub reference: Option<PathBuf>,
+    /// Write a PNG plot here.
+    pub plot: Option<PathBuf>,
+    /// Write the summary JSON here.
+    pub out: Option<PathBuf>,
+    /// A `bc eval --out` file to summarise in the report.
+    pub bc_eval: Option<PathBuf>,
+    /// An `rl run --out` folder (episodes.jsonl, eval.json).
+    pub rl_dir: Option<PathBuf>,
+    /// The sketch the demos were generated from (with `--calibration`): its end dots are
+    /// triangulated, so the end error splits into the sketch's own offset from
+    /// `--reference` and the demos' offset from the sketch.
+    pub sketch: Option<PathBuf>,
+    /// calibration.json of the cameras the sketch was drawn on.
+    pub calibration: Option<PathBuf>,
+}
+
 /// `collect report`.
-pub fn report(a: &ReportArgs) -> Result<Report> {
+pub fn report(a: &ReportOptions) -> Result<Report> {
     let files = demo_files(&a.dir)?;
     if files.is_empty() {
         return Err(DemoError::Invalid(format!(
@@ -522,7 +544,7 @@ mod tests {
             .unwrap();
             w.sync().unwrap();
         }
-        let args = |sk: &Path, path: &Path| ReportArgs {
+        let args = |sk: &Path, path: &Path| ReportOptions {
             dir: demos.clone(),
             reference: Some(path.to_path_buf()),
             plot: None,

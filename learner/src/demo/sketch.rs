@@ -3,14 +3,14 @@
 //! grasp points), projected with `calibration.json` into both sketch views
 //! (user-sketch JSON), optionally hand-drawn-like, drawn over the camera
 //! snapshots.
-use super::cli::SketchArgs;
 use super::plan::dist;
 use super::{DemoError, Result, io, json_err};
-use crate::support::camera::Calibration;
-use crate::support::error::LearnerError;
 use crate::generator::eval::GeneratedFile;
 use crate::generator::raster;
 use crate::generator::sketch::{SketchFile, SketchView};
+use crate::support::camera::Calibration;
+use crate::support::error::LearnerError;
+use std::path::PathBuf;
 
 /// The scripted path: a quadratic Bézier from `start` via the point
 /// `approach` m above `end` to `end` (arrives vertically), `n` points.
@@ -102,8 +102,40 @@ pub fn scripted_path_via(
     crate::generator::bspline::resample_uniform(&dense, n)
 }
 
+/// What `collect sketch` draws and where it writes (see `s2s-learner collect sketch --help`).
+#[derive(Debug, Clone)]
+pub struct SketchOptions {
+    /// calibration.json of the cameras.
+    pub calibration: PathBuf,
+    /// Start of the path (the TCP at home), `x,y,z` m.
+    pub start: String,
+    /// Press point (end of the path), `x,y,z` m.
+    pub end: String,
+    /// Height above the press point the path comes down from, m.
+    pub approach: f64,
+    /// Points the path visits on the way, `x,y,z` m, each reached from above and left
+    /// upwards.
+    pub via: Vec<String>,
+    /// Draw like a person: pass each view's projected stroke through the hand-drawn-like
+    /// family (uneven speed, tremor, a small rotation and shift; `augment::hand_drawn`).
+    pub hand_drawn_seed: Option<u64>,
+    /// With --hand-drawn-seed: the person then places the end dot in the pad's magnifier,
+    /// enlarged this many times (`sketch::DOT_ZOOM` is the pad's): the click lands with the
+    /// family's shift and jitter divided by the zoom (`augment::placed_dot`), and the
+    /// stroke's tail follows it (`sketch::move_dot`).
+    pub end_dot_zoom: Option<f64>,
+    /// Output sketch JSON (user-sketch format).
+    pub out: PathBuf,
+    /// Output 3D path (generated-trajectory format, one trajectory).
+    pub path_out: PathBuf,
+    /// Folder with `<camera>.png` snapshots to draw the sketch over.
+    pub snapshots: Option<PathBuf>,
+    /// Where the overlays go (`<camera>-sketch.png`); default: --snapshots.
+    pub overlay_dir: Option<PathBuf>,
+}
+
 /// `collect sketch`.
-pub fn sketch(a: &SketchArgs) -> Result<()> {
+pub fn sketch(a: &SketchOptions) -> Result<()> {
     let cal = Calibration::load(&a.calibration).map_err(LearnerError::from)?;
     let start = vec3(&a.start, "--start")?;
     let end = vec3(&a.end, "--end")?;
@@ -133,14 +165,23 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
             let poly: Vec<[f32; 2]> = pts
                 .iter()
                 .map(|p| {
-                    crate::support::camera::image_to_sketch(*p, cam.width, cam.height, raster::SKETCH_SIZE)
+                    crate::support::camera::image_to_sketch(
+                        *p,
+                        cam.width,
+                        cam.height,
+                        raster::SKETCH_SIZE,
+                    )
                 })
                 .collect();
             let (drawn, _style) = crate::generator::augment::hand_drawn(&poly, false, rng);
             let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
             let to_image = |q: [f32; 2]| {
-                let p =
-                    crate::support::camera::sketch_to_image(q, cam.width, cam.height, raster::SKETCH_SIZE);
+                let p = crate::support::camera::sketch_to_image(
+                    q,
+                    cam.width,
+                    cam.height,
+                    raster::SKETCH_SIZE,
+                );
                 [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
             };
             pts = drawn.iter().map(|q| to_image(*q)).collect();
@@ -152,7 +193,11 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
                 }
                 let meant = *poly.last().expect("a path of 100 points");
                 let click = crate::generator::augment::placed_dot(meant, zoom as f32, rng);
-                crate::generator::sketch::move_dot(&mut pts, crate::generator::sketch::Dot::End, to_image(click));
+                crate::generator::sketch::move_dot(
+                    &mut pts,
+                    crate::generator::sketch::Dot::End,
+                    to_image(click),
+                );
             }
         }
         views.push(SketchView {
@@ -212,8 +257,8 @@ pub(super) fn test_args(
     end_dot_zoom: Option<f64>,
     dir: &std::path::Path,
     name: &str,
-) -> SketchArgs {
-    SketchArgs {
+) -> SketchOptions {
+    SketchOptions {
         calibration: calibration.to_path_buf(),
         start: "-0.30,-0.10,0.25".into(),
         end: format!("{},{},{}", end[0], end[1], end[2]),
@@ -268,8 +313,10 @@ mod tests {
         }
         // image px per sketch px
         let k = f64::from(views[0].width) / crate::generator::raster::SKETCH_SIZE as f64;
-        let bound =
-            k * f64::from(crate::generator::augment::HAND_SHIFT_PX + 5.0 * crate::generator::augment::HAND_JITTER_PX);
+        let bound = k * f64::from(
+            crate::generator::augment::HAND_SHIFT_PX
+                + 5.0 * crate::generator::augment::HAND_JITTER_PX,
+        );
         assert!(
             worst_zoomed < bound / 4.0 * 2f64.sqrt(),
             "{worst_zoomed} px"

@@ -18,9 +18,9 @@
 //!   (±3°) and shift (±1.5 px) of the whole sketch. The views are deformed
 //!   independently, so they no longer agree on one 3D path — unlike (b).
 use crate::generator::bspline;
-use crate::support::camera::Calibration;
 use crate::generator::raster::{self, SKETCH_SIZE, Style};
 use crate::generator::traj::{self, N_TP};
+use crate::support::camera::Calibration;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 

@@ -9,10 +9,10 @@
 //!   `[N, 2, 100, 2]` (the same points projected into sketch views 0 and 1,
 //!   sketch pixels), `images` u8 `[N, 2, 64, 64, 3]` (the rasterised
 //!   sketches, HWC, in the dataset's style).
-use crate::support::camera::Calibration;
-use crate::support::error::{LearnerError, Result, io_err, read_json, write_json};
 use crate::generator::raster::{self, SKETCH_SIZE, Style};
 use crate::generator::traj::{self, N_TP, PlaySample, RandomTrajConfig, Workspace};
+use crate::support::camera::Calibration;
+use crate::support::error::{LearnerError, Result, io_err, read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -7,13 +7,13 @@
 //! trajectories of `n_points` TCP positions, base frame, metres, evenly spaced
 //! in the spline parameter, start first.
 use crate::generator::augment;
-use crate::support::camera::Camera;
 use crate::generator::dataset::{Dataset, IMG_BYTES};
-use crate::support::error::{LearnerError, Result, io_err, write_json};
 use crate::generator::model::{Generator, images_f32_to_tensor};
 use crate::generator::raster::{self, SKETCH_SIZE};
 use crate::generator::train::{self, Errors};
 use crate::generator::traj::N_TP;
+use crate::support::camera::Camera;
+use crate::support::error::{LearnerError, Result, io_err, write_json};
 use plotters::prelude::*;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -701,8 +701,8 @@ pub fn plots(g: &Generator, ds: &Dataset, idx: &[usize], dir: &Path, seed: u64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::support::camera::Calibration;
     use crate::generator::traj::RandomTrajConfig;
+    use crate::support::camera::Calibration;
 
     #[test]
     fn triangulation_recovers_a_point_from_its_two_projections() {

@@ -17,9 +17,9 @@
 //!   no decoder, no reconstruction or KL loss.
 //! * Xavier-uniform weights, zero biases.
 use crate::generator::bspline;
-use crate::support::error::{Result, io_err, read_json, write_json};
 use crate::generator::raster::SKETCH_SIZE;
 use crate::generator::traj::{N_TP, Workspace};
+use crate::support::error::{Result, io_err, read_json, write_json};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use tch::nn::{self, Module, ModuleT};
@@ -126,7 +126,11 @@ impl ModelConfig {
 
     /// Refuses a calibration other than the one the model was trained for,
     /// naming both fingerprints (`what` names the calibration's source).
-    pub fn check_calibration(&self, cal: &crate::support::camera::Calibration, what: &str) -> Result<()> {
+    pub fn check_calibration(
+        &self,
+        cal: &crate::support::camera::Calibration,
+        what: &str,
+    ) -> Result<()> {
         let Some(want) = &self.calibration else {
             return Ok(());
         };

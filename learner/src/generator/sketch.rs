@@ -14,9 +14,9 @@
 //! any order); points in drawing order, start first. `gradient` (optional,
 //! default false) asks for the colour-gradient rendering; it must match the
 //! style the model was trained with.
+use crate::generator::raster::{self, SKETCH_SIZE, Style};
 use crate::support::camera::{Calibration, image_to_sketch};
 use crate::support::error::{LearnerError, Result, read_json};
-use crate::generator::raster::{self, SKETCH_SIZE, Style};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

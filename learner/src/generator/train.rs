@@ -17,9 +17,9 @@
 //! exactly as the uninterrupted one would.
 use crate::generator::augment;
 use crate::generator::dataset::{Dataset, IMG_BYTES};
-use crate::support::error::{LearnerError, Result, io_err, read_json, write_json};
 use crate::generator::model::{Generator, ModelConfig, images_f32_to_tensor, images_to_tensor};
 use crate::generator::traj::N_TP;
+use crate::support::error::{LearnerError, Result, io_err, read_json, write_json};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -846,9 +846,9 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::support::camera::Calibration;
     use crate::generator::raster::Style;
     use crate::generator::traj::RandomTrajConfig;
+    use crate::support::camera::Calibration;
 
     fn tiny_dataset(dir: &Path) -> PathBuf {
         let p = dir.join("ds");

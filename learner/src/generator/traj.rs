@@ -4,9 +4,9 @@
 //! A trajectory is [`N_TP`] base-frame TCP positions (metres) evenly spaced in
 //! arc length, start to end.
 use crate::generator::bspline;
+use crate::generator::raster::SKETCH_SIZE;
 use crate::support::camera::Calibration;
 use crate::support::error::{LearnerError, Result, io_err};
-use crate::generator::raster::SKETCH_SIZE;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -34,21 +34,6 @@
 //! * [`live`] — a thread reading the controller's status and step records.
 //! * [`record`] — the `collect run` child: start, stop, outcome.
 //! * [`server`] — the HTTP routes and the embedded page (`pad/assets/`).
-//!
-//! # Example
-//! ```no_run
-//! # fn main() -> anyhow::Result<()> {
-//! use clap::Parser;
-//! #[derive(Parser)]
-//! struct Cli {
-//!     #[command(flatten)]
-//!     pad: s2s_learner::pad::PadArgs,
-//! }
-//! // what `s2s-learner pad --images /tmp/s2s-hil-sim --namespace s2s` does
-//! let cli = Cli::parse_from(["pad", "--images", "/tmp/s2s-hil-sim", "--namespace", "s2s"]);
-//! s2s_learner::pad::main(cli.pad)?;
-//! # Ok(()) }
-//! ```
 pub mod live;
 pub mod preview;
 pub mod record;
@@ -57,40 +42,30 @@ pub mod server;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-/// `s2s-learner pad`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct PadArgs {
-    /// Address to serve the page on. Only loopback by default; another
-    /// address (e.g. `0.0.0.0:8765`) opens the pad to the network.
-    #[arg(long, default_value = "127.0.0.1:8765")]
+/// What the pad serves, generates with and records with (see `s2s-learner pad --help`).
+#[derive(Debug, Clone)]
+pub struct PadOptions {
+    /// Address to serve the page on.
     pub listen: SocketAddr,
-    /// Folder of the camera images, `<camera>.png` per sketch view (the
-    /// simulator's `--out-dir`, or where the real cameras' frames are saved).
-    #[arg(long)]
+    /// Folder of the camera images, `<camera>.png` per sketch view (the simulator's
+    /// `--out-dir`, or where the real cameras' frames are saved).
     pub images: Option<PathBuf>,
-    /// calibration.json (default: `<images>/calibration.json` where it exists,
-    /// else the stand-in calibration).
-    #[arg(long)]
+    /// calibration.json (default: `<images>/calibration.json` where it exists, else the
+    /// stand-in calibration).
     pub calibration: Option<PathBuf>,
     /// Generator model folder (default: the shipped `learner/models/sim-reach-v1`).
-    #[arg(long)]
     pub model: Option<PathBuf>,
     /// Output folder: `sketch.json`, `generated.json`, `demos-NNN/`.
-    #[arg(long, default_value = "runs/pad")]
     pub out: PathBuf,
-    /// A sketch JSON to start with (the page's "load" reads `<out>/sketch.json`
-    /// once one is saved).
-    #[arg(long)]
+    /// A sketch JSON to start with (the page's "load" reads `<out>/sketch.json` once one is
+    /// saved).
     pub sketch: Option<PathBuf>,
     /// Generation: options of `s2s-learner generate`.
-    #[command(flatten)]
     pub generation: preview::GenOptions,
-    /// Controller namespace (iceoryx2 services `<ns>/…`); without it the pad
-    /// only draws and previews.
-    #[arg(long)]
+    /// Controller namespace (iceoryx2 services `<ns>/…`); without it the pad only draws and
+    /// previews.
     pub namespace: Option<String>,
     /// Demo recording: options handed to `s2s-learner collect run`.
-    #[command(flatten)]
     pub collect: record::CollectOptions,
 }
 
@@ -120,7 +95,7 @@ pub enum PadError {
 }
 
 /// Runs the pad until SIGINT/SIGTERM (Ctrl-C).
-pub fn main(args: PadArgs) -> Result<(), PadError> {
+pub fn main(args: PadOptions) -> Result<(), PadError> {
     let state = server::AppState::open(&args)?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

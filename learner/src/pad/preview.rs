@@ -4,36 +4,30 @@
 //! and their start/end error against the sketch's triangulated dots.
 use super::PadError;
 use crate::generator::anchor::{self, AnchorInfo};
-use crate::support::camera::Calibration;
 use crate::generator::eval::{self, GeneratedFile};
 use crate::generator::model::Generator;
 use crate::generator::raster::Style;
 use crate::generator::sketch::SketchFile;
+use crate::support::camera::Calibration;
 use serde::Serialize;
 
 /// The generation options (those of `s2s-learner generate`, same defaults).
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
 pub struct GenOptions {
     /// Trajectories per sketch pair.
-    #[arg(long, default_value_t = 3)]
     pub m: i64,
     /// Latent noise scale (in units of the posterior σ).
-    #[arg(long, default_value_t = 1.0)]
     pub noise: f64,
     /// Make trajectory 0 the noise-free mean.
-    #[arg(long)]
     pub include_mean: bool,
-    /// Seed (libtorch's generator is seeded with it before every generation,
-    /// so a sketch always gives the trajectories `generate --seed` gives).
-    #[arg(long, default_value_t = 0)]
+    /// Seed (libtorch's generator is seeded with it before every generation, so a sketch
+    /// always gives the trajectories `generate --seed` gives).
     pub seed: i64,
-    /// End-point anchoring: `ends` pulls every trajectory's ends onto the
-    /// sketch's triangulated start and end dots (as `generate` does); `off`
-    /// keeps the generator's output.
-    #[arg(long, default_value = "ends", value_parser = ["ends", "off"])]
+    /// End-point anchoring: `ends` pulls every trajectory's ends onto the sketch's
+    /// triangulated start and end dots (as `generate` does); `off` keeps the generator's
+    /// output.
     pub anchor: String,
     /// Fraction of the path, from each end, the anchoring blends over.
-    #[arg(long, default_value_t = 0.3)]
     pub anchor_blend: f64,
 }
 

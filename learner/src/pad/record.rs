@@ -14,22 +14,17 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 
 /// Options handed to `collect run` (same names, same defaults).
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
 pub struct CollectOptions {
     /// Gripper opening held during the demo, m (`collect run --gripper`).
-    #[arg(long, default_value_t = 0.0)]
     pub gripper: f64,
     /// `collect run --gripper-rule` (`hold` or `pick-place`).
-    #[arg(long, default_value = "hold", value_parser = ["hold", "pick-place"])]
     pub gripper_rule: String,
     /// `collect run --settle-ticks`.
-    #[arg(long, default_value_t = 15)]
     pub settle_ticks: u32,
     /// `collect run --timeout`, s.
-    #[arg(long, default_value_t = 10.0)]
     pub collect_timeout: f64,
     /// `collect run --reset-timeout`, s.
-    #[arg(long, default_value_t = 120.0)]
     pub reset_timeout: f64,
 }
 

@@ -19,10 +19,10 @@
 use super::live::{self, Live};
 use super::preview::{self, GenOptions};
 use super::record::{self, CollectOptions, Recorder};
-use super::{PadArgs, PadError};
-use crate::support::camera::Calibration;
+use super::{PadError, PadOptions};
 use crate::generator::model::Generator;
 use crate::generator::sketch::{DOT_ZOOM, Dot, SketchFile, move_dot};
+use crate::support::camera::Calibration;
 use axum::extract::{Path as UrlPath, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -87,7 +87,7 @@ impl AppState {
     /// controller watcher. A model trained for other cameras, or images of
     /// another size than the calibration's, do not stop the pad: they are
     /// shown on the page (and generation is refused with the reason).
-    pub fn open(a: &PadArgs) -> Result<Shared, PadError> {
+    pub fn open(a: &PadOptions) -> Result<Shared, PadError> {
         a.generation.validate()?;
         let cal_path = a.calibration.clone().or_else(|| {
             a.images

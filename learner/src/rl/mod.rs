@@ -24,7 +24,9 @@
 //! * [`session`] — the online session generic over the agent: acting,
 //!   the learner thread, checkpoints, resume.
 //! * [`curve`] — episode log, learning-curve CSV/JSON/SVG.
-//! * [`run`] — the `bc` and `rl` subcommands.
+//! * [`run`] — the work of `bc` and `rl`: BC training and evaluation, `rl run`
+//!   (set-up, resume, the BC baseline, evaluations, selection, summary), plots.
+//! * [`bench`] — `rl bench-update`: act and update timed on a synthetic replay.
 //!
 //! File formats: `learner/FORMATS.md`; measurements: `learner/RL_BENCHMARKS.md`.
 use crate::LearnerError;
@@ -34,6 +36,7 @@ use std::path::{Path, PathBuf};
 
 pub mod agent;
 pub mod bc;
+pub mod bench;
 pub mod critic;
 pub mod curve;
 pub mod env;

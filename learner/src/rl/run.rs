@@ -1,4 +1,5 @@
-//! The `bc` and `rl` subcommands. `rl run` sets up (or resumes) a run
+//! The work of the `bc` and `rl` subcommands (their command lines:
+//! [`crate::cli::bc`], [`crate::cli::rl`]). `rl run` sets up (or resumes) a run
 //! folder and runs the online session ([`super::session`]) with the agent
 //! `--agent` names: episodes through the controller, updates on the
 //! learner thread (one every `update_every` env steps), every transition
@@ -7,306 +8,106 @@
 //! replay file.
 use super::RlError;
 use super::agent::{Agent, AgentKind, BcOnly, UpdateStats};
-use super::bc::{self, BcConfig, EvalEpisode, PolicyFile};
+use super::bc::{self, BcConfig, BcReport, EvalEpisode, PolicyFile};
 use super::curve::{self, EpisodeLog};
 use super::env::{Env, EpisodeEnd};
 use super::features::{ACT_DIM, OBS_DIM};
 use super::ibrl::{Ibrl, IbrlConfig, SelectMode};
 use super::nets::PolicyConfig;
-use super::replay::{Replay, ReplayFile, Transition};
+use super::replay::{Replay, ReplayFile};
 pub use super::session::{CheckpointState, Latest, Pace, RUN_FORMAT_VERSION};
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
-use crate::args::parse_xyz;
 use crate::support::error::{read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-// ---------------------------------------------------------------- CLI
+// ---------------------------------------------------------------- bc
 
-/// `s2s-learner bc …`.
-#[derive(Debug, clap::Args)]
-pub struct BcArgs {
-    /// What to do.
-    #[command(subcommand)]
-    pub cmd: BcCmd,
-}
-
-/// The bc subcommands.
-#[derive(Debug, clap::Subcommand)]
-pub enum BcCmd {
-    /// Train π_IL by MSE on demo files.
-    Train(BcTrainArgs),
-    /// Roll a policy folder out through the controller; success rate.
-    Eval(BcEvalArgs),
-}
-
-/// `bc train`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct BcTrainArgs {
+/// What `bc train` trains on and where it writes (see `s2s-learner bc train --help`).
+#[derive(Debug, Clone)]
+pub struct BcTrainOptions {
     /// Folder of demo files (`collect run --out`).
-    #[arg(long)]
     pub demos: PathBuf,
     /// Output policy folder (policy.json, policy.safetensors, bc.json, bc.csv).
-    #[arg(long)]
     pub out: PathBuf,
     /// Task info g, `x,y,z` m (default: mean end point of the demos' trajectories).
-    #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
     pub goal: Option<[f64; 3]>,
     /// Optimiser steps.
-    #[arg(long, default_value_t = 2000)]
     pub steps: usize,
     /// Batch size.
-    #[arg(long, default_value_t = 256)]
     pub batch: usize,
     /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
     /// Dropout (paper's actor: 0.5).
-    #[arg(long, default_value_t = 0.5)]
     pub dropout: f64,
     /// Hidden widths.
-    #[arg(long, value_delimiter = ',', default_value = "256,256")]
     pub hidden: Vec<i64>,
     /// Held-out fraction.
-    #[arg(long, default_value_t = 0.2)]
     pub val_frac: f64,
     /// Seed.
-    #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
 
-/// Where the controller is and how long to wait for it.
-#[derive(Debug, Clone, clap::Args)]
-pub struct ControllerArgs {
-    /// Controller namespace.
-    #[arg(long)]
-    pub namespace: String,
-    /// Wall seconds to wait for a status or the next observation.
-    #[arg(long, default_value_t = 10.0)]
-    pub timeout: f64,
-    /// Wall seconds an episode reset may take.
-    #[arg(long, default_value_t = 120.0)]
-    pub reset_timeout: f64,
-    /// Learner-side episode step limit (0: only the controller's).
-    #[arg(long, default_value_t = 0)]
-    pub max_steps: u32,
+/// `bc train`: π_IL by MSE on the demo files of `a.demos`, written as a
+/// policy folder with `bc.json` and `bc.csv`. Returns the demos it trained on
+/// and the report.
+pub fn bc_train(a: &BcTrainOptions) -> Result<(bc::Demos, BcReport), RlError> {
+    let demos = bc::load_demos(&a.demos, a.goal)?;
+    let sp = &demos.spaces;
+    let obs: Vec<[f32; OBS_DIM]> = demos
+        .transitions
+        .iter()
+        .map(|t| sp.obs(&t.prop, &t.goal))
+        .collect();
+    let act: Vec<[f32; ACT_DIM]> = demos.transitions.iter().map(|t| t.action).collect();
+    let cfg = BcConfig {
+        policy: PolicyConfig {
+            hidden: a.hidden.clone(),
+            dropout: a.dropout,
+        },
+        steps: a.steps,
+        batch: a.batch,
+        lr: a.lr,
+        val_frac: a.val_frac,
+        seed: a.seed,
+    };
+    std::fs::create_dir_all(&a.out).map_err(|e| RlError::io(&a.out, e))?;
+    let mut csv = String::from("step,train_batch_loss,val_loss\n");
+    let (p, rep) = bc::train_bc(&obs, &act, &cfg, |s, l, v| {
+        csv.push_str(&format!("{s},{l:.6},{v:.6}\n"));
+    })?;
+    let csv_path = a.out.join("bc.csv");
+    std::fs::write(&csv_path, csv).map_err(|e| RlError::io(&csv_path, e))?;
+    bc::save_policy(
+        &a.out,
+        &p,
+        &PolicyFile {
+            version: bc::POLICY_FORMAT_VERSION,
+            kind: "bc".into(),
+            policy: cfg.policy.clone(),
+            spaces: demos.spaces.clone(),
+            goal: demos.goal,
+        },
+    )?;
+    write_json(&a.out.join("bc.json"), &rep)?;
+    Ok((demos, rep))
 }
 
-/// `bc eval`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct BcEvalArgs {
-    /// Policy folder (`bc train --out`, or `rl run`'s `actor/`).
-    #[arg(long)]
-    pub policy: PathBuf,
-    /// The controller.
-    #[command(flatten)]
-    pub ctl: ControllerArgs,
-    /// Episodes.
-    #[arg(long, default_value_t = 5)]
-    pub episodes: usize,
-    /// Write the result JSON here.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+/// `bc eval`: `episodes` roll-outs of the policy folder `policy` through
+/// the controller (printed as they go).
+pub fn bc_eval(
+    policy: &Path,
+    ctl: &ControllerOptions,
+    episodes: usize,
+) -> Result<EvalReport, RlError> {
+    let (p, meta) = bc::load_policy(policy)?;
+    let mut env = connect(ctl)?;
+    check_spaces(&env, &meta, policy)?;
+    let eps = bc::rollout(&mut env, &meta.goal, episodes, |o| p.act(o), "policy", 1)?;
+    Ok(eval_report(policy.display().to_string(), eps))
 }
-
-/// `s2s-learner rl …`.
-#[derive(Debug, clap::Args)]
-pub struct RlArgs {
-    /// What to do.
-    #[command(subcommand)]
-    pub cmd: RlCmd,
-}
-
-/// The rl subcommands.
-#[derive(Debug, clap::Subcommand)]
-pub enum RlCmd {
-    /// IBRL online against the controller (or --resume a killed run).
-    Run(Box<RlRunArgs>),
-    /// Plot learning curves of runs into one SVG.
-    Plot(PlotArgs),
-    /// Time act and update on a synthetic replay (fake data; no controller).
-    BenchUpdate(BenchArgs),
-}
-
-/// `rl bench-update`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct BenchArgs {
-    /// Critic heads E.
-    #[arg(long, default_value_t = 2)]
-    pub critic_heads: usize,
-    /// Batch size.
-    #[arg(long, default_value_t = 256)]
-    pub batch: usize,
-    /// Updates to time (after 5 untimed).
-    #[arg(long, default_value_t = 50)]
-    pub updates: usize,
-    /// Also write the numbers as JSON here (the schema
-    /// `learner/bench/ibrl_update.py` writes, for the side-by-side table).
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-}
-
-/// What `rl bench-update --json` writes (and the PyTorch script beside it).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct BenchReport {
-    /// `"s2s-learner (tch)"`.
-    pub implementation: String,
-    /// How the critic ensemble is computed (`"batched"`).
-    pub critic: String,
-    /// Critic heads E.
-    pub critic_heads: usize,
-    /// Batch size.
-    pub batch: usize,
-    /// libtorch intra-op threads.
-    pub threads: i32,
-    /// One act (actor, π_IL, target-critic selection).
-    pub act: Timing,
-    /// Drawing a batch from the synthetic replay.
-    pub sample: Timing,
-    /// One update on a drawn batch (critic, actor, targets, discriminator).
-    pub update: Timing,
-}
-
-/// `rl run`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct RlRunArgs {
-    /// The controller.
-    #[command(flatten)]
-    pub ctl: ControllerArgs,
-    /// Run folder.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Demo folder (the replay is initialised with them; discriminator positives).
-    #[arg(long)]
-    pub demos: Option<PathBuf>,
-    /// π_IL policy folder (`bc train --out`).
-    #[arg(long)]
-    pub bc: Option<PathBuf>,
-    /// Continue the run in --out from its latest checkpoint and replay file.
-    #[arg(long)]
-    pub resume: bool,
-    /// Online env-step budget of the whole run (all sessions); the last
-    /// episode finishes.
-    #[arg(long, default_value_t = 2000)]
-    pub env_steps: u64,
-    /// Checkpoint every this many env steps.
-    #[arg(long, default_value_t = 500)]
-    pub ckpt_every: u64,
-    /// The agent (new runs only; a resume uses the run's): IBRL, TD3
-    /// alone, or π_IL alone (no updates).
-    #[arg(long, value_enum, default_value = "ibrl")]
-    pub agent: AgentKind,
-    /// How acting waits for updates: `lockstep` (the action at env step t
-    /// uses every update requested up to t − L: reproducible, for lockstep
-    /// simulators), `realtime` (never waits: the real robot) or `inline`
-    /// (every update before the next action: the benchmarks' baseline).
-    #[arg(long, value_enum, default_value = "lockstep")]
-    pub pace: Pace,
-    /// L of `--pace lockstep`, env steps (default: U, one update interval).
-    /// A lag of about an episode lets the updates of one episode run during
-    /// the next reset; the update count per env step stays U.
-    #[arg(long)]
-    pub lockstep_lag: Option<u64>,
-    /// Pin the acting thread to this CPU (with `--update-cpu`: acting and
-    /// the simulator's physics on one core, updates on the other).
-    #[arg(long)]
-    pub actor_cpu: Option<usize>,
-    /// Pin the update thread to this CPU. Needs `--threads 1` (an intra-op
-    /// team would share the pinned core); not with `--pace inline`, which
-    /// updates on the acting thread.
-    #[arg(long)]
-    pub update_cpu: Option<usize>,
-    /// Selection rule.
-    #[arg(long, value_enum, default_value = "ibrl")]
-    pub mode: SelectMode,
-    /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
-    #[arg(long, default_value_t = 0.1)]
-    pub disc_weight: f64,
-    /// Discriminator negatives: the newest this many online transitions.
-    #[arg(long, default_value_t = 5000)]
-    pub disc_recent: usize,
-    /// Critic heads E (paper: 2; IBRL state-based: 10).
-    #[arg(long, default_value_t = 2)]
-    pub critic_heads: usize,
-    /// TD target: min over a random subset of this many heads.
-    #[arg(long, default_value_t = 2)]
-    pub critic_subset: usize,
-    /// Actor dropout (paper: 0.5).
-    #[arg(long, default_value_t = 0.5)]
-    pub actor_dropout: f64,
-    /// Warm-up episodes acted by π_IL + noise before updates (IBRL: 40–50).
-    #[arg(long, default_value_t = 2)]
-    pub warmup_episodes: u32,
-    /// Batch size.
-    #[arg(long, default_value_t = 256)]
-    pub batch: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    pub lr: f64,
-    /// n-step return.
-    #[arg(long, default_value_t = 3)]
-    pub n_step: usize,
-    /// One update every this many env steps.
-    #[arg(long, default_value_t = 2)]
-    pub update_every: u64,
-    /// Exploration noise σ.
-    #[arg(long, default_value_t = 0.1)]
-    pub sigma: f64,
-    /// Greedy evaluation episodes at the end (IBRL selection, no noise),
-    /// of the policy `--select` chose.
-    #[arg(long, default_value_t = 0)]
-    pub eval_episodes: usize,
-    /// Evaluate greedily every this many env steps during training (0:
-    /// only at the end); each evaluation is a candidate for `--select`.
-    #[arg(long, default_value_t = 0)]
-    pub eval_every: u64,
-    /// Greedy episodes of each evaluation during training.
-    #[arg(long, default_value_t = 10)]
-    pub eval_during: usize,
-    /// Which policy the final evaluation takes: `best` (the highest greedy
-    /// success rate among the evaluations during training and π_IL alone
-    /// before RL, `--bc-eval-episodes`; π_IL only when it beat every one of
-    /// them, else the latest of the best agents), `best-rl` (the same
-    /// without π_IL) or `last` (the agent at the end). `actor/` is the RL
-    /// actor of the agent taken (of the best one when π_IL was taken).
-    #[arg(long, default_value = "best", value_parser = ["best", "best-rl", "last"])]
-    pub select: String,
-    /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
-    #[arg(long, default_value_t = 0)]
-    pub bc_eval_episodes: usize,
-    /// π_IL's evaluation made before this run (a `bc eval --out` file of the
-    /// same policy), taken as the BC baseline instead of
-    /// `--bc-eval-episodes` (copied into the run as `bc_eval.json`).
-    #[arg(long, conflicts_with = "bc_eval_episodes")]
-    pub bc_eval: Option<PathBuf>,
-    /// Rolling window of the success-rate curve, episodes.
-    #[arg(long, default_value_t = 10)]
-    pub window: usize,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-}
-
-/// `rl plot`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct PlotArgs {
-    /// `label=run-folder` (repeatable).
-    #[arg(long, required = true)]
-    pub run: Vec<String>,
-    /// `label=eval.json` of a `bc eval --out` or a run's `bc_eval.json` (repeatable).
-    #[arg(long)]
-    pub bc: Vec<String>,
-    /// Output SVG.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Rolling window, episodes.
-    #[arg(long, default_value_t = 10)]
-    pub window: usize,
-}
-
-// ---------------------------------------------------------------- bc
 
 /// The result of a policy evaluation (`bc eval --out`, `bc_eval.json`, `eval.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -327,7 +128,8 @@ fn eval_report(policy: String, episodes: Vec<EvalEpisode>) -> EvalReport {
     }
 }
 
-fn print_eval(r: &EvalReport) {
+/// Prints an evaluation: one line per episode, then the success rate.
+pub fn print_eval(r: &EvalReport) {
     for (i, e) in r.episodes.iter().enumerate() {
         println!(
             "  episode {i}: {:?} after {} steps, final TCP {:.1} mm from the goal",
@@ -348,84 +150,20 @@ fn print_eval(r: &EvalReport) {
     );
 }
 
-/// Runs a `bc` subcommand.
-pub fn bc_main(a: BcArgs) -> Result<(), RlError> {
-    match a.cmd {
-        BcCmd::Train(a) => {
-            let demos = bc::load_demos(&a.demos, a.goal)?;
-            let sp = &demos.spaces;
-            let obs: Vec<[f32; OBS_DIM]> = demos
-                .transitions
-                .iter()
-                .map(|t| sp.obs(&t.prop, &t.goal))
-                .collect();
-            let act: Vec<[f32; ACT_DIM]> = demos.transitions.iter().map(|t| t.action).collect();
-            let cfg = BcConfig {
-                policy: PolicyConfig {
-                    hidden: a.hidden.clone(),
-                    dropout: a.dropout,
-                },
-                steps: a.steps,
-                batch: a.batch,
-                lr: a.lr,
-                val_frac: a.val_frac,
-                seed: a.seed,
-            };
-            std::fs::create_dir_all(&a.out).map_err(|e| RlError::io(&a.out, e))?;
-            let mut csv = String::from("step,train_batch_loss,val_loss\n");
-            let (p, rep) = bc::train_bc(&obs, &act, &cfg, |s, l, v| {
-                csv.push_str(&format!("{s},{l:.6},{v:.6}\n"));
-            })?;
-            let csv_path = a.out.join("bc.csv");
-            std::fs::write(&csv_path, csv).map_err(|e| RlError::io(&csv_path, e))?;
-            bc::save_policy(
-                &a.out,
-                &p,
-                &PolicyFile {
-                    version: bc::POLICY_FORMAT_VERSION,
-                    kind: "bc".into(),
-                    policy: cfg.policy.clone(),
-                    spaces: demos.spaces.clone(),
-                    goal: demos.goal,
-                },
-            )?;
-            write_json(&a.out.join("bc.json"), &rep)?;
-            println!(
-                "BC on {} demos ({} successful), {} pairs ({} held out), goal g = ({:.4}, {:.4}, {:.4}) m",
-                demos.files.len(),
-                demos.successes,
-                rep.train_pairs + rep.val_pairs,
-                rep.val_pairs,
-                demos.goal[0],
-                demos.goal[1],
-                demos.goal[2]
-            );
-            println!(
-                "train MSE {:.5} (start {:.5}), val MSE {:.5}, {:.1} s; wrote {}",
-                rep.train_loss,
-                rep.train_loss_start,
-                rep.val_loss,
-                rep.seconds,
-                a.out.display()
-            );
-            Ok(())
-        }
-        BcCmd::Eval(a) => {
-            let (p, meta) = bc::load_policy(&a.policy)?;
-            let mut env = connect(&a.ctl)?;
-            check_spaces(&env, &meta, &a.policy)?;
-            let eps = bc::rollout(&mut env, &meta.goal, a.episodes, |o| p.act(o), "policy", 1)?;
-            let r = eval_report(a.policy.display().to_string(), eps);
-            print_eval(&r);
-            if let Some(o) = &a.out {
-                write_json(o, &r)?;
-            }
-            Ok(())
-        }
-    }
+/// Where the controller is and how long to wait for it.
+#[derive(Debug, Clone)]
+pub struct ControllerOptions {
+    /// Controller namespace.
+    pub namespace: String,
+    /// Wall seconds to wait for a status or the next observation.
+    pub timeout: f64,
+    /// Wall seconds an episode reset may take.
+    pub reset_timeout: f64,
+    /// Learner-side episode step limit (0: only the controller's).
+    pub max_steps: u32,
 }
 
-fn connect(c: &ControllerArgs) -> Result<Env, RlError> {
+fn connect(c: &ControllerOptions) -> Result<Env, RlError> {
     Env::connect(&c.namespace, c.timeout, c.reset_timeout, c.max_steps)
 }
 
@@ -476,7 +214,7 @@ pub struct Timing {
     pub p99_ms: f64,
 }
 
-fn timing(v: &[f64]) -> Timing {
+pub(crate) fn timing(v: &[f64]) -> Timing {
     if v.is_empty() {
         return Timing::default();
     }
@@ -624,8 +362,124 @@ fn write_curves(
     Ok(eps)
 }
 
+/// What `rl run` runs with (see `s2s-learner rl run --help`).
+#[derive(Debug, Clone)]
+pub struct RlRunOptions {
+    /// The controller.
+    pub ctl: ControllerOptions,
+    /// Run folder.
+    pub out: PathBuf,
+    /// Demo folder (the replay is initialised with them; discriminator positives).
+    pub demos: Option<PathBuf>,
+    /// π_IL policy folder (`bc train --out`).
+    pub bc: Option<PathBuf>,
+    /// Continue the run in --out from its latest checkpoint and replay file.
+    pub resume: bool,
+    /// Online env-step budget of the whole run (all sessions); the last episode finishes.
+    pub env_steps: u64,
+    /// Checkpoint every this many env steps.
+    pub ckpt_every: u64,
+    /// The agent (new runs only; a resume uses the run's): IBRL, TD3 alone, or π_IL alone
+    /// (no updates).
+    pub agent: AgentKind,
+    /// How acting waits for updates: `lockstep` (the action at env step t uses every update
+    /// requested up to t − L: reproducible, for lockstep simulators), `realtime` (never
+    /// waits: the real robot) or `inline` (every update before the next action: the
+    /// benchmarks' baseline).
+    pub pace: Pace,
+    /// L of `--pace lockstep`, env steps (default: U, one update interval).
+    pub lockstep_lag: Option<u64>,
+    /// Pin the acting thread to this CPU (with `--update-cpu`: acting and the simulator's
+    /// physics on one core, updates on the other).
+    pub actor_cpu: Option<usize>,
+    /// Pin the update thread to this CPU.
+    pub update_cpu: Option<usize>,
+    /// Selection rule.
+    pub mode: SelectMode,
+    /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
+    pub disc_weight: f64,
+    /// Discriminator negatives: the newest this many online transitions.
+    pub disc_recent: usize,
+    /// Critic heads E (paper: 2; IBRL state-based: 10).
+    pub critic_heads: usize,
+    /// TD target: min over a random subset of this many heads.
+    pub critic_subset: usize,
+    /// Actor dropout (paper: 0.5).
+    pub actor_dropout: f64,
+    /// Warm-up episodes acted by π_IL + noise before updates (IBRL: 40–50).
+    pub warmup_episodes: u32,
+    /// Batch size.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// n-step return.
+    pub n_step: usize,
+    /// One update every this many env steps.
+    pub update_every: u64,
+    /// Exploration noise σ.
+    pub sigma: f64,
+    /// Greedy evaluation episodes at the end (IBRL selection, no noise), of the policy
+    /// `--select` chose.
+    pub eval_episodes: usize,
+    /// Evaluate greedily every this many env steps during training (0: only at the end);
+    /// each evaluation is a candidate for `--select`.
+    pub eval_every: u64,
+    /// Greedy episodes of each evaluation during training.
+    pub eval_during: usize,
+    /// Which policy the final evaluation takes: `best` (the highest greedy success rate
+    /// among the evaluations during training and π_IL alone before RL,
+    /// `--bc-eval-episodes`; π_IL only when it beat every one of them, else the latest of
+    /// the best agents), `best-rl` (the same without π_IL) or `last` (the agent at the
+    /// end).
+    pub select: String,
+    /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
+    pub bc_eval_episodes: usize,
+    /// π_IL's evaluation made before this run (a `bc eval --out` file of the same policy),
+    /// taken as the BC baseline instead of `--bc-eval-episodes` (copied into the run as
+    /// `bc_eval.json`).
+    pub bc_eval: Option<PathBuf>,
+    /// Rolling window of the success-rate curve, episodes.
+    pub window: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// `rl plot`: the learning curves of the runs `runs` (`label=run-folder`)
+/// and the BC baselines `bcs` (`label=eval.json`) into one SVG.
+pub fn plot_runs(
+    runs: &[String],
+    bcs: &[String],
+    window: usize,
+    out: &Path,
+) -> Result<(), RlError> {
+    let split = |s: &str| -> Result<(String, PathBuf), RlError> {
+        s.split_once('=')
+            .map(|(l, p)| (l.to_string(), PathBuf::from(p)))
+            .ok_or_else(|| RlError::Invalid(format!("{s:?}: need label=path")))
+    };
+    let mut curves = Vec::new();
+    for r in runs {
+        let (l, dir) = split(r)?;
+        let eps = curve::read_episodes(&dir.join("episodes.jsonl"))?;
+        if eps.is_empty() {
+            return Err(RlError::Invalid(format!(
+                "{}: no episodes.jsonl lines",
+                dir.display()
+            )));
+        }
+        curves.push((l, curve::curve(&eps, window)));
+    }
+    let mut rates = Vec::new();
+    for b in bcs {
+        let (l, f) = split(b)?;
+        let r: EvalReport = read_json(&f)?;
+        rates.push((l, r.success_rate));
+    }
+    curve::plot(out, &curves, &rates)
+}
+
 /// `rl run`.
-pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
+pub fn rl_run(a: &RlRunOptions) -> Result<RunSummary, RlError> {
     let t_start = Instant::now();
     if a.ckpt_every == 0 {
         return Err(RlError::Invalid("--ckpt-every must be > 0".into()));
@@ -737,7 +591,7 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
 /// `rl run` with its agent: resume state, the BC baseline, the session,
 /// the greedy evaluation, curves and the summary.
 fn rl_run_with<A: Agent>(
-    a: &RlRunArgs,
+    a: &RlRunOptions,
     run: &RunFile,
     meta: &PolicyFile,
     mut agent: A,
@@ -886,10 +740,9 @@ fn rl_run_with<A: Agent>(
     let (mut update_ms, mut waited_s, mut last) = (Vec::new(), 0.0, None);
     let mut eval_rng = rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ 0xe7a1 ^ 0x5e9);
     let s = loop {
-        let target = if a.eval_every > 0 {
-            ((start.env_steps / a.eval_every + 1) * a.eval_every).min(a.env_steps)
-        } else {
-            a.env_steps
+        let target = match start.env_steps.checked_div(a.eval_every) {
+            Some(k) => ((k + 1) * a.eval_every).min(a.env_steps),
+            None => a.env_steps,
         };
         let s = run_session(
             &cfg,
@@ -1122,138 +975,6 @@ fn rl_run_with<A: Agent>(
         out.join("curve.svg").display()
     );
     Ok(sum)
-}
-
-/// Runs an `rl` subcommand.
-pub fn rl_main(a: RlArgs) -> Result<(), RlError> {
-    match a.cmd {
-        RlCmd::Run(r) => rl_run(&r).map(|_| ()),
-        RlCmd::Plot(p) => {
-            let split = |s: &str| -> Result<(String, PathBuf), RlError> {
-                s.split_once('=')
-                    .map(|(l, p)| (l.to_string(), PathBuf::from(p)))
-                    .ok_or_else(|| RlError::Invalid(format!("{s:?}: need label=path")))
-            };
-            let mut runs = Vec::new();
-            for r in &p.run {
-                let (l, dir) = split(r)?;
-                let eps = curve::read_episodes(&dir.join("episodes.jsonl"))?;
-                if eps.is_empty() {
-                    return Err(RlError::Invalid(format!(
-                        "{}: no episodes.jsonl lines",
-                        dir.display()
-                    )));
-                }
-                runs.push((l, curve::curve(&eps, p.window)));
-            }
-            let mut bcs = Vec::new();
-            for b in &p.bc {
-                let (l, f) = split(b)?;
-                let r: EvalReport = read_json(&f)?;
-                bcs.push((l, r.success_rate));
-            }
-            curve::plot(&p.out, &runs, &bcs)?;
-            println!("wrote {}", p.out.display());
-            Ok(())
-        }
-        RlCmd::BenchUpdate(b) => bench_update(&b),
-    }
-}
-
-/// Times `Agent::act` and `Agent::update` on a synthetic replay (fake
-/// transitions on a line towards a goal, not robot data).
-fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
-    use super::features::{FEATURE_VERSION, Spaces};
-    let sp = Spaces {
-        feature_version: FEATURE_VERSION,
-        step_max_axis: [0.01; 3],
-        gripper_min: 0.0,
-        gripper_max: 0.05,
-        box_min: [-0.45, -0.45, 0.0],
-        box_max: [0.45, 0.45, 0.5],
-    };
-    let cfg = IbrlConfig {
-        critic_heads: b.critic_heads,
-        critic_subset: 2.min(b.critic_heads),
-        batch: b.batch,
-        ..Default::default()
-    };
-    let goal = [-0.23, -0.18, 0.03];
-    let fake = |e: u32| -> Vec<Transition> {
-        (0..60)
-            .map(|s| {
-                let z = 0.15 - 0.002 * f64::from(s);
-                Transition {
-                    episode: e,
-                    step: s,
-                    prop: [-0.3, -0.13, z, 0.0],
-                    goal,
-                    action: [0.0, 0.0, -0.2, -1.0],
-                    reward: 0.0,
-                    next_prop: [-0.3, -0.13, z - 0.002, 0.0],
-                    terminal: false,
-                    last: s == 59,
-                }
-            })
-            .collect()
-    };
-    let replay = Replay {
-        demos: (0..3).flat_map(fake).collect(),
-        online: (3..30).flat_map(fake).collect(),
-    };
-    let mut agent = Ibrl::new(
-        cfg.clone(),
-        super::nets::Policy::new(&PolicyConfig::default()),
-        AgentKind::Ibrl,
-    );
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let (mut act, mut smp, mut upd) = (Vec::new(), Vec::new(), Vec::new());
-    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    for i in 0..b.updates + 5 {
-        let o = sp.obs(&[-0.3, -0.13, 0.1, 0.0], &goal);
-        let t0 = Instant::now();
-        let _ = agent.act(&o, true, false, &mut rng);
-        let a_ms = ms(t0);
-        let t1 = Instant::now();
-        let batch = replay
-            .sample(&sp, &cfg.sample_config(), &mut rng)
-            .ok_or_else(|| RlError::Invalid("empty replay".into()))?;
-        let s_ms = ms(t1);
-        let t2 = Instant::now();
-        let _ = agent.update_batch(&batch, &mut rng);
-        if i >= 5 {
-            act.push(a_ms);
-            smp.push(s_ms);
-            upd.push(ms(t2));
-        }
-    }
-    let rep = BenchReport {
-        implementation: "s2s-learner (tch)".into(),
-        critic: "batched".into(),
-        critic_heads: b.critic_heads,
-        batch: b.batch,
-        threads: tch::get_num_threads(),
-        act: timing(&act),
-        sample: timing(&smp),
-        update: timing(&upd),
-    };
-    println!(
-        "E = {}, batch {}, {} threads: act {:.2} ms (p50 {:.2}, p99 {:.2}); sample {:.2} ms; update {:.1} ms (p50 {:.1}, p99 {:.1})",
-        rep.critic_heads,
-        rep.batch,
-        rep.threads,
-        rep.act.mean_ms,
-        rep.act.p50_ms,
-        rep.act.p99_ms,
-        rep.sample.mean_ms,
-        rep.update.mean_ms,
-        rep.update.p50_ms,
-        rep.update.p99_ms
-    );
-    if let Some(p) = &b.json {
-        write_json(p, &rep)?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]

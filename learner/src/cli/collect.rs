@@ -1,6 +1,11 @@
-//! The `collect` subcommands' arguments and dispatch.
-use super::plan::GripperRule;
-use super::{Outcome, Result, record, report, sketch};
+//! `s2s-learner collect …`: the demo-collection subcommands' arguments and
+//! dispatch.
+use crate::client::Waits;
+use crate::demo::plan::GripperRule;
+use crate::demo::record::RecordOptions;
+use crate::demo::report::ReportOptions;
+use crate::demo::sketch::SketchOptions;
+use crate::demo::{Outcome, Result, record, report, sketch};
 use std::path::PathBuf;
 
 /// `s2s-learner collect …`.
@@ -149,7 +154,14 @@ pub struct ReportArgs {
 pub fn main(args: CollectArgs) -> Result<()> {
     match args.cmd {
         CollectCmd::Run(a) => {
-            let s = record::run(&a)?;
+            let waits = Waits::new(a.timeout, a.reset_timeout)?;
+            let s = record::run(
+                &a.namespace,
+                &a.trajectories,
+                &a.out,
+                waits,
+                &RecordOptions::from(&a),
+            )?;
             for d in &s.demos {
                 println!(
                     "demo {}: {} after {} steps (episode {}, reward {})",
@@ -167,11 +179,57 @@ pub fn main(args: CollectArgs) -> Result<()> {
             );
             Ok(())
         }
-        CollectCmd::Sketch(a) => sketch::sketch(&a),
+        CollectCmd::Sketch(a) => sketch::sketch(&SketchOptions::from(&a)),
         CollectCmd::Report(a) => {
-            let r = report::report(&a)?;
+            let r = report::report(&ReportOptions::from(&a))?;
             print!("{}", r.text());
             Ok(())
+        }
+    }
+}
+
+impl From<&RunArgs> for RecordOptions {
+    fn from(a: &RunArgs) -> Self {
+        Self {
+            gripper: a.gripper,
+            gripper_rule: a.gripper_rule,
+            grip_ticks: a.grip_ticks,
+            max_step: a.max_step,
+            settle_ticks: a.settle_ticks,
+            limit: a.limit,
+        }
+    }
+}
+
+impl From<&SketchArgs> for SketchOptions {
+    fn from(a: &SketchArgs) -> Self {
+        Self {
+            calibration: a.calibration.clone(),
+            start: a.start.clone(),
+            end: a.end.clone(),
+            approach: a.approach,
+            via: a.via.clone(),
+            hand_drawn_seed: a.hand_drawn_seed,
+            end_dot_zoom: a.end_dot_zoom,
+            out: a.out.clone(),
+            path_out: a.path_out.clone(),
+            snapshots: a.snapshots.clone(),
+            overlay_dir: a.overlay_dir.clone(),
+        }
+    }
+}
+
+impl From<&ReportArgs> for ReportOptions {
+    fn from(a: &ReportArgs) -> Self {
+        Self {
+            dir: a.dir.clone(),
+            reference: a.reference.clone(),
+            plot: a.plot.clone(),
+            out: a.out.clone(),
+            bc_eval: a.bc_eval.clone(),
+            rl_dir: a.rl_dir.clone(),
+            sketch: a.sketch.clone(),
+            calibration: a.calibration.clone(),
         }
     }
 }
