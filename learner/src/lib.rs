@@ -64,7 +64,7 @@
 //! use s2s_learner::support::camera::Calibration;
 //! use s2s_learner::generator::model::{Generator, ModelConfig, images_to_tensor};
 //! use s2s_learner::generator::raster::Style;
-//! use s2s_learner::generator::sketch::{SketchFile, SketchView};
+//! use s2s_learner::formats::sketch::{SketchFile, SketchView};
 //!
 //! let cal = Calibration::default_ur3e();
 //! let line = |k: f64| (0..20).map(|i| [150.0 + 10.0 * i as f64, 250.0 + k * i as f64]).collect();
@@ -90,6 +90,7 @@
 pub mod cli;
 pub mod client;
 pub mod demo;
+pub mod formats;
 pub mod generator;
 pub mod pad;
 pub mod rl;

@@ -472,7 +472,7 @@ pub fn generate(a: GenerateArgs) -> anyhow::Result<()> {
     let mut dots: Option<[Vec<[f64; 2]>; 2]> = None;
     let imgs = match (sketch, png.as_slice()) {
         (Some(s), _) => {
-            let f = sketch::SketchFile::load(&s)?;
+            let f = crate::formats::sketch::SketchFile::load(&s)?;
             let pair = f.validate(&cal)?;
             dots = Some(pair.image_px.clone());
             if pair.gradient != g.cfg.gradient {

@@ -9,48 +9,9 @@
 //! actions. Demo collection is this loop with a waypoint-following driver
 //! (`crate::demo::record`), RL with an agent's policy (`crate::rl::session`).
 use super::{Client, ClientError, Result, state_of};
+pub use crate::formats::EpisodeEnd;
 use s2s_shm::{Action, CommandKind, ControllerState, Observation, StatusFlags};
-use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
-
-/// How an episode ended. The names are those of the demo files' `outcome`
-/// and the RL episode log's `end` (learner/FORMATS.md).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EpisodeEnd {
-    /// `terminal`: DI 0, the task succeeded (reward 1).
-    Success,
-    /// `truncated`: the controller's step limit.
-    Truncated,
-    /// The learner's own `max_steps`.
-    StepLimit,
-    /// The driver had no more actions (a demo's trajectory ended and settled).
-    Completed,
-    /// The controller faulted or stopped.
-    Fault,
-    /// Something else reset or homed the episode.
-    Aborted,
-}
-
-impl EpisodeEnd {
-    /// Success is terminal (no bootstrap); every other end bootstraps.
-    pub fn terminal(self) -> bool {
-        self == EpisodeEnd::Success
-    }
-}
-
-impl std::fmt::Display for EpisodeEnd {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            EpisodeEnd::Success => "success",
-            EpisodeEnd::Truncated => "truncated",
-            EpisodeEnd::StepLimit => "step_limit",
-            EpisodeEnd::Completed => "completed",
-            EpisodeEnd::Fault => "fault",
-            EpisodeEnd::Aborted => "aborted",
-        })
-    }
-}
 
 /// How the controller ended episode `episode`, read off one observation, in
 /// the one order every job checks: aborted, fault, success, truncated (a

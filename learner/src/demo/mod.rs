@@ -25,13 +25,14 @@ use crate::client::ClientError;
 use crate::support::error::LearnerError;
 use std::path::Path;
 
-pub mod file;
 pub mod plan;
 pub mod record;
 pub mod report;
 pub mod sketch;
 
-pub use file::{Demo, DemoHeader, DemoLine, DemoStep, DemoWriter, Outcome, demo_files, read_demo};
+pub use crate::formats::demo::{
+    Demo, DemoHeader, DemoLine, DemoStep, DemoWriter, Outcome, demo_files, read_demo,
+};
 pub use plan::{GripperRule, StepLimits};
 pub use record::{CollectSummary, DemoSummary, RecordOptions, record_demos, run};
 

@@ -2,18 +2,8 @@
 //! per tick within the controller's step limits, the Δ that walks the
 //! target along it, and the gripper rule.
 use super::{DemoError, Result};
+pub use crate::formats::demo::{GripperRule, StepLimits};
 use s2s_shm::ControllerStatus;
-use serde::{Deserialize, Serialize};
-
-/// How the gripper moves during a demo.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum GripperRule {
-    /// The opening `--gripper` throughout.
-    Hold,
-    /// Open; closed from the path's first low point; open at the end.
-    PickPlace,
-}
 
 /// The first low point of a path: the index of the lowest point before the
 /// path first rises 1 cm above its lowest height so far (where a grasp
@@ -57,15 +47,6 @@ pub fn gripper_plan(
             Ok((plan, open))
         }
     }
-}
-
-/// The per-tick step limits the controller publishes.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct StepLimits {
-    /// Per axis, m per tick (≤ 0: none).
-    pub axis: [f64; 3],
-    /// Euclidean norm, m per tick (≤ 0: none).
-    pub norm: f64,
 }
 
 impl StepLimits {

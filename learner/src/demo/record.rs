@@ -2,13 +2,14 @@
 //! the learner's episode loop per trajectory with a waypoint-following
 //! [`Driver`] and records every step to a demo file; [`run`] is
 //! `collect run` (trajectory file in, controller found by namespace).
-use super::file::{
-    ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
-    DemoWriter, Outcome, load_trajectories,
-};
 use super::plan::{GripperRule, PlanTick, StepLimits, delta_towards, gripper_plan, plan_waypoints};
 use super::{DemoError, Result, io, json_err};
 use crate::client::{Client, ClientError, Driver, Waits, run_episode};
+use crate::formats::demo::{
+    ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
+    DemoWriter, Outcome,
+};
+use crate::formats::generated::load_trajectories;
 use crate::support::error::write_atomic;
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord};
 use serde::{Deserialize, Serialize};
@@ -221,7 +222,7 @@ fn record_demo(c: &mut Client, f: &mut Follower<'_>) -> Result<(u64, Outcome, Ob
             // Stop proposing (the controller holds); keep what was recorded.
             if f.w.is_some() {
                 let _ = f.flush(true);
-                let _ = f.writer().and_then(|w| w.sync());
+                let _ = f.writer().and_then(|w| w.sync().map_err(DemoError::from));
             }
             return Err(e);
         }

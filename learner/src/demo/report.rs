@@ -1,11 +1,14 @@
 //! `collect report`: demo files summarised (outcome, steps, final TCP
 //! error against a reference path; a BC evaluation and an RL run folder
 //! alongside) and a plot of generated vs executed paths.
-use super::file::{Demo, Outcome, demo_files, load_trajectories, read_demo};
 use super::plan::{dist, mean_dist};
 use super::{DemoError, Result, io, json_err};
+use crate::formats::EpisodeEnd;
+use crate::formats::demo::{Demo, Outcome, demo_files, read_demo};
+use crate::formats::generated::load_trajectories;
+use crate::formats::run::{self, EvalReport, Selected, TrainEval};
+use crate::formats::sketch::SketchFile;
 use crate::generator::raster;
-use crate::generator::sketch::SketchFile;
 use crate::support::camera::Calibration;
 use crate::support::error::{LearnerError, write_atomic};
 use plotters::prelude::*;
@@ -89,11 +92,11 @@ pub struct RlSummary {
     pub greedy_success_rate: Option<f64>,
     /// The greedy evaluations during training (summary.json `evals`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub evals: Option<serde_json::Value>,
+    pub evals: Option<Vec<TrainEval>>,
     /// The agent the final greedy evaluation took and the rule
     /// (summary.json `selected`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub selected: Option<serde_json::Value>,
+    pub selected: Option<Selected>,
 }
 
 /// `collect report`'s result.
@@ -112,24 +115,19 @@ pub struct Report {
     pub rl: Option<RlSummary>,
 }
 
-fn read_value(path: &Path) -> Result<serde_json::Value> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    serde_json::from_str(&text).map_err(json_err(path))
-}
-
-/// Episodes and successes of an evaluation file's `episodes` list.
-fn eval_counts(v: &serde_json::Value, path: &Path) -> Result<(usize, usize)> {
-    let eps = v["episodes"]
-        .as_array()
-        .ok_or_else(|| DemoError::Invalid(format!("{}: no \"episodes\" list", path.display())))?;
-    let ok = eps.iter().filter(|e| e["end"] == "success").count();
-    Ok((eps.len(), ok))
+/// Episodes and successes of an evaluation file.
+fn eval_counts(r: &EvalReport) -> (usize, usize) {
+    let ok = r
+        .episodes
+        .iter()
+        .filter(|e| e.end == EpisodeEnd::Success)
+        .count();
+    (r.episodes.len(), ok)
 }
 
 /// Summarises a `bc eval --out` file.
 pub fn bc_summary(path: &Path) -> Result<BcSummary> {
-    let v = read_value(path)?;
-    let (n, ok) = eval_counts(&v, path)?;
+    let (n, ok) = eval_counts(&run::read_eval(path)?);
     Ok(BcSummary {
         file: path.display().to_string(),
         episodes: n,
@@ -141,35 +139,33 @@ pub fn bc_summary(path: &Path) -> Result<BcSummary> {
 /// Summarises an `rl run --out` folder.
 pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
     let log = dir.join("episodes.jsonl");
-    let text = std::fs::read_to_string(&log).map_err(io(&log))?;
-    // a torn last line (a crash mid-write) is not an episode
-    let ends: Vec<bool> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .map(|v| v["end"] == "success")
+    // the log must be there (an empty run is no run); a torn last line (a
+    // crash mid-write) is not an episode
+    std::fs::metadata(&log).map_err(io(&log))?;
+    let ends: Vec<bool> = run::read_episodes(&log)?
+        .iter()
+        .map(|e| e.end == EpisodeEnd::Success)
         .collect();
     let tail = &ends[ends.len().saturating_sub(10)..];
     let eval = dir.join("eval.json");
     let greedy = if eval.is_file() {
-        Some(eval_counts(&read_value(&eval)?, &eval)?)
+        Some(eval_counts(&run::read_eval(&eval)?))
     } else {
         None
     };
     let summary = dir.join("summary.json");
     let sum = if summary.is_file() {
-        Some(read_value(&summary)?)
+        Some(run::read_summary(&summary)?)
     } else {
         None
     };
-    let field = |k: &str| {
-        sum.as_ref()
-            .and_then(|v| v.get(k))
-            .filter(|v| !v.is_null())
-            .cloned()
+    let (evals, selected) = match sum {
+        Some(s) => (Some(s.evals), s.selected),
+        None => (None, None),
     };
     Ok(RlSummary {
-        evals: field("evals"),
-        selected: field("selected"),
+        evals,
+        selected,
         dir: dir.display().to_string(),
         episodes: ends.len(),
         successes: ends.iter().filter(|s| **s).count(),
@@ -280,7 +276,10 @@ pub fn report(a: &ReportOptions) -> Result<Report> {
             a.dir.display()
         )));
     }
-    let demos: Vec<Demo> = files.iter().map(|f| read_demo(f)).collect::<Result<_>>()?;
+    let demos: Vec<Demo> = files
+        .iter()
+        .map(|f| read_demo(f))
+        .collect::<crate::Result<_>>()?;
     let reference = match &a.reference {
         Some(p) => load_trajectories(p)?.into_iter().next(),
         None => None,
@@ -493,11 +492,11 @@ fn plot(path: &Path, demos: &[Demo], reference: Option<&[[f64; 3]]>) -> Result<(
 
 #[cfg(test)]
 mod tests {
-    use super::super::file::{
-        ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoWriter,
-    };
     use super::super::sketch::{sketch, test_args};
     use super::*;
+    use crate::formats::demo::{
+        ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoWriter,
+    };
     use s2s_shm::ControllerStatus;
 
     /// `report --sketch`: the end error splits into the sketch's own

@@ -5,9 +5,9 @@
 //! snapshots.
 use super::plan::dist;
 use super::{DemoError, Result, io, json_err};
-use crate::generator::eval::GeneratedFile;
+use crate::formats::generated::GeneratedFile;
+use crate::formats::sketch::{SketchFile, SketchView};
 use crate::generator::raster;
-use crate::generator::sketch::{SketchFile, SketchView};
 use crate::support::camera::Calibration;
 use crate::support::error::LearnerError;
 use std::path::PathBuf;

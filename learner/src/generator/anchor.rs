@@ -3,30 +3,8 @@
 //! triangulated with the calibration; the generated trajectory's ends are
 //! then pulled onto those two points with a smooth blend over the first and
 //! last part of the path, leaving its middle as the generator made it.
+pub use crate::formats::generated::{AnchorInfo, Triangulated};
 use crate::support::camera::{Calibration, Camera};
-use serde::{Deserialize, Serialize};
-
-/// A triangulated point and how well the two views agree on it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Triangulated {
-    /// Base-frame point (m): the midpoint of the two rays' closest approach.
-    pub point: [f64; 3],
-    /// Largest reprojection error of the point over the two views (image px).
-    pub reproj_px: f64,
-    /// Closest distance between the two rays (m).
-    pub ray_gap_m: f64,
-}
-
-/// What `generate --anchor ends` did, recorded in the generated file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct AnchorInfo {
-    /// The triangulated start dot.
-    pub start: Triangulated,
-    /// The triangulated end dot.
-    pub end: Triangulated,
-    /// Fraction of the path (from each end) the correction is blended over.
-    pub blend: f64,
-}
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]

@@ -6,6 +6,7 @@
 //! "gradient": false, "trajectories": [[[x, y, z], ...], ...]}` — `m`
 //! trajectories of `n_points` TCP positions, base frame, metres, evenly spaced
 //! in the spline parameter, start first.
+use crate::formats::generated::GeneratedFile;
 use crate::generator::augment;
 use crate::generator::dataset::{Dataset, IMG_BYTES};
 use crate::generator::model::{Generator, images_f32_to_tensor};
@@ -13,42 +14,13 @@ use crate::generator::raster::{self, SKETCH_SIZE};
 use crate::generator::train::{self, Errors};
 use crate::generator::traj::N_TP;
 use crate::support::camera::Camera;
-use crate::support::error::{LearnerError, Result, io_err, write_json};
+use crate::support::error::{LearnerError, Result, io_err};
 use plotters::prelude::*;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 use tch::{Kind, Tensor};
-
-/// A generated-trajectory file.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct GeneratedFile {
-    /// Always `"base"` (robot base frame).
-    pub frame: String,
-    /// Always `"m"`.
-    pub units: String,
-    /// Points per trajectory.
-    pub n_points: usize,
-    /// Number of trajectories.
-    pub m: usize,
-    /// Latent noise scale used.
-    pub noise: f64,
-    /// Sketch style of the model.
-    pub gradient: bool,
-    /// The trajectories.
-    pub trajectories: Vec<Vec<[f64; 3]>>,
-    /// End-point anchoring, when it was applied (`generate --anchor ends`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub anchor: Option<crate::generator::anchor::AnchorInfo>,
-}
-
-impl GeneratedFile {
-    /// Writes the JSON file.
-    pub fn save(&self, path: &Path) -> Result<()> {
-        write_json(path, self)
-    }
-}
 
 fn tensor_to_trajs(t: &Tensor) -> Vec<Vec<[f64; 3]>> {
     let v: Vec<Vec<Vec<f32>>> = Vec::try_from(&t.to_kind(Kind::Float)).unwrap_or_default();

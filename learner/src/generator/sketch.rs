@@ -14,36 +14,14 @@
 //! any order); points in drawing order, start first. `gradient` (optional,
 //! default false) asks for the colour-gradient rendering; it must match the
 //! style the model was trained with.
+use crate::formats::sketch::SketchFile;
+#[cfg(test)]
+use crate::formats::sketch::SketchView;
 use crate::generator::raster::{self, SKETCH_SIZE, Style};
 use crate::support::camera::{Calibration, image_to_sketch};
-use crate::support::error::{LearnerError, Result, read_json};
+use crate::support::error::{LearnerError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// One view of a user sketch.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SketchView {
-    /// Camera name, as in `calibration.json`.
-    pub camera: String,
-    /// Width of the image the sketch was drawn on.
-    pub width: u32,
-    /// Height of the image the sketch was drawn on.
-    pub height: u32,
-    /// The polyline, image pixels, in drawing order.
-    pub points: Vec<[f64; 2]>,
-}
-
-/// A user sketch: one polyline per sketch view.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SketchFile {
-    /// Render with the colour gradient along time.
-    #[serde(default)]
-    pub gradient: bool,
-    /// The views.
-    pub views: Vec<SketchView>,
-}
 
 /// A validated sketch pair, in sketch-raster pixels, ordered as views 0, 1.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,11 +36,6 @@ pub struct SketchPair {
 }
 
 impl SketchFile {
-    /// Reads a sketch JSON file (not yet validated).
-    pub fn load(path: &Path) -> Result<Self> {
-        read_json(path)
-    }
-
     /// Validates against the calibration and maps to sketch pixels.
     pub fn validate(&self, cal: &Calibration) -> Result<SketchPair> {
         let refuse = |m: String| Err(LearnerError::Sketch(m));

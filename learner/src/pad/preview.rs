@@ -3,11 +3,12 @@
 //! page shows of them: their projections onto both views, their 3D spread
 //! and their start/end error against the sketch's triangulated dots.
 use super::PadError;
+use crate::formats::generated::GeneratedFile;
+use crate::formats::sketch::SketchFile;
 use crate::generator::anchor::{self, AnchorInfo};
-use crate::generator::eval::{self, GeneratedFile};
+use crate::generator::eval;
 use crate::generator::model::Generator;
 use crate::generator::raster::Style;
-use crate::generator::sketch::SketchFile;
 use crate::support::camera::Calibration;
 use serde::Serialize;
 

@@ -9,6 +9,7 @@
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig};
 use super::replay::Replay;
+pub use crate::formats::run::{AdamSteps, UpdateStats};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -34,33 +35,6 @@ pub struct Decision {
     pub action: [f32; ACT_DIM],
     /// π_IL's proposal was taken.
     pub il: bool,
-}
-
-/// Losses of one update.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct UpdateStats {
-    /// Critic loss (sum over heads of the MSE).
-    pub critic_loss: f64,
-    /// Actor loss (−min_e Q).
-    pub actor_loss: f64,
-    /// Discriminator BCE (NaN when not trained).
-    pub disc_loss: f64,
-    /// Mean λ·Σγ^k log D over the batch.
-    pub disc_reward: f64,
-    /// Fraction of TD targets that bootstrapped from the IL action.
-    pub il_target_frac: f64,
-}
-
-/// Adam step counters (bias correction) of a checkpoint; zero for agents
-/// without optimisers.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct AdamSteps {
-    /// Actor.
-    pub actor: i64,
-    /// Critic.
-    pub critic: i64,
-    /// Discriminator.
-    pub disc: i64,
 }
 
 /// N(0, σ²) exploration noise from `rng` (not libtorch's global generator,

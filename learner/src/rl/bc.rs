@@ -6,16 +6,15 @@ use super::env::{Env, EpisodeEnd, FnActor, Proposal};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig, scalar, tensor2};
 use super::replay::Transition;
-use crate::demo::file::{ControllerInfo, Outcome, demo_files, read_demo};
+use crate::formats::demo::{ControllerInfo, Outcome, demo_files, read_demo};
+pub use crate::formats::policy::{POLICY_FORMAT_VERSION, PolicyFile};
+pub use crate::formats::run::EvalEpisode;
 use crate::support::optim::Adam;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tch::{Kind, Tensor};
-
-/// Version of the policy folder format.
-pub const POLICY_FORMAT_VERSION: u32 = 1;
 
 /// The demos of a folder as transitions, with the goal and limits.
 #[derive(Debug, Clone)]
@@ -127,21 +126,6 @@ pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> 
         files,
         successes,
     })
-}
-
-/// `policy.json` of a policy folder.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PolicyFile {
-    /// [`POLICY_FORMAT_VERSION`].
-    pub version: u32,
-    /// "bc" or "ibrl-actor".
-    pub kind: String,
-    /// Network shape.
-    pub policy: PolicyConfig,
-    /// Feature normalisation (controller limits at training time).
-    pub spaces: Spaces,
-    /// Task info g, m.
-    pub goal: [f64; 3],
 }
 
 /// Writes `policy.json` + `policy.safetensors` into `dir`.
@@ -301,19 +285,6 @@ pub fn train_bc(
         seconds: t0.elapsed().as_secs_f64(),
     };
     Ok((p, rep))
-}
-
-/// One evaluated episode.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EvalEpisode {
-    /// How it ended.
-    pub end: EpisodeEnd,
-    /// Steps.
-    pub steps: u32,
-    /// Sum of the environment rewards.
-    pub env_return: f64,
-    /// Final TCP to the goal, m.
-    pub final_goal_dist: f64,
 }
 
 /// Rolls `act` out for `episodes` episodes (no learning); the actions

@@ -3,106 +3,12 @@
 //! rate and return against environment steps.
 use super::RlError;
 use super::env::EpisodeEnd;
+pub use crate::formats::run::{
+    EpisodeLog, append_episode, append_jsonl, read_episodes, read_jsonl,
+};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::io::{BufRead, Write};
 use std::path::Path;
-
-/// One line of `episodes.jsonl`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeLog {
-    /// Learner episode index.
-    pub episode: u32,
-    /// Online env steps when the episode ended (all sessions).
-    pub env_steps: u64,
-    /// Steps of this episode.
-    pub steps: u32,
-    /// Sum of the environment rewards.
-    pub env_return: f64,
-    /// How it ended.
-    pub end: EpisodeEnd,
-    /// Fraction of steps that took π_IL's proposal.
-    pub il_frac: f64,
-    /// Updates done so far.
-    pub updates: u64,
-    /// A warm-up episode (π_IL + noise, no updates).
-    pub warmup: bool,
-    /// Final TCP to the goal, m.
-    pub final_goal_dist: f64,
-}
-
-/// Appends one line of `episodes.jsonl` ([`append_jsonl`]).
-pub fn append_episode(path: &Path, e: &EpisodeLog) -> Result<(), RlError> {
-    append_jsonl(path, e)
-}
-
-/// Appends one JSON line and flushes it. A torn last line (a crash
-/// mid-write) is cut off first, with a warning, so the new line starts on a
-/// line of its own.
-pub fn append_jsonl<T: Serialize>(path: &Path, e: &T) -> Result<(), RlError> {
-    use std::io::{Read, Seek, SeekFrom};
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .read(true)
-        .write(true)
-        .open(path)
-        .map_err(|x| RlError::io(path, x))?;
-    let mut old = Vec::new();
-    f.read_to_end(&mut old).map_err(|x| RlError::io(path, x))?;
-    if old.last().is_some_and(|&b| b != b'\n') {
-        let keep = old.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-        tracing::warn!(
-            file = %path.display(),
-            offset = keep,
-            bytes = old.len() - keep,
-            "cutting a torn last line before appending"
-        );
-        f.set_len(keep as u64).map_err(|x| RlError::io(path, x))?;
-    }
-    f.seek(SeekFrom::End(0)).map_err(|x| RlError::io(path, x))?;
-    let mut s = serde_json::to_string(e).map_err(|x| RlError::Invalid(x.to_string()))?;
-    s.push('\n');
-    f.write_all(s.as_bytes()).map_err(|x| RlError::io(path, x))
-}
-
-/// Reads `episodes.jsonl` ([`read_jsonl`]).
-pub fn read_episodes(path: &Path) -> Result<Vec<EpisodeLog>, RlError> {
-    read_jsonl(path)
-}
-
-/// Reads a JSON-lines file (none: empty); a torn last line (crash) is
-/// dropped with a warning, a bad line elsewhere is an error naming the line.
-pub fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, RlError> {
-    if !path.exists() {
-        return Ok(Vec::new());
-    }
-    let f = std::fs::File::open(path).map_err(|x| RlError::io(path, x))?;
-    let lines: Vec<String> = std::io::BufReader::new(f)
-        .lines()
-        .collect::<Result<_, _>>()
-        .map_err(|x| RlError::io(path, x))?;
-    let mut out = Vec::new();
-    for (i, l) in lines.iter().enumerate() {
-        if l.trim().is_empty() {
-            continue;
-        }
-        match serde_json::from_str(l) {
-            Ok(e) => out.push(e),
-            Err(_) if i + 1 == lines.len() => {
-                tracing::warn!(file = %path.display(), line = i + 1, "dropping a torn last line");
-            }
-            Err(e) => {
-                return Err(RlError::Invalid(format!(
-                    "{} line {}: {e}",
-                    path.display(),
-                    i + 1
-                )));
-            }
-        }
-    }
-    Ok(out)
-}
 
 /// One point of a learning curve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -12,8 +12,8 @@
 //!   `step_max`, gripper opening = the gripper range mapped from [−1, 1].
 //! * Discriminator input (9): `(p_xyz − c) / h`, the unit vector of
 //!   `p'_xyz − p_xyz` (zero for moves under [`DP_EPS`]), `(g − c) / h`.
+pub use crate::formats::policy::{FEATURE_VERSION, Spaces};
 use s2s_shm::ControllerStatus;
-use serde::{Deserialize, Serialize};
 
 /// Observation size.
 pub const OBS_DIM: usize = 7;
@@ -25,28 +25,9 @@ pub const DISC_DIM: usize = 9;
 pub const POS_SCALE: f64 = 0.1;
 /// Moves shorter than this (m) have Δp = 0 in the discriminator input.
 pub const DP_EPS: f64 = 1e-4;
-/// Version of the feature definitions (stored in policy configs).
-pub const FEATURE_VERSION: u32 = 1;
 
 /// Proprio: TCP x, y, z (m) and gripper opening (m).
 pub type Prop = [f64; 4];
-
-/// The controller's published limits the features are normalised with.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Spaces {
-    /// [`FEATURE_VERSION`].
-    pub feature_version: u32,
-    /// Per-axis step limit, m per tick.
-    pub step_max_axis: [f64; 3],
-    /// Gripper range, m.
-    pub gripper_min: f64,
-    /// Gripper range, m.
-    pub gripper_max: f64,
-    /// Workspace box, m.
-    pub box_min: [f64; 3],
-    /// Workspace box, m.
-    pub box_max: [f64; 3],
-}
 
 /// A value the spaces cannot use.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -8,30 +8,12 @@
 //! same fused row kernels as the critic ([`Policy::forward_taped`],
 //! [`Policy::backward`]).
 use super::features::{ACT_DIM, DISC_DIM, OBS_DIM};
+pub use crate::formats::policy::PolicyConfig;
 use crate::support::fused::{TorchTeam, f32s, f32s_mut, torch_seed};
 use s2s_kernels::{Affine, Grads, Out, Shape, Upstream};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Tensor};
-
-/// Shape of a policy network.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PolicyConfig {
-    /// Hidden widths.
-    pub hidden: Vec<i64>,
-    /// Dropout after each hidden layer (training only).
-    pub dropout: f64,
-}
-
-impl Default for PolicyConfig {
-    fn default() -> Self {
-        Self {
-            hidden: vec![256, 256],
-            dropout: 0.5,
-        }
-    }
-}
 
 /// How a network's weights start: `Random` (nn::linear's initialisation),
 /// or `Blank` (zeros, for a copy about to be overwritten: no random draws).

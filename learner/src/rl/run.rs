@@ -7,7 +7,7 @@
 //! and `--resume` after a crash or kill from the latest checkpoint plus the
 //! replay file.
 use super::RlError;
-use super::agent::{Agent, AgentKind, BcOnly, UpdateStats};
+use super::agent::{Agent, AgentKind, BcOnly};
 use super::bc::{self, BcConfig, BcReport, EvalEpisode, PolicyFile};
 use super::curve::{self, EpisodeLog};
 use super::env::{Env, EpisodeEnd};
@@ -15,8 +15,13 @@ use super::features::{ACT_DIM, OBS_DIM};
 use super::ibrl::{Ibrl, IbrlConfig, SelectMode};
 use super::nets::PolicyConfig;
 use super::replay::{Replay, ReplayFile};
-pub use super::session::{CheckpointState, Latest, Pace, RUN_FORMAT_VERSION};
+pub use super::session::Pace;
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
+use crate::formats::run::policy_ibrl;
+pub use crate::formats::run::{
+    CheckpointState, EvalReport, Latest, RUN_FORMAT_VERSION, RunSummary, Selected, Timing,
+    TrainEval,
+};
 use crate::support::error::{read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -109,17 +114,6 @@ pub fn bc_eval(
     Ok(eval_report(policy.display().to_string(), eps))
 }
 
-/// The result of a policy evaluation (`bc eval --out`, `bc_eval.json`, `eval.json`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EvalReport {
-    /// What was evaluated.
-    pub policy: String,
-    /// Success rate.
-    pub success_rate: f64,
-    /// Episodes.
-    pub episodes: Vec<EvalEpisode>,
-}
-
 fn eval_report(policy: String, episodes: Vec<EvalEpisode>) -> EvalReport {
     EvalReport {
         policy,
@@ -201,19 +195,6 @@ pub struct RunFile {
     pub seed: u64,
 }
 
-/// Latency statistics, ms.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct Timing {
-    /// Samples.
-    pub n: usize,
-    /// Mean.
-    pub mean_ms: f64,
-    /// Median.
-    pub p50_ms: f64,
-    /// 99th percentile.
-    pub p99_ms: f64,
-}
-
 pub(crate) fn timing(v: &[f64]) -> Timing {
     if v.is_empty() {
         return Timing::default();
@@ -227,39 +208,6 @@ pub(crate) fn timing(v: &[f64]) -> Timing {
         p50_ms: q(0.5),
         p99_ms: q(0.99),
     }
-}
-
-/// One greedy evaluation during training (a line of `evals.jsonl`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainEval {
-    /// Online env steps when it ran.
-    pub env_steps: u64,
-    /// Updates when it ran.
-    pub updates: u64,
-    /// Greedy success rate.
-    pub success_rate: f64,
-    /// Episodes it ran.
-    pub episodes: usize,
-}
-
-/// The agent the final evaluation took (`--select`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Selected {
-    /// The rule (`best`, `best-rl`, `last`).
-    pub rule: String,
-    /// Env steps of the agent taken (0 with `il`).
-    pub env_steps: u64,
-    /// Its greedy success rate during training (None: not evaluated then);
-    /// with `il`, π_IL's rate before RL.
-    pub during_rate: Option<f64>,
-    /// What acts: `ibrl` (the agent's greedy IBRL selection) or `il` (π_IL
-    /// alone: no evaluation during training reached its rate).
-    #[serde(default = "policy_ibrl")]
-    pub policy: String,
-}
-
-fn policy_ibrl() -> String {
-    "ibrl".into()
 }
 
 /// The candidate the final evaluation takes (`choose`).
@@ -291,58 +239,6 @@ pub fn choose(rule: &str, bc_rate: Option<f64>, best_rate: Option<f64>) -> Choic
 struct BestFile {
     eval: TrainEval,
     adam: crate::rl::agent::AdamSteps,
-}
-
-/// `summary.json` of a run session.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunSummary {
-    /// Online env steps (all sessions).
-    pub env_steps: u64,
-    /// Updates (all sessions).
-    pub updates: u64,
-    /// Episodes logged (all sessions).
-    pub episodes: usize,
-    /// Successful training episodes.
-    pub successes: usize,
-    /// Success rate of the last `window` training episodes.
-    pub final_success_rate: f64,
-    /// Answer latency this session: observation received → action sent
-    /// (snapshot refresh, policy + critics + selection, send).
-    pub act: Timing,
-    /// Update time this session (learner thread, incl. sampling and the
-    /// snapshot copy).
-    pub update: Timing,
-    /// Wall seconds this session.
-    pub wall_s: f64,
-    /// Online env steps per wall second of the training episodes this session.
-    #[serde(default)]
-    pub env_steps_per_s: f64,
-    /// Seconds the actor waited for updates (lockstep pace) this session.
-    #[serde(default)]
-    pub waited_s: f64,
-    /// Seconds in episode starts (home + scene reset) this session.
-    #[serde(default)]
-    pub reset_s: f64,
-    /// Seconds waiting for the next observation after an action (the
-    /// controller's tick, the simulator's physics) this session.
-    #[serde(default)]
-    pub env_wait_s: f64,
-    /// Ticks the controller held in the middle of an episode this session
-    /// (an answer missed its deadline; the held last observation of a
-    /// finished episode is not counted).
-    pub holds: u64,
-    /// Resumed from a checkpoint.
-    pub resumed_from: Option<u64>,
-    /// Last update's losses.
-    pub last_update: Option<UpdateStats>,
-    /// Greedy evaluation at the end (of the selected agent).
-    pub eval: Option<EvalReport>,
-    /// The greedy evaluations during training (`evals.jsonl`).
-    #[serde(default)]
-    pub evals: Vec<TrainEval>,
-    /// Which agent the final evaluation took, and why.
-    #[serde(default)]
-    pub selected: Option<Selected>,
 }
 
 fn write_curves(

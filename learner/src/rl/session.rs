@@ -19,11 +19,12 @@
 //! `ckpt-N/` (agent state + `state.json`) to a temporary folder, renames
 //! it, and replaces `latest.json` atomically.
 use super::RlError;
-use super::agent::{Acting, AdamSteps, Agent, UpdateStats};
+use super::agent::{Acting, Agent, UpdateStats};
 use super::curve::{self, EpisodeLog};
 use super::env::{Actor, Environment, EpisodeEnd, Proposal, Step};
 use super::features::{OBS_DIM, Spaces};
 use super::replay::{Replay, ReplayFile, ReplaySync, Transition};
+pub use crate::formats::run::{CheckpointState, Latest, RUN_FORMAT_VERSION, latest_path};
 use crate::support::error::{write_atomic, write_json};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
@@ -31,11 +32,6 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
-
-/// Version of `run.json` / checkpoint `state.json` and the checkpoint's
-/// tensors. 2: the critic ensemble is stacked (`q.l{i}.w [E, in, out]`),
-/// no longer one `q{e}` MLP per head; a version-1 run is refused by name.
-pub const RUN_FORMAT_VERSION: u32 = 2;
 
 /// How acting waits for updates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -52,35 +48,6 @@ pub enum Pace {
     /// the next observation) on the learner thread. A baseline for the
     /// benchmarks, not for the robot.
     Inline,
-}
-
-/// `state.json` of a checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointState {
-    /// [`RUN_FORMAT_VERSION`].
-    pub version: u32,
-    /// Online env steps (= replay records fsynced) at the checkpoint.
-    pub env_steps: u64,
-    /// Updates done.
-    pub updates: u64,
-    /// Next learner episode index.
-    pub next_episode: u32,
-    /// Adam step counters.
-    pub adam: AdamSteps,
-}
-
-/// `latest.json`: the checkpoint to resume from.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Latest {
-    /// Folder name inside the run folder.
-    pub dir: String,
-    /// Its env steps.
-    pub env_steps: u64,
-}
-
-/// The `latest.json` of a run folder.
-pub fn latest_path(out: &Path) -> PathBuf {
-    out.join("latest.json")
 }
 
 /// fsyncs every file in `dir`, then `dir` itself.

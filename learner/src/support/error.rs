@@ -77,6 +77,10 @@ pub enum LearnerError {
         /// What went wrong.
         msg: String,
     },
+    /// A file that does not follow its format (`learner/FORMATS.md`): what
+    /// is wrong, naming the file.
+    #[error("{0}")]
+    Format(String),
     /// An error from libtorch.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),

@@ -2,10 +2,9 @@
 //! append-only JSON-lines file per demo — a header, one line per step
 //! (observation, the action sent, the controller's step record), an end
 //! line — and the generated-trajectory files demos are planned from.
-use super::plan::{GripperRule, StepLimits};
-use super::{DemoError, Result, io, json_err};
-pub use crate::client::EpisodeEnd as Outcome;
-use crate::generator::eval::GeneratedFile;
+pub use super::EpisodeEnd as Outcome;
+use super::json_err;
+use crate::support::error::{LearnerError, Result, io_err};
 #[cfg(test)]
 use s2s_shm::ControllerState;
 use s2s_shm::{ControllerStatus, Observation, StepRecord};
@@ -17,6 +16,25 @@ use std::path::{Path, PathBuf};
 pub const DEMO_FORMAT_VERSION: u32 = 1;
 
 // ---------------------------------------------------------------- demo file
+
+/// How the gripper moves during a demo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum GripperRule {
+    /// The opening `--gripper` throughout.
+    Hold,
+    /// Open; closed from the path's first low point; open at the end.
+    PickPlace,
+}
+
+/// The per-tick step limits the controller publishes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepLimits {
+    /// Per axis, m per tick (≤ 0: none).
+    pub axis: [f64; 3],
+    /// Euclidean norm, m per tick (≤ 0: none).
+    pub norm: f64,
+}
 
 /// Controller limits and rate, as recorded in a demo header.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -153,7 +171,7 @@ pub struct DemoWriter {
 impl DemoWriter {
     /// Creates (truncates) `path`.
     pub fn create(path: &Path) -> Result<Self> {
-        let f = std::fs::File::create(path).map_err(io(path))?;
+        let f = std::fs::File::create(path).map_err(io_err(path))?;
         Ok(Self {
             file: std::io::BufWriter::new(f),
             path: path.to_path_buf(),
@@ -164,14 +182,16 @@ impl DemoWriter {
     pub fn push(&mut self, line: &DemoLine) -> Result<()> {
         let mut s = serde_json::to_string(line).map_err(json_err(&self.path))?;
         s.push('\n');
-        self.file.write_all(s.as_bytes()).map_err(io(&self.path))?;
-        self.file.flush().map_err(io(&self.path))
+        self.file
+            .write_all(s.as_bytes())
+            .map_err(io_err(&self.path))?;
+        self.file.flush().map_err(io_err(&self.path))
     }
 
     /// Flushes and fsyncs.
     pub fn sync(&mut self) -> Result<()> {
-        self.file.flush().map_err(io(&self.path))?;
-        self.file.get_ref().sync_all().map_err(io(&self.path))
+        self.file.flush().map_err(io_err(&self.path))?;
+        self.file.get_ref().sync_all().map_err(io_err(&self.path))
     }
 }
 
@@ -189,11 +209,11 @@ pub struct Demo {
 /// Reads a demo file. A torn (unparseable) last line is ignored; a bad line
 /// elsewhere is an error.
 pub fn read_demo(path: &Path) -> Result<Demo> {
-    let f = std::fs::File::open(path).map_err(io(path))?;
+    let f = std::fs::File::open(path).map_err(io_err(path))?;
     let lines: Vec<String> = std::io::BufReader::new(f)
         .lines()
         .collect::<std::result::Result<_, _>>()
-        .map_err(io(path))?;
+        .map_err(io_err(path))?;
     let mut header = None;
     let mut steps = Vec::new();
     let mut end = None;
@@ -213,15 +233,15 @@ pub fn read_demo(path: &Path) -> Result<Demo> {
             DemoLine::End(e) => end = Some(e),
         }
     }
-    let header =
-        header.ok_or_else(|| DemoError::Invalid(format!("{}: no header line", path.display())))?;
+    let header = header
+        .ok_or_else(|| LearnerError::Format(format!("{}: no header line", path.display())))?;
     Ok(Demo { header, steps, end })
 }
 
 /// The demo files of a folder, in order.
 pub fn demo_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(io(dir))?
+        .map_err(io_err(dir))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
             p.file_name()
@@ -231,35 +251,6 @@ pub fn demo_files(dir: &Path) -> Result<Vec<PathBuf>> {
         .collect();
     v.sort();
     Ok(v)
-}
-
-/// Reads a generated-trajectory file (`generate --out`): base frame, metres, every trajectory ≥ 2 finite points.
-pub fn load_trajectories(path: &Path) -> Result<Vec<Vec<[f64; 3]>>> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    let f: GeneratedFile = serde_json::from_str(&text).map_err(json_err(path))?;
-    if f.frame != "base" || f.units != "m" {
-        return Err(DemoError::Invalid(format!(
-            "{}: frame {:?} units {:?}; expected base / m",
-            path.display(),
-            f.frame,
-            f.units
-        )));
-    }
-    if f.trajectories.is_empty() {
-        return Err(DemoError::Invalid(format!(
-            "{}: no trajectories",
-            path.display()
-        )));
-    }
-    for (i, t) in f.trajectories.iter().enumerate() {
-        if t.len() < 2 || t.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(DemoError::Invalid(format!(
-                "{}: trajectory {i} has < 2 points or non-finite values",
-                path.display()
-            )));
-        }
-    }
-    Ok(f.trajectories)
 }
 
 #[cfg(test)]
