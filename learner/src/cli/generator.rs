@@ -1,7 +1,10 @@
 //! The generator's subcommands: `write-calibration`, `build-dataset`,
 //! `train`, `evaluate`, `generate`, `export`.
 use super::args::parse_xyz;
+use crate::formats::generated::Triangulated;
+use crate::formats::sketch::SketchFile;
 use crate::generator::dataset::Dataset;
+use crate::generator::generate::{self, GenerateOptions, SketchInput};
 use crate::generator::raster::Style;
 use crate::generator::train::{RunOptions, TrainConfig};
 use crate::generator::traj::{self, RandomTrajConfig, Workspace};
@@ -466,51 +469,47 @@ pub fn generate(a: GenerateArgs) -> anyhow::Result<()> {
     g.cfg
         .check_calibration(&cal, &cal_name)
         .with_context(|| format!("model {}", model.display()))?;
-    if !(anchor_blend > 0.0 && anchor_blend <= 0.5) {
-        bail!("--anchor-blend {anchor_blend}: must lie in (0, 0.5]");
-    }
-    let mut dots: Option<[Vec<[f64; 2]>; 2]> = None;
-    let imgs = match (sketch, png.as_slice()) {
+    let opts = GenerateOptions {
+        m,
+        noise,
+        include_mean,
+        seed,
+        anchor: match anchor {
+            AnchorMode::Off => generate::AnchorMode::Off,
+            AnchorMode::Ends => generate::AnchorMode::Ends,
+        },
+        anchor_blend,
+    };
+    opts.check()?;
+    let sketch_file;
+    let imgs;
+    let input = match (sketch, png.as_slice()) {
         (Some(s), _) => {
-            let f = crate::formats::sketch::SketchFile::load(&s)?;
-            let pair = f.validate(&cal)?;
-            dots = Some(pair.image_px.clone());
-            if pair.gradient != g.cfg.gradient {
-                bail!(
-                    "the sketch asks for gradient={} but the model was trained on gradient={}",
-                    pair.gradient,
-                    g.cfg.gradient
-                );
-            }
-            pair.rasterize(&Style::with_gradient(g.cfg.gradient))
+            sketch_file = SketchFile::load(&s)?;
+            SketchInput::Json(&sketch_file)
         }
-        (None, [a, b]) => sketch::load_png_pair([a, b], &cal)?,
+        (None, [a, b]) => {
+            imgs = sketch::load_png_pair([a, b], &cal)?;
+            SketchInput::Images(&imgs)
+        }
         _ => bail!("give --sketch FILE or --png VIEW0 VIEW1"),
     };
-    tch::manual_seed(seed);
-    let mut file = eval::generate_file(&g, &imgs, m, noise, include_mean);
-    match (anchor, &dots) {
-        (AnchorMode::Off, _) => {}
+    let generated = generate::generate(&g, &cal, input, &opts)?;
+    let file = generated.file;
+    match (anchor, &file.anchor) {
         (AnchorMode::Ends, None) => println!(
             "end-point anchoring needs the dots of a JSON sketch; PNG sketches are generated unanchored"
         ),
-        (AnchorMode::Ends, Some([a, b])) => {
-            let info = crate::generator::anchor::anchor_all(
-                &cal,
-                [a, b],
-                &mut file.trajectories,
-                anchor_blend,
-            )
-            .map_err(|e| anyhow::anyhow!("end-point anchoring: {e}"))?;
-            let p = |t: &crate::generator::anchor::Triangulated| {
+        (AnchorMode::Ends, Some(info)) => {
+            let p = |t: &Triangulated| {
                 format!(
                     "({:.4}, {:.4}, {:.4}) m, views agree to {:.1} px",
                     t.point[0], t.point[1], t.point[2], t.reproj_px
                 )
             };
             println!("anchored: start {}; end {}", p(&info.start), p(&info.end));
-            file.anchor = Some(info);
         }
+        (AnchorMode::Off, _) => {}
     }
     file.save(&out)?;
     println!("wrote {} trajectories to {}", m, out.display());

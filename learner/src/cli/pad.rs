@@ -14,6 +14,7 @@
 //! s2s_learner::cli::pad::main(cli.pad)?;
 //! # Ok(()) }
 //! ```
+use crate::generator::generate::AnchorMode;
 use crate::pad::preview::GenOptions;
 use crate::pad::record::CollectOptions;
 use crate::pad::{PadError, PadOptions};
@@ -131,7 +132,11 @@ impl From<&GenArgs> for GenOptions {
             noise: a.noise,
             include_mean: a.include_mean,
             seed: a.seed,
-            anchor: a.anchor.clone(),
+            anchor: if a.anchor == "ends" {
+                AnchorMode::Ends
+            } else {
+                AnchorMode::Off
+            },
             anchor_blend: a.anchor_blend,
         }
     }

@@ -3,15 +3,11 @@
 //! triangulated with the calibration; the generated trajectory's ends are
 //! then pulled onto those two points with a smooth blend over the first and
 //! last part of the path, leaving its middle as the generator made it.
+use super::raster::SKETCH_SIZE;
 pub use crate::formats::generated::{AnchorInfo, Triangulated};
 use crate::support::camera::{Calibration, Camera};
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
+use crate::support::geometry::{dot, sub};
 
 /// Undistorted normalised coordinates of an image pixel (OpenCV model,
 /// fixed-point inversion of the distortion; exact without distortion).
@@ -81,6 +77,67 @@ pub fn triangulate(cal: &Calibration, uv: [[f64; 2]; 2]) -> Option<Triangulated>
         reproj_px,
         ray_gap_m: dot(g, g).sqrt(),
     })
+}
+
+/// The 3D point that best explains two positions in the sketch raster
+/// (64×64 px; least-squares reprojection error over both views,
+/// Gauss–Newton from `x0`): the evaluation's faithful floor
+/// (`eval::faithful_floor_mm`) triangulates every point of deformed sketches
+/// with it. [`triangulate`] is the closed form for full-image pixels with
+/// no starting point (the sketch's dots).
+pub fn triangulate_sketch_px(cams: [&Camera; 2], uv: [[f32; 2]; 2], x0: [f64; 3]) -> [f64; 3] {
+    let res = |x: [f64; 3]| -> Option<[f64; 4]> {
+        let a = cams[0].project_sketch(x, SKETCH_SIZE)?;
+        let b = cams[1].project_sketch(x, SKETCH_SIZE)?;
+        Some([
+            (a[0] - uv[0][0]) as f64,
+            (a[1] - uv[0][1]) as f64,
+            (b[0] - uv[1][0]) as f64,
+            (b[1] - uv[1][1]) as f64,
+        ])
+    };
+    let mut x = x0;
+    for _ in 0..6 {
+        let Some(r) = res(x) else { return x };
+        let h = 1e-5;
+        let mut j = [[0f64; 3]; 4];
+        for k in 0..3 {
+            let mut xk = x;
+            xk[k] += h;
+            let Some(rk) = res(xk) else { return x };
+            for i in 0..4 {
+                j[i][k] = (rk[i] - r[i]) / h;
+            }
+        }
+        // normal equations (JᵀJ) d = −Jᵀr, solved by Cramer's rule
+        let mut a = [[0f64; 3]; 3];
+        let mut g = [0f64; 3];
+        for i in 0..4 {
+            for p in 0..3 {
+                g[p] -= j[i][p] * r[i];
+                for q in 0..3 {
+                    a[p][q] += j[i][p] * j[i][q];
+                }
+            }
+        }
+        let det = |m: &[[f64; 3]; 3]| {
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        };
+        let d0 = det(&a);
+        if d0.abs() < 1e-30 {
+            return x;
+        }
+        for k in 0..3 {
+            let mut m = a;
+            for i in 0..3 {
+                m[i][k] = g[i];
+            }
+            x[k] += det(&m) / d0;
+        }
+    }
+    x
 }
 
 /// Smoothstep on [0, 1].
@@ -181,5 +238,24 @@ mod tests {
         assert_eq!(t[50], mid);
         // monotone fade: the correction shrinks away from the end
         assert!(t[98][2] < t[90][2] && t[90][2] < t[75][2]);
+    }
+
+    #[test]
+    fn triangulation_recovers_a_point_from_its_two_projections() {
+        let cal = Calibration::default_ur3e();
+        let cams = cal.sketch_views();
+        let x = [-0.30, -0.05, 0.12];
+        let uv = [
+            cams[0].project_sketch(x, SKETCH_SIZE).unwrap(),
+            cams[1].project_sketch(x, SKETCH_SIZE).unwrap(),
+        ];
+        let got = triangulate_sketch_px(cams, uv, [x[0] + 0.02, x[1] - 0.03, x[2] + 0.01]);
+        let d = (0..3).map(|k| (got[k] - x[k]).powi(2)).sum::<f64>().sqrt();
+        assert!(d < 1e-4, "{got:?} vs {x:?}");
+        // one view shifted by a pixel moves the answer by millimetres, not 0
+        let shifted = [[uv[0][0] + 1.0, uv[0][1]], uv[1]];
+        let got = triangulate_sketch_px(cams, shifted, x);
+        let d = (0..3).map(|k| (got[k] - x[k]).powi(2)).sum::<f64>().sqrt();
+        assert!(d > 1e-3 && d < 2e-2, "1 px moved the point by {d} m");
     }
 }

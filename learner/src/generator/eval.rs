@@ -6,14 +6,12 @@
 //! "gradient": false, "trajectories": [[[x, y, z], ...], ...]}` — `m`
 //! trajectories of `n_points` TCP positions, base frame, metres, evenly spaced
 //! in the spline parameter, start first.
-use crate::formats::generated::GeneratedFile;
-use crate::generator::augment;
 use crate::generator::dataset::{Dataset, IMG_BYTES};
 use crate::generator::model::{Generator, images_f32_to_tensor};
 use crate::generator::raster::{self, SKETCH_SIZE};
 use crate::generator::train::{self, Errors};
 use crate::generator::traj::N_TP;
-use crate::support::camera::Camera;
+use crate::generator::{anchor, augment};
 use crate::support::error::{LearnerError, Result, io_err};
 use plotters::prelude::*;
 use rand::SeedableRng;
@@ -22,7 +20,7 @@ use std::path::Path;
 use std::time::Instant;
 use tch::{Kind, Tensor};
 
-fn tensor_to_trajs(t: &Tensor) -> Vec<Vec<[f64; 3]>> {
+pub(crate) fn tensor_to_trajs(t: &Tensor) -> Vec<Vec<[f64; 3]>> {
     let v: Vec<Vec<Vec<f32>>> = Vec::try_from(&t.to_kind(Kind::Float)).unwrap_or_default();
     v.into_iter()
         .map(|tr| {
@@ -31,29 +29,6 @@ fn tensor_to_trajs(t: &Tensor) -> Vec<Vec<[f64; 3]>> {
                 .collect()
         })
         .collect()
-}
-
-/// Generates `m` trajectories for a rasterised sketch pair (HWC u8).
-pub fn generate_file(
-    g: &Generator,
-    imgs: &[Vec<u8>; 2],
-    m: i64,
-    noise: f64,
-    include_mean: bool,
-) -> GeneratedFile {
-    let a = g.sketch_tensor(&imgs[0], 1);
-    let b = g.sketch_tensor(&imgs[1], 1);
-    let t = g.generate(&a, &b, m, noise, include_mean);
-    GeneratedFile {
-        frame: "base".into(),
-        units: "m".into(),
-        n_points: g.cfg.n_tp as usize,
-        m: m.max(0) as usize,
-        noise,
-        gradient: g.cfg.gradient,
-        trajectories: tensor_to_trajs(&t),
-        anchor: None,
-    }
 }
 
 /// Timing of pair → m = 3 trajectories.
@@ -242,63 +217,6 @@ pub fn hand_drawn_parts_tensors(
     )
 }
 
-/// The 3D point that best explains two sketch-pixel positions (least
-/// squares reprojection error over both views, Gauss–Newton from `x0`).
-fn triangulate(cams: [&Camera; 2], uv: [[f32; 2]; 2], x0: [f64; 3]) -> [f64; 3] {
-    let res = |x: [f64; 3]| -> Option<[f64; 4]> {
-        let a = cams[0].project_sketch(x, SKETCH_SIZE)?;
-        let b = cams[1].project_sketch(x, SKETCH_SIZE)?;
-        Some([
-            (a[0] - uv[0][0]) as f64,
-            (a[1] - uv[0][1]) as f64,
-            (b[0] - uv[1][0]) as f64,
-            (b[1] - uv[1][1]) as f64,
-        ])
-    };
-    let mut x = x0;
-    for _ in 0..6 {
-        let Some(r) = res(x) else { return x };
-        let h = 1e-5;
-        let mut j = [[0f64; 3]; 4];
-        for k in 0..3 {
-            let mut xk = x;
-            xk[k] += h;
-            let Some(rk) = res(xk) else { return x };
-            for i in 0..4 {
-                j[i][k] = (rk[i] - r[i]) / h;
-            }
-        }
-        // normal equations (JᵀJ) d = −Jᵀr, solved by Cramer's rule
-        let mut a = [[0f64; 3]; 3];
-        let mut g = [0f64; 3];
-        for i in 0..4 {
-            for p in 0..3 {
-                g[p] -= j[i][p] * r[i];
-                for q in 0..3 {
-                    a[p][q] += j[i][p] * j[i][q];
-                }
-            }
-        }
-        let det = |m: &[[f64; 3]; 3]| {
-            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-        };
-        let d0 = det(&a);
-        if d0.abs() < 1e-30 {
-            return x;
-        }
-        for k in 0..3 {
-            let mut m = a;
-            for i in 0..3 {
-                m[i][k] = g[i];
-            }
-            x[k] += det(&m) / d0;
-        }
-    }
-    x
-}
-
 /// What a perfectly faithful model would score on the geometric parts of
 /// the hand-drawn-like family: each view's stored polyline is deformed (the
 /// same draws as [`hand_drawn_parts_tensors`]), every point is triangulated
@@ -351,7 +269,7 @@ pub fn faithful_floor_mm(ds: &Dataset, idx: &[usize], seed: u64) -> Vec<(String,
                 let gt = ds.trajectory(i);
                 let mut e = 0.0;
                 for (t, g) in gt.iter().enumerate() {
-                    let x = triangulate(cams, [v[0][t], v[1][t]], *g);
+                    let x = anchor::triangulate_sketch_px(cams, [v[0][t], v[1][t]], *g);
                     e += (0..3).map(|k| (x[k] - g[k]).powi(2)).sum::<f64>().sqrt();
                 }
                 sum += e / gt.len() as f64;
@@ -675,25 +593,6 @@ mod tests {
     use super::*;
     use crate::generator::traj::RandomTrajConfig;
     use crate::support::camera::Calibration;
-
-    #[test]
-    fn triangulation_recovers_a_point_from_its_two_projections() {
-        let cal = Calibration::default_ur3e();
-        let cams = cal.sketch_views();
-        let x = [-0.30, -0.05, 0.12];
-        let uv = [
-            cams[0].project_sketch(x, SKETCH_SIZE).unwrap(),
-            cams[1].project_sketch(x, SKETCH_SIZE).unwrap(),
-        ];
-        let got = triangulate(cams, uv, [x[0] + 0.02, x[1] - 0.03, x[2] + 0.01]);
-        let d = (0..3).map(|k| (got[k] - x[k]).powi(2)).sum::<f64>().sqrt();
-        assert!(d < 1e-4, "{got:?} vs {x:?}");
-        // one view shifted by a pixel moves the answer by millimetres, not 0
-        let shifted = [[uv[0][0] + 1.0, uv[0][1]], uv[1]];
-        let got = triangulate(cams, shifted, x);
-        let d = (0..3).map(|k| (got[k] - x[k]).powi(2)).sum::<f64>().sqrt();
-        assert!(d > 1e-3 && d < 2e-2, "1 px moved the point by {d} m");
-    }
 
     #[test]
     fn the_faithful_floor_grows_with_the_rigid_part_and_is_small_for_tremor() {

@@ -15,6 +15,8 @@
 //!   TorchScript export.
 //! * [`train`] — loss, batches, checkpoints, resumption, metrics.
 //! * [`eval`] — error metrics, timing, plots.
+//! * [`generate`] — sketch → the m trajectories (anchored), the one
+//!   generation of `generate` and the sketch pad.
 //! * [`anchor`] — the triangulation of the sketch's dots and the blending of
 //!   the trajectories' ends onto them.
 pub mod anchor;
@@ -22,6 +24,7 @@ pub mod augment;
 pub mod bspline;
 pub mod dataset;
 pub mod eval;
+pub mod generate;
 pub mod model;
 pub mod raster;
 pub mod sketch;

@@ -5,79 +5,13 @@
 use super::PadError;
 use crate::formats::generated::GeneratedFile;
 use crate::formats::sketch::SketchFile;
-use crate::generator::anchor::{self, AnchorInfo};
-use crate::generator::eval;
+use crate::generator::anchor::AnchorInfo;
+use crate::generator::generate::{self, SketchInput};
+pub use crate::generator::generate::{EndErrors, GenerateOptions as GenOptions, end_errors};
 use crate::generator::model::Generator;
-use crate::generator::raster::Style;
 use crate::support::camera::Calibration;
+use crate::support::geometry::dist;
 use serde::Serialize;
-
-/// The generation options (those of `s2s-learner generate`, same defaults).
-#[derive(Debug, Clone)]
-pub struct GenOptions {
-    /// Trajectories per sketch pair.
-    pub m: i64,
-    /// Latent noise scale (in units of the posterior σ).
-    pub noise: f64,
-    /// Make trajectory 0 the noise-free mean.
-    pub include_mean: bool,
-    /// Seed (libtorch's generator is seeded with it before every generation, so a sketch
-    /// always gives the trajectories `generate --seed` gives).
-    pub seed: i64,
-    /// End-point anchoring: `ends` pulls every trajectory's ends onto the sketch's
-    /// triangulated start and end dots (as `generate` does); `off` keeps the generator's
-    /// output.
-    pub anchor: String,
-    /// Fraction of the path, from each end, the anchoring blends over.
-    pub anchor_blend: f64,
-}
-
-impl Default for GenOptions {
-    fn default() -> Self {
-        Self {
-            m: 3,
-            noise: 1.0,
-            include_mean: false,
-            seed: 0,
-            anchor: "ends".into(),
-            anchor_blend: 0.3,
-        }
-    }
-}
-
-impl GenOptions {
-    /// Refuses options `generate` would refuse, naming them.
-    pub fn validate(&self) -> Result<(), PadError> {
-        if !(1..=64).contains(&self.m) {
-            return Err(PadError::Invalid(format!(
-                "--m {}: must lie in 1..=64",
-                self.m
-            )));
-        }
-        if !(self.noise.is_finite() && self.noise >= 0.0) {
-            return Err(PadError::Invalid(format!(
-                "--noise {}: must be a finite number ≥ 0",
-                self.noise
-            )));
-        }
-        if !(self.anchor_blend > 0.0 && self.anchor_blend <= 0.5) {
-            return Err(PadError::Invalid(format!(
-                "--anchor-blend {}: must lie in (0, 0.5]",
-                self.anchor_blend
-            )));
-        }
-        Ok(())
-    }
-}
-
-/// How far a trajectory's ends lie from the triangulated dots, mm.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct EndErrors {
-    /// Largest start error over the trajectories.
-    pub start_max_mm: f64,
-    /// Largest end error over the trajectories.
-    pub end_max_mm: f64,
-}
 
 /// What the page shows of one generation.
 #[derive(Debug, Clone, Serialize)]
@@ -100,25 +34,6 @@ pub struct Preview {
     pub raw_errors: Option<EndErrors>,
     /// Start/end errors of the trajectories as written (after anchoring, if on).
     pub errors: Option<EndErrors>,
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
-
-/// Start/end errors of `trajs` against the dots.
-pub fn end_errors(trajs: &[Vec<[f64; 3]>], dots: &AnchorInfo) -> EndErrors {
-    let mut e = EndErrors {
-        start_max_mm: 0.0,
-        end_max_mm: 0.0,
-    };
-    for t in trajs {
-        if let (Some(s), Some(l)) = (t.first(), t.last()) {
-            e.start_max_mm = e.start_max_mm.max(1e3 * dist(*s, dots.start.point));
-            e.end_max_mm = e.end_max_mm.max(1e3 * dist(*l, dots.end.point));
-        }
-    }
-    e
 }
 
 /// (mean, max) distance of the points from the mean trajectory, and the
@@ -163,9 +78,27 @@ pub fn overlays(cal: &Calibration, trajs: &[Vec<[f64; 3]>]) -> [Vec<Vec<Option<[
     })
 }
 
+/// Refuses options `generate` would refuse, naming them.
+pub fn validate(o: &GenOptions) -> Result<(), PadError> {
+    if !(1..=64).contains(&o.m) {
+        return Err(PadError::Invalid(format!(
+            "--m {}: must lie in 1..=64",
+            o.m
+        )));
+    }
+    if !(o.noise.is_finite() && o.noise >= 0.0) {
+        return Err(PadError::Invalid(format!(
+            "--noise {}: must be a finite number ≥ 0",
+            o.noise
+        )));
+    }
+    Ok(o.check()?)
+}
+
 /// Generates for `sketch` as `s2s-learner generate --sketch` does with the
-/// same options: validation against the calibration, the model's style,
-/// seeding, anchoring. Refuses a model trained for other cameras.
+/// same options ([`generate::generate`]: validation against the
+/// calibration, the model's style, seeding, anchoring), and what the page
+/// shows of it. Refuses a model trained for other cameras.
 pub fn generate(
     g: &Generator,
     cal: &Calibration,
@@ -173,39 +106,19 @@ pub fn generate(
     sketch: &SketchFile,
     opts: &GenOptions,
 ) -> Result<Preview, PadError> {
-    opts.validate()?;
+    validate(opts)?;
     g.cfg.check_calibration(cal, cal_name)?;
-    let pair = sketch.validate(cal)?;
-    if pair.gradient != g.cfg.gradient {
-        return Err(PadError::Invalid(format!(
-            "the sketch asks for gradient={} but the model was trained on gradient={}",
-            pair.gradient, g.cfg.gradient
-        )));
-    }
-    let imgs = pair.rasterize(&Style::with_gradient(g.cfg.gradient));
-    tch::manual_seed(opts.seed);
-    let mut file = eval::generate_file(g, &imgs, opts.m, opts.noise, opts.include_mean);
-    let [a, b] = &pair.image_px;
-    // The dots, triangulated whether or not the trajectories are anchored,
-    // so that the page can show the generator's own end errors.
-    let dots = anchor::anchor_all(cal, [a, b], &mut [], opts.anchor_blend).ok();
-    let raw_errors = dots.as_ref().map(|d| end_errors(&file.trajectories, d));
-    if opts.anchor == "ends" {
-        let info = anchor::anchor_all(cal, [a, b], &mut file.trajectories, opts.anchor_blend)
-            .map_err(|e| PadError::Invalid(format!("end-point anchoring: {e}")))?;
-        file.anchor = Some(info);
-    }
-    let errors = dots.as_ref().map(|d| end_errors(&file.trajectories, d));
-    let (spread_mean_mm, spread_max_mm, end_spread_mm) = spread(&file.trajectories);
+    let out = generate::generate(g, cal, SketchInput::Json(sketch), opts)?;
+    let (spread_mean_mm, spread_max_mm, end_spread_mm) = spread(&out.file.trajectories);
     Ok(Preview {
-        overlays: overlays(cal, &file.trajectories),
-        file,
+        overlays: overlays(cal, &out.file.trajectories),
+        file: out.file,
         spread_mean_mm,
         spread_max_mm,
         end_spread_mm,
-        dots,
-        raw_errors,
-        errors,
+        dots: out.dots,
+        raw_errors: out.raw_errors,
+        errors: out.errors,
     })
 }
 
@@ -229,7 +142,7 @@ mod tests {
 
     #[test]
     fn end_errors_take_the_worst_trajectory() {
-        let tri = |p| anchor::Triangulated {
+        let tri = |p| crate::generator::anchor::Triangulated {
             point: p,
             reproj_px: 0.0,
             ray_gap_m: 0.0,
@@ -252,13 +165,13 @@ mod tests {
             m: 0,
             ..Default::default()
         };
-        assert!(o.validate().unwrap_err().to_string().contains("--m 0"));
+        assert!(validate(&o).unwrap_err().to_string().contains("--m 0"));
         let o = GenOptions {
             anchor_blend: 0.9,
             ..Default::default()
         };
         assert!(
-            o.validate()
+            validate(&o)
                 .unwrap_err()
                 .to_string()
                 .contains("--anchor-blend 0.9")

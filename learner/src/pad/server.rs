@@ -89,7 +89,7 @@ impl AppState {
     /// another size than the calibration's, do not stop the pad: they are
     /// shown on the page (and generation is refused with the reason).
     pub fn open(a: &PadOptions) -> Result<Shared, PadError> {
-        a.generation.validate()?;
+        preview::validate(&a.generation)?;
         let cal_path = a.calibration.clone().or_else(|| {
             a.images
                 .as_ref()

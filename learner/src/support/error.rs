@@ -77,6 +77,10 @@ pub enum LearnerError {
         /// What went wrong.
         msg: String,
     },
+    /// Options or input refused, with the reason (naming the flag where
+    /// there is one).
+    #[error("{0}")]
+    Refused(String),
     /// A file that does not follow its format (`learner/FORMATS.md`): what
     /// is wrong, naming the file.
     #[error("{0}")]

@@ -7,9 +7,11 @@
 //!   `s2s_cell::Calibration`): pinhole cameras, projection into the views.
 //! * [`optim`] — Adam, shared by the generator's and the RL trainers.
 //! * [`fused`] — the fused kernels of `s2s-kernels` on libtorch tensors.
+//! * [`geometry`] — small 3-vector helpers (sub, dot, norm, dist, lerp).
 //! * [`heap`] — the process heap, tuned for libtorch's CPU tensors.
 pub mod camera;
 pub mod error;
 pub mod fused;
+pub mod geometry;
 pub mod heap;
 pub mod optim;
