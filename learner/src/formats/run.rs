@@ -50,9 +50,14 @@ pub struct Latest {
     pub env_steps: u64,
 }
 
+/// The name of a run folder's `latest.json`.
+pub const LATEST: &str = "latest.json";
+/// Its temporary name while it is replaced.
+pub const LATEST_TMP: &str = "latest.json.part";
+
 /// The `latest.json` of a run folder.
 pub fn latest_path(out: &Path) -> PathBuf {
-    out.join("latest.json")
+    out.join(LATEST)
 }
 
 /// One line of `episodes.jsonl`.

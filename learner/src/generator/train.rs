@@ -19,6 +19,7 @@ use crate::generator::augment;
 use crate::generator::dataset::{Dataset, IMG_BYTES};
 use crate::generator::model::{Generator, ModelConfig, images_f32_to_tensor, images_to_tensor};
 use crate::generator::traj::N_TP;
+use crate::support::checkpoint::{self, Checkpoint};
 use crate::support::error::{LearnerError, Result, io_err, read_json, write_json};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -531,46 +532,30 @@ fn ckpt_dir(out: &Path, step: usize) -> PathBuf {
     out.join(format!("ckpt-{step:07}"))
 }
 
-/// Writes a checkpoint atomically (temp folder + rename, then `latest`).
+/// Writes a checkpoint by the crash-safe protocol
+/// ([`crate::support::checkpoint`]): `ckpt-<step>/`, then `latest`; the two
+/// newest checkpoints stay.
 fn save_checkpoint(out: &Path, vs: &nn::VarStore, adam: &Adam, state: &TrainState) -> Result<()> {
-    let tmp = out.join(format!(".tmp-ckpt-{:07}", state.step));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
-    vs.save(tmp.join("model.safetensors"))?;
-    adam.save(&tmp.join("adam.safetensors"))?;
-    write_json(&tmp.join("state.json"), state)?;
     let dst = ckpt_dir(out, state.step);
-    let _ = std::fs::remove_dir_all(&dst);
-    std::fs::rename(&tmp, &dst).map_err(io_err(&dst))?;
-    let latest_tmp = out.join(".latest.tmp");
-    std::fs::write(
-        &latest_tmp,
-        dst.file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .as_bytes(),
-    )
-    .map_err(io_err(&latest_tmp))?;
-    std::fs::rename(&latest_tmp, out.join("latest")).map_err(io_err(out.join("latest")))?;
-    // keep the two newest checkpoints
-    if let Ok(rd) = std::fs::read_dir(out) {
-        let mut old: Vec<PathBuf> = rd
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| {
-                p.file_name()
-                    .is_some_and(|n| n.to_string_lossy().starts_with("ckpt-"))
-            })
-            .collect();
-        old.sort();
-        let keep = old.len().saturating_sub(2);
-        for p in &old[..keep] {
-            if *p != dst {
-                let _ = std::fs::remove_dir_all(p);
-            }
-        }
-    }
-    Ok(())
+    let name = dst
+        .file_name()
+        .unwrap_or_default()
+        .to_string_lossy()
+        .to_string();
+    let c = Checkpoint {
+        out,
+        name: &name,
+        tmp: &format!(".tmp-ckpt-{:07}", state.step),
+        latest: "latest",
+        latest_tmp: ".latest.tmp",
+        latest_text: &name,
+        keep: 2,
+    };
+    checkpoint::write(&c, |tmp| -> Result<()> {
+        vs.save(tmp.join("model.safetensors"))?;
+        adam.save(&tmp.join("adam.safetensors"))?;
+        write_json(&tmp.join("state.json"), state)
+    })
 }
 
 /// The latest checkpoint folder of a run, if any.
@@ -648,6 +633,97 @@ fn truncate_metrics(path: &Path, step: usize) -> Result<()> {
 
 /// Trains (or resumes) a generator into the run folder `out`.
 pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<TrainOutcome> {
+    let cfg = run_config(out, cfg, opts)?;
+    let (ds, train_idx, val_idx) = load_data(&cfg)?;
+    let (mut vs, g, mut adam) = build_model(&cfg, &ds);
+    let mut state = if opts.resume {
+        resume(out, &mut vs, &mut adam)?
+    } else {
+        TrainState::default()
+    };
+    let spe = train_idx.len().div_ceil(cfg.batch);
+    let total = cfg.epochs * spe;
+    let run = Session {
+        out,
+        cfg: &cfg,
+        ds: &ds,
+        train_idx: &train_idx,
+        val_idx: &val_idx,
+        total,
+    };
+    let bar = progress_bar(opts.progress, total, state.step);
+    let mut perm_epoch = usize::MAX;
+    let mut perm = Vec::new();
+    let mut last_val = None;
+    let mut running = RunningLoss::default();
+    let mut session_samples = 0u64;
+    let mut session_secs = 0.0;
+    while state.step < total {
+        if opts.stop_at_step.is_some_and(|s| state.step >= s) {
+            break;
+        }
+        let epoch = state.step / spe;
+        if epoch != perm_epoch {
+            perm = permutation(train_idx.len(), cfg.seed, epoch);
+            perm_epoch = epoch;
+        }
+        let k = state.step % spe;
+        let idx: Vec<usize> = perm[k * cfg.batch..((k + 1) * cfg.batch).min(perm.len())]
+            .iter()
+            .map(|&j| train_idx[j])
+            .collect();
+        let t0 = Instant::now();
+        let l = run.step(&g, &mut adam, &idx, state.step);
+        let dt = t0.elapsed().as_secs_f64();
+        state.step += 1;
+        state.adam_t = adam.t;
+        state.samples += idx.len() as u64;
+        state.train_seconds += dt;
+        session_samples += idx.len() as u64;
+        session_secs += dt;
+        running.add(&l);
+        bar.set_position(state.step as u64);
+        bar.set_message(format!("loss {:.4} traj {:.5}", l.total, l.traj));
+        let out_of_time = opts
+            .max_train_seconds
+            .is_some_and(|m| state.train_seconds >= m);
+        let end = state.step == total
+            || opts.stop_at_step.is_some_and(|s| state.step >= s)
+            || out_of_time;
+        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total || out_of_time)
+            && !val_idx.is_empty()
+        {
+            last_val = Some(run.validate(&g, &state, epoch, running.take_mean(), &bar)?);
+        }
+        if state.step.is_multiple_of(cfg.ckpt_every) || end {
+            save_checkpoint(out, &vs, &adam, &state)?;
+        }
+        if out_of_time {
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    let timed_out = opts
+        .max_train_seconds
+        .is_some_and(|m| state.train_seconds >= m);
+    if state.step >= total || timed_out {
+        g.save(&vs, &out.join("model"))?;
+    }
+    Ok(TrainOutcome {
+        samples_per_s: if session_secs > 0.0 {
+            session_samples as f64 / session_secs
+        } else {
+            0.0
+        },
+        state,
+        total_steps: total,
+        val: last_val,
+    })
+}
+
+/// The run's configuration: `train.json` written for a new run, read back
+/// for a resumed one (with `opts.epochs` overriding its epochs), checked.
+fn run_config(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<TrainConfig> {
     std::fs::create_dir_all(out).map_err(io_err(out))?;
     let cfg_path = out.join("train.json");
     let mut cfg = if opts.resume {
@@ -670,6 +746,12 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
             msg: "must be positive".into(),
         });
     }
+    Ok(cfg)
+}
+
+/// The dataset (sketches redrawn when the run normalises them) and its
+/// training and validation indices.
+fn load_data(cfg: &TrainConfig) -> Result<(Dataset, Vec<usize>, Vec<usize>)> {
     let mut ds = Dataset::load(&cfg.dataset)?;
     if cfg.normalize_sketches {
         ds.normalize_sketches();
@@ -681,6 +763,12 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
             msg: "no training samples".into(),
         });
     }
+    Ok((ds, train_idx, val_idx))
+}
+
+/// The generator for `cfg` and `ds` (libtorch seeded with the run's seed
+/// first) and its Adam.
+fn build_model(cfg: &TrainConfig, ds: &Dataset) -> (nn::VarStore, Generator, Adam) {
     let mcfg = ModelConfig {
         vae: cfg.vae,
         widths: cfg.widths,
@@ -691,156 +779,141 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
         calibration: Some(ds.calibration.fingerprint()),
         ..Default::default()
     };
-    let mut vs = nn::VarStore::new(Device::Cpu);
+    let vs = nn::VarStore::new(Device::Cpu);
     tch::manual_seed(cfg.seed as i64);
     let g = Generator::new(&vs, mcfg);
-    let mut adam = Adam::new(&vs, cfg.lr);
-    let mut state = TrainState::default();
-    if opts.resume {
-        let ck = latest_checkpoint(out).ok_or_else(|| LearnerError::Checkpoint {
-            path: out.to_path_buf(),
-            msg: "no checkpoint to resume from".into(),
-        })?;
-        state = read_json(&ck.join("state.json"))?;
-        vs.load(ck.join("model.safetensors"))?;
-        adam.load(&ck.join("adam.safetensors"), state.adam_t)?;
-        truncate_metrics(&out.join("metrics.csv"), state.step)?;
-        tracing::info!("resumed from {} at step {}", ck.display(), state.step);
+    let adam = Adam::new(&vs, cfg.lr);
+    (vs, g, adam)
+}
+
+/// Loads the latest checkpoint of `out` into the weights and Adam, cuts
+/// `metrics.csv` back to it; its state.
+fn resume(out: &Path, vs: &mut nn::VarStore, adam: &mut Adam) -> Result<TrainState> {
+    let ck = latest_checkpoint(out).ok_or_else(|| LearnerError::Checkpoint {
+        path: out.to_path_buf(),
+        msg: "no checkpoint to resume from".into(),
+    })?;
+    let state: TrainState = read_json(&ck.join("state.json"))?;
+    vs.load(ck.join("model.safetensors"))?;
+    adam.load(&ck.join("adam.safetensors"), state.adam_t)?;
+    truncate_metrics(&out.join("metrics.csv"), state.step)?;
+    tracing::info!("resumed from {} at step {}", ck.display(), state.step);
+    Ok(state)
+}
+
+/// The progress bar (hidden without `progress`), at `step` of `total`.
+fn progress_bar(progress: bool, total: usize, step: usize) -> indicatif::ProgressBar {
+    if !progress {
+        return indicatif::ProgressBar::hidden();
     }
-    let spe = train_idx.len().div_ceil(cfg.batch);
-    let total = cfg.epochs * spe;
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(total as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_position(state.step as u64);
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    let mut perm_epoch = usize::MAX;
-    let mut perm = Vec::new();
-    let mut last_val = None;
-    let mut run_loss = Losses::default();
-    let mut run_n = 0usize;
-    let t_session = Instant::now();
-    let mut session_samples = 0u64;
-    let mut session_secs = 0.0;
-    while state.step < total {
-        if opts.stop_at_step.is_some_and(|s| state.step >= s) {
-            break;
+    let b = indicatif::ProgressBar::new(total as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} steps {elapsed_precise} eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b.set_position(step as u64);
+    b
+}
+
+/// The training losses since the last validation.
+#[derive(Default)]
+struct RunningLoss {
+    sum: Losses,
+    n: usize,
+}
+
+impl RunningLoss {
+    fn add(&mut self, l: &Losses) {
+        self.sum.total += l.total;
+        self.sum.recon += l.recon;
+        self.sum.kl += l.kl;
+        self.sum.traj += l.traj;
+        self.sum.cp += l.cp;
+        self.sum.eucl += l.eucl;
+        self.n += 1;
+    }
+
+    /// Their mean, and a fresh start.
+    fn take_mean(&mut self) -> Losses {
+        let m = self.n.max(1) as f64;
+        let s = std::mem::take(self).sum;
+        Losses {
+            total: s.total / m,
+            recon: s.recon / m,
+            kl: s.kl / m,
+            traj: s.traj / m,
+            cp: s.cp / m,
+            eucl: s.eucl / m,
         }
-        let epoch = state.step / spe;
-        if epoch != perm_epoch {
-            perm = permutation(train_idx.len(), cfg.seed, epoch);
-            perm_epoch = epoch;
-        }
-        let k = state.step % spe;
-        let idx: Vec<usize> = perm[k * cfg.batch..((k + 1) * cfg.batch).min(perm.len())]
-            .iter()
-            .map(|&j| train_idx[j])
-            .collect();
-        let t0 = Instant::now();
-        let mut rng = step_rng(cfg.seed, state.step);
+    }
+}
+
+/// What one training session works on.
+struct Session<'a> {
+    out: &'a Path,
+    cfg: &'a TrainConfig,
+    ds: &'a Dataset,
+    train_idx: &'a [usize],
+    val_idx: &'a [usize],
+    /// Steps of the whole schedule.
+    total: usize,
+}
+
+impl Session<'_> {
+    /// One optimiser step on the samples `idx` at step `step` (its
+    /// randomness depends on (seed, step) only); its losses.
+    fn step(&self, g: &Generator, adam: &mut Adam, idx: &[usize], step: usize) -> Losses {
+        let cfg = self.cfg;
+        let mut rng = step_rng(cfg.seed, step);
         tch::manual_seed(
             (cfg.seed as i64)
                 .wrapping_mul(1_000_003)
-                .wrapping_add(state.step as i64),
+                .wrapping_add(step as i64),
         );
-        let batch = make_batch(&ds, &idx, &train_idx, &cfg, &mut rng);
-        adam.set_lr(cfg.lr_at(state.step, total));
+        let batch = make_batch(self.ds, idx, self.train_idx, cfg, &mut rng);
+        adam.set_lr(cfg.lr_at(step, self.total));
         let recon_n = (cfg.recon_frac.clamp(0.0, 1.0) * idx.len() as f64).round() as i64;
         let f = g.forward_sub(&batch.a, &batch.b, batch.extra.as_ref(), true, recon_n);
         let (total_loss, l) = loss(
-            &g,
+            g,
             &f,
             Some(&batch.targets),
             &g.normalise(&batch.gt),
-            LossWeights::of(&cfg),
+            LossWeights::of(cfg),
         );
         adam.zero_grad();
         total_loss.backward();
         adam.step();
-        let dt = t0.elapsed().as_secs_f64();
-        state.step += 1;
-        state.adam_t = adam.t;
-        state.samples += idx.len() as u64;
-        state.train_seconds += dt;
-        session_samples += idx.len() as u64;
-        session_secs += dt;
-        run_loss.total += l.total;
-        run_loss.recon += l.recon;
-        run_loss.kl += l.kl;
-        run_loss.traj += l.traj;
-        run_loss.cp += l.cp;
-        run_loss.eucl += l.eucl;
-        run_n += 1;
-        bar.set_position(state.step as u64);
-        bar.set_message(format!("loss {:.4} traj {:.5}", l.total, l.traj));
-        let out_of_time = opts
-            .max_train_seconds
-            .is_some_and(|m| state.train_seconds >= m);
-        let end = state.step == total
-            || opts.stop_at_step.is_some_and(|s| state.step >= s)
-            || out_of_time;
-        if (state.step.is_multiple_of(cfg.eval_every) || state.step == total || out_of_time)
-            && !val_idx.is_empty()
-        {
-            let v = evaluate_dataset(&g, &ds, &val_idx, LossWeights::of(&cfg));
-            let m = run_n.max(1) as f64;
-            let avg = Losses {
-                total: run_loss.total / m,
-                recon: run_loss.recon / m,
-                kl: run_loss.kl / m,
-                traj: run_loss.traj / m,
-                cp: run_loss.cp / m,
-                eucl: run_loss.eucl / m,
-            };
-            append_metrics(
-                &out.join("metrics.csv"),
-                cfg.lr_at(state.step - 1, total),
-                epoch,
-                &state,
-                &avg,
-                &v,
-            )?;
-            bar.println(format!(
-                "step {} epoch {} train {:.4} (traj {:.5}) val {:.4} (traj {:.5}) val mean {:.2} mm max {:.1} mm",
-                state.step, epoch, avg.total, avg.traj, v.losses.total, v.losses.traj, v.mean_mm, v.max_mm
-            ));
-            run_loss = Losses::default();
-            run_n = 0;
-            last_val = Some(v);
-        }
-        if state.step.is_multiple_of(cfg.ckpt_every) || end {
-            save_checkpoint(out, &vs, &adam, &state)?;
-        }
-        if out_of_time {
-            break;
-        }
+        l
     }
-    bar.finish_and_clear();
-    let timed_out = opts
-        .max_train_seconds
-        .is_some_and(|m| state.train_seconds >= m);
-    if state.step >= total || timed_out {
-        g.save(&vs, &out.join("model"))?;
+
+    /// Validates, appends the row of `metrics.csv` (with `avg`, the mean
+    /// training losses since the last one) and prints it.
+    fn validate(
+        &self,
+        g: &Generator,
+        state: &TrainState,
+        epoch: usize,
+        avg: Losses,
+        bar: &indicatif::ProgressBar,
+    ) -> Result<Errors> {
+        let v = evaluate_dataset(g, self.ds, self.val_idx, LossWeights::of(self.cfg));
+        append_metrics(
+            &self.out.join("metrics.csv"),
+            self.cfg.lr_at(state.step - 1, self.total),
+            epoch,
+            state,
+            &avg,
+            &v,
+        )?;
+        bar.println(format!(
+            "step {} epoch {} train {:.4} (traj {:.5}) val {:.4} (traj {:.5}) val mean {:.2} mm max {:.1} mm",
+            state.step, epoch, avg.total, avg.traj, v.losses.total, v.losses.traj, v.mean_mm, v.max_mm
+        ));
+        Ok(v)
     }
-    let _ = t_session;
-    Ok(TrainOutcome {
-        samples_per_s: if session_secs > 0.0 {
-            session_samples as f64 / session_secs
-        } else {
-            0.0
-        },
-        state,
-        total_steps: total,
-        val: last_val,
-    })
 }
 
 #[cfg(test)]

@@ -24,8 +24,11 @@ use super::curve::{self, EpisodeLog};
 use super::env::{Actor, Environment, EpisodeEnd, Proposal, Step};
 use super::features::{OBS_DIM, Spaces};
 use super::replay::{Replay, ReplayFile, ReplaySync, Transition};
-pub use crate::formats::run::{CheckpointState, Latest, RUN_FORMAT_VERSION, latest_path};
-use crate::support::error::{write_atomic, write_json};
+pub use crate::formats::run::{
+    CheckpointState, LATEST, LATEST_TMP, Latest, RUN_FORMAT_VERSION, latest_path,
+};
+use crate::support::checkpoint::{self, Checkpoint};
+use crate::support::error::write_json;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -48,22 +51,6 @@ pub enum Pace {
     /// the next observation) on the learner thread. A baseline for the
     /// benchmarks, not for the robot.
     Inline,
-}
-
-/// fsyncs every file in `dir`, then `dir` itself.
-fn sync_dir(dir: &Path) -> Result<(), RlError> {
-    let rd = std::fs::read_dir(dir).map_err(|e| RlError::io(dir, e))?;
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_file() {
-            std::fs::File::open(&p)
-                .and_then(|f| f.sync_all())
-                .map_err(|e| RlError::io(&p, e))?;
-        }
-    }
-    std::fs::File::open(dir)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| RlError::io(dir, e))
 }
 
 /// Writes checkpoints of a run folder.
@@ -90,42 +77,36 @@ impl Checkpointer {
             return Ok(());
         }
         let name = format!("ckpt-{env_steps:08}");
-        let dir = self.out.join(&name);
-        let tmp = self.out.join(format!("{name}.part"));
-        let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| RlError::io(&tmp, e))?;
-        let adam = agent.save(&tmp)?;
-        write_json(
-            &tmp.join("state.json"),
-            &CheckpointState {
-                version: RUN_FORMAT_VERSION,
-                env_steps,
-                updates,
-                next_episode,
-                adam,
-            },
-        )?;
-        sync_dir(&tmp)?;
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::rename(&tmp, &dir).map_err(|e| RlError::io(&dir, e))?;
-        sync_dir(&self.out)?;
         let text = serde_json::to_string_pretty(&Latest {
             dir: name.clone(),
             env_steps,
         })
         .map_err(|e| RlError::Invalid(e.to_string()))?;
-        write_atomic(&latest_path(&self.out), &text)?;
-        sync_dir(&self.out)?;
+        let c = Checkpoint {
+            out: &self.out,
+            name: &name,
+            tmp: &format!("{name}.part"),
+            latest: LATEST,
+            latest_tmp: LATEST_TMP,
+            latest_text: &text,
+            // Older checkpoints go once the new one is the latest.
+            keep: 1,
+        };
+        checkpoint::write(&c, |tmp| -> Result<(), RlError> {
+            let adam = agent.save(tmp)?;
+            write_json(
+                &tmp.join("state.json"),
+                &CheckpointState {
+                    version: RUN_FORMAT_VERSION,
+                    env_steps,
+                    updates,
+                    next_episode,
+                    adam,
+                },
+            )?;
+            Ok(())
+        })?;
         self.last = Some(env_steps);
-        // Older checkpoints go once the new one is the latest.
-        if let Ok(rd) = std::fs::read_dir(&self.out) {
-            for e in rd.flatten() {
-                let n = e.file_name().to_string_lossy().to_string();
-                if n.starts_with("ckpt-") && n != name {
-                    let _ = std::fs::remove_dir_all(e.path());
-                }
-            }
-        }
         tracing::info!(env_steps, updates, "checkpoint {name}");
         Ok(())
     }
