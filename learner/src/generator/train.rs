@@ -673,7 +673,7 @@ pub fn train(out: &Path, cfg: Option<TrainConfig>, opts: &RunOptions) -> Result<
             .map(|&j| train_idx[j])
             .collect();
         let t0 = Instant::now();
-        let l = run.step(&g, &mut adam, &idx, state.step);
+        let l = run.step(&g, &mut adam, &idx, state.step)?;
         let dt = t0.elapsed().as_secs_f64();
         state.step += 1;
         state.adam_t = adam.t;
@@ -864,7 +864,7 @@ struct Session<'a> {
 impl Session<'_> {
     /// One optimiser step on the samples `idx` at step `step` (its
     /// randomness depends on (seed, step) only); its losses.
-    fn step(&self, g: &Generator, adam: &mut Adam, idx: &[usize], step: usize) -> Losses {
+    fn step(&self, g: &Generator, adam: &mut Adam, idx: &[usize], step: usize) -> Result<Losses> {
         let cfg = self.cfg;
         let mut rng = step_rng(cfg.seed, step);
         tch::manual_seed(
@@ -885,8 +885,8 @@ impl Session<'_> {
         );
         adam.zero_grad();
         total_loss.backward();
-        adam.step();
-        l
+        adam.step()?;
+        Ok(l)
     }
 
     /// Validates, appends the row of `metrics.csv` (with `avg`, the mean
@@ -1002,7 +1002,7 @@ mod tests {
         let l = (&x * Tensor::from_slice(&[1.0f32, -2.0, 0.5])).sum(Kind::Float);
         adam.zero_grad();
         l.backward();
-        adam.step();
+        adam.step().unwrap();
         // first Adam step moves every coordinate by lr against the gradient sign
         let v = Vec::<f32>::try_from(&x.detach()).unwrap();
         assert!(

@@ -6,6 +6,7 @@
 //! Agents: [`super::ibrl::Ibrl`] (IBRL, and TD3-only when π_IL is never
 //! chosen after the warm-up) and [`BcOnly`] (π_IL with exploration noise,
 //! no updates: the loop records its data like any other agent's).
+use super::RlError;
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig};
 use super::replay::Replay;
@@ -57,7 +58,7 @@ pub trait Acting: Send + 'static {
         explore: bool,
         warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Decision;
+    ) -> Result<Decision, RlError>;
 }
 
 /// An RL agent: act, update, save, load.
@@ -86,7 +87,7 @@ pub trait Agent: Acting {
         online: usize,
         sp: &Spaces,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Option<UpdateStats>;
+    ) -> Result<Option<UpdateStats>, RlError>;
 
     /// Writes the agent's state into `dir` (which exists).
     fn save(&self, dir: &Path) -> crate::Result<AdamSteps>;
@@ -117,16 +118,16 @@ impl Acting for BcOnly {
         explore: bool,
         _warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Decision {
+    ) -> Result<Decision, RlError> {
         let a = self.bc.act(obs);
-        Decision {
+        Ok(Decision {
             action: if explore {
                 explore_noise(a, self.sigma, rng)
             } else {
                 a
             },
             il: true,
-        }
+        })
     }
 }
 
@@ -159,8 +160,8 @@ impl Agent for BcOnly {
         _: usize,
         _: &Spaces,
         _: &mut rand_chacha::ChaCha8Rng,
-    ) -> Option<UpdateStats> {
-        None
+    ) -> Result<Option<UpdateStats>, RlError> {
+        Ok(None)
     }
 
     fn save(&self, _dir: &Path) -> crate::Result<AdamSteps> {

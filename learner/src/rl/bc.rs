@@ -266,7 +266,7 @@ pub fn train_bc(
             .square()
             .mean(Kind::Float);
         loss.backward();
-        opt.step();
+        opt.step()?;
         if step % 100 == 0 || step + 1 == cfg.steps {
             let l = scalar(&loss);
             if !l.is_finite() {
@@ -293,7 +293,7 @@ pub fn rollout(
     env: &mut Env,
     goal: &[f64; 3],
     episodes: usize,
-    mut act: impl FnMut(&[f32; OBS_DIM]) -> [f32; ACT_DIM],
+    mut act: impl FnMut(&[f32; OBS_DIM]) -> Result<[f32; ACT_DIM], RlError>,
     who: &'static str,
     version: u64,
 ) -> Result<Vec<EvalEpisode>, RlError> {
@@ -304,7 +304,7 @@ pub fn rollout(
         let mut a = FnActor(
             |o: &[f32; OBS_DIM]| {
                 Ok(Proposal {
-                    action: act(o),
+                    action: act(o)?,
                     who,
                     version,
                 })

@@ -100,7 +100,7 @@ pub fn bench_update(b: &BenchOptions) -> Result<(), RlError> {
     for i in 0..b.updates + 5 {
         let o = sp.obs(&[-0.3, -0.13, 0.1, 0.0], &goal);
         let t0 = Instant::now();
-        let _ = agent.act(&o, true, false, &mut rng);
+        let _ = agent.act(&o, true, false, &mut rng)?;
         let a_ms = ms(t0);
         let t1 = Instant::now();
         let batch = replay
@@ -108,7 +108,7 @@ pub fn bench_update(b: &BenchOptions) -> Result<(), RlError> {
             .ok_or_else(|| RlError::Invalid("empty replay".into()))?;
         let s_ms = ms(t1);
         let t2 = Instant::now();
-        let _ = agent.update_batch(&batch, &mut rng);
+        let _ = agent.update_batch(&batch, &mut rng)?;
         if i >= 5 {
             act.push(a_ms);
             smp.push(s_ms);

@@ -18,7 +18,7 @@
 use super::features::{ACT_DIM, OBS_DIM};
 use super::nets::soft_update;
 use crate::support::fused::{TorchTeam, f32s, f32s_mut};
-use s2s_kernels::{Affine, Grads, Head, Out, Shape, Upstream};
+use s2s_kernels::{Affine, Grads, Head, Out, Shape, ShapeError, Upstream};
 use std::collections::BTreeMap;
 use tch::{Device, Kind, Tensor, nn};
 
@@ -164,22 +164,28 @@ impl Critic {
     }
 
     /// Q of every head, `[E, B]` (no gradient).
-    pub fn forward(&self, obs: &Tensor, act: &Tensor) -> Tensor {
-        self.run(self.all(), obs, act, false).0
+    pub fn forward(&self, obs: &Tensor, act: &Tensor) -> Result<Tensor, ShapeError> {
+        Ok(self.run(self.all(), obs, act, false)?.0)
     }
 
     /// Q of the heads `idx` only, `[len(idx), B]` (no gradient).
-    pub fn forward_heads(&self, obs: &Tensor, act: &Tensor, idx: &[usize]) -> Tensor {
+    pub fn forward_heads(
+        &self,
+        obs: &Tensor,
+        act: &Tensor,
+        idx: &[usize],
+    ) -> Result<Tensor, ShapeError> {
         let idx: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
         let idx = Tensor::from_slice(&idx);
         let p = self.params.map(|t| t.index_select(0, &idx));
-        self.run(p, obs, act, false).0
+        Ok(self.run(p, obs, act, false)?.0)
     }
 
     /// Q of every head `[E, B]`, and the tape for [`Critic::backward`].
-    pub fn forward_taped(&self, obs: &Tensor, act: &Tensor) -> (Tensor, Tape) {
-        let (q, tape) = self.run(self.all(), obs, act, true);
-        (q, tape.expect("a taped run keeps its tape"))
+    pub fn forward_taped(&self, obs: &Tensor, act: &Tensor) -> Result<(Tensor, Tape), ShapeError> {
+        let (q, tape) = self.run(self.all(), obs, act, true)?;
+        let tape = tape.ok_or_else(|| ShapeError("a taped run kept no tape".into()))?;
+        Ok((q, tape))
     }
 
     fn all(&self) -> Params {
@@ -192,7 +198,7 @@ impl Critic {
         obs: &Tensor,
         act: &Tensor,
         taped: bool,
-    ) -> (Tensor, Option<Tape>) {
+    ) -> Result<(Tensor, Option<Tape>), ShapeError> {
         tch::no_grad(|| {
             let team = TorchTeam::current();
             let x = Tensor::cat(&[obs, act], 1)
@@ -237,8 +243,7 @@ impl Critic {
                     f32s_mut(&mut rstd),
                     out,
                     &team,
-                )
-                .expect("the critic's shapes fit its kernels");
+                )?;
                 if taped {
                     norms.push(z);
                     rstds.push(rstd);
@@ -257,13 +262,13 @@ impl Critic {
                 norms,
                 rstds,
             });
-            (q, tape)
+            Ok((q, tape))
         })
     }
 
     /// Backward of a taped forward for the upstream gradient `dq` = ∂L/∂Q
     /// `[E, B]`.
-    pub fn backward(&self, tape: &Tape, dq: &Tensor, want: Want) -> Backward {
+    pub fn backward(&self, tape: &Tape, dq: &Tensor, want: Want) -> Result<Backward, ShapeError> {
         tch::no_grad(|| {
             let team = TorchTeam::current();
             let p = &tape.params;
@@ -312,8 +317,7 @@ impl Critic {
                     f32s_mut(&mut dz),
                     g,
                     &team,
-                )
-                .expect("the critic's shapes fit its kernels");
+                )?;
                 if want.weights {
                     grads.insert(format!("q.ln{i}.w"), gg);
                     grads.insert(format!("q.ln{i}.b"), gb);
@@ -341,7 +345,7 @@ impl Critic {
                     ));
                 }
             }
-            Backward { grads, input }
+            Ok(Backward { grads, input })
         })
     }
 
@@ -351,7 +355,12 @@ impl Critic {
     /// this backward runs only those B (head, row) pairs instead of all
     /// E·B (the same result as [`Critic::backward`] with that one-hot ∂L/∂Q,
     /// tested; at E = 10 a tenth of the work).
-    pub fn min_backward(&self, tape: &Tape, q: &Tensor, scale: f64) -> (Tensor, Tensor) {
+    pub fn min_backward(
+        &self,
+        tape: &Tape,
+        q: &Tensor,
+        scale: f64,
+    ) -> Result<(Tensor, Tensor), ShapeError> {
         tch::no_grad(|| {
             let team = TorchTeam::current();
             let p = &tape.params;
@@ -411,15 +420,14 @@ impl Critic {
                     f32s_mut(&mut dz),
                     None,
                     &team,
-                )
-                .expect("the critic's shapes fit its kernels");
+                )?;
                 if i > 0 {
                     let prev = tape.norms[i - 1].size()[2];
                     up = Some(per_head(&dz, &p.w[i].transpose(1, 2), prev).contiguous());
                 }
             }
             let input = per_head(&dz, &p.w[0].transpose(1, 2), tape.x.size()[1]);
-            (q_min, input)
+            Ok((q_min, input))
         })
     }
 }
@@ -481,7 +489,7 @@ mod tests {
         let c = perturbed(heads, &hidden);
         let obs = Tensor::randn([5, OBS_DIM as i64], tch::kind::FLOAT_CPU);
         let act = Tensor::randn([5, ACT_DIM as i64], tch::kind::FLOAT_CPU);
-        let q = c.forward(&obs, &act);
+        let q = c.forward(&obs, &act).unwrap();
         assert_eq!(q.size(), vec![heads as i64, 5]);
         let vars = c.vs.variables();
         for e in 0..heads as i64 {
@@ -510,10 +518,10 @@ mod tests {
             let err = max_err(&q.get(e), &want);
             assert!(err < 1e-5, "head {e}: {err}");
         }
-        let sub = c.forward_heads(&obs, &act, &[2, 0]);
+        let sub = c.forward_heads(&obs, &act, &[2, 0]).unwrap();
         let want = q.index_select(0, &Tensor::from_slice(&[2i64, 0]));
         assert!(max_err(&sub, &want) < 1e-6);
-        let (qt, _) = c.forward_taped(&obs, &act);
+        let (qt, _) = c.forward_taped(&obs, &act).unwrap();
         assert!(max_err(&qt, &q) < 1e-6);
         assert!(!q.requires_grad(), "the fused forward builds no graph");
     }
@@ -541,14 +549,14 @@ mod tests {
                 .mean_dim([1i64].as_slice(), false, Kind::Float)
                 .sum(Kind::Float);
             loss.backward();
-            let (q, tape) = c.forward_taped(&obs, &act);
+            let (q, tape) = c.forward_taped(&obs, &act).unwrap();
             assert!(max_err(&q, &q_ref) < 1e-5);
             let dq = (&q - y.unsqueeze(0)) * (2.0 / bsz as f64);
             let all = Want {
                 weights: true,
                 input: false,
             };
-            let out = c.backward(&tape, &dq, all);
+            let out = c.backward(&tape, &dq, all).unwrap();
             let vars = c.vs.variables();
             assert_eq!(out.grads.len(), vars.len(), "a gradient for every variable");
             for (k, v) in &vars {
@@ -562,26 +570,28 @@ mod tests {
             let a = act.detach().set_requires_grad(true);
             let qa = autograd_q(&c, &obs, &a);
             (-qa.min_dim(0, false).0.mean(Kind::Float)).backward();
-            let (q, tape) = c.forward_taped(&obs, &act);
+            let (q, tape) = c.forward_taped(&obs, &act).unwrap();
             let idx = q.min_dim(0, false).1;
             let dq = q
                 .zeros_like()
                 .scatter_value(0, &idx.unsqueeze(0), -1.0 / bsz as f64);
-            let back = c.backward(
-                &tape,
-                &dq,
-                Want {
-                    weights: false,
-                    input: true,
-                },
-            );
+            let back = c
+                .backward(
+                    &tape,
+                    &dq,
+                    Want {
+                        weights: false,
+                        input: true,
+                    },
+                )
+                .unwrap();
             assert!(back.grads.is_empty());
             let dx = back.input.expect("input gradient");
             let da = dx.narrow(1, OBS_DIM as i64, ACT_DIM as i64);
             let err = max_err(&da, &a.grad()) / (1.0 + scalar(&a.grad().abs().max()));
             assert!(err < 1e-4, "{hidden:?} d/da: {err}");
             // The sparse min backward: the same ∂/∂(s, a) and min.
-            let (q_min, dx2) = c.min_backward(&tape, &q, -1.0 / bsz as f64);
+            let (q_min, dx2) = c.min_backward(&tape, &q, -1.0 / bsz as f64).unwrap();
             assert!(max_err(&q_min, &q.min_dim(0, false).0) < 1e-7);
             assert!(
                 max_err(&dx2, &dx) < 1e-6,
@@ -591,7 +601,7 @@ mod tests {
             // One head's loss touches only that head's weights.
             let dq = q.zeros_like();
             let _ = dq.get(1).fill_(1.0);
-            let out = c.backward(&tape, &dq, all);
+            let out = c.backward(&tape, &dq, all).unwrap();
             let g = &out.grads["q.l0.w"];
             assert!(scalar(&g.get(1).abs().sum(Kind::Float)) > 0.0);
             for e in [0, 2] {

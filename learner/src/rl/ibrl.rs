@@ -2,6 +2,7 @@
 //! TD3 actor and critic ensemble, the frozen BC policy π_IL as a second
 //! actor, action selection by the target critic, n-step TD targets with
 //! r̂ = r + λ·log D(p, Δp, g).
+use super::RlError;
 use super::agent::{Acting, AdamSteps, Agent, AgentKind, Decision, UpdateStats, explore_noise};
 use super::critic::{Critic, Want};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
@@ -130,27 +131,27 @@ pub fn target_action(a: &Tensor, noise: &Tensor, c: f64) -> Tensor {
 /// where the n-step return reached a terminal state. Returns the target and
 /// where the IL proposal was bootstrapped from.
 #[allow(clippy::too_many_arguments)]
-pub fn td_target(
+pub fn td_target<E>(
     ret: &Tensor,
     boot_discount: &Tensor,
     next_obs: &Tensor,
     a_rl: &Tensor,
     a_il: &Tensor,
-    q: impl Fn(&Tensor, &Tensor) -> Tensor,
+    q: impl Fn(&Tensor, &Tensor) -> Result<Tensor, E>,
     mode: SelectMode,
     beta: f64,
     u: &Tensor,
-) -> (Tensor, Tensor) {
+) -> Result<(Tensor, Tensor), E> {
     // Both proposals through the critic in one batch of 2B.
     let bsz = next_obs.size()[0];
     let both = q(
         &Tensor::cat(&[next_obs, next_obs], 0),
         &Tensor::cat(&[a_rl, a_il], 0),
-    );
+    )?;
     let (q_rl, q_il) = (both.narrow(0, 0, bsz), both.narrow(0, bsz, bsz));
     let il = choose_il(&q_rl, &q_il, mode, beta, u);
     let q_next = q_il.where_self(&il, &q_rl);
-    (ret + boot_discount * q_next, il)
+    Ok((ret + boot_discount * q_next, il))
 }
 
 /// The IBRL agent: actor, critics, their targets, π_IL, the discriminator
@@ -210,7 +211,7 @@ impl IbrlActing {
         explore: bool,
         warmup: bool,
         rng: &mut impl Rng,
-    ) -> Decision {
+    ) -> Result<Decision, RlError> {
         let noise = |a: [f32; ACT_DIM], rng: &mut _| {
             if explore {
                 explore_noise(a, cfg.sigma, rng)
@@ -219,31 +220,31 @@ impl IbrlActing {
             }
         };
         if warmup {
-            return Decision {
+            return Ok(Decision {
                 action: noise(self.bc.act(obs), rng),
                 il: true,
-            };
+            });
         }
         let a_rl = noise(self.actor.act(obs), rng);
         if !self.use_il {
-            return Decision {
+            return Ok(Decision {
                 action: a_rl,
                 il: false,
-            };
+            });
         }
         let a_il = self.bc.act(obs);
         tch::no_grad(|| {
             // Both proposals in one batch of two through the ensemble.
             let o = Tensor::from_slice(obs).view([1, -1]).repeat([2, 1]);
             let a = Tensor::from_slice(&[a_rl, a_il].concat()).view([2, -1]);
-            let q = self.critic_t.forward(&o, &a).min_dim(0, false).0;
+            let q = self.critic_t.forward(&o, &a)?.min_dim(0, false).0;
             let (q_rl, q_il) = (q.narrow(0, 0, 1), q.narrow(0, 1, 1));
             let u = Tensor::from_slice(&[rng.random::<f32>()]);
             let il = choose_il(&q_rl, &q_il, cfg.mode, cfg.beta, &u).int64_value(&[0]) != 0;
-            Decision {
+            Ok(Decision {
                 action: if il { a_il } else { a_rl },
                 il,
-            }
+            })
         })
     }
 }
@@ -261,7 +262,7 @@ impl Acting for IbrlSnapshot {
         explore: bool,
         warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Decision {
+    ) -> Result<Decision, RlError> {
         self.acting.act(&self.cfg, obs, explore, warmup, rng)
     }
 }
@@ -306,13 +307,13 @@ impl Ibrl {
         explore: bool,
         warmup: bool,
         rng: &mut impl Rng,
-    ) -> Decision {
+    ) -> Result<Decision, RlError> {
         self.acting.act(&self.cfg, obs, explore, warmup, rng)
     }
 
     /// One update: critic (n-step TD with the discriminator reward), actor
     /// (−min over all heads), targets (EMA), discriminator (BCE).
-    pub fn update_batch(&mut self, b: &Batch, rng: &mut impl Rng) -> UpdateStats {
+    pub fn update_batch(&mut self, b: &Batch, rng: &mut impl Rng) -> Result<UpdateStats, RlError> {
         let cfg = self.cfg.clone();
         let bsz = b.obs.size()[0];
         let n = b.disc_w.size()[1];
@@ -343,13 +344,12 @@ impl Ibrl {
                 self.acting
                     .critic_t
                     .forward_heads(o, a, &heads)
-                    .min_dim(0, false)
-                    .0
+                    .map(|q| q.min_dim(0, false).0)
             };
             if !self.acting.use_il {
                 // TD3: bootstrap from the RL proposal only.
-                let y = &ret + &b.boot_discount * q(&b.boot_obs, &a_rl);
-                return (y, 0.0);
+                let y = &ret + &b.boot_discount * q(&b.boot_obs, &a_rl)?;
+                return Ok((y, 0.0));
             }
             let (y, il) = td_target(
                 &ret,
@@ -361,12 +361,12 @@ impl Ibrl {
                 cfg.mode,
                 cfg.beta,
                 &u,
-            );
-            (y, scalar(&il.to_kind(Kind::Float).mean(Kind::Float)))
-        });
+            )?;
+            Ok::<_, RlError>((y, scalar(&il.to_kind(Kind::Float).mean(Kind::Float))))
+        })?;
         // Critic: Σ_e mean_b (Q_e − y)², differentiated by hand (the fused
         // kernels' backward; no autograd graph).
-        let (q, tape) = self.critic.forward_taped(&b.obs, &b.act);
+        let (q, tape) = self.critic.forward_taped(&b.obs, &b.act)?;
         let err = q - y.unsqueeze(0);
         let critic_loss = err
             .square()
@@ -378,19 +378,19 @@ impl Ibrl {
         };
         let back = self
             .critic
-            .backward(&tape, &(err * (2.0 / bsz as f64)), weights);
-        self.opt_critic.step_with(&back.grads);
+            .backward(&tape, &(err * (2.0 / bsz as f64)), weights)?;
+        self.opt_critic.step_with(&back.grads)?;
         // Actor: maximise the min over all heads. ∂(−mean_b min_e Q_e)/∂a
         // comes from the critic's backward through each row's minimising
         // head only (to its input, no weight gradients), then the actor's
         // own hand-written backward.
-        let (a, actor_tape) = self.acting.actor.forward_taped(&b.obs);
-        let (qa, tape) = self.critic.forward_taped(&b.obs, &a);
-        let (q_min, dx) = self.critic.min_backward(&tape, &qa, -1.0 / bsz as f64);
+        let (a, actor_tape) = self.acting.actor.forward_taped(&b.obs)?;
+        let (qa, tape) = self.critic.forward_taped(&b.obs, &a)?;
+        let (q_min, dx) = self.critic.min_backward(&tape, &qa, -1.0 / bsz as f64)?;
         let actor_loss = -q_min.mean(Kind::Float);
         let da = dx.narrow(1, OBS_DIM as i64, ACT_DIM as i64);
-        let grads = self.acting.actor.backward(&actor_tape, &da);
-        self.opt_actor.step_with(&grads);
+        let grads = self.acting.actor.backward(&actor_tape, &da)?;
+        self.opt_actor.step_with(&grads)?;
         soft_update(&self.acting.critic_t.vs, &self.critic.vs, cfg.tau);
         soft_update(&self.actor_t.vs, &self.acting.actor.vs, cfg.tau);
         // Discriminator: demos vs the current policy's data.
@@ -399,16 +399,16 @@ impl Ibrl {
             && let Some(neg) = &b.neg
         {
             let (l, grads) = self.disc.loss_and_grads(&b.pos, neg);
-            self.opt_disc.step_with(&grads);
+            self.opt_disc.step_with(&grads)?;
             disc_loss = scalar(&l);
         }
-        UpdateStats {
+        Ok(UpdateStats {
             critic_loss: scalar(&critic_loss),
             actor_loss: scalar(&actor_loss),
             disc_loss,
             disc_reward: scalar(&disc_ret.mean(Kind::Float)),
             il_target_frac: il_frac,
-        }
+        })
     }
 
     /// Writes every network and optimiser moment into `dir` (which exists).
@@ -474,7 +474,7 @@ impl Acting for Ibrl {
         explore: bool,
         warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Decision {
+    ) -> Result<Decision, RlError> {
         Ibrl::act(self, obs, explore, warmup, rng)
     }
 }
@@ -507,9 +507,11 @@ impl Agent for Ibrl {
         online: usize,
         sp: &Spaces,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Option<UpdateStats> {
-        let b = replay.sample_first(online, sp, &self.cfg.sample_config(), rng)?;
-        Some(self.update_batch(&b, rng))
+    ) -> Result<Option<UpdateStats>, RlError> {
+        let Some(b) = replay.sample_first(online, sp, &self.cfg.sample_config(), rng) else {
+            return Ok(None);
+        };
+        self.update_batch(&b, rng).map(Some)
     }
 
     fn save(&self, dir: &Path) -> crate::Result<AdamSteps> {
@@ -572,7 +574,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
         let mut a = Ibrl::new(cfg.clone(), bc(), AgentKind::Ibrl);
         let b = replay.sample(&sp, &cfg.sample_config(), &mut rng).unwrap();
-        let st = a.update_batch(&b, &mut rng);
+        let st = a.update_batch(&b, &mut rng).unwrap();
         assert!(
             st.critic_loss.is_finite() && st.disc_loss.is_finite(),
             "{st:?}"
@@ -653,9 +655,11 @@ mod tests {
         }
         // A hand-written Q (a fake critic): Q(s, a) = −|a − a*|², a* = 0.5·1.
         let q = |_o: &Tensor, a: &Tensor| {
-            -(a - 0.5)
-                .square()
-                .sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+            Ok::<_, std::convert::Infallible>(-(a - 0.5).square().sum_dim_intlist(
+                [1i64].as_slice(),
+                false,
+                Kind::Float,
+            ))
         };
         let obs = Tensor::zeros([2, OBS_DIM as i64], tch::kind::FLOAT_CPU);
         let a_rl =
@@ -674,7 +678,8 @@ mod tests {
             SelectMode::Ibrl,
             10.0,
             &u,
-        );
+        )
+        .unwrap();
         let y: Vec<f32> = Vec::try_from(y).unwrap();
         assert_eq!(Vec::<bool>::try_from(il).unwrap(), [false, true]);
         // Row 1: RL is optimal (Q 0 > Q_il −1): 1 + 0.5·0 = 1.
@@ -693,6 +698,7 @@ mod tests {
                 10.0,
                 &u,
             )
+            .unwrap()
             .0,
         )
         .unwrap();

@@ -85,6 +85,9 @@ pub enum RlError {
         /// What is wrong.
         msg: String,
     },
+    /// A fused kernel's inputs did not fit together (`s2s-kernels`).
+    #[error(transparent)]
+    Kernel(#[from] s2s_kernels::ShapeError),
     /// A network produced NaN/inf.
     #[error("non-finite value: {0}")]
     NonFinite(String),

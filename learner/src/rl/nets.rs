@@ -10,7 +10,7 @@
 use super::features::{ACT_DIM, DISC_DIM, OBS_DIM};
 pub use crate::formats::policy::PolicyConfig;
 use crate::support::fused::{TorchTeam, f32s, f32s_mut, torch_seed};
-use s2s_kernels::{Affine, Grads, Out, Shape, Upstream};
+use s2s_kernels::{Affine, Grads, Out, Shape, ShapeError, Upstream};
 use std::collections::BTreeMap;
 use tch::nn::{self, Module, ModuleT};
 use tch::{Device, Kind, Tensor};
@@ -152,7 +152,7 @@ impl Policy {
     /// Training-mode actions (dropout on) `[B, ACT_DIM]`, without an
     /// autograd graph: the same function as `forward(obs, true)` (with its
     /// own dropout draw), and the tape for [`Policy::backward`].
-    pub fn forward_taped(&self, obs: &Tensor) -> (Tensor, PolicyTape) {
+    pub fn forward_taped(&self, obs: &Tensor) -> Result<(Tensor, PolicyTape), ShapeError> {
         tch::no_grad(|| {
             let v = self.vars();
             let team = TorchTeam::current();
@@ -172,17 +172,18 @@ impl Policy {
                 let width = z.size()[1];
                 let mut rstd = Tensor::empty([bsz], tch::kind::FLOAT_CPU);
                 let mut a = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
-                let mask = (self.cfg.dropout > 0.0).then(|| {
+                let mask = if self.cfg.dropout > 0.0 {
                     let mut m = Tensor::empty([bsz, width], tch::kind::FLOAT_CPU);
                     s2s_kernels::dropout_mask(
                         f32s_mut(&mut m),
                         self.cfg.dropout as f32,
                         torch_seed(),
                         &team,
-                    )
-                    .expect("the policy's dropout is in [0, 1)");
-                    m
-                });
+                    )?;
+                    Some(m)
+                } else {
+                    None
+                };
                 let out = match &mask {
                     Some(m) => Out::Dropped(f32s_mut(&mut a), f32s(m)),
                     None => Out::Act(f32s_mut(&mut a)),
@@ -203,8 +204,7 @@ impl Policy {
                     f32s_mut(&mut rstd),
                     out,
                     &team,
-                )
-                .expect("the policy's shapes fit its kernels");
+                )?;
                 tape.inputs.push(h);
                 tape.norms.push(z);
                 tape.rstds.push(rstd);
@@ -216,13 +216,17 @@ impl Policy {
                 .tanh();
             tape.inputs.push(h);
             tape.out = y.shallow_clone();
-            (y, tape)
+            Ok((y, tape))
         })
     }
 
     /// The gradients of every variable, by name, for ∂L/∂actions `dy`
     /// `[B, ACT_DIM]` of a taped forward.
-    pub fn backward(&self, tape: &PolicyTape, dy: &Tensor) -> BTreeMap<String, Tensor> {
+    pub fn backward(
+        &self,
+        tape: &PolicyTape,
+        dy: &Tensor,
+    ) -> Result<BTreeMap<String, Tensor>, ShapeError> {
         tch::no_grad(|| {
             let v = self.vars();
             let team = TorchTeam::current();
@@ -271,14 +275,13 @@ impl Policy {
                         head: None,
                     }),
                     &team,
-                )
-                .expect("the policy's shapes fit its kernels");
+                )?;
                 grads.insert(format!("pi.ln{k}.weight"), gg);
                 grads.insert(format!("pi.ln{k}.bias"), gb);
                 bias = glb;
                 dz = dzk;
             }
-            grads
+            Ok(grads)
         })
     }
 }
@@ -444,7 +447,7 @@ mod tests {
             });
             let obs = Tensor::randn([bsz, OBS_DIM as i64], tch::kind::FLOAT_CPU);
             let c = Tensor::randn([bsz, ACT_DIM as i64], tch::kind::FLOAT_CPU);
-            let (y, tape) = pi.forward_taped(&obs);
+            let (y, tape) = pi.forward_taped(&obs).unwrap();
             if dropout == 0.0 {
                 let want = tch::no_grad(|| pi.forward(&obs, false));
                 assert!(scalar(&(&y - want).abs().max()) < 1e-5);
@@ -474,7 +477,7 @@ mod tests {
                 "p {dropout}: actions"
             );
             (&y_ref * &c).sum(Kind::Float).backward();
-            let grads = pi.backward(&tape, &c);
+            let grads = pi.backward(&tape, &c).unwrap();
             assert_eq!(grads.len(), v.len(), "a gradient for every variable");
             for (k, t) in &v {
                 let want = t.grad();

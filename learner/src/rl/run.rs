@@ -110,7 +110,14 @@ pub fn bc_eval(
     let (p, meta) = bc::load_policy(policy)?;
     let mut env = connect(ctl)?;
     check_spaces(&env, &meta, policy)?;
-    let eps = bc::rollout(&mut env, &meta.goal, episodes, |o| p.act(o), "policy", 1)?;
+    let eps = bc::rollout(
+        &mut env,
+        &meta.goal,
+        episodes,
+        |o| Ok(p.act(o)),
+        "policy",
+        1,
+    )?;
     Ok(eval_report(policy.display().to_string(), eps))
 }
 
@@ -612,7 +619,7 @@ fn rl_run_with<A: Agent>(
             &mut env,
             &run.goal,
             a.bc_eval_episodes,
-            |o| bcp.act(o),
+            |o| Ok(bcp.act(o)),
             "BC policy",
             1,
         )?;
@@ -676,7 +683,7 @@ fn rl_run_with<A: Agent>(
                 &mut env,
                 &run.goal,
                 a.eval_during,
-                |o| s.agent.act(o, false, false, &mut eval_rng).action,
+                |o| Ok(s.agent.act(o, false, false, &mut eval_rng)?.action),
                 "IBRL greedy (during training)",
                 s.updates + 1,
             )?;
@@ -805,7 +812,7 @@ fn rl_run_with<A: Agent>(
             &run.goal,
             a.eval_episodes,
             // π_IL alone is the agent's warm-up acting (no noise).
-            |o| agent.act(o, false, il_only, &mut rng).action,
+            |o| Ok(agent.act(o, false, il_only, &mut rng)?.action),
             if il_only {
                 "π_IL (selected)"
             } else {

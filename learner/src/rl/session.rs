@@ -206,9 +206,9 @@ impl<A: Agent> Learner<A> {
             Cmd::Push(t) => self.replay.online.push(t),
             Cmd::Update { online } => {
                 let t0 = Instant::now();
-                let Some(s) = self
-                    .agent
-                    .update(&self.replay, online, &self.spaces, &mut self.rng)
+                let Some(s) =
+                    self.agent
+                        .update(&self.replay, online, &self.spaces, &mut self.rng)?
                 else {
                     return Err(RlError::Invalid(
                         "update requested with nothing to sample (no demo transitions)".into(),
@@ -467,7 +467,7 @@ impl<A: Agent> ActorSide<'_, A> {
 impl<A: Agent> Actor for ActorSide<'_, A> {
     fn propose(&mut self, obs: &[f32; OBS_DIM]) -> Result<Proposal, RlError> {
         self.refresh()?;
-        let d = self.snapshot.act(obs, true, self.warmup, &mut self.rng);
+        let d = self.snapshot.act(obs, true, self.warmup, &mut self.rng)?;
         self.il += u32::from(d.il);
         // One update every U env steps, over what is recorded so far.
         if self.learns

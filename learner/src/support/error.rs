@@ -85,6 +85,9 @@ pub enum LearnerError {
     /// is wrong, naming the file.
     #[error("{0}")]
     Format(String),
+    /// A fused kernel's inputs did not fit together (`s2s-kernels`).
+    #[error(transparent)]
+    Kernel(#[from] s2s_kernels::ShapeError),
     /// An error from libtorch.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),

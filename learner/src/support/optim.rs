@@ -3,6 +3,7 @@
 //! run continues with the same state.
 use crate::support::error::{LearnerError, Result};
 use crate::support::fused::{TorchTeam, f32s, f32s_mut, is_cpu_f32};
+use s2s_kernels::ShapeError;
 use std::collections::BTreeMap;
 use std::path::Path;
 use tch::{Tensor, nn};
@@ -64,7 +65,7 @@ impl Adam {
     /// `v ← lerp(v, g², 1−β2)`, `p ← p − (lr/(1−β1^t))·m / (√v/√(1−β2^t) + ε)`).
     /// CPU f32 variables take one fused pass each ([`s2s_kernels::adam_step`]
     /// on libtorch's team); others (CUDA) the same formula in tensor ops.
-    pub fn step(&mut self) {
+    pub fn step(&mut self) -> std::result::Result<(), ShapeError> {
         self.step_from(|_, p| {
             let g = p.grad();
             g.defined().then_some(g)
@@ -74,11 +75,17 @@ impl Adam {
     /// One update from gradients computed without autograd (the critic's
     /// hand-written backward), by variable name; a variable without one
     /// is left as it is, like one whose `.grad()` is undefined.
-    pub fn step_with(&mut self, grads: &BTreeMap<String, Tensor>) {
+    pub fn step_with(
+        &mut self,
+        grads: &BTreeMap<String, Tensor>,
+    ) -> std::result::Result<(), ShapeError> {
         self.step_from(|k, _| grads.get(k).map(|g| g.shallow_clone()))
     }
 
-    fn step_from(&mut self, grad: impl Fn(&str, &Tensor) -> Option<Tensor>) {
+    fn step_from(
+        &mut self,
+        grad: impl Fn(&str, &Tensor) -> Option<Tensor>,
+    ) -> std::result::Result<(), ShapeError> {
         self.t += 1;
         let c = s2s_kernels::AdamStep::new(self.lr, self.b1, self.b2, self.eps, self.t);
         let team = TorchTeam::current();
@@ -97,8 +104,7 @@ impl Adam {
                         f32s_mut(v),
                         c,
                         &team,
-                    )
-                    .expect("a variable, its gradient and its moments have one shape");
+                    )?;
                 } else {
                     let _ = m.lerp_(&g, 1.0 - self.b1);
                     let _ = v.lerp_(&(&g * &g), 1.0 - self.b2);
@@ -110,7 +116,8 @@ impl Adam {
                     let _ = p.shallow_clone().addcdiv_(m, &denom);
                 }
             }
-        });
+            Ok(())
+        })
     }
 
     /// Saves the moments.
@@ -174,7 +181,7 @@ mod tests {
                 opt.zero_grad();
                 let ct = Tensor::from_slice(&c).to_kind(kind);
                 (&ct * &p * &p).sum(kind).backward();
-                opt.step();
+                opt.step().unwrap();
                 for i in 0..3 {
                     let g = 2.0 * c[i] * want[i];
                     m[i] = b1 * m[i] + (1.0 - b1) * g;
