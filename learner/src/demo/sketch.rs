@@ -191,7 +191,9 @@ pub fn sketch(a: &SketchOptions) -> Result<()> {
                         "--end-dot-zoom {zoom}: need a finite zoom ≥ 1"
                     )));
                 }
-                let meant = *poly.last().expect("a path of 100 points");
+                let meant = *poly
+                    .last()
+                    .ok_or_else(|| DemoError::Invalid("the scripted path has no points".into()))?;
                 let click = crate::generator::augment::placed_dot(meant, zoom as f32, rng);
                 crate::generator::sketch::move_dot(
                     &mut pts,

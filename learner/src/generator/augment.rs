@@ -22,7 +22,7 @@ use crate::generator::raster::{self, SKETCH_SIZE, Style};
 use crate::generator::traj::{self, N_TP};
 use crate::support::camera::Calibration;
 use rand::Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, Normal, StandardNormal};
 
 /// A 2D affine map `p ↦ A (p − c) + c + t` about the raster centre.
 fn affine(points: &[[f32; 2]], a: [[f32; 2]; 2], t: [f32; 2]) -> Vec<[f32; 2]> {
@@ -39,10 +39,17 @@ fn affine(points: &[[f32; 2]], a: [[f32; 2]; 2], t: [f32; 2]) -> Vec<[f32; 2]> {
         .collect()
 }
 
+/// One draw of N(0, σ²): the draw and the arithmetic of
+/// `rand_distr::Normal::new(0, σ)`'s `sample`, without its refusal of a
+/// non-finite σ (every σ here is a constant).
+fn normal<R: Rng>(sigma: f32, rng: &mut R) -> f32 {
+    let z: f32 = rng.sample(StandardNormal);
+    0.0 + sigma * z
+}
+
 fn add_noise<R: Rng>(img: &mut [f32], sigma: f32, rng: &mut R) {
-    let n = Normal::new(0.0f32, sigma).expect("sigma > 0");
     for v in img.iter_mut() {
-        *v = (*v + n.sample(rng)).clamp(0.0, 1.0);
+        *v = (*v + normal(sigma, rng)).clamp(0.0, 1.0);
     }
 }
 
@@ -142,10 +149,9 @@ pub const HAND_JITTER_PX: f32 = 0.15;
 /// magnifier's pixels, so `zoom` times smaller on the sketch. A click is
 /// one point, so the family's rotation, speed and tremor do not apply.
 pub fn placed_dot<R: Rng>(at: [f32; 2], zoom: f32, rng: &mut R) -> [f32; 2] {
-    let jitter = Normal::new(0.0f32, HAND_JITTER_PX).expect("sigma");
     let mut p = at;
     for v in p.iter_mut() {
-        let e = rng.random_range(-HAND_SHIFT_PX..HAND_SHIFT_PX) + jitter.sample(rng);
+        let e = rng.random_range(-HAND_SHIFT_PX..HAND_SHIFT_PX) + normal(HAND_JITTER_PX, rng);
         *v += e / zoom.max(1.0);
     }
     p
@@ -274,7 +280,6 @@ pub fn hand_drawn_parts<R: Rng>(
     };
     // tremor: a few high-frequency modes along the path plus jitter
     let mut out: Vec<[f32; 2]> = warped.iter().map(|p| [p[0] as f32, p[1] as f32]).collect();
-    let jitter = Normal::new(0.0f32, HAND_JITTER_PX).expect("sigma");
     let modes: Vec<(f32, f32, f32, f32)> = (0..3)
         .map(|_| {
             (
@@ -293,8 +298,8 @@ pub fn hand_drawn_parts<R: Rng>(
             p[0] += a * (std::f32::consts::TAU * fr * s + px).sin();
             p[1] += a * (std::f32::consts::TAU * fr * s + py).sin();
         }
-        p[0] += tremor * jitter.sample(rng);
-        p[1] += tremor * jitter.sample(rng);
+        p[0] += tremor * normal(HAND_JITTER_PX, rng);
+        p[1] += tremor * normal(HAND_JITTER_PX, rng);
     }
     // small global rotation and shift
     let th = rng.random_range(-3f32..3.0).to_radians();

@@ -2,6 +2,7 @@
 //! `<ns>/status` and `<ns>/step` (read-only: the pad publishes nothing to the
 //! controller) and hands the latest [`Live`] to the server through a
 //! `tokio::sync::watch` channel.
+use super::PadError;
 use s2s_shm::{ControllerState, ControllerStatus, FaultFlags, LimitFlags, StatusFlags, services};
 use serde::Serialize;
 use std::time::Duration;
@@ -90,7 +91,7 @@ pub fn of_status(ns: &str, s: &ControllerStatus, limit_flags: u32, now_ns: u64) 
 }
 
 /// Starts the watcher: `None` gives a fixed "no controller" state.
-pub fn start(namespace: Option<String>) -> watch::Receiver<Live> {
+pub fn start(namespace: Option<String>) -> Result<watch::Receiver<Live>, PadError> {
     let Some(ns) = namespace else {
         let (_tx, rx) = watch::channel(Live {
             message: Some(
@@ -98,7 +99,7 @@ pub fn start(namespace: Option<String>) -> watch::Receiver<Live> {
             ),
             ..Live::default()
         });
-        return rx;
+        return Ok(rx);
     };
     let (tx, rx) = watch::channel(Live {
         namespace: Some(ns.clone()),
@@ -116,8 +117,8 @@ pub fn start(namespace: Option<String>) -> watch::Receiver<Live> {
                 });
             }
         })
-        .expect("spawn the pad-live thread");
-    rx
+        .map_err(PadError::Thread)?;
+    Ok(rx)
 }
 
 fn watch_loop(ns: &str, tx: &watch::Sender<Live>) -> Result<(), String> {

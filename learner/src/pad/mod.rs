@@ -83,6 +83,9 @@ pub enum PadError {
     /// Bad input, with what was wrong.
     #[error("{0}")]
     Invalid(String),
+    /// The controller watcher's thread could not start.
+    #[error("cannot start the pad-live thread: {0}")]
+    Thread(std::io::Error),
     /// The HTTP server could not start.
     #[error("serve {addr}: {source}")]
     Serve {

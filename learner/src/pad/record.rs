@@ -58,11 +58,11 @@ pub struct Recorder {
 }
 
 /// The next free `<out>/demos-NNN`.
-pub fn next_dir(out: &Path) -> PathBuf {
-    (1..)
+pub fn next_dir(out: &Path) -> Result<PathBuf, PadError> {
+    (1..=u32::MAX)
         .map(|k| out.join(format!("demos-{k:03}")))
         .find(|d| !d.exists())
-        .expect("a free folder name")
+        .ok_or_else(|| PadError::Invalid(format!("{}: no free demos-NNN name", out.display())))
 }
 
 /// The `collect run` command line for one recording folder.
@@ -164,7 +164,7 @@ impl Recorder {
                 "a recording is already running (stop it first)".into(),
             ));
         }
-        let dir = next_dir(out);
+        let dir = next_dir(out)?;
         let io = |p: &Path| {
             let p = p.to_path_buf();
             move |e: std::io::Error| crate::LearnerError::Io { path: p, source: e }
@@ -232,9 +232,9 @@ mod tests {
     #[test]
     fn recordings_get_fresh_folders() {
         let d = tempfile::tempdir().unwrap();
-        assert_eq!(next_dir(d.path()), d.path().join("demos-001"));
+        assert_eq!(next_dir(d.path()).unwrap(), d.path().join("demos-001"));
         std::fs::create_dir(d.path().join("demos-001")).unwrap();
-        assert_eq!(next_dir(d.path()), d.path().join("demos-002"));
+        assert_eq!(next_dir(d.path()).unwrap(), d.path().join("demos-002"));
     }
 
     #[test]

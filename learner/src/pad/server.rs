@@ -148,7 +148,7 @@ impl AppState {
             namespace: a.namespace.clone(),
             collect: a.collect.clone(),
             exe,
-            live: live::start(a.namespace.clone()),
+            live: live::start(a.namespace.clone())?,
             recorder: Recorder::default(),
             last: Mutex::new(None),
             next_id: Mutex::new(0),
