@@ -18,40 +18,35 @@
 //! whenever it is silent.
 //!
 //! # Layout
-//! * [`camera`] — `calibration.json` (the work cell's one type,
-//!   `s2s_cell::Calibration`, which the simulator writes): pinhole cameras
-//!   with OpenCV distortion, projection into the views and the sketch raster.
-//! * [`anchor`] — triangulating the sketch's start and end dots and
-//!   blending the generated trajectories' ends onto them.
-//! * [`raster`] — the one sketch rasteriser (64×64, black background, yellow
-//!   path or green→red gradient, green start / red end dot) and PNG I/O.
-//! * [`sketch`] — user sketches: per-view polyline JSON and PNG pairs, with
-//!   validation against the calibration.
-//! * [`traj`] — the workspace box, random smooth trajectories, play-data CSV
-//!   and its segmentation into training trajectories.
-//! * [`bspline`] — clamped uniform knots, Cox–de Boor basis matrix, fitting,
-//!   arc-length resampling.
-//! * [`augment`] — the paper's two augmentation kinds and the
-//!   evaluation-only hand-drawn-like deformation family.
-//! * [`dataset`] — dataset folders (safetensors + JSON).
-//! * [`model`] — the VAE encoder/decoder + MLP + B-spline generator,
-//!   TorchScript export.
-//! * [`train`] — loss, Adam, checkpoints, resumption, metrics.
-//! * [`eval`] — error metrics, timing, generated-trajectory files, plots.
-//! * [`optim`] — Adam, shared by the generator's and the RL trainers.
-//! * [`args`] — command-line value parsers the subcommands share.
-//!
-//! The robot half, each layer depending only on those above it:
+//! Layers, each importing only those below it (no import circle):
+//! * [`cli`] — the command line, all of it: every clap definition
+//!   (`generator`, `collect`, `bc`, `rl`, `pad`) and the dispatch; the
+//!   binary's `main` parses and calls [`cli::run`].
+//! * [`pad`] — the browser sketch pad (`s2s-learner pad`, axum): draw on the
+//!   two camera views, preview the trajectories, record the demos.
+//! * [`rl`] — behaviour cloning, IBRL / TD3 / BC-only agents of one online
+//!   loop (actor and learner threads), persisted replay, checkpoints,
+//!   resume, `rl run`, plots, `rl bench-update`.
+//! * [`demo`] — demo collection: trajectories executed as demos through the
+//!   controller (the episode loop + a waypoint follower), the scripted
+//!   sketch, `collect report`.
 //! * [`client`] — the controller client: iceoryx2 ports, the episode
 //!   lifecycle (typed [`client::ClientError`] carrying the controller's
 //!   state) and the one episode loop every job drives.
-//! * [`demo`] — demo collection: trajectories executed as demos through the
-//!   controller (the episode loop + a waypoint follower), the demo file
-//!   format, the scripted sketch, reports and plots.
-//! * [`rl`] — behaviour cloning, IBRL / TD3 / BC-only agents of one online
-//!   loop (actor and learner threads), persisted replay, checkpoints, resume.
-//! * [`pad`] — the browser sketch pad (`s2s-learner pad`, axum): draw on the
-//!   two camera views, preview the trajectories, record the demos.
+//! * [`generator`] — the Sketch-to-3D generator: the rasteriser, sketch
+//!   validation, trajectories, B-splines, augmentation, datasets, the model,
+//!   training, evaluation, the triangulations and end-point anchoring
+//!   ([`generator::anchor`]), and [`generator::generate`], the one
+//!   sketch → trajectories of `generate` and the pad.
+//! * [`formats`] — one type per on-disk contract of `learner/FORMATS.md`
+//!   with its typed reader: the user sketch, generated trajectories, demo
+//!   files, `policy.json`, the RL run files and evaluations.
+//! * [`support`] — errors ([`LearnerError`]), the calibration
+//!   ([`support::camera`]), Adam ([`support::optim`]), the fused kernels on
+//!   tensors, the heap, small geometry, and the one crash-safe checkpoint
+//!   protocol ([`support::checkpoint`]) of `train` and `rl run`.
+//!
+//! `client` and `generator` sit side by side: neither imports the other.
 //!
 //! File formats are described in `learner/FORMATS.md`, measured results in
 //! `learner/BENCHMARKS.md` and `learner/RL_BENCHMARKS.md`. The binary

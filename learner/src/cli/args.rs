@@ -1,4 +1,4 @@
-//! Command-line value parsers shared by the learner's subcommands.
+//! Command-line value parsers and arguments shared by the learner's subcommands.
 
 /// Parses `x,y,z` (metres) for the workspace-box flags; negative values allowed.
 pub fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
@@ -17,6 +17,20 @@ pub fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
             .ok_or_else(|| format!("{p:?} in {s:?} is not a finite number"))?;
     }
     Ok(v)
+}
+
+/// The sampling options `generate` and the pad share.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SamplingArgs {
+    /// Trajectories per sketch pair.
+    #[arg(long, default_value_t = 3)]
+    pub m: i64,
+    /// Latent noise scale (in units of the posterior σ).
+    #[arg(long, default_value_t = 1.0)]
+    pub noise: f64,
+    /// Make trajectory 0 the noise-free mean.
+    #[arg(long)]
+    pub include_mean: bool,
 }
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! The generator's subcommands: `write-calibration`, `build-dataset`,
 //! `train`, `evaluate`, `generate`, `export`.
-use super::args::parse_xyz;
+use super::args::{SamplingArgs, parse_xyz};
 use crate::formats::generated::Triangulated;
 use crate::formats::sketch::SketchFile;
 use crate::generator::dataset::Dataset;
@@ -180,15 +180,9 @@ pub struct GenerateArgs {
     /// Two PNG sketches, views 0 and 1.
     #[arg(long, num_args = 2)]
     pub png: Vec<PathBuf>,
-    /// Trajectories per sketch pair.
-    #[arg(long, default_value_t = 3)]
-    pub m: i64,
-    /// Latent noise scale (in units of the posterior σ).
-    #[arg(long, default_value_t = 1.0)]
-    pub noise: f64,
-    /// Make trajectory 0 the noise-free mean.
-    #[arg(long)]
-    pub include_mean: bool,
+    /// How many trajectories, how much latent noise.
+    #[command(flatten)]
+    pub sampling: SamplingArgs,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: i64,
@@ -451,9 +445,12 @@ pub fn generate(a: GenerateArgs) -> anyhow::Result<()> {
         calibration,
         sketch,
         png,
-        m,
-        noise,
-        include_mean,
+        sampling:
+            SamplingArgs {
+                m,
+                noise,
+                include_mean,
+            },
         seed,
         anchor,
         anchor_blend,

@@ -14,6 +14,7 @@
 //! s2s_learner::cli::pad::main(cli.pad)?;
 //! # Ok(()) }
 //! ```
+use super::args::SamplingArgs;
 use crate::generator::generate::AnchorMode;
 use crate::pad::preview::GenOptions;
 use crate::pad::record::CollectOptions;
@@ -61,15 +62,9 @@ pub struct PadArgs {
 /// The generation options (those of `s2s-learner generate`, same defaults).
 #[derive(Debug, Clone, clap::Args)]
 pub struct GenArgs {
-    /// Trajectories per sketch pair.
-    #[arg(long, default_value_t = 3)]
-    pub m: i64,
-    /// Latent noise scale (in units of the posterior σ).
-    #[arg(long, default_value_t = 1.0)]
-    pub noise: f64,
-    /// Make trajectory 0 the noise-free mean.
-    #[arg(long)]
-    pub include_mean: bool,
+    /// How many trajectories, how much latent noise.
+    #[command(flatten)]
+    pub sampling: SamplingArgs,
     /// Seed (libtorch's generator is seeded with it before every generation,
     /// so a sketch always gives the trajectories `generate --seed` gives).
     #[arg(long, default_value_t = 0)]
@@ -128,9 +123,9 @@ impl From<&PadArgs> for PadOptions {
 impl From<&GenArgs> for GenOptions {
     fn from(a: &GenArgs) -> Self {
         Self {
-            m: a.m,
-            noise: a.noise,
-            include_mean: a.include_mean,
+            m: a.sampling.m,
+            noise: a.sampling.noise,
+            include_mean: a.sampling.include_mean,
             seed: a.seed,
             anchor: if a.anchor == "ends" {
                 AnchorMode::Ends

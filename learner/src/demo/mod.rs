@@ -18,9 +18,13 @@
 //!   entry point for other front ends) and [`record::run`] (`collect run`).
 //! * [`plan`] — waypoints, step limits, the Δ towards a waypoint, the
 //!   gripper rule.
-//! * [`file`] — the demo file format and the generated-trajectory files.
 //! * [`sketch`] — `collect sketch`, the scripted person who draws.
-//! * [`report`] — `collect report`: summary and plot.
+//! * [`report`] — `collect report`: summary and plot (RL's files read
+//!   through [`crate::formats::run`]).
+//!
+//! The demo file format and the generated-trajectory files are
+//! [`crate::formats::demo`] and [`crate::formats::generated`]; the command
+//! line is [`crate::cli::collect`].
 use crate::client::ClientError;
 use crate::support::error::LearnerError;
 use std::path::Path;
