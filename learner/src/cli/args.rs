@@ -33,6 +33,122 @@ pub struct SamplingArgs {
     pub include_mean: bool,
 }
 
+// ---------------------------------------------------------------- value enums
+
+// The command-line names of the domain's enums (the same names, the same
+// help), so that clap stays in this layer.
+
+/// The shape family of random training trajectories.
+/// (`Family` on the command line.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FamilyArg {
+    /// Free-space curves anywhere in the box ([`random_trajectory`]).
+    Free,
+    /// Task-shaped paths ([`reach_trajectory`]): from near the home pose down
+    /// onto one or two low targets, each approached from above.
+    Reach,
+    /// One free curve in four, the rest task-shaped.
+    Mixed,
+}
+
+impl From<FamilyArg> for crate::generator::traj::Family {
+    fn from(a: FamilyArg) -> Self {
+        match a {
+            FamilyArg::Free => Self::Free,
+            FamilyArg::Reach => Self::Reach,
+            FamilyArg::Mixed => Self::Mixed,
+        }
+    }
+}
+
+/// How the gripper moves during a demo.
+/// (`GripperRule` on the command line.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GripperRuleArg {
+    /// The opening `--gripper` throughout.
+    Hold,
+    /// Open; closed from the path's first low point; open at the end.
+    PickPlace,
+}
+
+impl From<GripperRuleArg> for crate::formats::demo::GripperRule {
+    fn from(a: GripperRuleArg) -> Self {
+        match a {
+            GripperRuleArg::Hold => Self::Hold,
+            GripperRuleArg::PickPlace => Self::PickPlace,
+        }
+    }
+}
+
+/// Which agent a run uses (`rl run --agent`).
+/// (`AgentKind` on the command line.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AgentKindArg {
+    /// IBRL: the RL actor and π_IL, chosen between by the target critic.
+    Ibrl,
+    /// TD3 alone: π_IL acts only during the warm-up.
+    Td3,
+    /// π_IL alone (+ noise), no updates.
+    Bc,
+}
+
+impl From<AgentKindArg> for crate::rl::agent::AgentKind {
+    fn from(a: AgentKindArg) -> Self {
+        match a {
+            AgentKindArg::Ibrl => Self::Ibrl,
+            AgentKindArg::Td3 => Self::Td3,
+            AgentKindArg::Bc => Self::Bc,
+        }
+    }
+}
+
+/// How acting waits for updates.
+/// (`Pace` on the command line.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PaceArg {
+    /// The action at env step t uses every update requested up to t − U
+    /// (waits for it): reproducible; for lockstep simulators.
+    Lockstep,
+    /// The actor never waits for an update (the real robot, real-time simulators).
+    Realtime,
+    /// The update requested at env step t finishes before the action at
+    /// t + 1 is answered: the inline loop (update between the action and
+    /// the next observation) on the learner thread. A baseline for the
+    /// benchmarks, not for the robot.
+    Inline,
+}
+
+impl From<PaceArg> for crate::rl::session::Pace {
+    fn from(a: PaceArg) -> Self {
+        match a {
+            PaceArg::Lockstep => Self::Lockstep,
+            PaceArg::Realtime => Self::Realtime,
+            PaceArg::Inline => Self::Inline,
+        }
+    }
+}
+
+/// How the IL and RL proposals are chosen between.
+/// (`SelectMode` on the command line.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SelectModeArg {
+    /// argmax over the two target-critic values (`ibrl`).
+    #[value(name = "ibrl")]
+    Ibrl,
+    /// sample from softmax(β·Q) (`ibrl_soft`).
+    #[value(name = "ibrl_soft")]
+    IbrlSoft,
+}
+
+impl From<SelectModeArg> for crate::rl::ibrl::SelectMode {
+    fn from(a: SelectModeArg) -> Self {
+        match a {
+            SelectModeArg::Ibrl => Self::Ibrl,
+            SelectModeArg::IbrlSoft => Self::IbrlSoft,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::parse_xyz;

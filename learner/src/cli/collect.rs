@@ -1,7 +1,7 @@
 //! `s2s-learner collect …`: the demo-collection subcommands' arguments and
 //! dispatch.
+use super::args::GripperRuleArg;
 use crate::client::Waits;
-use crate::demo::plan::GripperRule;
 use crate::demo::record::RecordOptions;
 use crate::demo::report::ReportOptions;
 use crate::demo::sketch::SketchOptions;
@@ -48,7 +48,7 @@ pub struct RunArgs {
     /// path's first low point (held there `--grip-ticks` ticks while the
     /// fingers close) and opens it again at the end.
     #[arg(long, value_enum, default_value = "hold")]
-    pub gripper_rule: GripperRule,
+    pub gripper_rule: GripperRuleArg,
     /// Ticks the pick-place rule waits at the grasp point.
     #[arg(long, default_value_t = 8)]
     pub grip_ticks: usize,
@@ -192,7 +192,7 @@ impl From<&RunArgs> for RecordOptions {
     fn from(a: &RunArgs) -> Self {
         Self {
             gripper: a.gripper,
-            gripper_rule: a.gripper_rule,
+            gripper_rule: a.gripper_rule.into(),
             grip_ticks: a.grip_ticks,
             max_step: a.max_step,
             settle_ticks: a.settle_ticks,

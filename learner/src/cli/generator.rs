@@ -1,6 +1,6 @@
 //! The generator's subcommands: `write-calibration`, `build-dataset`,
 //! `train`, `evaluate`, `generate`, `export`.
-use super::args::{SamplingArgs, parse_xyz};
+use super::args::{FamilyArg, SamplingArgs, parse_xyz};
 use crate::formats::generated::Triangulated;
 use crate::formats::sketch::SketchFile;
 use crate::generator::dataset::Dataset;
@@ -38,7 +38,7 @@ pub struct BuildDatasetArgs {
     /// `reach`es (home → down onto targets, approached from above), or
     /// `mixed` (1 free in 4).
     #[arg(long, value_enum, default_value = "free")]
-    pub family: crate::generator::traj::Family,
+    pub family: FamilyArg,
     /// Home TCP x,y,z (m) task-shaped paths start near (default: the top
     /// of the box's centre).
     #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
@@ -302,7 +302,7 @@ pub fn build_dataset(a: BuildDatasetArgs) -> anyhow::Result<()> {
             self_crossing,
             min_cp: if self_crossing { 6 } else { 4 },
             max_cp: if self_crossing { 8 } else { 7 },
-            family,
+            family: family.into(),
             home,
             ..Default::default()
         };

@@ -1,10 +1,9 @@
 //! `s2s-learner rl …`: IBRL's command line.
+use super::args::{AgentKindArg, PaceArg, SelectModeArg};
 use super::bc::ControllerArgs;
 use crate::rl::RlError;
-use crate::rl::agent::AgentKind;
 use crate::rl::bench::{BenchOptions, bench_update};
-use crate::rl::ibrl::SelectMode;
-use crate::rl::run::{self, Pace, RlRunOptions};
+use crate::rl::run::{self, RlRunOptions};
 use std::path::PathBuf;
 
 /// `s2s-learner rl …`.
@@ -72,13 +71,13 @@ pub struct RlRunArgs {
     /// The agent (new runs only; a resume uses the run's): IBRL, TD3
     /// alone, or π_IL alone (no updates).
     #[arg(long, value_enum, default_value = "ibrl")]
-    pub agent: AgentKind,
+    pub agent: AgentKindArg,
     /// How acting waits for updates: `lockstep` (the action at env step t
     /// uses every update requested up to t − L: reproducible, for lockstep
     /// simulators), `realtime` (never waits: the real robot) or `inline`
     /// (every update before the next action: the benchmarks' baseline).
     #[arg(long, value_enum, default_value = "lockstep")]
-    pub pace: Pace,
+    pub pace: PaceArg,
     /// L of `--pace lockstep`, env steps (default: U, one update interval).
     /// A lag of about an episode lets the updates of one episode run during
     /// the next reset; the update count per env step stays U.
@@ -95,7 +94,7 @@ pub struct RlRunArgs {
     pub update_cpu: Option<usize>,
     /// Selection rule.
     #[arg(long, value_enum, default_value = "ibrl")]
-    pub mode: SelectMode,
+    pub mode: SelectModeArg,
     /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
     #[arg(long, default_value_t = 0.1)]
     pub disc_weight: f64,
@@ -215,12 +214,12 @@ impl From<&RlRunArgs> for RlRunOptions {
             resume: a.resume,
             env_steps: a.env_steps,
             ckpt_every: a.ckpt_every,
-            agent: a.agent,
-            pace: a.pace,
+            agent: a.agent.into(),
+            pace: a.pace.into(),
             lockstep_lag: a.lockstep_lag,
             actor_cpu: a.actor_cpu,
             update_cpu: a.update_cpu,
-            mode: a.mode,
+            mode: a.mode.into(),
             disc_weight: a.disc_weight,
             disc_recent: a.disc_recent,
             critic_heads: a.critic_heads,

@@ -18,7 +18,7 @@ pub const DEMO_FORMAT_VERSION: u32 = 1;
 // ---------------------------------------------------------------- demo file
 
 /// How the gripper moves during a demo.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GripperRule {
     /// The opening `--gripper` throughout.

@@ -100,7 +100,7 @@ impl Default for RandomTrajConfig {
 }
 
 /// The shape family of random training trajectories.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Family {
     /// Free-space curves anywhere in the box ([`random_trajectory`]).

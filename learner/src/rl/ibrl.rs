@@ -15,14 +15,12 @@ use std::path::Path;
 use tch::{Kind, Tensor};
 
 /// How the IL and RL proposals are chosen between.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SelectMode {
     /// argmax over the two target-critic values (`ibrl`).
-    #[value(name = "ibrl")]
     Ibrl,
     /// sample from softmax(β·Q) (`ibrl_soft`).
-    #[value(name = "ibrl_soft")]
     IbrlSoft,
 }
 
