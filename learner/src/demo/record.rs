@@ -9,41 +9,13 @@ use crate::formats::demo::{
     ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
     DemoWriter, Outcome,
 };
+pub use crate::formats::demo::{CollectSummary, DemoSummary};
 use crate::formats::generated::load_trajectories;
 use crate::support::error::write_atomic;
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
-
-/// Summary of one collected demo.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DemoSummary {
-    /// Demo index.
-    pub demo: usize,
-    /// Demo file.
-    pub file: String,
-    /// Controller episode id.
-    pub episode_id: u64,
-    /// How it ended.
-    pub outcome: Outcome,
-    /// Steps recorded.
-    pub steps: usize,
-    /// Reward of the last observation.
-    pub reward: f64,
-}
-
-/// `collect.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CollectSummary {
-    /// The namespace.
-    pub namespace: String,
-    /// The trajectory file.
-    pub trajectories: String,
-    /// One per demo.
-    pub demos: Vec<DemoSummary>,
-}
 
 /// How demos are executed (what `collect run` takes besides the files and
 /// the controller).

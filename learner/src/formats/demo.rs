@@ -1,7 +1,7 @@
 //! The demo file format (learner/FORMATS.md, "demo files"): one
 //! append-only JSON-lines file per demo — a header, one line per step
 //! (observation, the action sent, the controller's step record), an end
-//! line — and the generated-trajectory files demos are planned from.
+//! line — and `collect.json`, the summary of a collection run.
 pub use super::EpisodeEnd as Outcome;
 use super::json_err;
 use crate::support::error::{LearnerError, Result, io_err};
@@ -251,6 +251,36 @@ pub fn demo_files(dir: &Path) -> Result<Vec<PathBuf>> {
         .collect();
     v.sort();
     Ok(v)
+}
+
+// ---------------------------------------------------------------- collect.json
+
+/// Summary of one collected demo.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoSummary {
+    /// Demo index.
+    pub demo: usize,
+    /// Demo file.
+    pub file: String,
+    /// Controller episode id.
+    pub episode_id: u64,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Steps recorded.
+    pub steps: usize,
+    /// Reward of the last observation.
+    pub reward: f64,
+}
+
+/// `collect.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CollectSummary {
+    /// The namespace.
+    pub namespace: String,
+    /// The trajectory file.
+    pub trajectories: String,
+    /// One per demo.
+    pub demos: Vec<DemoSummary>,
 }
 
 #[cfg(test)]

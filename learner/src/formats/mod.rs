@@ -6,9 +6,10 @@
 //! * [`sketch`] — the user sketch JSON.
 //! * [`generated`] — generated trajectories (`generate --out`), the
 //!   anchoring they record.
-//! * [`demo`] — demo files (`collect run --out`): header, steps, end.
+//! * [`demo`] — demo files (`collect run --out`): header, steps, end; and
+//!   `collect.json`.
 //! * [`policy`] — policy folders' `policy.json`.
-//! * [`run`] — the RL run folder (`run.json` aside): `latest.json`,
+//! * [`run`] — the RL run folder: `run.json`, `latest.json`,
 //!   checkpoints' `state.json`, `episodes.jsonl`, `evals.jsonl`,
 //!   `summary.json`, and the evaluation files (`eval.json`, `bc_eval.json`,
 //!   `bc eval --out`).

@@ -1,8 +1,10 @@
 //! The RL run folder (`rl run --out RUN`, `learner/FORMATS.md` "RL run
-//! folder") and the evaluation files (`bc eval --out`, `RUN/bc_eval.json`,
+//! folder"; `run.json` with the agent and its hyper-parameters) and the
+//! evaluation files (`bc eval --out`, `RUN/bc_eval.json`,
 //! `RUN/eval.json`): one type per file, and the typed readers other layers
 //! read them with ([`read_eval`], [`read_episodes`], [`read_evals`],
 //! [`read_summary`]).
+use super::policy::PolicyConfig;
 use super::{EpisodeEnd, json_err};
 use crate::support::error::{LearnerError, Result, io_err, read_json};
 use serde::{Deserialize, Serialize};
@@ -13,6 +15,118 @@ use std::path::{Path, PathBuf};
 /// tensors. 2: the critic ensemble is stacked (`q.l{i}.w [E, in, out]`),
 /// no longer one `q{e}` MLP per head; a version-1 run is refused by name.
 pub const RUN_FORMAT_VERSION: u32 = 2;
+
+/// `run.json`: what a run was started with (a resume uses these).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunFile {
+    /// [`RUN_FORMAT_VERSION`].
+    pub version: u32,
+    /// The agent (absent: IBRL).
+    #[serde(default)]
+    pub agent: AgentKind,
+    /// Hyper-parameters.
+    pub ibrl: IbrlConfig,
+    /// π_IL folder.
+    pub bc: PathBuf,
+    /// Demo folder.
+    pub demos: PathBuf,
+    /// Task info g.
+    pub goal: [f64; 3],
+    /// Seed.
+    pub seed: u64,
+}
+
+/// Which agent a run uses (`rl run --agent`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AgentKind {
+    /// IBRL: the RL actor and π_IL, chosen between by the target critic.
+    #[default]
+    Ibrl,
+    /// TD3 alone: π_IL acts only during the warm-up.
+    Td3,
+    /// π_IL alone (+ noise), no updates.
+    Bc,
+}
+
+/// How the IL and RL proposals are chosen between.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectMode {
+    /// argmax over the two target-critic values (`ibrl`).
+    Ibrl,
+    /// sample from softmax(β·Q) (`ibrl_soft`).
+    IbrlSoft,
+}
+
+/// IBRL hyper-parameters (defaults: the paper's, except where noted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IbrlConfig {
+    /// Selection rule.
+    pub mode: SelectMode,
+    /// Soft-selection temperature β.
+    pub beta: f64,
+    /// Discount γ.
+    pub gamma: f64,
+    /// Exploration noise σ (normalised action units).
+    pub sigma: f64,
+    /// Target-policy noise clip c.
+    pub noise_clip: f64,
+    /// Target EMA rate τ.
+    pub tau: f64,
+    /// Adam learning rate (actor, critic, discriminator).
+    pub lr: f64,
+    /// Batch size.
+    pub batch: usize,
+    /// n of the n-step return.
+    pub n_step: usize,
+    /// One update every this many env steps.
+    pub update_every: u64,
+    /// Episodes acted by π_IL + noise before any update.
+    pub warmup_episodes: u32,
+    /// Critic heads E.
+    pub critic_heads: usize,
+    /// Heads the TD target takes the min over (random subset).
+    pub critic_subset: usize,
+    /// Critic hidden widths.
+    pub critic_hidden: Vec<i64>,
+    /// Actor shape.
+    pub actor: PolicyConfig,
+    /// λ of r̂ = r + λ·log D; 0 switches the discriminator off.
+    pub disc_weight: f64,
+    /// The discriminator's negatives come from the newest this many online
+    /// transitions ("the current policy's data"; not the whole replay).
+    #[serde(default = "default_disc_recent")]
+    pub disc_recent: usize,
+}
+
+fn default_disc_recent() -> usize {
+    5000
+}
+
+impl Default for IbrlConfig {
+    fn default() -> Self {
+        Self {
+            mode: SelectMode::Ibrl,
+            beta: 10.0,
+            gamma: 0.99,
+            sigma: 0.1,
+            noise_clip: 0.3,
+            tau: 0.01,
+            lr: 1e-4,
+            batch: 256,
+            n_step: 3,
+            update_every: 2,
+            warmup_episodes: 2,
+            critic_heads: 2,
+            critic_subset: 2,
+            critic_hidden: vec![256, 256],
+            actor: PolicyConfig::default(),
+            disc_weight: 0.1,
+            disc_recent: default_disc_recent(),
+        }
+    }
+}
 
 /// `state.json` of a checkpoint.
 #[derive(Debug, Clone, Serialize, Deserialize)]

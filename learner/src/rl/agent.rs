@@ -10,24 +10,10 @@ use super::RlError;
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig};
 use super::replay::Replay;
-pub use crate::formats::run::{AdamSteps, UpdateStats};
+pub use crate::formats::run::{AdamSteps, AgentKind, UpdateStats};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Which agent a run uses (`rl run --agent`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AgentKind {
-    /// IBRL: the RL actor and π_IL, chosen between by the target critic.
-    #[default]
-    Ibrl,
-    /// TD3 alone: π_IL acts only during the warm-up.
-    Td3,
-    /// π_IL alone (+ noise), no updates.
-    Bc,
-}
 
 /// What `act` decided.
 #[derive(Debug, Clone, Copy)]

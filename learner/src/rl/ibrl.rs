@@ -8,66 +8,11 @@ use super::critic::{Critic, Want};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Discriminator, Policy, PolicyConfig, scalar, soft_update};
 use super::replay::{Batch, Replay, SampleConfig};
+pub use crate::formats::run::{IbrlConfig, SelectMode};
 use crate::support::optim::Adam;
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 use tch::{Kind, Tensor};
-
-/// How the IL and RL proposals are chosen between.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SelectMode {
-    /// argmax over the two target-critic values (`ibrl`).
-    Ibrl,
-    /// sample from softmax(β·Q) (`ibrl_soft`).
-    IbrlSoft,
-}
-
-/// IBRL hyper-parameters (defaults: the paper's, except where noted).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IbrlConfig {
-    /// Selection rule.
-    pub mode: SelectMode,
-    /// Soft-selection temperature β.
-    pub beta: f64,
-    /// Discount γ.
-    pub gamma: f64,
-    /// Exploration noise σ (normalised action units).
-    pub sigma: f64,
-    /// Target-policy noise clip c.
-    pub noise_clip: f64,
-    /// Target EMA rate τ.
-    pub tau: f64,
-    /// Adam learning rate (actor, critic, discriminator).
-    pub lr: f64,
-    /// Batch size.
-    pub batch: usize,
-    /// n of the n-step return.
-    pub n_step: usize,
-    /// One update every this many env steps.
-    pub update_every: u64,
-    /// Episodes acted by π_IL + noise before any update.
-    pub warmup_episodes: u32,
-    /// Critic heads E.
-    pub critic_heads: usize,
-    /// Heads the TD target takes the min over (random subset).
-    pub critic_subset: usize,
-    /// Critic hidden widths.
-    pub critic_hidden: Vec<i64>,
-    /// Actor shape.
-    pub actor: PolicyConfig,
-    /// λ of r̂ = r + λ·log D; 0 switches the discriminator off.
-    pub disc_weight: f64,
-    /// The discriminator's negatives come from the newest this many online
-    /// transitions ("the current policy's data"; not the whole replay).
-    #[serde(default = "default_disc_recent")]
-    pub disc_recent: usize,
-}
-
-fn default_disc_recent() -> usize {
-    5000
-}
 
 impl IbrlConfig {
     /// What sampling a batch needs.
@@ -77,30 +22,6 @@ impl IbrlConfig {
             n_step: self.n_step,
             gamma: self.gamma,
             disc_recent: self.disc_recent,
-        }
-    }
-}
-
-impl Default for IbrlConfig {
-    fn default() -> Self {
-        Self {
-            mode: SelectMode::Ibrl,
-            beta: 10.0,
-            gamma: 0.99,
-            sigma: 0.1,
-            noise_clip: 0.3,
-            tau: 0.01,
-            lr: 1e-4,
-            batch: 256,
-            n_step: 3,
-            update_every: 2,
-            warmup_episodes: 2,
-            critic_heads: 2,
-            critic_subset: 2,
-            critic_hidden: vec![256, 256],
-            actor: PolicyConfig::default(),
-            disc_weight: 0.1,
-            disc_recent: default_disc_recent(),
         }
     }
 }

@@ -19,7 +19,7 @@ pub use super::session::Pace;
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
 use crate::formats::run::policy_ibrl;
 pub use crate::formats::run::{
-    CheckpointState, EvalReport, Latest, RUN_FORMAT_VERSION, RunSummary, Selected, Timing,
+    CheckpointState, EvalReport, Latest, RUN_FORMAT_VERSION, RunFile, RunSummary, Selected, Timing,
     TrainEval,
 };
 use crate::support::error::{read_json, write_json};
@@ -181,26 +181,6 @@ fn check_spaces(env: &Env, meta: &PolicyFile, dir: &Path) -> Result<(), RlError>
 }
 
 // ---------------------------------------------------------------- rl run
-
-/// `run.json`: what a run was started with (a resume uses these).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunFile {
-    /// [`RUN_FORMAT_VERSION`].
-    pub version: u32,
-    /// The agent (absent: IBRL).
-    #[serde(default)]
-    pub agent: AgentKind,
-    /// Hyper-parameters.
-    pub ibrl: IbrlConfig,
-    /// π_IL folder.
-    pub bc: PathBuf,
-    /// Demo folder.
-    pub demos: PathBuf,
-    /// Task info g.
-    pub goal: [f64; 3],
-    /// Seed.
-    pub seed: u64,
-}
 
 pub(crate) fn timing(v: &[f64]) -> Timing {
     if v.is_empty() {
