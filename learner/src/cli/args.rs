@@ -40,6 +40,8 @@ pub struct SamplingArgs {
 
 /// The shape family of random training trajectories.
 /// (`Family` on the command line.)
+// The variants' docs are the help text, links as the domain enum has them.
+#[allow(rustdoc::broken_intra_doc_links)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FamilyArg {
     /// Free-space curves anywhere in the box ([`random_trajectory`]).

@@ -34,7 +34,8 @@ pub struct Cli {
     pub cmd: Cmd,
 }
 
-/// The subcommands.
+/// The subcommands (their docs are the help text: `[1,3,64,64]` is no link).
+#[allow(rustdoc::broken_intra_doc_links)]
 #[derive(Subcommand)]
 pub enum Cmd {
     /// Print what libtorch this binary runs on.

@@ -26,7 +26,7 @@
 //! * [`curve`] — episode log, learning-curve CSV/JSON/SVG.
 //! * [`run`] — the work of `bc` and `rl`: BC training and evaluation, `rl run`
 //!   (set-up, resume, the BC baseline, evaluations, selection, summary), plots.
-//! * [`bench`] — `rl bench-update`: act and update timed on a synthetic replay.
+//! * [`bench`](mod@bench) — `rl bench-update`: act and update timed on a synthetic replay.
 //!
 //! File formats: `learner/FORMATS.md`; measurements: `learner/RL_BENCHMARKS.md`.
 use crate::LearnerError;
