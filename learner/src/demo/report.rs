@@ -6,7 +6,7 @@ use super::{DemoError, Result, io, json_err};
 use crate::formats::EpisodeEnd;
 use crate::formats::demo::{Demo, Outcome, demo_files, read_demo};
 use crate::formats::generated::load_trajectories;
-use crate::formats::run::{self, EvalReport, Selected, TrainEval};
+use crate::formats::run::{self, Selected, TrainEval};
 use crate::formats::sketch::SketchFile;
 use crate::generator::raster;
 use crate::support::camera::Calibration;
@@ -91,11 +91,19 @@ pub struct RlSummary {
     /// Greedy evaluation success rate.
     pub greedy_success_rate: Option<f64>,
     /// The greedy evaluations during training (summary.json `evals`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted_keys"
+    )]
     pub evals: Option<Vec<TrainEval>>,
     /// The agent the final greedy evaluation took and the rule
     /// (summary.json `selected`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted_keys"
+    )]
     pub selected: Option<Selected>,
 }
 
@@ -116,18 +124,15 @@ pub struct Report {
 }
 
 /// Episodes and successes of an evaluation file.
-fn eval_counts(r: &EvalReport) -> (usize, usize) {
-    let ok = r
-        .episodes
-        .iter()
-        .filter(|e| e.end == EpisodeEnd::Success)
-        .count();
-    (r.episodes.len(), ok)
+fn eval_counts(path: &Path) -> Result<(usize, usize)> {
+    let ends = run::read_eval_ends(path)?;
+    let ok = ends.iter().filter(|e| **e == EpisodeEnd::Success).count();
+    Ok((ends.len(), ok))
 }
 
 /// Summarises a `bc eval --out` file.
 pub fn bc_summary(path: &Path) -> Result<BcSummary> {
-    let (n, ok) = eval_counts(&run::read_eval(path)?);
+    let (n, ok) = eval_counts(path)?;
     Ok(BcSummary {
         file: path.display().to_string(),
         episodes: n,
@@ -142,26 +147,23 @@ pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
     // the log must be there (an empty run is no run); a torn last line (a
     // crash mid-write) is not an episode
     std::fs::metadata(&log).map_err(io(&log))?;
-    let ends: Vec<bool> = run::read_episodes(&log)?
+    let ends: Vec<bool> = run::read_episode_ends(&log)?
         .iter()
-        .map(|e| e.end == EpisodeEnd::Success)
+        .map(|e| *e == EpisodeEnd::Success)
         .collect();
     let tail = &ends[ends.len().saturating_sub(10)..];
     let eval = dir.join("eval.json");
     let greedy = if eval.is_file() {
-        Some(eval_counts(&run::read_eval(&eval)?))
+        Some(eval_counts(&eval)?)
     } else {
         None
     };
     let summary = dir.join("summary.json");
-    let sum = if summary.is_file() {
-        Some(run::read_summary(&summary)?)
+    let (evals, selected) = if summary.is_file() {
+        let s = run::read_summary_selection(&summary)?;
+        (s.evals, s.selected)
     } else {
-        None
-    };
-    let (evals, selected) = match sum {
-        Some(s) => (Some(s.evals), s.selected),
-        None => (None, None),
+        (None, None)
     };
     Ok(RlSummary {
         evals,
@@ -174,6 +176,17 @@ pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
         greedy_episodes: greedy.map(|g| g.0),
         greedy_success_rate: greedy.map(|(n, ok)| if n > 0 { ok as f64 / n as f64 } else { 0.0 }),
     })
+}
+
+/// Writes `v` with its keys in sorted order, as `report.json` always had
+/// them (the summary's objects passed through as JSON values).
+fn sorted_keys<T: Serialize, S: serde::Serializer>(
+    v: &T,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    serde_json::to_value(v)
+        .map_err(serde::ser::Error::custom)?
+        .serialize(s)
 }
 
 impl Report {
@@ -583,5 +596,51 @@ mod tests {
         bad.calibration = Some(d.join("missing.json"));
         let err = report(&bad).unwrap_err().to_string();
         assert!(err.contains("missing.json"), "{err}");
+    }
+
+    #[test]
+    fn an_rl_run_is_summarised_from_its_files_through_the_typed_readers() {
+        let d = tempfile::tempdir().unwrap();
+        let ep = |end: &str| {
+            format!(
+                "{{\"episode\":0,\"env_steps\":60,\"steps\":60,\"env_return\":1.0,\"end\":\"{end}\",\"il_frac\":0.5,\"updates\":3,\"warmup\":false,\"final_goal_dist\":0.01}}\n"
+            )
+        };
+        let log = [ep("success"), ep("truncated"), ep("success")].concat();
+        std::fs::write(d.path().join("episodes.jsonl"), log + "{\"torn").unwrap();
+        std::fs::write(
+            d.path().join("eval.json"),
+            r#"{"policy":"p","success_rate":0.5,"episodes":[
+                {"end":"success","steps":3,"env_return":1.0,"final_goal_dist":0.0},
+                {"end":"fault","steps":3,"env_return":0.0,"final_goal_dist":0.1}]}"#,
+        )
+        .unwrap();
+        // what serde_json writes for NaN: null (no loss, no episodes yet)
+        std::fs::write(
+            d.path().join("summary.json"),
+            r#"{"final_success_rate":null,"last_update":{"disc_loss":null},
+                "evals":[{"env_steps":500,"updates":250,"success_rate":1.0,"episodes":10}],
+                "selected":{"rule":"best","env_steps":500,"during_rate":1.0,"policy":"ibrl"}}"#,
+        )
+        .unwrap();
+        let r = rl_summary(d.path()).unwrap();
+        assert_eq!((r.episodes, r.successes), (3, 2));
+        assert_eq!(
+            (r.greedy_episodes, r.greedy_success_rate),
+            (Some(2), Some(0.5))
+        );
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(
+            text.contains(
+                r#""selected":{"during_rate":1.0,"env_steps":500,"policy":"ibrl","rule":"best"}"#
+            ),
+            "{text}"
+        );
+        assert!(
+            text.contains(
+                r#""evals":[{"env_steps":500,"episodes":10,"success_rate":1.0,"updates":250}]"#
+            ),
+            "{text}"
+        );
     }
 }

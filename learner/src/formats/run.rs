@@ -3,7 +3,8 @@
 //! evaluation files (`bc eval --out`, `RUN/bc_eval.json`,
 //! `RUN/eval.json`): one type per file, and the typed readers other layers
 //! read them with ([`read_eval`], [`read_episodes`], [`read_evals`],
-//! [`read_summary`]).
+//! [`read_summary`], and the projections [`read_eval_ends`],
+//! [`read_episode_ends`], [`read_summary_selection`]).
 use super::policy::PolicyConfig;
 use super::{EpisodeEnd, json_err};
 use crate::support::error::{LearnerError, Result, io_err, read_json};
@@ -419,5 +420,49 @@ pub struct RunSummary {
 
 /// Reads a run's `summary.json`.
 pub fn read_summary(path: &Path) -> Result<RunSummary> {
+    read_json(path)
+}
+
+/// How one episode ended: the `end` of an `episodes.jsonl` line or of an
+/// evaluation's episode, read without the rest.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EndOnly {
+    /// How it ended.
+    pub end: EpisodeEnd,
+}
+
+/// How the episodes of `episodes.jsonl` ended, in order ([`read_jsonl`]:
+/// a torn last line is dropped).
+pub fn read_episode_ends(path: &Path) -> Result<Vec<EpisodeEnd>> {
+    Ok(read_jsonl::<EndOnly>(path)?
+        .into_iter()
+        .map(|e| e.end)
+        .collect())
+}
+
+#[derive(Deserialize)]
+struct EvalEnds {
+    episodes: Vec<EndOnly>,
+}
+
+/// How the episodes of an evaluation file ended (its `episodes`' `end`s).
+pub fn read_eval_ends(path: &Path) -> Result<Vec<EpisodeEnd>> {
+    let e: EvalEnds = read_json(path)?;
+    Ok(e.episodes.into_iter().map(|e| e.end).collect())
+}
+
+/// What `summary.json` says about the selection: its greedy evaluations
+/// during training and the agent the final evaluation took (each absent
+/// when the file does not have it).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct SummarySelection {
+    /// `evals`.
+    pub evals: Option<Vec<TrainEval>>,
+    /// `selected`.
+    pub selected: Option<Selected>,
+}
+
+/// Reads the selection part of a run's `summary.json`.
+pub fn read_summary_selection(path: &Path) -> Result<SummarySelection> {
     read_json(path)
 }
