@@ -14,7 +14,7 @@ use super::env::{Env, EpisodeEnd};
 use super::features::{ACT_DIM, OBS_DIM};
 use super::ibrl::{Ibrl, IbrlConfig, SelectMode};
 use super::nets::PolicyConfig;
-use super::replay::{Replay, ReplayFile};
+use super::replay::{Replay, ReplayFile, Transition};
 pub use super::session::Pace;
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
 use crate::formats::run::policy_ibrl;
@@ -471,20 +471,21 @@ pub fn rl_run(a: &RlRunOptions) -> Result<RunSummary, RlError> {
     }
 }
 
-/// `rl run` with its agent: resume state, the BC baseline, the session,
-/// the greedy evaluation, curves and the summary.
-fn rl_run_with<A: Agent>(
-    a: &RlRunOptions,
-    run: &RunFile,
-    meta: &PolicyFile,
-    mut agent: A,
-    t_start: Instant,
-) -> Result<RunSummary, RlError> {
+/// The replay file and the counters a session starts from: a new run's
+/// empty ones, or a resumed run's checkpoint (loaded into `agent`) and the
+/// replay records it fsynced.
+struct Resumed {
+    file: ReplayFile,
+    online: Vec<Transition>,
+    updates: u64,
+    next_episode: u32,
+    resumed_from: Option<u64>,
+}
+
+/// Opens the run folder's replay and, with `--resume`, its latest checkpoint.
+fn open_run<A: Agent>(a: &RlRunOptions, agent: &mut A) -> Result<Resumed, RlError> {
     let out = &a.out;
     let latest = latest_path(out);
-    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
-    let mut env = connect(&a.ctl)?;
-    check_spaces(&env, meta, &run.bc)?;
     // On resume, the checkpoint says how many records were fsynced: every
     // write after them may be torn (power loss), not only the last.
     let ckpt = if a.resume {
@@ -495,7 +496,7 @@ fn rl_run_with<A: Agent>(
         None
     };
     let replay_path = out.join("replay.bin");
-    let (mut file, online, torn) = match &ckpt {
+    let (file, online, torn) = match &ckpt {
         Some((_, st)) => ReplayFile::open_synced(&replay_path, st.env_steps)?,
         None => ReplayFile::open(&replay_path)?,
     };
@@ -539,6 +540,149 @@ fn rl_run_with<A: Agent>(
     if let Some(t) = online.last() {
         next_episode = next_episode.max(t.episode + 1);
     }
+    Ok(Resumed {
+        file,
+        online,
+        updates,
+        next_episode,
+        resumed_from,
+    })
+}
+
+/// π_IL's success rate before RL, once per run: `bc_eval.json` when the run
+/// has it, else `--bc-eval`'s file copied in, else `--bc-eval-episodes`
+/// episodes of π_IL alone (written to `bc_eval.json`), else none.
+fn bc_baseline(a: &RlRunOptions, run: &RunFile, env: &mut Env) -> Result<Option<f64>, RlError> {
+    let bc_eval_path = a.out.join("bc_eval.json");
+    let mut bc_rate = read_json::<EvalReport>(&bc_eval_path)
+        .ok()
+        .map(|r| r.success_rate);
+    if let (false, Some(given)) = (bc_eval_path.exists(), &a.bc_eval) {
+        let r: EvalReport = read_json(given)?;
+        write_json(&bc_eval_path, &r)?;
+        bc_rate = Some(r.success_rate);
+    }
+    if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
+        let (bcp, _) = bc::load_policy(&run.bc)?;
+        let eps = bc::rollout(
+            env,
+            &run.goal,
+            a.bc_eval_episodes,
+            |o| Ok(bcp.act(o)),
+            "BC policy",
+            1,
+        )?;
+        let r = eval_report("BC alone (π_IL)".into(), eps);
+        print_eval(&r);
+        write_json(&bc_eval_path, &r)?;
+        bc_rate = Some(r.success_rate);
+        let _ = env.take_answer_ms();
+    }
+    Ok(bc_rate)
+}
+
+/// The greedy evaluations during training (`evals.jsonl`) and the best
+/// agent so far (`best/`, crash-safe: written to a fresh folder, then
+/// renamed).
+struct Evaluations {
+    path: PathBuf,
+    best_dir: PathBuf,
+    evals: Vec<TrainEval>,
+    best: Option<BestFile>,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl Evaluations {
+    /// What the run folder `out` holds of them.
+    fn open(out: &Path, seed: u64) -> Result<Self, RlError> {
+        let path = out.join("evals.jsonl");
+        let evals: Vec<TrainEval> = curve::read_jsonl(&path)?;
+        let best_dir = out.join("best");
+        let best: Option<BestFile> = read_json(&best_dir.join("best.json")).ok();
+        Ok(Self {
+            path,
+            best_dir,
+            evals,
+            best,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xe7a1 ^ 0x5e9),
+        })
+    }
+
+    /// `--eval-during` greedy episodes of `agent` at `env_steps`, logged;
+    /// `best/` replaced when it is at least as good as the best so far.
+    fn evaluate<A: Agent>(
+        &mut self,
+        a: &RlRunOptions,
+        run: &RunFile,
+        env: &mut Env,
+        agent: &A,
+        env_steps: u64,
+        updates: u64,
+    ) -> Result<(), RlError> {
+        let out = &a.out;
+        let eps = bc::rollout(
+            env,
+            &run.goal,
+            a.eval_during,
+            |o| Ok(agent.act(o, false, false, &mut self.rng)?.action),
+            "IBRL greedy (during training)",
+            updates + 1,
+        )?;
+        let e = TrainEval {
+            env_steps,
+            updates,
+            success_rate: bc::success_rate(&eps),
+            episodes: eps.len(),
+        };
+        println!(
+            "greedy evaluation at {} env steps: success rate {:.2} over {} episodes",
+            e.env_steps, e.success_rate, e.episodes
+        );
+        curve::append_jsonl(&self.path, &e)?;
+        if self
+            .best
+            .as_ref()
+            .is_none_or(|b| e.success_rate >= b.eval.success_rate)
+        {
+            let tmp = out.join("best.tmp");
+            let _ = std::fs::remove_dir_all(&tmp);
+            std::fs::create_dir_all(&tmp).map_err(|err| RlError::io(&tmp, err))?;
+            let adam = agent.save(&tmp)?;
+            let b = BestFile {
+                eval: e.clone(),
+                adam,
+            };
+            write_json(&tmp.join("best.json"), &b)?;
+            let _ = std::fs::remove_dir_all(&self.best_dir);
+            std::fs::rename(&tmp, &self.best_dir)
+                .map_err(|err| RlError::io(&self.best_dir, err))?;
+            self.best = Some(b);
+        }
+        self.evals.push(e);
+        Ok(())
+    }
+}
+
+/// `rl run` with its agent: resume state, the BC baseline, the session,
+/// the greedy evaluation, curves and the summary.
+fn rl_run_with<A: Agent>(
+    a: &RlRunOptions,
+    run: &RunFile,
+    meta: &PolicyFile,
+    mut agent: A,
+    t_start: Instant,
+) -> Result<RunSummary, RlError> {
+    let out = &a.out;
+    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
+    let mut env = connect(&a.ctl)?;
+    check_spaces(&env, meta, &run.bc)?;
+    let Resumed {
+        mut file,
+        online,
+        updates,
+        next_episode,
+        resumed_from,
+    } = open_run(a, &mut agent)?;
     let env_steps = online.len() as u64;
     let mut resumed_from_ckpt = resumed_from;
     println!(
@@ -575,11 +719,6 @@ fn rl_run_with<A: Agent>(
         checkpoint_now(out, &file, &agent, env_steps, updates, next_episode)?;
         resumed_from_ckpt = Some(env_steps);
     }
-    // The BC baseline, once per run.
-    let bc_eval_path = out.join("bc_eval.json");
-    let mut bc_rate = read_json::<EvalReport>(&bc_eval_path)
-        .ok()
-        .map(|r| r.success_rate);
     let start = SessionStart {
         env_steps,
         updates,
@@ -588,40 +727,17 @@ fn rl_run_with<A: Agent>(
     };
     let holds_before = env.holds;
     let _ = env.take_answer_ms();
-    if let (false, Some(given)) = (bc_eval_path.exists(), &a.bc_eval) {
-        let r: EvalReport = read_json(given)?;
-        write_json(&bc_eval_path, &r)?;
-        bc_rate = Some(r.success_rate);
-    }
-    if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
-        let (bcp, _) = bc::load_policy(&run.bc)?;
-        let eps = bc::rollout(
-            &mut env,
-            &run.goal,
-            a.bc_eval_episodes,
-            |o| Ok(bcp.act(o)),
-            "BC policy",
-            1,
-        )?;
-        let r = eval_report("BC alone (π_IL)".into(), eps);
-        print_eval(&r);
-        write_json(&bc_eval_path, &r)?;
-        bc_rate = Some(r.success_rate);
-        let _ = env.take_answer_ms();
-    }
+    // The BC baseline, once per run.
+    let bc_rate = bc_baseline(a, run, &mut env)?;
     let t_train = Instant::now();
     let (reset_before, wait_before) = (env.reset_s, env.wait_s);
     let steps_before = env_steps;
     // Training in segments of `eval_every` env steps, a greedy evaluation
     // after each (not recorded in the replay); the best agent so far is
     // kept in `best/` (crash-safe: written to a fresh folder, then renamed).
-    let evals_path = out.join("evals.jsonl");
-    let mut evals: Vec<TrainEval> = curve::read_jsonl(&evals_path)?;
-    let best_dir = out.join("best");
-    let mut best: Option<BestFile> = read_json(&best_dir.join("best.json")).ok();
+    let mut during = Evaluations::open(out, run.seed)?;
     let (mut agent, mut replay, mut start) = (agent, replay, start);
     let (mut update_ms, mut waited_s, mut last) = (Vec::new(), 0.0, None);
-    let mut eval_rng = rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ 0xe7a1 ^ 0x5e9);
     let s = loop {
         let target = match start.env_steps.checked_div(a.eval_every) {
             Some(k) => ((k + 1) * a.eval_every).min(a.env_steps),
@@ -657,45 +773,9 @@ fn rl_run_with<A: Agent>(
         let evaluate = s.error.is_none()
             && a.eval_every > 0
             && a.eval_during > 0
-            && !evals.iter().any(|e| e.env_steps == s.env_steps);
+            && !during.evals.iter().any(|e| e.env_steps == s.env_steps);
         if evaluate {
-            let eps = bc::rollout(
-                &mut env,
-                &run.goal,
-                a.eval_during,
-                |o| Ok(s.agent.act(o, false, false, &mut eval_rng)?.action),
-                "IBRL greedy (during training)",
-                s.updates + 1,
-            )?;
-            let e = TrainEval {
-                env_steps: s.env_steps,
-                updates: s.updates,
-                success_rate: bc::success_rate(&eps),
-                episodes: eps.len(),
-            };
-            println!(
-                "greedy evaluation at {} env steps: success rate {:.2} over {} episodes",
-                e.env_steps, e.success_rate, e.episodes
-            );
-            curve::append_jsonl(&evals_path, &e)?;
-            if best
-                .as_ref()
-                .is_none_or(|b| e.success_rate >= b.eval.success_rate)
-            {
-                let tmp = out.join("best.tmp");
-                let _ = std::fs::remove_dir_all(&tmp);
-                std::fs::create_dir_all(&tmp).map_err(|err| RlError::io(&tmp, err))?;
-                let adam = s.agent.save(&tmp)?;
-                let b = BestFile {
-                    eval: e.clone(),
-                    adam,
-                };
-                write_json(&tmp.join("best.json"), &b)?;
-                let _ = std::fs::remove_dir_all(&best_dir);
-                std::fs::rename(&tmp, &best_dir).map_err(|err| RlError::io(&best_dir, err))?;
-                best = Some(b);
-            }
-            evals.push(e);
+            during.evaluate(a, run, &mut env, &s.agent, s.env_steps, s.updates)?;
         }
         if done {
             break s;
@@ -709,6 +789,12 @@ fn rl_run_with<A: Agent>(
         agent = s.agent;
         replay = s.replay;
     };
+    let Evaluations {
+        best_dir,
+        evals,
+        best,
+        ..
+    } = during;
     let train_s = t_train.elapsed().as_secs_f64();
     let act_ms = env.take_answer_ms();
     curve::write_latencies(
