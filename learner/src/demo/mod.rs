@@ -18,23 +18,25 @@
 //!   entry point for other front ends) and [`record::run`] (`collect run`).
 //! * [`plan`] — waypoints, step limits, the Δ towards a waypoint, the
 //!   gripper rule.
-//! * [`file`] — the demo file format and the generated-trajectory files.
 //! * [`sketch`] — `collect sketch`, the scripted person who draws.
-//! * [`report`] — `collect report`: summary and plot.
-//! * [`cli`] — the subcommands' arguments.
+//! * [`report`] — `collect report`: summary and plot (RL's files read
+//!   through [`crate::formats::run`]).
+//!
+//! The demo file format and the generated-trajectory files are
+//! [`crate::formats::demo`] and [`crate::formats::generated`]; the command
+//! line is [`crate::cli::collect`].
 use crate::client::ClientError;
-use crate::error::LearnerError;
+use crate::support::error::LearnerError;
 use std::path::Path;
 
-pub mod cli;
-pub mod file;
 pub mod plan;
 pub mod record;
 pub mod report;
 pub mod sketch;
 
-pub use cli::{CollectArgs, CollectCmd, ReportArgs, RunArgs, SketchArgs, main};
-pub use file::{Demo, DemoHeader, DemoLine, DemoStep, DemoWriter, Outcome, demo_files, read_demo};
+pub use crate::formats::demo::{
+    Demo, DemoHeader, DemoLine, DemoStep, DemoWriter, Outcome, demo_files, read_demo,
+};
 pub use plan::{GripperRule, StepLimits};
 pub use record::{CollectSummary, DemoSummary, RecordOptions, record_demos, run};
 

@@ -2,18 +2,8 @@
 //! per tick within the controller's step limits, the Δ that walks the
 //! target along it, and the gripper rule.
 use super::{DemoError, Result};
+pub use crate::formats::demo::{GripperRule, StepLimits};
 use s2s_shm::ControllerStatus;
-use serde::{Deserialize, Serialize};
-
-/// How the gripper moves during a demo.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum GripperRule {
-    /// The opening `--gripper` throughout.
-    Hold,
-    /// Open; closed from the path's first low point; open at the end.
-    PickPlace,
-}
 
 /// The first low point of a path: the index of the lowest point before the
 /// path first rises 1 cm above its lowest height so far (where a grasp
@@ -59,15 +49,6 @@ pub fn gripper_plan(
     }
 }
 
-/// The per-tick step limits the controller publishes.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct StepLimits {
-    /// Per axis, m per tick (≤ 0: none).
-    pub axis: [f64; 3],
-    /// Euclidean norm, m per tick (≤ 0: none).
-    pub norm: f64,
-}
-
 impl StepLimits {
     /// From the controller status.
     pub fn of(s: &ControllerStatus) -> Self {
@@ -95,25 +76,7 @@ impl StepLimits {
     }
 }
 
-pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-pub(crate) fn norm(a: [f64; 3]) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
-}
-
-pub(crate) fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    norm(sub(a, b))
-}
-
-pub(crate) fn lerp(a: [f64; 3], b: [f64; 3], t: f64) -> [f64; 3] {
-    [
-        a[0] + (b[0] - a[0]) * t,
-        a[1] + (b[1] - a[1]) * t,
-        a[2] + (b[2] - a[2]) * t,
-    ]
-}
+pub(crate) use crate::support::geometry::{dist, lerp, norm, sub};
 
 /// Resamples the polyline `start → path[0] → … → path[n-1]` by arc length
 /// into waypoints `step` apart (the last one exactly the path's end, closer).

@@ -2,48 +2,20 @@
 //! the learner's episode loop per trajectory with a waypoint-following
 //! [`Driver`] and records every step to a demo file; [`run`] is
 //! `collect run` (trajectory file in, controller found by namespace).
-use super::cli::RunArgs;
-use super::file::{
-    ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
-    DemoWriter, Outcome, load_trajectories,
-};
 use super::plan::{GripperRule, PlanTick, StepLimits, delta_towards, gripper_plan, plan_waypoints};
 use super::{DemoError, Result, io, json_err};
 use crate::client::{Client, ClientError, Driver, Waits, run_episode};
-use crate::error::write_atomic;
+use crate::formats::demo::{
+    ActionRec, ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoStep,
+    DemoWriter, Outcome,
+};
+pub use crate::formats::demo::{CollectSummary, DemoSummary};
+use crate::formats::generated::load_trajectories;
+use crate::support::error::write_atomic;
 use s2s_shm::{Action, ControllerState, ControllerStatus, Observation, StepRecord};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
-
-/// Summary of one collected demo.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DemoSummary {
-    /// Demo index.
-    pub demo: usize,
-    /// Demo file.
-    pub file: String,
-    /// Controller episode id.
-    pub episode_id: u64,
-    /// How it ended.
-    pub outcome: Outcome,
-    /// Steps recorded.
-    pub steps: usize,
-    /// Reward of the last observation.
-    pub reward: f64,
-}
-
-/// `collect.json`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CollectSummary {
-    /// The namespace.
-    pub namespace: String,
-    /// The trajectory file.
-    pub trajectories: String,
-    /// One per demo.
-    pub demos: Vec<DemoSummary>,
-}
 
 /// How demos are executed (what `collect run` takes besides the files and
 /// the controller).
@@ -61,19 +33,6 @@ pub struct RecordOptions {
     pub settle_ticks: u32,
     /// Collect at most this many demos (default: one per trajectory).
     pub limit: Option<usize>,
-}
-
-impl From<&RunArgs> for RecordOptions {
-    fn from(a: &RunArgs) -> Self {
-        Self {
-            gripper: a.gripper,
-            gripper_rule: a.gripper_rule,
-            grip_ticks: a.grip_ticks,
-            max_step: a.max_step,
-            settle_ticks: a.settle_ticks,
-            limit: a.limit,
-        }
-    }
 }
 
 /// The waypoint follower of one demo, writing its file as it goes.
@@ -235,7 +194,7 @@ fn record_demo(c: &mut Client, f: &mut Follower<'_>) -> Result<(u64, Outcome, Ob
             // Stop proposing (the controller holds); keep what was recorded.
             if f.w.is_some() {
                 let _ = f.flush(true);
-                let _ = f.writer().and_then(|w| w.sync());
+                let _ = f.writer().and_then(|w| w.sync().map_err(DemoError::from));
             }
             return Err(e);
         }
@@ -364,15 +323,20 @@ pub fn record_demos(
 
 /// `collect run`: one demo per trajectory of `--trajectories`; writes
 /// `collect.json` after each.
-pub fn run(a: &RunArgs) -> Result<CollectSummary> {
-    let trajs = load_trajectories(&a.trajectories)?;
-    let waits = Waits::new(a.timeout, a.reset_timeout)?;
-    let (mut client, _) = Client::connect(&a.namespace, waits)?;
+pub fn run(
+    namespace: &str,
+    trajectories: &Path,
+    out: &Path,
+    waits: Waits,
+    opts: &RecordOptions,
+) -> Result<CollectSummary> {
+    let trajs = load_trajectories(trajectories)?;
+    let (mut client, _) = Client::connect(namespace, waits)?;
     record_demos(
         &mut client,
         &trajs,
-        &a.trajectories.display().to_string(),
-        &a.out,
-        &RecordOptions::from(a),
+        &trajectories.display().to_string(),
+        out,
+        opts,
     )
 }

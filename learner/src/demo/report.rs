@@ -1,17 +1,19 @@
 //! `collect report`: demo files summarised (outcome, steps, final TCP
 //! error against a reference path; a BC evaluation and an RL run folder
 //! alongside) and a plot of generated vs executed paths.
-use super::cli::ReportArgs;
-use super::file::{Demo, Outcome, demo_files, load_trajectories, read_demo};
 use super::plan::{dist, mean_dist};
 use super::{DemoError, Result, io, json_err};
-use crate::camera::Calibration;
-use crate::error::{LearnerError, write_atomic};
-use crate::raster;
-use crate::sketch::SketchFile;
+use crate::formats::EpisodeEnd;
+use crate::formats::demo::{Demo, Outcome, demo_files, read_demo};
+use crate::formats::generated::load_trajectories;
+use crate::formats::run::{self, Selected, TrainEval};
+use crate::formats::sketch::SketchFile;
+use crate::generator::raster;
+use crate::support::camera::Calibration;
+use crate::support::error::{LearnerError, write_atomic};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Per-demo numbers of a report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -89,12 +91,20 @@ pub struct RlSummary {
     /// Greedy evaluation success rate.
     pub greedy_success_rate: Option<f64>,
     /// The greedy evaluations during training (summary.json `evals`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub evals: Option<serde_json::Value>,
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted_keys"
+    )]
+    pub evals: Option<Vec<TrainEval>>,
     /// The agent the final greedy evaluation took and the rule
     /// (summary.json `selected`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub selected: Option<serde_json::Value>,
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "sorted_keys"
+    )]
+    pub selected: Option<Selected>,
 }
 
 /// `collect report`'s result.
@@ -113,24 +123,16 @@ pub struct Report {
     pub rl: Option<RlSummary>,
 }
 
-fn read_value(path: &Path) -> Result<serde_json::Value> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    serde_json::from_str(&text).map_err(json_err(path))
-}
-
-/// Episodes and successes of an evaluation file's `episodes` list.
-fn eval_counts(v: &serde_json::Value, path: &Path) -> Result<(usize, usize)> {
-    let eps = v["episodes"]
-        .as_array()
-        .ok_or_else(|| DemoError::Invalid(format!("{}: no \"episodes\" list", path.display())))?;
-    let ok = eps.iter().filter(|e| e["end"] == "success").count();
-    Ok((eps.len(), ok))
+/// Episodes and successes of an evaluation file.
+fn eval_counts(path: &Path) -> Result<(usize, usize)> {
+    let ends = run::read_eval_ends(path)?;
+    let ok = ends.iter().filter(|e| **e == EpisodeEnd::Success).count();
+    Ok((ends.len(), ok))
 }
 
 /// Summarises a `bc eval --out` file.
 pub fn bc_summary(path: &Path) -> Result<BcSummary> {
-    let v = read_value(path)?;
-    let (n, ok) = eval_counts(&v, path)?;
+    let (n, ok) = eval_counts(path)?;
     Ok(BcSummary {
         file: path.display().to_string(),
         episodes: n,
@@ -142,35 +144,30 @@ pub fn bc_summary(path: &Path) -> Result<BcSummary> {
 /// Summarises an `rl run --out` folder.
 pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
     let log = dir.join("episodes.jsonl");
-    let text = std::fs::read_to_string(&log).map_err(io(&log))?;
-    // a torn last line (a crash mid-write) is not an episode
-    let ends: Vec<bool> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .map(|v| v["end"] == "success")
+    // the log must be there (an empty run is no run); a torn last line (a
+    // crash mid-write) is not an episode
+    std::fs::metadata(&log).map_err(io(&log))?;
+    let ends: Vec<bool> = run::read_episode_ends(&log)?
+        .iter()
+        .map(|e| *e == EpisodeEnd::Success)
         .collect();
     let tail = &ends[ends.len().saturating_sub(10)..];
     let eval = dir.join("eval.json");
     let greedy = if eval.is_file() {
-        Some(eval_counts(&read_value(&eval)?, &eval)?)
+        Some(eval_counts(&eval)?)
     } else {
         None
     };
     let summary = dir.join("summary.json");
-    let sum = if summary.is_file() {
-        Some(read_value(&summary)?)
+    let (evals, selected) = if summary.is_file() {
+        let s = run::read_summary_selection(&summary)?;
+        (s.evals, s.selected)
     } else {
-        None
-    };
-    let field = |k: &str| {
-        sum.as_ref()
-            .and_then(|v| v.get(k))
-            .filter(|v| !v.is_null())
-            .cloned()
+        (None, None)
     };
     Ok(RlSummary {
-        evals: field("evals"),
-        selected: field("selected"),
+        evals,
+        selected,
         dir: dir.display().to_string(),
         episodes: ends.len(),
         successes: ends.iter().filter(|s| **s).count(),
@@ -179,6 +176,17 @@ pub fn rl_summary(dir: &Path) -> Result<RlSummary> {
         greedy_episodes: greedy.map(|g| g.0),
         greedy_success_rate: greedy.map(|(n, ok)| if n > 0 { ok as f64 / n as f64 } else { 0.0 }),
     })
+}
+
+/// Writes `v` with its keys in sorted order, as `report.json` always had
+/// them (the summary's objects passed through as JSON values).
+fn sorted_keys<T: Serialize, S: serde::Serializer>(
+    v: &T,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    serde_json::to_value(v)
+        .map_err(serde::ser::Error::custom)?
+        .serialize(s)
 }
 
 impl Report {
@@ -249,8 +257,31 @@ fn executed(d: &Demo) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// What `collect report` summarises and where it writes (see `s2s-learner collect report --help`).
+#[derive(Debug, Clone)]
+pub struct ReportOptions {
+    /// Folder of demo files (`collect run --out`).
+    pub dir: PathBuf,
+    /// Reference 3D path (e.g.
+    pub reference: Option<PathBuf>,
+    /// Write a PNG plot here.
+    pub plot: Option<PathBuf>,
+    /// Write the summary JSON here.
+    pub out: Option<PathBuf>,
+    /// A `bc eval --out` file to summarise in the report.
+    pub bc_eval: Option<PathBuf>,
+    /// An `rl run --out` folder (episodes.jsonl, eval.json).
+    pub rl_dir: Option<PathBuf>,
+    /// The sketch the demos were generated from (with `--calibration`): its end dots are
+    /// triangulated, so the end error splits into the sketch's own offset from
+    /// `--reference` and the demos' offset from the sketch.
+    pub sketch: Option<PathBuf>,
+    /// calibration.json of the cameras the sketch was drawn on.
+    pub calibration: Option<PathBuf>,
+}
+
 /// `collect report`.
-pub fn report(a: &ReportArgs) -> Result<Report> {
+pub fn report(a: &ReportOptions) -> Result<Report> {
     let files = demo_files(&a.dir)?;
     if files.is_empty() {
         return Err(DemoError::Invalid(format!(
@@ -258,7 +289,10 @@ pub fn report(a: &ReportArgs) -> Result<Report> {
             a.dir.display()
         )));
     }
-    let demos: Vec<Demo> = files.iter().map(|f| read_demo(f)).collect::<Result<_>>()?;
+    let demos: Vec<Demo> = files
+        .iter()
+        .map(|f| read_demo(f))
+        .collect::<crate::Result<_>>()?;
     let reference = match &a.reference {
         Some(p) => load_trajectories(p)?.into_iter().next(),
         None => None,
@@ -342,7 +376,7 @@ fn sketch_end_point(sketch: &Path, calibration: &Path) -> Result<[f64; 3]> {
             sketch.display()
         )));
     };
-    crate::anchor::triangulate(&cal, [*ea, *eb])
+    crate::generator::anchor::triangulate(&cal, [*ea, *eb])
         .map(|t| t.point)
         .ok_or_else(|| {
             DemoError::Invalid(format!(
@@ -471,11 +505,11 @@ fn plot(path: &Path, demos: &[Demo], reference: Option<&[[f64; 3]]>) -> Result<(
 
 #[cfg(test)]
 mod tests {
-    use super::super::file::{
-        ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoWriter,
-    };
     use super::super::sketch::{sketch, test_args};
     use super::*;
+    use crate::formats::demo::{
+        ControllerInfo, DEMO_FORMAT_VERSION, DemoEnd, DemoHeader, DemoLine, DemoWriter,
+    };
     use s2s_shm::ControllerStatus;
 
     /// `report --sketch`: the end error splits into the sketch's own
@@ -522,7 +556,7 @@ mod tests {
             .unwrap();
             w.sync().unwrap();
         }
-        let args = |sk: &Path, path: &Path| ReportArgs {
+        let args = |sk: &Path, path: &Path| ReportOptions {
             dir: demos.clone(),
             reference: Some(path.to_path_buf()),
             plot: None,
@@ -562,5 +596,51 @@ mod tests {
         bad.calibration = Some(d.join("missing.json"));
         let err = report(&bad).unwrap_err().to_string();
         assert!(err.contains("missing.json"), "{err}");
+    }
+
+    #[test]
+    fn an_rl_run_is_summarised_from_its_files_through_the_typed_readers() {
+        let d = tempfile::tempdir().unwrap();
+        let ep = |end: &str| {
+            format!(
+                "{{\"episode\":0,\"env_steps\":60,\"steps\":60,\"env_return\":1.0,\"end\":\"{end}\",\"il_frac\":0.5,\"updates\":3,\"warmup\":false,\"final_goal_dist\":0.01}}\n"
+            )
+        };
+        let log = [ep("success"), ep("truncated"), ep("success")].concat();
+        std::fs::write(d.path().join("episodes.jsonl"), log + "{\"torn").unwrap();
+        std::fs::write(
+            d.path().join("eval.json"),
+            r#"{"policy":"p","success_rate":0.5,"episodes":[
+                {"end":"success","steps":3,"env_return":1.0,"final_goal_dist":0.0},
+                {"end":"fault","steps":3,"env_return":0.0,"final_goal_dist":0.1}]}"#,
+        )
+        .unwrap();
+        // what serde_json writes for NaN: null (no loss, no episodes yet)
+        std::fs::write(
+            d.path().join("summary.json"),
+            r#"{"final_success_rate":null,"last_update":{"disc_loss":null},
+                "evals":[{"env_steps":500,"updates":250,"success_rate":1.0,"episodes":10}],
+                "selected":{"rule":"best","env_steps":500,"during_rate":1.0,"policy":"ibrl"}}"#,
+        )
+        .unwrap();
+        let r = rl_summary(d.path()).unwrap();
+        assert_eq!((r.episodes, r.successes), (3, 2));
+        assert_eq!(
+            (r.greedy_episodes, r.greedy_success_rate),
+            (Some(2), Some(0.5))
+        );
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(
+            text.contains(
+                r#""selected":{"during_rate":1.0,"env_steps":500,"policy":"ibrl","rule":"best"}"#
+            ),
+            "{text}"
+        );
+        assert!(
+            text.contains(
+                r#""evals":[{"env_steps":500,"episodes":10,"success_rate":1.0,"updates":250}]"#
+            ),
+            "{text}"
+        );
     }
 }

@@ -3,14 +3,14 @@
 //! grasp points), projected with `calibration.json` into both sketch views
 //! (user-sketch JSON), optionally hand-drawn-like, drawn over the camera
 //! snapshots.
-use super::cli::SketchArgs;
 use super::plan::dist;
 use super::{DemoError, Result, io, json_err};
-use crate::camera::Calibration;
-use crate::error::LearnerError;
-use crate::eval::GeneratedFile;
-use crate::raster;
-use crate::sketch::{SketchFile, SketchView};
+use crate::formats::generated::GeneratedFile;
+use crate::formats::sketch::{SketchFile, SketchView};
+use crate::generator::raster;
+use crate::support::camera::Calibration;
+use crate::support::error::LearnerError;
+use std::path::PathBuf;
 
 /// The scripted path: a quadratic Bézier from `start` via the point
 /// `approach` m above `end` to `end` (arrives vertically), `n` points.
@@ -98,12 +98,44 @@ pub fn scripted_path_via(
         cps.extend([up(*v), *v, *v, up(*v)]);
     }
     cps.extend([up(end), end]);
-    let dense = crate::bspline::evaluate(&cps, 800, 3);
-    crate::bspline::resample_uniform(&dense, n)
+    let dense = crate::generator::bspline::evaluate(&cps, 800, 3);
+    crate::generator::bspline::resample_uniform(&dense, n)
+}
+
+/// What `collect sketch` draws and where it writes (see `s2s-learner collect sketch --help`).
+#[derive(Debug, Clone)]
+pub struct SketchOptions {
+    /// calibration.json of the cameras.
+    pub calibration: PathBuf,
+    /// Start of the path (the TCP at home), `x,y,z` m.
+    pub start: String,
+    /// Press point (end of the path), `x,y,z` m.
+    pub end: String,
+    /// Height above the press point the path comes down from, m.
+    pub approach: f64,
+    /// Points the path visits on the way, `x,y,z` m, each reached from above and left
+    /// upwards.
+    pub via: Vec<String>,
+    /// Draw like a person: pass each view's projected stroke through the hand-drawn-like
+    /// family (uneven speed, tremor, a small rotation and shift; `augment::hand_drawn`).
+    pub hand_drawn_seed: Option<u64>,
+    /// With --hand-drawn-seed: the person then places the end dot in the pad's magnifier,
+    /// enlarged this many times (`sketch::DOT_ZOOM` is the pad's): the click lands with the
+    /// family's shift and jitter divided by the zoom (`augment::placed_dot`), and the
+    /// stroke's tail follows it (`sketch::move_dot`).
+    pub end_dot_zoom: Option<f64>,
+    /// Output sketch JSON (user-sketch format).
+    pub out: PathBuf,
+    /// Output 3D path (generated-trajectory format, one trajectory).
+    pub path_out: PathBuf,
+    /// Folder with `<camera>.png` snapshots to draw the sketch over.
+    pub snapshots: Option<PathBuf>,
+    /// Where the overlays go (`<camera>-sketch.png`); default: --snapshots.
+    pub overlay_dir: Option<PathBuf>,
 }
 
 /// `collect sketch`.
-pub fn sketch(a: &SketchArgs) -> Result<()> {
+pub fn sketch(a: &SketchOptions) -> Result<()> {
     let cal = Calibration::load(&a.calibration).map_err(LearnerError::from)?;
     let start = vec3(&a.start, "--start")?;
     let end = vec3(&a.end, "--end")?;
@@ -133,14 +165,23 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
             let poly: Vec<[f32; 2]> = pts
                 .iter()
                 .map(|p| {
-                    crate::camera::image_to_sketch(*p, cam.width, cam.height, raster::SKETCH_SIZE)
+                    crate::support::camera::image_to_sketch(
+                        *p,
+                        cam.width,
+                        cam.height,
+                        raster::SKETCH_SIZE,
+                    )
                 })
                 .collect();
-            let (drawn, _style) = crate::augment::hand_drawn(&poly, false, rng);
+            let (drawn, _style) = crate::generator::augment::hand_drawn(&poly, false, rng);
             let (w, h) = (cam.width as f64 - 0.5, cam.height as f64 - 0.5);
             let to_image = |q: [f32; 2]| {
-                let p =
-                    crate::camera::sketch_to_image(q, cam.width, cam.height, raster::SKETCH_SIZE);
+                let p = crate::support::camera::sketch_to_image(
+                    q,
+                    cam.width,
+                    cam.height,
+                    raster::SKETCH_SIZE,
+                );
                 [p[0].clamp(-0.5, w), p[1].clamp(-0.5, h)]
             };
             pts = drawn.iter().map(|q| to_image(*q)).collect();
@@ -150,9 +191,15 @@ pub fn sketch(a: &SketchArgs) -> Result<()> {
                         "--end-dot-zoom {zoom}: need a finite zoom ≥ 1"
                     )));
                 }
-                let meant = *poly.last().expect("a path of 100 points");
-                let click = crate::augment::placed_dot(meant, zoom as f32, rng);
-                crate::sketch::move_dot(&mut pts, crate::sketch::Dot::End, to_image(click));
+                let meant = *poly
+                    .last()
+                    .ok_or_else(|| DemoError::Invalid("the scripted path has no points".into()))?;
+                let click = crate::generator::augment::placed_dot(meant, zoom as f32, rng);
+                crate::generator::sketch::move_dot(
+                    &mut pts,
+                    crate::generator::sketch::Dot::End,
+                    to_image(click),
+                );
             }
         }
         views.push(SketchView {
@@ -212,8 +259,8 @@ pub(super) fn test_args(
     end_dot_zoom: Option<f64>,
     dir: &std::path::Path,
     name: &str,
-) -> SketchArgs {
-    SketchArgs {
+) -> SketchOptions {
+    SketchOptions {
         calibration: calibration.to_path_buf(),
         start: "-0.30,-0.10,0.25".into(),
         end: format!("{},{},{}", end[0], end[1], end[2]),
@@ -267,9 +314,11 @@ mod tests {
             }
         }
         // image px per sketch px
-        let k = f64::from(views[0].width) / crate::raster::SKETCH_SIZE as f64;
-        let bound =
-            k * f64::from(crate::augment::HAND_SHIFT_PX + 5.0 * crate::augment::HAND_JITTER_PX);
+        let k = f64::from(views[0].width) / crate::generator::raster::SKETCH_SIZE as f64;
+        let bound = k * f64::from(
+            crate::generator::augment::HAND_SHIFT_PX
+                + 5.0 * crate::generator::augment::HAND_JITTER_PX,
+        );
         assert!(
             worst_zoomed < bound / 4.0 * 2f64.sqrt(),
             "{worst_zoomed} px"

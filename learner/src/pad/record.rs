@@ -14,22 +14,17 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 
 /// Options handed to `collect run` (same names, same defaults).
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
 pub struct CollectOptions {
     /// Gripper opening held during the demo, m (`collect run --gripper`).
-    #[arg(long, default_value_t = 0.0)]
     pub gripper: f64,
     /// `collect run --gripper-rule` (`hold` or `pick-place`).
-    #[arg(long, default_value = "hold", value_parser = ["hold", "pick-place"])]
     pub gripper_rule: String,
     /// `collect run --settle-ticks`.
-    #[arg(long, default_value_t = 15)]
     pub settle_ticks: u32,
     /// `collect run --timeout`, s.
-    #[arg(long, default_value_t = 10.0)]
     pub collect_timeout: f64,
     /// `collect run --reset-timeout`, s.
-    #[arg(long, default_value_t = 120.0)]
     pub reset_timeout: f64,
 }
 
@@ -63,11 +58,11 @@ pub struct Recorder {
 }
 
 /// The next free `<out>/demos-NNN`.
-pub fn next_dir(out: &Path) -> PathBuf {
-    (1..)
+pub fn next_dir(out: &Path) -> Result<PathBuf, PadError> {
+    (1..=u32::MAX)
         .map(|k| out.join(format!("demos-{k:03}")))
         .find(|d| !d.exists())
-        .expect("a free folder name")
+        .ok_or_else(|| PadError::Invalid(format!("{}: no free demos-NNN name", out.display())))
 }
 
 /// The `collect run` command line for one recording folder.
@@ -169,7 +164,7 @@ impl Recorder {
                 "a recording is already running (stop it first)".into(),
             ));
         }
-        let dir = next_dir(out);
+        let dir = next_dir(out)?;
         let io = |p: &Path| {
             let p = p.to_path_buf();
             move |e: std::io::Error| crate::LearnerError::Io { path: p, source: e }
@@ -237,9 +232,9 @@ mod tests {
     #[test]
     fn recordings_get_fresh_folders() {
         let d = tempfile::tempdir().unwrap();
-        assert_eq!(next_dir(d.path()), d.path().join("demos-001"));
+        assert_eq!(next_dir(d.path()).unwrap(), d.path().join("demos-001"));
         std::fs::create_dir(d.path().join("demos-001")).unwrap();
-        assert_eq!(next_dir(d.path()), d.path().join("demos-002"));
+        assert_eq!(next_dir(d.path()).unwrap(), d.path().join("demos-002"));
     }
 
     #[test]

@@ -19,10 +19,11 @@
 use super::live::{self, Live};
 use super::preview::{self, GenOptions};
 use super::record::{self, CollectOptions, Recorder};
-use super::{PadArgs, PadError};
-use crate::camera::Calibration;
-use crate::model::Generator;
-use crate::sketch::{DOT_ZOOM, Dot, SketchFile, move_dot};
+use super::{PadError, PadOptions};
+use crate::formats::sketch::SketchFile;
+use crate::generator::model::Generator;
+use crate::generator::sketch::{DOT_ZOOM, Dot, move_dot};
+use crate::support::camera::Calibration;
 use axum::extract::{Path as UrlPath, State};
 use axum::http::{StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
@@ -87,8 +88,8 @@ impl AppState {
     /// controller watcher. A model trained for other cameras, or images of
     /// another size than the calibration's, do not stop the pad: they are
     /// shown on the page (and generation is refused with the reason).
-    pub fn open(a: &PadArgs) -> Result<Shared, PadError> {
-        a.generation.validate()?;
+    pub fn open(a: &PadOptions) -> Result<Shared, PadError> {
+        preview::validate(&a.generation)?;
         let cal_path = a.calibration.clone().or_else(|| {
             a.images
                 .as_ref()
@@ -97,7 +98,7 @@ impl AppState {
         });
         let (cal, cal_name) = match &cal_path {
             Some(p) => (
-                Calibration::load(p).map_err(crate::error::LearnerError::from)?,
+                Calibration::load(p).map_err(crate::support::error::LearnerError::from)?,
                 p.display().to_string(),
             ),
             None => (
@@ -114,7 +115,7 @@ impl AppState {
         if let Some(dir) = &a.images {
             for c in cal.sketch_views() {
                 let p = dir.join(format!("{}.png", c.name));
-                match crate::raster::read_png(&p) {
+                match crate::generator::raster::read_png(&p) {
                     Ok((w, h, _)) if (w, h) != (c.width as usize, c.height as usize) => problems
                         .push(format!(
                             "{}: a {w}x{h} image, but camera {:?} is {}x{} in {cal_name}",
@@ -147,7 +148,7 @@ impl AppState {
             namespace: a.namespace.clone(),
             collect: a.collect.clone(),
             exe,
-            live: live::start(a.namespace.clone()),
+            live: live::start(a.namespace.clone())?,
             recorder: Recorder::default(),
             last: Mutex::new(None),
             next_id: Mutex::new(0),

@@ -6,26 +6,14 @@
 //! Agents: [`super::ibrl::Ibrl`] (IBRL, and TD3-only when π_IL is never
 //! chosen after the warm-up) and [`BcOnly`] (π_IL with exploration noise,
 //! no updates: the loop records its data like any other agent's).
+use super::RlError;
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig};
 use super::replay::Replay;
+pub use crate::formats::run::{AdamSteps, AgentKind, UpdateStats};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Which agent a run uses (`rl run --agent`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum AgentKind {
-    /// IBRL: the RL actor and π_IL, chosen between by the target critic.
-    #[default]
-    Ibrl,
-    /// TD3 alone: π_IL acts only during the warm-up.
-    Td3,
-    /// π_IL alone (+ noise), no updates.
-    Bc,
-}
 
 /// What `act` decided.
 #[derive(Debug, Clone, Copy)]
@@ -34,33 +22,6 @@ pub struct Decision {
     pub action: [f32; ACT_DIM],
     /// π_IL's proposal was taken.
     pub il: bool,
-}
-
-/// Losses of one update.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct UpdateStats {
-    /// Critic loss (sum over heads of the MSE).
-    pub critic_loss: f64,
-    /// Actor loss (−min_e Q).
-    pub actor_loss: f64,
-    /// Discriminator BCE (NaN when not trained).
-    pub disc_loss: f64,
-    /// Mean λ·Σγ^k log D over the batch.
-    pub disc_reward: f64,
-    /// Fraction of TD targets that bootstrapped from the IL action.
-    pub il_target_frac: f64,
-}
-
-/// Adam step counters (bias correction) of a checkpoint; zero for agents
-/// without optimisers.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct AdamSteps {
-    /// Actor.
-    pub actor: i64,
-    /// Critic.
-    pub critic: i64,
-    /// Discriminator.
-    pub disc: i64,
 }
 
 /// N(0, σ²) exploration noise from `rng` (not libtorch's global generator,
@@ -83,7 +44,7 @@ pub trait Acting: Send + 'static {
         explore: bool,
         warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Decision;
+    ) -> Result<Decision, RlError>;
 }
 
 /// An RL agent: act, update, save, load.
@@ -112,7 +73,7 @@ pub trait Agent: Acting {
         online: usize,
         sp: &Spaces,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Option<UpdateStats>;
+    ) -> Result<Option<UpdateStats>, RlError>;
 
     /// Writes the agent's state into `dir` (which exists).
     fn save(&self, dir: &Path) -> crate::Result<AdamSteps>;
@@ -143,16 +104,16 @@ impl Acting for BcOnly {
         explore: bool,
         _warmup: bool,
         rng: &mut rand_chacha::ChaCha8Rng,
-    ) -> Decision {
+    ) -> Result<Decision, RlError> {
         let a = self.bc.act(obs);
-        Decision {
+        Ok(Decision {
             action: if explore {
                 explore_noise(a, self.sigma, rng)
             } else {
                 a
             },
             il: true,
-        }
+        })
     }
 }
 
@@ -185,8 +146,8 @@ impl Agent for BcOnly {
         _: usize,
         _: &Spaces,
         _: &mut rand_chacha::ChaCha8Rng,
-    ) -> Option<UpdateStats> {
-        None
+    ) -> Result<Option<UpdateStats>, RlError> {
+        Ok(None)
     }
 
     fn save(&self, _dir: &Path) -> crate::Result<AdamSteps> {

@@ -6,16 +6,15 @@ use super::env::{Env, EpisodeEnd, FnActor, Proposal};
 use super::features::{ACT_DIM, OBS_DIM, Spaces};
 use super::nets::{Policy, PolicyConfig, scalar, tensor2};
 use super::replay::Transition;
-use crate::demo::file::{ControllerInfo, Outcome, demo_files, read_demo};
-use crate::optim::Adam;
+use crate::formats::demo::{ControllerInfo, Outcome, demo_files, read_demo};
+pub use crate::formats::policy::{POLICY_FORMAT_VERSION, PolicyFile};
+pub use crate::formats::run::EvalEpisode;
+use crate::support::optim::Adam;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tch::{Kind, Tensor};
-
-/// Version of the policy folder format.
-pub const POLICY_FORMAT_VERSION: u32 = 1;
 
 /// The demos of a folder as transitions, with the goal and limits.
 #[derive(Debug, Clone)]
@@ -129,26 +128,11 @@ pub fn load_demos(dir: &Path, goal: Option<[f64; 3]>) -> Result<Demos, RlError> 
     })
 }
 
-/// `policy.json` of a policy folder.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PolicyFile {
-    /// [`POLICY_FORMAT_VERSION`].
-    pub version: u32,
-    /// "bc" or "ibrl-actor".
-    pub kind: String,
-    /// Network shape.
-    pub policy: PolicyConfig,
-    /// Feature normalisation (controller limits at training time).
-    pub spaces: Spaces,
-    /// Task info g, m.
-    pub goal: [f64; 3],
-}
-
 /// Writes `policy.json` + `policy.safetensors` into `dir`.
 pub fn save_policy(dir: &Path, p: &Policy, meta: &PolicyFile) -> Result<(), RlError> {
     std::fs::create_dir_all(dir).map_err(|e| RlError::io(dir, e))?;
     p.vs.save(dir.join("policy.safetensors"))?;
-    crate::error::write_json(&dir.join("policy.json"), meta)?;
+    crate::support::error::write_json(&dir.join("policy.json"), meta)?;
     Ok(())
 }
 
@@ -164,7 +148,7 @@ pub fn load_policy(dir: &Path) -> Result<(Policy, PolicyFile), RlError> {
             });
         }
     }
-    let meta: PolicyFile = crate::error::read_json(&j)?;
+    let meta: PolicyFile = crate::support::error::read_json(&j)?;
     if meta.version != POLICY_FORMAT_VERSION {
         return Err(RlError::Checkpoint {
             path: j,
@@ -282,7 +266,7 @@ pub fn train_bc(
             .square()
             .mean(Kind::Float);
         loss.backward();
-        opt.step();
+        opt.step()?;
         if step % 100 == 0 || step + 1 == cfg.steps {
             let l = scalar(&loss);
             if !l.is_finite() {
@@ -303,26 +287,13 @@ pub fn train_bc(
     Ok((p, rep))
 }
 
-/// One evaluated episode.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EvalEpisode {
-    /// How it ended.
-    pub end: EpisodeEnd,
-    /// Steps.
-    pub steps: u32,
-    /// Sum of the environment rewards.
-    pub env_return: f64,
-    /// Final TCP to the goal, m.
-    pub final_goal_dist: f64,
-}
-
 /// Rolls `act` out for `episodes` episodes (no learning); the actions
 /// carry `policy_version` `version`.
 pub fn rollout(
     env: &mut Env,
     goal: &[f64; 3],
     episodes: usize,
-    mut act: impl FnMut(&[f32; OBS_DIM]) -> [f32; ACT_DIM],
+    mut act: impl FnMut(&[f32; OBS_DIM]) -> Result<[f32; ACT_DIM], RlError>,
     who: &'static str,
     version: u64,
 ) -> Result<Vec<EvalEpisode>, RlError> {
@@ -333,7 +304,7 @@ pub fn rollout(
         let mut a = FnActor(
             |o: &[f32; OBS_DIM]| {
                 Ok(Proposal {
-                    action: act(o),
+                    action: act(o)?,
                     who,
                     version,
                 })

@@ -1,4 +1,5 @@
-//! The `bc` and `rl` subcommands. `rl run` sets up (or resumes) a run
+//! The work of the `bc` and `rl` subcommands (their command lines:
+//! [`crate::cli::bc`], [`crate::cli::rl`]). `rl run` sets up (or resumes) a run
 //! folder and runs the online session ([`super::session`]) with the agent
 //! `--agent` names: episodes through the controller, updates on the
 //! learner thread (one every `update_every` env steps), every transition
@@ -6,317 +7,118 @@
 //! and `--resume` after a crash or kill from the latest checkpoint plus the
 //! replay file.
 use super::RlError;
-use super::agent::{Agent, AgentKind, BcOnly, UpdateStats};
-use super::bc::{self, BcConfig, EvalEpisode, PolicyFile};
+use super::agent::{Agent, AgentKind, BcOnly};
+use super::bc::{self, BcConfig, BcReport, EvalEpisode, PolicyFile};
 use super::curve::{self, EpisodeLog};
 use super::env::{Env, EpisodeEnd};
 use super::features::{ACT_DIM, OBS_DIM};
 use super::ibrl::{Ibrl, IbrlConfig, SelectMode};
 use super::nets::PolicyConfig;
 use super::replay::{Replay, ReplayFile, Transition};
-pub use super::session::{CheckpointState, Latest, Pace, RUN_FORMAT_VERSION};
+pub use super::session::Pace;
 use super::session::{SessionConfig, SessionStart, checkpoint_now, latest_path, run_session};
-use crate::args::parse_xyz;
-use crate::error::{read_json, write_json};
+use crate::formats::run::policy_ibrl;
+pub use crate::formats::run::{
+    CheckpointState, EvalReport, Latest, RUN_FORMAT_VERSION, RunFile, RunSummary, Selected, Timing,
+    TrainEval,
+};
+use crate::support::error::{read_json, write_json};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-// ---------------------------------------------------------------- CLI
-
-/// `s2s-learner bc …`.
-#[derive(Debug, clap::Args)]
-pub struct BcArgs {
-    /// What to do.
-    #[command(subcommand)]
-    pub cmd: BcCmd,
-}
-
-/// The bc subcommands.
-#[derive(Debug, clap::Subcommand)]
-pub enum BcCmd {
-    /// Train π_IL by MSE on demo files.
-    Train(BcTrainArgs),
-    /// Roll a policy folder out through the controller; success rate.
-    Eval(BcEvalArgs),
-}
-
-/// `bc train`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct BcTrainArgs {
-    /// Folder of demo files (`collect run --out`).
-    #[arg(long)]
-    pub demos: PathBuf,
-    /// Output policy folder (policy.json, policy.safetensors, bc.json, bc.csv).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Task info g, `x,y,z` m (default: mean end point of the demos' trajectories).
-    #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
-    pub goal: Option<[f64; 3]>,
-    /// Optimiser steps.
-    #[arg(long, default_value_t = 2000)]
-    pub steps: usize,
-    /// Batch size.
-    #[arg(long, default_value_t = 256)]
-    pub batch: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f64,
-    /// Dropout (paper's actor: 0.5).
-    #[arg(long, default_value_t = 0.5)]
-    pub dropout: f64,
-    /// Hidden widths.
-    #[arg(long, value_delimiter = ',', default_value = "256,256")]
-    pub hidden: Vec<i64>,
-    /// Held-out fraction.
-    #[arg(long, default_value_t = 0.2)]
-    pub val_frac: f64,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-}
-
-/// Where the controller is and how long to wait for it.
-#[derive(Debug, Clone, clap::Args)]
-pub struct ControllerArgs {
-    /// Controller namespace.
-    #[arg(long)]
-    pub namespace: String,
-    /// Wall seconds to wait for a status or the next observation.
-    #[arg(long, default_value_t = 10.0)]
-    pub timeout: f64,
-    /// Wall seconds an episode reset may take.
-    #[arg(long, default_value_t = 120.0)]
-    pub reset_timeout: f64,
-    /// Learner-side episode step limit (0: only the controller's).
-    #[arg(long, default_value_t = 0)]
-    pub max_steps: u32,
-}
-
-/// `bc eval`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct BcEvalArgs {
-    /// Policy folder (`bc train --out`, or `rl run`'s `actor/`).
-    #[arg(long)]
-    pub policy: PathBuf,
-    /// The controller.
-    #[command(flatten)]
-    pub ctl: ControllerArgs,
-    /// Episodes.
-    #[arg(long, default_value_t = 5)]
-    pub episodes: usize,
-    /// Write the result JSON here.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-}
-
-/// `s2s-learner rl …`.
-#[derive(Debug, clap::Args)]
-pub struct RlArgs {
-    /// What to do.
-    #[command(subcommand)]
-    pub cmd: RlCmd,
-}
-
-/// The rl subcommands.
-#[derive(Debug, clap::Subcommand)]
-pub enum RlCmd {
-    /// IBRL online against the controller (or --resume a killed run).
-    Run(Box<RlRunArgs>),
-    /// Plot learning curves of runs into one SVG.
-    Plot(PlotArgs),
-    /// Time act and update on a synthetic replay (fake data; no controller).
-    BenchUpdate(BenchArgs),
-}
-
-/// `rl bench-update`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct BenchArgs {
-    /// Critic heads E.
-    #[arg(long, default_value_t = 2)]
-    pub critic_heads: usize,
-    /// Batch size.
-    #[arg(long, default_value_t = 256)]
-    pub batch: usize,
-    /// Updates to time (after 5 untimed).
-    #[arg(long, default_value_t = 50)]
-    pub updates: usize,
-    /// Also write the numbers as JSON here (the schema
-    /// `learner/bench/ibrl_update.py` writes, for the side-by-side table).
-    #[arg(long)]
-    pub json: Option<PathBuf>,
-}
-
-/// What `rl bench-update --json` writes (and the PyTorch script beside it).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct BenchReport {
-    /// `"s2s-learner (tch)"`.
-    pub implementation: String,
-    /// How the critic ensemble is computed (`"batched"`).
-    pub critic: String,
-    /// Critic heads E.
-    pub critic_heads: usize,
-    /// Batch size.
-    pub batch: usize,
-    /// libtorch intra-op threads.
-    pub threads: i32,
-    /// One act (actor, π_IL, target-critic selection).
-    pub act: Timing,
-    /// Drawing a batch from the synthetic replay.
-    pub sample: Timing,
-    /// One update on a drawn batch (critic, actor, targets, discriminator).
-    pub update: Timing,
-}
-
-/// `rl run`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct RlRunArgs {
-    /// The controller.
-    #[command(flatten)]
-    pub ctl: ControllerArgs,
-    /// Run folder.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Demo folder (the replay is initialised with them; discriminator positives).
-    #[arg(long)]
-    pub demos: Option<PathBuf>,
-    /// π_IL policy folder (`bc train --out`).
-    #[arg(long)]
-    pub bc: Option<PathBuf>,
-    /// Continue the run in --out from its latest checkpoint and replay file.
-    #[arg(long)]
-    pub resume: bool,
-    /// Online env-step budget of the whole run (all sessions); the last
-    /// episode finishes.
-    #[arg(long, default_value_t = 2000)]
-    pub env_steps: u64,
-    /// Checkpoint every this many env steps.
-    #[arg(long, default_value_t = 500)]
-    pub ckpt_every: u64,
-    /// The agent (new runs only; a resume uses the run's): IBRL, TD3
-    /// alone, or π_IL alone (no updates).
-    #[arg(long, value_enum, default_value = "ibrl")]
-    pub agent: AgentKind,
-    /// How acting waits for updates: `lockstep` (the action at env step t
-    /// uses every update requested up to t − L: reproducible, for lockstep
-    /// simulators), `realtime` (never waits: the real robot) or `inline`
-    /// (every update before the next action: the benchmarks' baseline).
-    #[arg(long, value_enum, default_value = "lockstep")]
-    pub pace: Pace,
-    /// L of `--pace lockstep`, env steps (default: U, one update interval).
-    /// A lag of about an episode lets the updates of one episode run during
-    /// the next reset; the update count per env step stays U.
-    #[arg(long)]
-    pub lockstep_lag: Option<u64>,
-    /// Pin the acting thread to this CPU (with `--update-cpu`: acting and
-    /// the simulator's physics on one core, updates on the other).
-    #[arg(long)]
-    pub actor_cpu: Option<usize>,
-    /// Pin the update thread to this CPU. Needs `--threads 1` (an intra-op
-    /// team would share the pinned core); not with `--pace inline`, which
-    /// updates on the acting thread.
-    #[arg(long)]
-    pub update_cpu: Option<usize>,
-    /// Selection rule.
-    #[arg(long, value_enum, default_value = "ibrl")]
-    pub mode: SelectMode,
-    /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
-    #[arg(long, default_value_t = 0.1)]
-    pub disc_weight: f64,
-    /// Discriminator negatives: the newest this many online transitions.
-    #[arg(long, default_value_t = 5000)]
-    pub disc_recent: usize,
-    /// Critic heads E (paper: 2; IBRL state-based: 10).
-    #[arg(long, default_value_t = 2)]
-    pub critic_heads: usize,
-    /// TD target: min over a random subset of this many heads.
-    #[arg(long, default_value_t = 2)]
-    pub critic_subset: usize,
-    /// Actor dropout (paper: 0.5).
-    #[arg(long, default_value_t = 0.5)]
-    pub actor_dropout: f64,
-    /// Warm-up episodes acted by π_IL + noise before updates (IBRL: 40–50).
-    #[arg(long, default_value_t = 2)]
-    pub warmup_episodes: u32,
-    /// Batch size.
-    #[arg(long, default_value_t = 256)]
-    pub batch: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    pub lr: f64,
-    /// n-step return.
-    #[arg(long, default_value_t = 3)]
-    pub n_step: usize,
-    /// One update every this many env steps.
-    #[arg(long, default_value_t = 2)]
-    pub update_every: u64,
-    /// Exploration noise σ.
-    #[arg(long, default_value_t = 0.1)]
-    pub sigma: f64,
-    /// Greedy evaluation episodes at the end (IBRL selection, no noise),
-    /// of the policy `--select` chose.
-    #[arg(long, default_value_t = 0)]
-    pub eval_episodes: usize,
-    /// Evaluate greedily every this many env steps during training (0:
-    /// only at the end); each evaluation is a candidate for `--select`.
-    #[arg(long, default_value_t = 0)]
-    pub eval_every: u64,
-    /// Greedy episodes of each evaluation during training.
-    #[arg(long, default_value_t = 10)]
-    pub eval_during: usize,
-    /// Which policy the final evaluation takes: `best` (the highest greedy
-    /// success rate among the evaluations during training and π_IL alone
-    /// before RL, `--bc-eval-episodes`; π_IL only when it beat every one of
-    /// them, else the latest of the best agents), `best-rl` (the same
-    /// without π_IL) or `last` (the agent at the end). `actor/` is the RL
-    /// actor of the agent taken (of the best one when π_IL was taken).
-    #[arg(long, default_value = "best", value_parser = ["best", "best-rl", "last"])]
-    pub select: String,
-    /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
-    #[arg(long, default_value_t = 0)]
-    pub bc_eval_episodes: usize,
-    /// π_IL's evaluation made before this run (a `bc eval --out` file of the
-    /// same policy), taken as the BC baseline instead of
-    /// `--bc-eval-episodes` (copied into the run as `bc_eval.json`).
-    #[arg(long, conflicts_with = "bc_eval_episodes")]
-    pub bc_eval: Option<PathBuf>,
-    /// Rolling window of the success-rate curve, episodes.
-    #[arg(long, default_value_t = 10)]
-    pub window: usize,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-}
-
-/// `rl plot`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct PlotArgs {
-    /// `label=run-folder` (repeatable).
-    #[arg(long, required = true)]
-    pub run: Vec<String>,
-    /// `label=eval.json` of a `bc eval --out` or a run's `bc_eval.json` (repeatable).
-    #[arg(long)]
-    pub bc: Vec<String>,
-    /// Output SVG.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Rolling window, episodes.
-    #[arg(long, default_value_t = 10)]
-    pub window: usize,
-}
-
 // ---------------------------------------------------------------- bc
 
-/// The result of a policy evaluation (`bc eval --out`, `bc_eval.json`, `eval.json`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EvalReport {
-    /// What was evaluated.
-    pub policy: String,
-    /// Success rate.
-    pub success_rate: f64,
-    /// Episodes.
-    pub episodes: Vec<EvalEpisode>,
+/// What `bc train` trains on and where it writes (see `s2s-learner bc train --help`).
+#[derive(Debug, Clone)]
+pub struct BcTrainOptions {
+    /// Folder of demo files (`collect run --out`).
+    pub demos: PathBuf,
+    /// Output policy folder (policy.json, policy.safetensors, bc.json, bc.csv).
+    pub out: PathBuf,
+    /// Task info g, `x,y,z` m (default: mean end point of the demos' trajectories).
+    pub goal: Option<[f64; 3]>,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Dropout (paper's actor: 0.5).
+    pub dropout: f64,
+    /// Hidden widths.
+    pub hidden: Vec<i64>,
+    /// Held-out fraction.
+    pub val_frac: f64,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// `bc train`: π_IL by MSE on the demo files of `a.demos`, written as a
+/// policy folder with `bc.json` and `bc.csv`. Returns the demos it trained on
+/// and the report.
+pub fn bc_train(a: &BcTrainOptions) -> Result<(bc::Demos, BcReport), RlError> {
+    let demos = bc::load_demos(&a.demos, a.goal)?;
+    let sp = &demos.spaces;
+    let obs: Vec<[f32; OBS_DIM]> = demos
+        .transitions
+        .iter()
+        .map(|t| sp.obs(&t.prop, &t.goal))
+        .collect();
+    let act: Vec<[f32; ACT_DIM]> = demos.transitions.iter().map(|t| t.action).collect();
+    let cfg = BcConfig {
+        policy: PolicyConfig {
+            hidden: a.hidden.clone(),
+            dropout: a.dropout,
+        },
+        steps: a.steps,
+        batch: a.batch,
+        lr: a.lr,
+        val_frac: a.val_frac,
+        seed: a.seed,
+    };
+    std::fs::create_dir_all(&a.out).map_err(|e| RlError::io(&a.out, e))?;
+    let mut csv = String::from("step,train_batch_loss,val_loss\n");
+    let (p, rep) = bc::train_bc(&obs, &act, &cfg, |s, l, v| {
+        csv.push_str(&format!("{s},{l:.6},{v:.6}\n"));
+    })?;
+    let csv_path = a.out.join("bc.csv");
+    std::fs::write(&csv_path, csv).map_err(|e| RlError::io(&csv_path, e))?;
+    bc::save_policy(
+        &a.out,
+        &p,
+        &PolicyFile {
+            version: bc::POLICY_FORMAT_VERSION,
+            kind: "bc".into(),
+            policy: cfg.policy.clone(),
+            spaces: demos.spaces.clone(),
+            goal: demos.goal,
+        },
+    )?;
+    write_json(&a.out.join("bc.json"), &rep)?;
+    Ok((demos, rep))
+}
+
+/// `bc eval`: `episodes` roll-outs of the policy folder `policy` through
+/// the controller (printed as they go).
+pub fn bc_eval(
+    policy: &Path,
+    ctl: &ControllerOptions,
+    episodes: usize,
+) -> Result<EvalReport, RlError> {
+    let (p, meta) = bc::load_policy(policy)?;
+    let mut env = connect(ctl)?;
+    check_spaces(&env, &meta, policy)?;
+    let eps = bc::rollout(
+        &mut env,
+        &meta.goal,
+        episodes,
+        |o| Ok(p.act(o)),
+        "policy",
+        1,
+    )?;
+    Ok(eval_report(policy.display().to_string(), eps))
 }
 
 fn eval_report(policy: String, episodes: Vec<EvalEpisode>) -> EvalReport {
@@ -327,7 +129,8 @@ fn eval_report(policy: String, episodes: Vec<EvalEpisode>) -> EvalReport {
     }
 }
 
-fn print_eval(r: &EvalReport) {
+/// Prints an evaluation: one line per episode, then the success rate.
+pub fn print_eval(r: &EvalReport) {
     for (i, e) in r.episodes.iter().enumerate() {
         println!(
             "  episode {i}: {:?} after {} steps, final TCP {:.1} mm from the goal",
@@ -348,84 +151,20 @@ fn print_eval(r: &EvalReport) {
     );
 }
 
-/// Runs a `bc` subcommand.
-pub fn bc_main(a: BcArgs) -> Result<(), RlError> {
-    match a.cmd {
-        BcCmd::Train(a) => {
-            let demos = bc::load_demos(&a.demos, a.goal)?;
-            let sp = &demos.spaces;
-            let obs: Vec<[f32; OBS_DIM]> = demos
-                .transitions
-                .iter()
-                .map(|t| sp.obs(&t.prop, &t.goal))
-                .collect();
-            let act: Vec<[f32; ACT_DIM]> = demos.transitions.iter().map(|t| t.action).collect();
-            let cfg = BcConfig {
-                policy: PolicyConfig {
-                    hidden: a.hidden.clone(),
-                    dropout: a.dropout,
-                },
-                steps: a.steps,
-                batch: a.batch,
-                lr: a.lr,
-                val_frac: a.val_frac,
-                seed: a.seed,
-            };
-            std::fs::create_dir_all(&a.out).map_err(|e| RlError::io(&a.out, e))?;
-            let mut csv = String::from("step,train_batch_loss,val_loss\n");
-            let (p, rep) = bc::train_bc(&obs, &act, &cfg, |s, l, v| {
-                csv.push_str(&format!("{s},{l:.6},{v:.6}\n"));
-            })?;
-            let csv_path = a.out.join("bc.csv");
-            std::fs::write(&csv_path, csv).map_err(|e| RlError::io(&csv_path, e))?;
-            bc::save_policy(
-                &a.out,
-                &p,
-                &PolicyFile {
-                    version: bc::POLICY_FORMAT_VERSION,
-                    kind: "bc".into(),
-                    policy: cfg.policy.clone(),
-                    spaces: demos.spaces.clone(),
-                    goal: demos.goal,
-                },
-            )?;
-            write_json(&a.out.join("bc.json"), &rep)?;
-            println!(
-                "BC on {} demos ({} successful), {} pairs ({} held out), goal g = ({:.4}, {:.4}, {:.4}) m",
-                demos.files.len(),
-                demos.successes,
-                rep.train_pairs + rep.val_pairs,
-                rep.val_pairs,
-                demos.goal[0],
-                demos.goal[1],
-                demos.goal[2]
-            );
-            println!(
-                "train MSE {:.5} (start {:.5}), val MSE {:.5}, {:.1} s; wrote {}",
-                rep.train_loss,
-                rep.train_loss_start,
-                rep.val_loss,
-                rep.seconds,
-                a.out.display()
-            );
-            Ok(())
-        }
-        BcCmd::Eval(a) => {
-            let (p, meta) = bc::load_policy(&a.policy)?;
-            let mut env = connect(&a.ctl)?;
-            check_spaces(&env, &meta, &a.policy)?;
-            let eps = bc::rollout(&mut env, &meta.goal, a.episodes, |o| p.act(o), "policy", 1)?;
-            let r = eval_report(a.policy.display().to_string(), eps);
-            print_eval(&r);
-            if let Some(o) = &a.out {
-                write_json(o, &r)?;
-            }
-            Ok(())
-        }
-    }
+/// Where the controller is and how long to wait for it.
+#[derive(Debug, Clone)]
+pub struct ControllerOptions {
+    /// Controller namespace.
+    pub namespace: String,
+    /// Wall seconds to wait for a status or the next observation.
+    pub timeout: f64,
+    /// Wall seconds an episode reset may take.
+    pub reset_timeout: f64,
+    /// Learner-side episode step limit (0: only the controller's).
+    pub max_steps: u32,
 }
 
-fn connect(c: &ControllerArgs) -> Result<Env, RlError> {
+fn connect(c: &ControllerOptions) -> Result<Env, RlError> {
     Env::connect(&c.namespace, c.timeout, c.reset_timeout, c.max_steps)
 }
 
@@ -443,40 +182,7 @@ fn check_spaces(env: &Env, meta: &PolicyFile, dir: &Path) -> Result<(), RlError>
 
 // ---------------------------------------------------------------- rl run
 
-/// `run.json`: what a run was started with (a resume uses these).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunFile {
-    /// [`RUN_FORMAT_VERSION`].
-    pub version: u32,
-    /// The agent (absent: IBRL).
-    #[serde(default)]
-    pub agent: AgentKind,
-    /// Hyper-parameters.
-    pub ibrl: IbrlConfig,
-    /// π_IL folder.
-    pub bc: PathBuf,
-    /// Demo folder.
-    pub demos: PathBuf,
-    /// Task info g.
-    pub goal: [f64; 3],
-    /// Seed.
-    pub seed: u64,
-}
-
-/// Latency statistics, ms.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct Timing {
-    /// Samples.
-    pub n: usize,
-    /// Mean.
-    pub mean_ms: f64,
-    /// Median.
-    pub p50_ms: f64,
-    /// 99th percentile.
-    pub p99_ms: f64,
-}
-
-fn timing(v: &[f64]) -> Timing {
+pub(crate) fn timing(v: &[f64]) -> Timing {
     if v.is_empty() {
         return Timing::default();
     }
@@ -489,39 +195,6 @@ fn timing(v: &[f64]) -> Timing {
         p50_ms: q(0.5),
         p99_ms: q(0.99),
     }
-}
-
-/// One greedy evaluation during training (a line of `evals.jsonl`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainEval {
-    /// Online env steps when it ran.
-    pub env_steps: u64,
-    /// Updates when it ran.
-    pub updates: u64,
-    /// Greedy success rate.
-    pub success_rate: f64,
-    /// Episodes it ran.
-    pub episodes: usize,
-}
-
-/// The agent the final evaluation took (`--select`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Selected {
-    /// The rule (`best`, `best-rl`, `last`).
-    pub rule: String,
-    /// Env steps of the agent taken (0 with `il`).
-    pub env_steps: u64,
-    /// Its greedy success rate during training (None: not evaluated then);
-    /// with `il`, π_IL's rate before RL.
-    pub during_rate: Option<f64>,
-    /// What acts: `ibrl` (the agent's greedy IBRL selection) or `il` (π_IL
-    /// alone: no evaluation during training reached its rate).
-    #[serde(default = "policy_ibrl")]
-    pub policy: String,
-}
-
-fn policy_ibrl() -> String {
-    "ibrl".into()
 }
 
 /// The candidate the final evaluation takes (`choose`).
@@ -555,58 +228,6 @@ struct BestFile {
     adam: crate::rl::agent::AdamSteps,
 }
 
-/// `summary.json` of a run session.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunSummary {
-    /// Online env steps (all sessions).
-    pub env_steps: u64,
-    /// Updates (all sessions).
-    pub updates: u64,
-    /// Episodes logged (all sessions).
-    pub episodes: usize,
-    /// Successful training episodes.
-    pub successes: usize,
-    /// Success rate of the last `window` training episodes.
-    pub final_success_rate: f64,
-    /// Answer latency this session: observation received → action sent
-    /// (snapshot refresh, policy + critics + selection, send).
-    pub act: Timing,
-    /// Update time this session (learner thread, incl. sampling and the
-    /// snapshot copy).
-    pub update: Timing,
-    /// Wall seconds this session.
-    pub wall_s: f64,
-    /// Online env steps per wall second of the training episodes this session.
-    #[serde(default)]
-    pub env_steps_per_s: f64,
-    /// Seconds the actor waited for updates (lockstep pace) this session.
-    #[serde(default)]
-    pub waited_s: f64,
-    /// Seconds in episode starts (home + scene reset) this session.
-    #[serde(default)]
-    pub reset_s: f64,
-    /// Seconds waiting for the next observation after an action (the
-    /// controller's tick, the simulator's physics) this session.
-    #[serde(default)]
-    pub env_wait_s: f64,
-    /// Ticks the controller held in the middle of an episode this session
-    /// (an answer missed its deadline; the held last observation of a
-    /// finished episode is not counted).
-    pub holds: u64,
-    /// Resumed from a checkpoint.
-    pub resumed_from: Option<u64>,
-    /// Last update's losses.
-    pub last_update: Option<UpdateStats>,
-    /// Greedy evaluation at the end (of the selected agent).
-    pub eval: Option<EvalReport>,
-    /// The greedy evaluations during training (`evals.jsonl`).
-    #[serde(default)]
-    pub evals: Vec<TrainEval>,
-    /// Which agent the final evaluation took, and why.
-    #[serde(default)]
-    pub selected: Option<Selected>,
-}
-
 fn write_curves(
     out: &Path,
     window: usize,
@@ -624,8 +245,124 @@ fn write_curves(
     Ok(eps)
 }
 
+/// What `rl run` runs with (see `s2s-learner rl run --help`).
+#[derive(Debug, Clone)]
+pub struct RlRunOptions {
+    /// The controller.
+    pub ctl: ControllerOptions,
+    /// Run folder.
+    pub out: PathBuf,
+    /// Demo folder (the replay is initialised with them; discriminator positives).
+    pub demos: Option<PathBuf>,
+    /// π_IL policy folder (`bc train --out`).
+    pub bc: Option<PathBuf>,
+    /// Continue the run in --out from its latest checkpoint and replay file.
+    pub resume: bool,
+    /// Online env-step budget of the whole run (all sessions); the last episode finishes.
+    pub env_steps: u64,
+    /// Checkpoint every this many env steps.
+    pub ckpt_every: u64,
+    /// The agent (new runs only; a resume uses the run's): IBRL, TD3 alone, or π_IL alone
+    /// (no updates).
+    pub agent: AgentKind,
+    /// How acting waits for updates: `lockstep` (the action at env step t uses every update
+    /// requested up to t − L: reproducible, for lockstep simulators), `realtime` (never
+    /// waits: the real robot) or `inline` (every update before the next action: the
+    /// benchmarks' baseline).
+    pub pace: Pace,
+    /// L of `--pace lockstep`, env steps (default: U, one update interval).
+    pub lockstep_lag: Option<u64>,
+    /// Pin the acting thread to this CPU (with `--update-cpu`: acting and the simulator's
+    /// physics on one core, updates on the other).
+    pub actor_cpu: Option<usize>,
+    /// Pin the update thread to this CPU.
+    pub update_cpu: Option<usize>,
+    /// Selection rule.
+    pub mode: SelectMode,
+    /// λ of r̂ = r + λ·log D (0: no discriminator, the ablation).
+    pub disc_weight: f64,
+    /// Discriminator negatives: the newest this many online transitions.
+    pub disc_recent: usize,
+    /// Critic heads E (paper: 2; IBRL state-based: 10).
+    pub critic_heads: usize,
+    /// TD target: min over a random subset of this many heads.
+    pub critic_subset: usize,
+    /// Actor dropout (paper: 0.5).
+    pub actor_dropout: f64,
+    /// Warm-up episodes acted by π_IL + noise before updates (IBRL: 40–50).
+    pub warmup_episodes: u32,
+    /// Batch size.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// n-step return.
+    pub n_step: usize,
+    /// One update every this many env steps.
+    pub update_every: u64,
+    /// Exploration noise σ.
+    pub sigma: f64,
+    /// Greedy evaluation episodes at the end (IBRL selection, no noise), of the policy
+    /// `--select` chose.
+    pub eval_episodes: usize,
+    /// Evaluate greedily every this many env steps during training (0: only at the end);
+    /// each evaluation is a candidate for `--select`.
+    pub eval_every: u64,
+    /// Greedy episodes of each evaluation during training.
+    pub eval_during: usize,
+    /// Which policy the final evaluation takes: `best` (the highest greedy success rate
+    /// among the evaluations during training and π_IL alone before RL,
+    /// `--bc-eval-episodes`; π_IL only when it beat every one of them, else the latest of
+    /// the best agents), `best-rl` (the same without π_IL) or `last` (the agent at the
+    /// end).
+    pub select: String,
+    /// Episodes of π_IL alone before RL starts (the BC baseline; new runs only).
+    pub bc_eval_episodes: usize,
+    /// π_IL's evaluation made before this run (a `bc eval --out` file of the same policy),
+    /// taken as the BC baseline instead of `--bc-eval-episodes` (copied into the run as
+    /// `bc_eval.json`).
+    pub bc_eval: Option<PathBuf>,
+    /// Rolling window of the success-rate curve, episodes.
+    pub window: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// `rl plot`: the learning curves of the runs `runs` (`label=run-folder`)
+/// and the BC baselines `bcs` (`label=eval.json`) into one SVG.
+pub fn plot_runs(
+    runs: &[String],
+    bcs: &[String],
+    window: usize,
+    out: &Path,
+) -> Result<(), RlError> {
+    let split = |s: &str| -> Result<(String, PathBuf), RlError> {
+        s.split_once('=')
+            .map(|(l, p)| (l.to_string(), PathBuf::from(p)))
+            .ok_or_else(|| RlError::Invalid(format!("{s:?}: need label=path")))
+    };
+    let mut curves = Vec::new();
+    for r in runs {
+        let (l, dir) = split(r)?;
+        let eps = curve::read_episodes(&dir.join("episodes.jsonl"))?;
+        if eps.is_empty() {
+            return Err(RlError::Invalid(format!(
+                "{}: no episodes.jsonl lines",
+                dir.display()
+            )));
+        }
+        curves.push((l, curve::curve(&eps, window)));
+    }
+    let mut rates = Vec::new();
+    for b in bcs {
+        let (l, f) = split(b)?;
+        let r: EvalReport = read_json(&f)?;
+        rates.push((l, r.success_rate));
+    }
+    curve::plot(out, &curves, &rates)
+}
+
 /// `rl run`.
-pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
+pub fn rl_run(a: &RlRunOptions) -> Result<RunSummary, RlError> {
     let t_start = Instant::now();
     if a.ckpt_every == 0 {
         return Err(RlError::Invalid("--ckpt-every must be > 0".into()));
@@ -734,20 +471,21 @@ pub fn rl_run(a: &RlRunArgs) -> Result<RunSummary, RlError> {
     }
 }
 
-/// `rl run` with its agent: resume state, the BC baseline, the session,
-/// the greedy evaluation, curves and the summary.
-fn rl_run_with<A: Agent>(
-    a: &RlRunArgs,
-    run: &RunFile,
-    meta: &PolicyFile,
-    mut agent: A,
-    t_start: Instant,
-) -> Result<RunSummary, RlError> {
+/// The replay file and the counters a session starts from: a new run's
+/// empty ones, or a resumed run's checkpoint (loaded into `agent`) and the
+/// replay records it fsynced.
+struct Resumed {
+    file: ReplayFile,
+    online: Vec<Transition>,
+    updates: u64,
+    next_episode: u32,
+    resumed_from: Option<u64>,
+}
+
+/// Opens the run folder's replay and, with `--resume`, its latest checkpoint.
+fn open_run<A: Agent>(a: &RlRunOptions, agent: &mut A) -> Result<Resumed, RlError> {
     let out = &a.out;
     let latest = latest_path(out);
-    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
-    let mut env = connect(&a.ctl)?;
-    check_spaces(&env, meta, &run.bc)?;
     // On resume, the checkpoint says how many records were fsynced: every
     // write after them may be torn (power loss), not only the last.
     let ckpt = if a.resume {
@@ -758,7 +496,7 @@ fn rl_run_with<A: Agent>(
         None
     };
     let replay_path = out.join("replay.bin");
-    let (mut file, online, torn) = match &ckpt {
+    let (file, online, torn) = match &ckpt {
         Some((_, st)) => ReplayFile::open_synced(&replay_path, st.env_steps)?,
         None => ReplayFile::open(&replay_path)?,
     };
@@ -802,6 +540,149 @@ fn rl_run_with<A: Agent>(
     if let Some(t) = online.last() {
         next_episode = next_episode.max(t.episode + 1);
     }
+    Ok(Resumed {
+        file,
+        online,
+        updates,
+        next_episode,
+        resumed_from,
+    })
+}
+
+/// π_IL's success rate before RL, once per run: `bc_eval.json` when the run
+/// has it, else `--bc-eval`'s file copied in, else `--bc-eval-episodes`
+/// episodes of π_IL alone (written to `bc_eval.json`), else none.
+fn bc_baseline(a: &RlRunOptions, run: &RunFile, env: &mut Env) -> Result<Option<f64>, RlError> {
+    let bc_eval_path = a.out.join("bc_eval.json");
+    let mut bc_rate = read_json::<EvalReport>(&bc_eval_path)
+        .ok()
+        .map(|r| r.success_rate);
+    if let (false, Some(given)) = (bc_eval_path.exists(), &a.bc_eval) {
+        let r: EvalReport = read_json(given)?;
+        write_json(&bc_eval_path, &r)?;
+        bc_rate = Some(r.success_rate);
+    }
+    if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
+        let (bcp, _) = bc::load_policy(&run.bc)?;
+        let eps = bc::rollout(
+            env,
+            &run.goal,
+            a.bc_eval_episodes,
+            |o| Ok(bcp.act(o)),
+            "BC policy",
+            1,
+        )?;
+        let r = eval_report("BC alone (π_IL)".into(), eps);
+        print_eval(&r);
+        write_json(&bc_eval_path, &r)?;
+        bc_rate = Some(r.success_rate);
+        let _ = env.take_answer_ms();
+    }
+    Ok(bc_rate)
+}
+
+/// The greedy evaluations during training (`evals.jsonl`) and the best
+/// agent so far (`best/`, crash-safe: written to a fresh folder, then
+/// renamed).
+struct Evaluations {
+    path: PathBuf,
+    best_dir: PathBuf,
+    evals: Vec<TrainEval>,
+    best: Option<BestFile>,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl Evaluations {
+    /// What the run folder `out` holds of them.
+    fn open(out: &Path, seed: u64) -> Result<Self, RlError> {
+        let path = out.join("evals.jsonl");
+        let evals: Vec<TrainEval> = curve::read_jsonl(&path)?;
+        let best_dir = out.join("best");
+        let best: Option<BestFile> = read_json(&best_dir.join("best.json")).ok();
+        Ok(Self {
+            path,
+            best_dir,
+            evals,
+            best,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xe7a1 ^ 0x5e9),
+        })
+    }
+
+    /// `--eval-during` greedy episodes of `agent` at `env_steps`, logged;
+    /// `best/` replaced when it is at least as good as the best so far.
+    fn evaluate<A: Agent>(
+        &mut self,
+        a: &RlRunOptions,
+        run: &RunFile,
+        env: &mut Env,
+        agent: &A,
+        env_steps: u64,
+        updates: u64,
+    ) -> Result<(), RlError> {
+        let out = &a.out;
+        let eps = bc::rollout(
+            env,
+            &run.goal,
+            a.eval_during,
+            |o| Ok(agent.act(o, false, false, &mut self.rng)?.action),
+            "IBRL greedy (during training)",
+            updates + 1,
+        )?;
+        let e = TrainEval {
+            env_steps,
+            updates,
+            success_rate: bc::success_rate(&eps),
+            episodes: eps.len(),
+        };
+        println!(
+            "greedy evaluation at {} env steps: success rate {:.2} over {} episodes",
+            e.env_steps, e.success_rate, e.episodes
+        );
+        curve::append_jsonl(&self.path, &e)?;
+        if self
+            .best
+            .as_ref()
+            .is_none_or(|b| e.success_rate >= b.eval.success_rate)
+        {
+            let tmp = out.join("best.tmp");
+            let _ = std::fs::remove_dir_all(&tmp);
+            std::fs::create_dir_all(&tmp).map_err(|err| RlError::io(&tmp, err))?;
+            let adam = agent.save(&tmp)?;
+            let b = BestFile {
+                eval: e.clone(),
+                adam,
+            };
+            write_json(&tmp.join("best.json"), &b)?;
+            let _ = std::fs::remove_dir_all(&self.best_dir);
+            std::fs::rename(&tmp, &self.best_dir)
+                .map_err(|err| RlError::io(&self.best_dir, err))?;
+            self.best = Some(b);
+        }
+        self.evals.push(e);
+        Ok(())
+    }
+}
+
+/// `rl run` with its agent: resume state, the BC baseline, the session,
+/// the greedy evaluation, curves and the summary.
+fn rl_run_with<A: Agent>(
+    a: &RlRunOptions,
+    run: &RunFile,
+    meta: &PolicyFile,
+    mut agent: A,
+    t_start: Instant,
+) -> Result<RunSummary, RlError> {
+    let out = &a.out;
+    let demos = bc::load_demos(&run.demos, Some(run.goal))?;
+    let mut env = connect(&a.ctl)?;
+    check_spaces(&env, meta, &run.bc)?;
+    let Resumed {
+        mut file,
+        online,
+        updates,
+        next_episode,
+        resumed_from,
+    } = open_run(a, &mut agent)?;
     let env_steps = online.len() as u64;
     let mut resumed_from_ckpt = resumed_from;
     println!(
@@ -838,11 +719,6 @@ fn rl_run_with<A: Agent>(
         checkpoint_now(out, &file, &agent, env_steps, updates, next_episode)?;
         resumed_from_ckpt = Some(env_steps);
     }
-    // The BC baseline, once per run.
-    let bc_eval_path = out.join("bc_eval.json");
-    let mut bc_rate = read_json::<EvalReport>(&bc_eval_path)
-        .ok()
-        .map(|r| r.success_rate);
     let start = SessionStart {
         env_steps,
         updates,
@@ -851,45 +727,21 @@ fn rl_run_with<A: Agent>(
     };
     let holds_before = env.holds;
     let _ = env.take_answer_ms();
-    if let (false, Some(given)) = (bc_eval_path.exists(), &a.bc_eval) {
-        let r: EvalReport = read_json(given)?;
-        write_json(&bc_eval_path, &r)?;
-        bc_rate = Some(r.success_rate);
-    }
-    if !bc_eval_path.exists() && a.bc_eval_episodes > 0 {
-        let (bcp, _) = bc::load_policy(&run.bc)?;
-        let eps = bc::rollout(
-            &mut env,
-            &run.goal,
-            a.bc_eval_episodes,
-            |o| bcp.act(o),
-            "BC policy",
-            1,
-        )?;
-        let r = eval_report("BC alone (π_IL)".into(), eps);
-        print_eval(&r);
-        write_json(&bc_eval_path, &r)?;
-        bc_rate = Some(r.success_rate);
-        let _ = env.take_answer_ms();
-    }
+    // The BC baseline, once per run.
+    let bc_rate = bc_baseline(a, run, &mut env)?;
     let t_train = Instant::now();
     let (reset_before, wait_before) = (env.reset_s, env.wait_s);
     let steps_before = env_steps;
     // Training in segments of `eval_every` env steps, a greedy evaluation
     // after each (not recorded in the replay); the best agent so far is
     // kept in `best/` (crash-safe: written to a fresh folder, then renamed).
-    let evals_path = out.join("evals.jsonl");
-    let mut evals: Vec<TrainEval> = curve::read_jsonl(&evals_path)?;
-    let best_dir = out.join("best");
-    let mut best: Option<BestFile> = read_json(&best_dir.join("best.json")).ok();
+    let mut during = Evaluations::open(out, run.seed)?;
     let (mut agent, mut replay, mut start) = (agent, replay, start);
     let (mut update_ms, mut waited_s, mut last) = (Vec::new(), 0.0, None);
-    let mut eval_rng = rand_chacha::ChaCha8Rng::seed_from_u64(run.seed ^ 0xe7a1 ^ 0x5e9);
     let s = loop {
-        let target = if a.eval_every > 0 {
-            ((start.env_steps / a.eval_every + 1) * a.eval_every).min(a.env_steps)
-        } else {
-            a.env_steps
+        let target = match start.env_steps.checked_div(a.eval_every) {
+            Some(k) => ((k + 1) * a.eval_every).min(a.env_steps),
+            None => a.env_steps,
         };
         let s = run_session(
             &cfg,
@@ -921,45 +773,9 @@ fn rl_run_with<A: Agent>(
         let evaluate = s.error.is_none()
             && a.eval_every > 0
             && a.eval_during > 0
-            && !evals.iter().any(|e| e.env_steps == s.env_steps);
+            && !during.evals.iter().any(|e| e.env_steps == s.env_steps);
         if evaluate {
-            let eps = bc::rollout(
-                &mut env,
-                &run.goal,
-                a.eval_during,
-                |o| s.agent.act(o, false, false, &mut eval_rng).action,
-                "IBRL greedy (during training)",
-                s.updates + 1,
-            )?;
-            let e = TrainEval {
-                env_steps: s.env_steps,
-                updates: s.updates,
-                success_rate: bc::success_rate(&eps),
-                episodes: eps.len(),
-            };
-            println!(
-                "greedy evaluation at {} env steps: success rate {:.2} over {} episodes",
-                e.env_steps, e.success_rate, e.episodes
-            );
-            curve::append_jsonl(&evals_path, &e)?;
-            if best
-                .as_ref()
-                .is_none_or(|b| e.success_rate >= b.eval.success_rate)
-            {
-                let tmp = out.join("best.tmp");
-                let _ = std::fs::remove_dir_all(&tmp);
-                std::fs::create_dir_all(&tmp).map_err(|err| RlError::io(&tmp, err))?;
-                let adam = s.agent.save(&tmp)?;
-                let b = BestFile {
-                    eval: e.clone(),
-                    adam,
-                };
-                write_json(&tmp.join("best.json"), &b)?;
-                let _ = std::fs::remove_dir_all(&best_dir);
-                std::fs::rename(&tmp, &best_dir).map_err(|err| RlError::io(&best_dir, err))?;
-                best = Some(b);
-            }
-            evals.push(e);
+            during.evaluate(a, run, &mut env, &s.agent, s.env_steps, s.updates)?;
         }
         if done {
             break s;
@@ -973,6 +789,12 @@ fn rl_run_with<A: Agent>(
         agent = s.agent;
         replay = s.replay;
     };
+    let Evaluations {
+        best_dir,
+        evals,
+        best,
+        ..
+    } = during;
     let train_s = t_train.elapsed().as_secs_f64();
     let act_ms = env.take_answer_ms();
     curve::write_latencies(
@@ -1056,7 +878,7 @@ fn rl_run_with<A: Agent>(
             &run.goal,
             a.eval_episodes,
             // π_IL alone is the agent's warm-up acting (no noise).
-            |o| agent.act(o, false, il_only, &mut rng).action,
+            |o| Ok(agent.act(o, false, il_only, &mut rng)?.action),
             if il_only {
                 "π_IL (selected)"
             } else {
@@ -1122,138 +944,6 @@ fn rl_run_with<A: Agent>(
         out.join("curve.svg").display()
     );
     Ok(sum)
-}
-
-/// Runs an `rl` subcommand.
-pub fn rl_main(a: RlArgs) -> Result<(), RlError> {
-    match a.cmd {
-        RlCmd::Run(r) => rl_run(&r).map(|_| ()),
-        RlCmd::Plot(p) => {
-            let split = |s: &str| -> Result<(String, PathBuf), RlError> {
-                s.split_once('=')
-                    .map(|(l, p)| (l.to_string(), PathBuf::from(p)))
-                    .ok_or_else(|| RlError::Invalid(format!("{s:?}: need label=path")))
-            };
-            let mut runs = Vec::new();
-            for r in &p.run {
-                let (l, dir) = split(r)?;
-                let eps = curve::read_episodes(&dir.join("episodes.jsonl"))?;
-                if eps.is_empty() {
-                    return Err(RlError::Invalid(format!(
-                        "{}: no episodes.jsonl lines",
-                        dir.display()
-                    )));
-                }
-                runs.push((l, curve::curve(&eps, p.window)));
-            }
-            let mut bcs = Vec::new();
-            for b in &p.bc {
-                let (l, f) = split(b)?;
-                let r: EvalReport = read_json(&f)?;
-                bcs.push((l, r.success_rate));
-            }
-            curve::plot(&p.out, &runs, &bcs)?;
-            println!("wrote {}", p.out.display());
-            Ok(())
-        }
-        RlCmd::BenchUpdate(b) => bench_update(&b),
-    }
-}
-
-/// Times `Agent::act` and `Agent::update` on a synthetic replay (fake
-/// transitions on a line towards a goal, not robot data).
-fn bench_update(b: &BenchArgs) -> Result<(), RlError> {
-    use super::features::{FEATURE_VERSION, Spaces};
-    let sp = Spaces {
-        feature_version: FEATURE_VERSION,
-        step_max_axis: [0.01; 3],
-        gripper_min: 0.0,
-        gripper_max: 0.05,
-        box_min: [-0.45, -0.45, 0.0],
-        box_max: [0.45, 0.45, 0.5],
-    };
-    let cfg = IbrlConfig {
-        critic_heads: b.critic_heads,
-        critic_subset: 2.min(b.critic_heads),
-        batch: b.batch,
-        ..Default::default()
-    };
-    let goal = [-0.23, -0.18, 0.03];
-    let fake = |e: u32| -> Vec<Transition> {
-        (0..60)
-            .map(|s| {
-                let z = 0.15 - 0.002 * f64::from(s);
-                Transition {
-                    episode: e,
-                    step: s,
-                    prop: [-0.3, -0.13, z, 0.0],
-                    goal,
-                    action: [0.0, 0.0, -0.2, -1.0],
-                    reward: 0.0,
-                    next_prop: [-0.3, -0.13, z - 0.002, 0.0],
-                    terminal: false,
-                    last: s == 59,
-                }
-            })
-            .collect()
-    };
-    let replay = Replay {
-        demos: (0..3).flat_map(fake).collect(),
-        online: (3..30).flat_map(fake).collect(),
-    };
-    let mut agent = Ibrl::new(
-        cfg.clone(),
-        super::nets::Policy::new(&PolicyConfig::default()),
-        AgentKind::Ibrl,
-    );
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let (mut act, mut smp, mut upd) = (Vec::new(), Vec::new(), Vec::new());
-    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    for i in 0..b.updates + 5 {
-        let o = sp.obs(&[-0.3, -0.13, 0.1, 0.0], &goal);
-        let t0 = Instant::now();
-        let _ = agent.act(&o, true, false, &mut rng);
-        let a_ms = ms(t0);
-        let t1 = Instant::now();
-        let batch = replay
-            .sample(&sp, &cfg.sample_config(), &mut rng)
-            .ok_or_else(|| RlError::Invalid("empty replay".into()))?;
-        let s_ms = ms(t1);
-        let t2 = Instant::now();
-        let _ = agent.update_batch(&batch, &mut rng);
-        if i >= 5 {
-            act.push(a_ms);
-            smp.push(s_ms);
-            upd.push(ms(t2));
-        }
-    }
-    let rep = BenchReport {
-        implementation: "s2s-learner (tch)".into(),
-        critic: "batched".into(),
-        critic_heads: b.critic_heads,
-        batch: b.batch,
-        threads: tch::get_num_threads(),
-        act: timing(&act),
-        sample: timing(&smp),
-        update: timing(&upd),
-    };
-    println!(
-        "E = {}, batch {}, {} threads: act {:.2} ms (p50 {:.2}, p99 {:.2}); sample {:.2} ms; update {:.1} ms (p50 {:.1}, p99 {:.1})",
-        rep.critic_heads,
-        rep.batch,
-        rep.threads,
-        rep.act.mean_ms,
-        rep.act.p50_ms,
-        rep.act.p99_ms,
-        rep.sample.mean_ms,
-        rep.update.mean_ms,
-        rep.update.p50_ms,
-        rep.update.p99_ms
-    );
-    if let Some(p) = &b.json {
-        write_json(p, &rep)?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -19,12 +19,16 @@
 //! `ckpt-N/` (agent state + `state.json`) to a temporary folder, renames
 //! it, and replaces `latest.json` atomically.
 use super::RlError;
-use super::agent::{Acting, AdamSteps, Agent, UpdateStats};
+use super::agent::{Acting, Agent, UpdateStats};
 use super::curve::{self, EpisodeLog};
 use super::env::{Actor, Environment, EpisodeEnd, Proposal, Step};
 use super::features::{OBS_DIM, Spaces};
 use super::replay::{Replay, ReplayFile, ReplaySync, Transition};
-use crate::error::{write_atomic, write_json};
+pub use crate::formats::run::{
+    CheckpointState, LATEST, LATEST_TMP, Latest, RUN_FORMAT_VERSION, latest_path,
+};
+use crate::support::checkpoint::{self, Checkpoint};
+use crate::support::error::write_json;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -32,13 +36,8 @@ use std::sync::mpsc;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-/// Version of `run.json` / checkpoint `state.json` and the checkpoint's
-/// tensors. 2: the critic ensemble is stacked (`q.l{i}.w [E, in, out]`),
-/// no longer one `q{e}` MLP per head; a version-1 run is refused by name.
-pub const RUN_FORMAT_VERSION: u32 = 2;
-
 /// How acting waits for updates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Pace {
     /// The action at env step t uses every update requested up to t − U
@@ -52,51 +51,6 @@ pub enum Pace {
     /// the next observation) on the learner thread. A baseline for the
     /// benchmarks, not for the robot.
     Inline,
-}
-
-/// `state.json` of a checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointState {
-    /// [`RUN_FORMAT_VERSION`].
-    pub version: u32,
-    /// Online env steps (= replay records fsynced) at the checkpoint.
-    pub env_steps: u64,
-    /// Updates done.
-    pub updates: u64,
-    /// Next learner episode index.
-    pub next_episode: u32,
-    /// Adam step counters.
-    pub adam: AdamSteps,
-}
-
-/// `latest.json`: the checkpoint to resume from.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Latest {
-    /// Folder name inside the run folder.
-    pub dir: String,
-    /// Its env steps.
-    pub env_steps: u64,
-}
-
-/// The `latest.json` of a run folder.
-pub fn latest_path(out: &Path) -> PathBuf {
-    out.join("latest.json")
-}
-
-/// fsyncs every file in `dir`, then `dir` itself.
-fn sync_dir(dir: &Path) -> Result<(), RlError> {
-    let rd = std::fs::read_dir(dir).map_err(|e| RlError::io(dir, e))?;
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_file() {
-            std::fs::File::open(&p)
-                .and_then(|f| f.sync_all())
-                .map_err(|e| RlError::io(&p, e))?;
-        }
-    }
-    std::fs::File::open(dir)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| RlError::io(dir, e))
 }
 
 /// Writes checkpoints of a run folder.
@@ -123,42 +77,36 @@ impl Checkpointer {
             return Ok(());
         }
         let name = format!("ckpt-{env_steps:08}");
-        let dir = self.out.join(&name);
-        let tmp = self.out.join(format!("{name}.part"));
-        let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| RlError::io(&tmp, e))?;
-        let adam = agent.save(&tmp)?;
-        write_json(
-            &tmp.join("state.json"),
-            &CheckpointState {
-                version: RUN_FORMAT_VERSION,
-                env_steps,
-                updates,
-                next_episode,
-                adam,
-            },
-        )?;
-        sync_dir(&tmp)?;
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::rename(&tmp, &dir).map_err(|e| RlError::io(&dir, e))?;
-        sync_dir(&self.out)?;
         let text = serde_json::to_string_pretty(&Latest {
             dir: name.clone(),
             env_steps,
         })
         .map_err(|e| RlError::Invalid(e.to_string()))?;
-        write_atomic(&latest_path(&self.out), &text)?;
-        sync_dir(&self.out)?;
+        let c = Checkpoint {
+            out: &self.out,
+            name: &name,
+            tmp: &format!("{name}.part"),
+            latest: LATEST,
+            latest_tmp: LATEST_TMP,
+            latest_text: &text,
+            // Older checkpoints go once the new one is the latest.
+            keep: 1,
+        };
+        checkpoint::write(&c, |tmp| -> Result<(), RlError> {
+            let adam = agent.save(tmp)?;
+            write_json(
+                &tmp.join("state.json"),
+                &CheckpointState {
+                    version: RUN_FORMAT_VERSION,
+                    env_steps,
+                    updates,
+                    next_episode,
+                    adam,
+                },
+            )?;
+            Ok(())
+        })?;
         self.last = Some(env_steps);
-        // Older checkpoints go once the new one is the latest.
-        if let Ok(rd) = std::fs::read_dir(&self.out) {
-            for e in rd.flatten() {
-                let n = e.file_name().to_string_lossy().to_string();
-                if n.starts_with("ckpt-") && n != name {
-                    let _ = std::fs::remove_dir_all(e.path());
-                }
-            }
-        }
         tracing::info!(env_steps, updates, "checkpoint {name}");
         Ok(())
     }
@@ -258,9 +206,9 @@ impl<A: Agent> Learner<A> {
             Cmd::Push(t) => self.replay.online.push(t),
             Cmd::Update { online } => {
                 let t0 = Instant::now();
-                let Some(s) = self
-                    .agent
-                    .update(&self.replay, online, &self.spaces, &mut self.rng)
+                let Some(s) =
+                    self.agent
+                        .update(&self.replay, online, &self.spaces, &mut self.rng)?
                 else {
                     return Err(RlError::Invalid(
                         "update requested with nothing to sample (no demo transitions)".into(),
@@ -519,7 +467,7 @@ impl<A: Agent> ActorSide<'_, A> {
 impl<A: Agent> Actor for ActorSide<'_, A> {
     fn propose(&mut self, obs: &[f32; OBS_DIM]) -> Result<Proposal, RlError> {
         self.refresh()?;
-        let d = self.snapshot.act(obs, true, self.warmup, &mut self.rng);
+        let d = self.snapshot.act(obs, true, self.warmup, &mut self.rng)?;
         self.il += u32::from(d.il);
         // One update every U env steps, over what is recorded so far.
         if self.learns

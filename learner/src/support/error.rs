@@ -77,6 +77,17 @@ pub enum LearnerError {
         /// What went wrong.
         msg: String,
     },
+    /// Options or input refused, with the reason (naming the flag where
+    /// there is one).
+    #[error("{0}")]
+    Refused(String),
+    /// A file that does not follow its format (`learner/FORMATS.md`): what
+    /// is wrong, naming the file.
+    #[error("{0}")]
+    Format(String),
+    /// A fused kernel's inputs did not fit together (`s2s-kernels`).
+    #[error(transparent)]
+    Kernel(#[from] s2s_kernels::ShapeError),
     /// An error from libtorch.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
