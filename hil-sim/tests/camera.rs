@@ -88,7 +88,7 @@ fn calibration_json_has_the_contract_fields() {
         assert_eq!(t[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
     }
     // The reader's side: the learner reads calibration.json with this one
-    // type (`s2s_learner::camera::Calibration` is `s2s_cell::Calibration`),
+    // type (`s2s_learner::support::camera::Calibration` is `s2s_cell::Calibration`),
     // validated, equal to what the simulator computed, and the fingerprint
     // the shipped generator was trained for.
     let read = s2s_cell::Calibration::load(&p).expect("the learner reads what the simulator wrote");

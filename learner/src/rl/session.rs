@@ -295,28 +295,10 @@ pub fn check_cpu(cpu: usize, what: &str) -> Result<(), RlError> {
     }
 }
 
-/// Pins the calling thread to one CPU; the error names the CPU and why.
+/// Pins the calling thread to one CPU (`s2s-rt`, the set-up the controller
+/// and the simulator use); the error names the CPU and why.
 pub fn pin_thread(cpu: usize) -> Result<(), RlError> {
-    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
-    if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(RlError::Invalid(format!(
-            "CPU {cpu}: beyond the CPU set size"
-        )));
-    }
-    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it (checked
-    // above); sched_setaffinity(0, …) applies to the calling thread.
-    let rc = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-    };
-    if rc != 0 {
-        return Err(RlError::Invalid(format!(
-            "cannot pin a thread to CPU {cpu} ({}; this process may use {n} CPUs)",
-            std::io::Error::last_os_error()
-        )));
-    }
-    Ok(())
+    s2s_rt::pin_thread(cpu).map_err(|e| RlError::Invalid(format!("cannot pin a thread: {e}")))
 }
 
 /// Where a session starts (a new run or a checkpoint).
