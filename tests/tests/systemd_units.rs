@@ -82,8 +82,14 @@ fn systemd_units_verify_and_the_learner_resumes_after_the_controller() {
     // A camera never holds the arm up: nothing orders the controller after it.
     let camera = read("s2s-camera@.service");
     assert_eq!(value(&camera, "Restart"), Some("always"));
-    assert!(value(&camera, "ExecStart").is_some_and(|v| v.contains("--name %i")), "{camera}");
-    assert!(!controller.contains("s2s-camera"), "the controller must not depend on a camera");
+    assert!(
+        value(&camera, "ExecStart").is_some_and(|v| v.contains("--name %i")),
+        "{camera}"
+    );
+    assert!(
+        !controller.contains("s2s-camera"),
+        "the controller must not depend on a camera"
+    );
 
     let dir = std::env::temp_dir().join(format!("s2s-units-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
