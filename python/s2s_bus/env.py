@@ -146,6 +146,7 @@ class S2SEnv(gym.Env):
         }
         self._frames = {c: [] for c in self.cameras}  # camera → [(robot_time, header, pixels)], newest last
         self._first_header = {}
+        self._exact = {}  # camera → still pairing exactly by robot time
         for c in self.cameras:
             self.observation_space.spaces[c] = spaces.Box(
                 low=0, high=255, shape=(camera_size, camera_size, 3), dtype=np.uint8
@@ -280,17 +281,30 @@ class S2SEnv(gym.Env):
         del self._frames[cam][:-8]  # the last few are enough to pair with
 
     def _pair(self, o) -> tuple:
-        """Pairs observation ``o`` with each camera's frame: (frames, ages, stale cameras)."""
+        """Pairs observation ``o`` with each camera's frame: (frames, ages, stale cameras).
+
+        A camera starts out "exact" (the simulator in lockstep renders the
+        observation's own state: wait up to ``frame_wait_s`` for that
+        frame); once a pairing found no exact frame it is "latest" (a real
+        or free-running camera: the newest frame captured at or before the
+        observation, waiting at most 20 ms for one, so the action still
+        meets its deadline)."""
         frames, ages, stale = {}, {}, []
-        until = time.monotonic() + self.frame_wait_s
+        t0 = time.monotonic()
         for cam in self.cameras:
+            exact_mode = self._exact.get(cam, True)
+            until = t0 + (self.frame_wait_s if exact_mode else min(self.frame_wait_s, 0.02))
             while True:
                 self._take_frames(cam)
                 exact = [f for f in self._frames[cam] if f[0] == o.robot_time_s]
                 before = [f for f in self._frames[cam] if f[0] <= o.robot_time_s]
                 pick = exact[-1] if exact else None
+                if pick is None and not exact_mode and before:
+                    pick = before[-1]
                 if pick is not None or time.monotonic() > until:
-                    pick = pick or (before[-1] if before else None)
+                    if pick is None and before:
+                        pick = before[-1]
+                        self._exact[cam] = False
                     break
                 time.sleep(0.0005)
             if pick is None:
@@ -377,6 +391,17 @@ class S2SEnv(gym.Env):
         self._over = bool(o.terminal or o.truncated or self._faulted(o))
         info = self._info(o, None)
         stale = self._attach_frames(o, info)
+        # Waiting for the first frames may outlast the observation's action
+        # deadline (a free-running camera): start from the newest one.
+        for _ in range(3):
+            newer = self.bus.latest_observation(o.seq)
+            if newer is None:
+                break
+            o = newer
+            self._obs = o
+            self._over = bool(o.terminal or o.truncated or self._faulted(o))
+            info = self._info(o, None)
+            stale = self._attach_frames(o, info)
         if stale:
             self._over = True
             ages = info["frame_age_s"]
