@@ -74,9 +74,10 @@ class S2SEnv(gym.Env):
     - ``cameras=("wrist",)``: each observation also carries each camera's
       frame (``uint8`` array, height × width × 3, one copy out of shared
       memory), paired by robot time: the frame whose ``robot_time`` equals the
-      observation's (the simulator in lockstep renders exactly that state),
-      else the newest captured at or before it; waited for up to
-      ``frame_wait_s``. ``info["frame_age_s"]`` says how old each frame was
+      observation's (the simulator in lockstep renders exactly that state;
+      waited for up to ``frame_wait_s``), else — once a camera has shown it
+      does not render observation states, and from then on — the newest
+      frame captured at or before the observation (waited for ≤ 20 ms). ``info["frame_age_s"]`` says how old each frame was
       (observation robot time − capture robot time). A frame missing or
       older than ``max_frame_age_s`` ends the episode cleanly: ``step``
       returns ``truncated`` with ``info["camera_stale"]`` naming the cameras
