@@ -9,6 +9,8 @@
 //!   observation, sending an action.
 //! * [`episode`] — starting an episode, reading how it ended
 //!   ([`EpisodeEnd`]), and the episode loop over an [`episode::Driver`].
+//! * [`frames`] — [`Frames`]: each observation paired with its camera
+//!   frames (exactly by robot time, else the newest before it).
 //!
 //! Errors are [`ClientError`]: typed, carrying the [`ControllerState`] and
 //! faults the controller reported, so a caller can tell a refused reset
@@ -16,9 +18,11 @@
 use s2s_shm::{ControllerState, FaultFlags};
 
 pub mod episode;
+pub mod frames;
 pub mod ports;
 
 pub use episode::{Driver, EpisodeEnd, EpisodeStats, run_episode};
+pub use frames::Frames;
 pub use ports::Client;
 
 /// Errors of talking to the controller.
