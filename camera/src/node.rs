@@ -60,21 +60,16 @@ pub fn run(src: &mut dyn Source, cfg: &NodeConfig) -> Result<u64, CameraError> {
                 );
                 return Ok(());
             }
+            // An initialised sample (a 27 KB memset at 96 px): the pixels
+            // are then written in place, without unsafe.
             let mut s = publisher
-                .loan_slice_uninit(bytes)
+                .loan_slice(bytes)
                 .map_err(|e| bus(format!("loan: {e:?}")))?;
             header.seq += 1;
             header.mono_ns = c.mono_ns;
             header.robot_time = f64::NAN;
             *s.user_header_mut() = header;
-            // SAFETY: every byte is written by crop_resize_rgb below before
-            // the sample is initialised (size² × 3 bytes, checked geometry).
-            let out = unsafe {
-                std::slice::from_raw_parts_mut(s.payload_mut().as_mut_ptr().cast::<u8>(), bytes)
-            };
-            crop_resize_rgb(&c.image, cfg.size, out);
-            // SAFETY: fully written above.
-            let s = unsafe { s.assume_init() };
+            crop_resize_rgb(&c.image, cfg.size, s.payload_mut());
             s.send().map_err(|e| bus(format!("send: {e:?}")))?;
             sent += 1;
             Ok(())

@@ -36,10 +36,6 @@ pub fn open(spec: &str, width: u32, height: u32, fps: f64) -> Result<Box<dyn Sou
     Ok(Box::new(V4l2::open(spec, width, height, fps)?))
 }
 
-fn monotonic_ns() -> u64 {
-    s2s_shm::monotonic_ns()
-}
-
 /// Moving colour bars at a fixed rate: `test:WxH@FPS`.
 pub struct TestPattern {
     spec: String,
@@ -119,7 +115,7 @@ impl Source for TestPattern {
                 stride: self.width * 3,
                 layout: Layout::Rgb3,
             },
-            mono_ns: monotonic_ns(),
+            mono_ns: s2s_shm::monotonic_ns(),
             sequence: self.seq,
         };
         f(&c)
@@ -220,7 +216,7 @@ impl Source for V4l2 {
                 tracing::warn!(device = %self.path, "the driver does not stamp CLOCK_MONOTONIC: frames are stamped at dequeue");
                 self.warned_clock = true;
             }
-            monotonic_ns()
+            s2s_shm::monotonic_ns()
         };
         let c = Captured {
             image: Image {
