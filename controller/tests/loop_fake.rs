@@ -801,10 +801,34 @@ fn homing_from_a_pressed_button_lifts_straight_up_before_any_joint_move() {
 fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
     // Issue 12: the joint move home from a wall or the floor swept the
     // TCP out of the box. From a configuration whose joint move would
-    // leave it, the controller servos up, across and down first.
-    let c = cfg();
+    // leave it, the controller servos up, across and down first (every
+    // target inside the region: `planned_path_steps` checks each).
+    let h = planned_path_steps(&cfg());
+    assert!(h.path_ticks > 5, "{}", h.path_ticks);
+    assert!(
+        h.saw_joint_move,
+        "the final joint move, checked, once at home"
+    );
+}
+
+/// What homing from the floor did.
+struct FloorHoming {
+    /// Servo ticks of the planned path.
+    path_ticks: usize,
+    /// Largest per-axis target step on the path, m.
+    axis: f64,
+    /// Largest target step norm on the path, m.
+    norm: f64,
+    /// The joint move ran at the end.
+    saw_joint_move: bool,
+}
+
+/// Homes from the floor, where the joint move would leave the box (the
+/// planned path); checks that every path target lies inside the region and
+/// is flagged HOME_PATH, and that homing ends in Hold or Servo.
+fn planned_path_steps(c: &Config) -> FloorHoming {
     let region = c.region();
-    let mut r = runner_with(&c, push_x(0.0));
+    let mut r = runner_with(c, push_x(0.0));
     ticks(&mut r, 3);
     // Joints with the shoulder far down: the joint move starts below the floor.
     let home = c.robot.home_q;
@@ -815,8 +839,14 @@ fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
     r.bus
         .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
         .unwrap();
-    let mut path_ticks = 0;
-    let mut saw_joint_move = false;
+    let h = CoreParams::from_config(c).home_xyz;
+    let mut out = FloorHoming {
+        path_ticks: 0,
+        axis: 0.0,
+        norm: 0.0,
+        saw_joint_move: false,
+    };
+    let mut prev: Option<[f64; 3]> = None;
     for _ in 0..400 {
         let rep = r.tick();
         let t = [
@@ -827,73 +857,19 @@ fn homing_from_the_floor_takes_the_planned_path_inside_the_box() {
         if rep.command.mode == Mode::Servo && rep.record.state == ControllerState::Homing as u8 {
             assert!(rep.record.limits().contains(LimitFlags::HOME_PATH));
             assert!(region.contains(t, 1e-9), "{t:?} outside");
-            path_ticks += 1;
-        }
-        if rep.command.mode == Mode::MoveHome {
-            saw_joint_move = true;
-        }
-        // The fake has no joints: at the home TCP, report the joints of a
-        // real arm there.
-        let p = r.robot.state.tcp_pose;
-        let h = CoreParams::from_config(&c).home_xyz;
-        if (0..3).all(|i| (p[i] - h[i]).abs() < 1e-3) {
-            r.robot.state.q = home;
-        }
-        if matches!(
-            r.core.state(),
-            ControllerState::Hold | ControllerState::Servo
-        ) {
-            break;
-        }
-    }
-    assert!(path_ticks > 5, "{path_ticks}");
-    assert!(
-        saw_joint_move,
-        "the final joint move, checked, once at home"
-    );
-    assert!(
-        matches!(
-            r.core.state(),
-            ControllerState::Hold | ControllerState::Servo
-        ),
-        "{:?} {:?}",
-        r.core.state(),
-        r.core.fault()
-    );
-}
-
-/// Homes from the floor (the planned path); returns the path's ticks and
-/// its largest per-axis and norm target steps.
-fn planned_path_steps(c: &Config) -> (usize, f64, f64) {
-    let mut r = runner_with(c, push_x(0.0));
-    ticks(&mut r, 3);
-    let home = c.robot.home_q;
-    let mut q = home;
-    q[1] += 0.6;
-    r.robot.state.q = q;
-    r.robot.state.tcp_pose[2] = 0.03;
-    r.bus
-        .push_command(Command::new(1, CommandKind::Home, CommandSource::Learner))
-        .unwrap();
-    let h = CoreParams::from_config(c).home_xyz;
-    let (mut n, mut axis, mut norm) = (0, 0.0f64, 0.0f64);
-    let mut prev: Option<[f64; 3]> = None;
-    for _ in 0..400 {
-        let rep = r.tick();
-        let t = [
-            rep.command.target_pose[0],
-            rep.command.target_pose[1],
-            rep.command.target_pose[2],
-        ];
-        if rep.command.mode == Mode::Servo && rep.record.state == ControllerState::Homing as u8 {
             if let Some(p) = prev {
                 let d = [t[0] - p[0], t[1] - p[1], t[2] - p[2]];
-                axis = axis.max(d.iter().fold(0.0, |m, x| m.max(x.abs())));
-                norm = norm.max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+                out.axis = out.axis.max(d.iter().fold(0.0, |m, x| m.max(x.abs())));
+                out.norm = out
+                    .norm
+                    .max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
             }
             prev = Some(t);
-            n += 1;
+            out.path_ticks += 1;
         }
+        out.saw_joint_move |= rep.command.mode == Mode::MoveHome;
+        // The fake has no joints: at the home TCP, report the joints of a
+        // real arm there.
         let p = r.robot.state.tcp_pose;
         if (0..3).all(|i| (p[i] - h[i]).abs() < 1e-3) {
             r.robot.state.q = home;
@@ -914,7 +890,7 @@ fn planned_path_steps(c: &Config) -> (usize, f64, f64) {
         r.core.state(),
         r.core.fault()
     );
-    (n, axis, norm)
+    out
 }
 
 #[test]
@@ -922,13 +898,23 @@ fn the_planned_home_path_steps_at_home_path_step_and_never_more() {
     // Issue 28: resets took 40 % of a real-time run, the path stepping at
     // the learner's 1 cm per axis. `robot.home_path_step` sets its own step.
     let c = cfg();
-    let (slow_n, slow_axis, slow_norm) = planned_path_steps(&c);
+    let FloorHoming {
+        path_ticks: slow_n,
+        axis: slow_axis,
+        norm: slow_norm,
+        ..
+    } = planned_path_steps(&c);
     assert!(slow_axis <= c.limits.step_max_axis[2] + 1e-9, "{slow_axis}");
     assert!(slow_norm <= c.limits.step_max_norm + 1e-9, "{slow_norm}");
     let mut fast = cfg();
     fast.robot.home_path_step = 0.02;
     fast.validate().expect("a valid home_path_step");
-    let (fast_n, fast_axis, fast_norm) = planned_path_steps(&fast);
+    let FloorHoming {
+        path_ticks: fast_n,
+        axis: fast_axis,
+        norm: fast_norm,
+        ..
+    } = planned_path_steps(&fast);
     assert!(
         fast_axis <= 0.02 + 1e-9 && fast_norm <= 0.02 + 1e-9,
         "{fast_axis} {fast_norm}"
