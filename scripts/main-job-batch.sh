@@ -10,13 +10,10 @@
 #   scripts/main-job-batch.sh --out DIR --table      # print the tally only
 #
 # Every run's folder is DIR/<task>-s<seed>-r<repeat>/ (the demo's run folder,
-# with its logs); one JSON line per run in DIR/results.jsonl. It builds the
-# binaries once (`./dev setup`, `cargo build`) and runs a copy of them in
-# DIR/bin with a snapshot of the committed tree in DIR/src (its
-# `scripts/demo.sh`, configs and shipped model, with S2S_BIN_DIR), so a
-# rebuild or an edited config during the batch does not change what half its
-# runs ran; DIR/bin/commit says which commit (uncommitted changes are not in
-# the snapshot: commit first).
+# with its logs); one JSON line per run in DIR/results.jsonl. It runs
+# `scripts/freeze.sh DIR` once (the binaries in DIR/bin, the committed tree
+# in DIR/src), so a rebuild or an edited config during the batch does not
+# change what half its runs ran; DIR/bin/commit says which commit.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=runs/batch
@@ -105,14 +102,7 @@ EOF
 
 if [ "$table_only" = 1 ]; then table; exit 0; fi
 if [ ! -x "$out/bin/s2s-learner" ]; then
-  ./dev setup >/dev/null
-  cargo build --workspace --bins
-  mkdir -p "$out/bin"
-  cp target/debug/s2s-hil-sim target/debug/s2s-controller target/debug/s2s-learner "$out/bin/"
-  git rev-parse --short HEAD >"$out/bin/commit"
-  git status --porcelain --untracked-files=no | grep -q . && echo "(binaries with uncommitted changes)" >>"$out/bin/commit"
-  rm -rf "$out/src" && mkdir -p "$out/src"
-  git archive HEAD | tar -x -C "$out/src"
+  scripts/freeze.sh "$out"
 fi
 echo "[batch] binaries of $(tr '\n' ' ' <"$out/bin/commit")in $out/bin"
 for rep in $(seq 1 "$repeats"); do

@@ -31,15 +31,12 @@ out=$(realpath "$out")   # the learner's command line names it in full
 # 7.5 env steps/s at most; the resets take about a third of the time.
 steps=$((minutes * 60 * 75 / 10 * 2 / 3))
 echo "[soak] $minutes min of IBRL in real time ≈ $steps env steps, into $out"
-# a frozen copy of the binaries: a rebuild during the hour changes nothing
-./dev setup >/dev/null
-cargo build --workspace --bins
-mkdir -p "$out/bin"
-cp target/debug/s2s-hil-sim target/debug/s2s-controller target/debug/s2s-learner "$out/bin/"
-git rev-parse --short HEAD >"$out/bin/commit"
+# frozen binaries and tree: a rebuild or a config edit during the hour
+# changes nothing
+scripts/freeze.sh "$out"
 S2S_BIN_DIR=$(realpath "$out/bin") S2S_RUN_DIR=$out/run S2S_DEMO_REALTIME=1 S2S_DEMO_RL_STEPS=$steps S2S_DEMO_RL_EVAL_EVERY=0 \
   S2S_DEMO_RL_EVAL=${S2S_DEMO_RL_EVAL:-5} S2S_DEMO_BC_EPISODES=${S2S_DEMO_BC_EPISODES:-5} \
-  scripts/demo.sh --task "$task" >"$out/demo.log" 2>&1 &
+  "$out/src/scripts/demo.sh" --task "$task" >"$out/demo.log" 2>&1 &
 demo=$!
 csv=$out/soak.csv
 echo "t_s,learner_rss_kb,run_bytes,replay_bytes" >"$csv"
